@@ -1,0 +1,76 @@
+"""Run profiles: how much of everything one reproduction does.
+
+Each module keeps the dataclass of its own knobs beside the code it configures
+(``EnvConfig`` in :mod:`unav_core.env`, ``PPOConfig`` in :mod:`unav_core.agents.ppo`, ...),
+with the paper's values as defaults and a note per field on where the value comes from.
+A :class:`Profile` only scales the work: areas, episodes, seeds, simulated time.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+
+from .cities import CITIES
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How much work one reproduction does.
+
+    Parameters
+    ----------
+    name
+        ``smoke`` (CI, minutes), ``quick`` (README default, about half an hour on 2 cores)
+        or ``paper`` (the paper's 10,000 episodes and 5 seeds).
+    cities
+        Cities to attempt; all six by default, those without data become "no data" rows.
+    radius_m
+        Study radius override in metres; ``None`` keeps the registry's city cores.
+    seeds
+        Training seeds per configuration.
+    train_episodes
+        Training episodes per run (paper: 10,000).
+    num_envs
+        Parallel environments in the batched env during training.
+    sumo_seconds
+        Simulated seconds of SUMO traffic per demand level.
+    n_tasks
+        Tasks in the navigation-task dataset per city (training and held-out together).
+    n_eval_tasks
+        Held-out evaluation tasks per city and scenario.
+    workers
+        Parallel worker processes for the experiment grid (default: one per core).
+    """
+
+    name: str
+    cities: tuple[str, ...] = tuple(c.key for c in CITIES)
+    radius_m: float | None = None
+    seeds: tuple[int, ...] = (0, 1)
+    train_episodes: int = 3000
+    num_envs: int = 64
+    sumo_seconds: float = 3600.0
+    n_tasks: int = 10_000
+    n_eval_tasks: int = 200
+    workers: int = max(1, os.cpu_count() or 1)
+
+
+PROFILES: dict[str, Profile] = {
+    "smoke": Profile("smoke", radius_m=1500.0, seeds=(0,), train_episodes=400, num_envs=32,
+                     sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=40),
+    "quick": Profile("quick"),
+    "paper": Profile("paper", seeds=(0, 1, 2, 3, 4), train_episodes=10_000, n_eval_tasks=500),
+}
+
+
+def get_profile(name: str, **overrides) -> Profile:
+    """Return the named profile, optionally with fields replaced.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a known profile.
+    """
+    if name not in PROFILES:
+        raise ValueError(f"unknown profile {name!r}: expected one of {', '.join(PROFILES)}")
+    return replace(PROFILES[name], **overrides) if overrides else PROFILES[name]
