@@ -134,6 +134,7 @@ def fetch_city(city: str | City, *, timeout_s: float = 20.0) -> Path:
     city = city if isinstance(city, City) else get_city(city)
     ox.settings.requests_timeout = timeout_s
     ox.settings.use_cache = False
+    ox.settings.overpass_rate_limit = False  # its status probe waits ~60 s when offline
     try:
         G = ox.graph_from_point((city.lat, city.lon), dist=city.radius_m,
                                 network_type="drive", simplify=False, retain_all=True)

@@ -64,7 +64,7 @@ class RoadGraph:
     """Free-flow speed, m/s."""
     edge_lanes: np.ndarray
     edge_heading: np.ndarray
-    """Direction of the chord from ``u`` to ``v``, radians in ``[-pi, pi)``."""
+    """Direction of the chord from ``u`` to ``v``, radians in ``(-pi, pi]`` (0 = east, counter-clockwise)."""
     edge_name: np.ndarray
     reverse_edge: np.ndarray
     """Id of the opposite edge ``v -> u``, or -1."""

@@ -1,0 +1,275 @@
+"""Networks shared by the learners: encoder φ, goal embedding ψ, memory core, actor/critic heads.
+
+The networks are built from the environment's observation space only (``roads (K, F_road)``,
+``ego (F_ego,)``, ``goal (F_goal,)``, ``action_mask (K+1,)``), so one policy fits every city.
+
+* φ(s_t) — :class:`StateEncoder`: a road MLP shared by the K outgoing-road slots (a graph
+  encoder over the node's out-edges), the per-slot embeddings kept in slot order (the actor
+  must tell the roads apart) together with their mean over the existing roads, plus the
+  ego features, through one more layer.
+* ψ(g) — :class:`GoalEncoder`: one layer over the goal features.
+* Core — LSTM (Eq. 12–17, ``torch.nn.LSTM``) over x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}]
+  (Eq. 11), or for the memoryless ablation a tanh layer over [φ(s_t), ψ(g)].
+* Heads — actor logits W_π h_t + b_π, softmax over the *valid* actions only (Eq. 18);
+  critic W_v h_t + b_v (Eq. 19).
+
+Recurrent training replays whole rollout sequences in one ``nn.LSTM`` call per minibatch:
+each env's sequence is cut at episode starts into segments (:func:`episode_segments`),
+the segments are packed, the first segment of each env starts from the hidden state stored
+at the rollout start and every later one from zeros — the same resets the rollout made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
+
+OBS_KEYS = ("roads", "ego", "goal", "action_mask")
+"""Observation fields every learner reads (the env's ``Dict`` space, see CONTRACTS)."""
+
+
+@dataclass(frozen=True)
+class ObsShapes:
+    """Sizes read from the env's observation space."""
+
+    n_slots: int
+    """K: outgoing-road slots (``EnvConfig.max_actions_roads``)."""
+    road_features: int
+    ego_features: int
+    goal_features: int
+
+    @property
+    def n_actions(self) -> int:
+        """K roads plus the wait action."""
+        return self.n_slots + 1
+
+    @classmethod
+    def from_space(cls, space: gym.spaces.Dict) -> ObsShapes:
+        """Read the shapes from a (single-env) observation space.
+
+        Raises
+        ------
+        ValueError
+            If a field is missing or the mask does not have K + 1 entries.
+        """
+        missing = [k for k in OBS_KEYS if k not in space.spaces]
+        if missing:
+            raise ValueError(f"observation space lacks {missing}: learners need the fields {OBS_KEYS}")
+        k, f_road = space["roads"].shape
+        if space["action_mask"].shape != (k + 1,):
+            raise ValueError(f"action_mask has shape {space['action_mask'].shape}, expected ({k + 1},) "
+                             f"for {k} road slots plus wait")
+        return cls(int(k), int(f_road), int(space["ego"].shape[0]), int(space["goal"].shape[0]))
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Network sizes (the paper gives none; sources per field)."""
+
+    road_hidden: int = 64
+    """Width of the per-road MLP (small: 3–10 features per road)."""
+    state_dim: int = 128
+    """Size of φ(s_t); matches the LSTM input scale of CleanRL's ``ppo_atari_lstm`` (512 there for images)."""
+    goal_dim: int = 32
+    """Size of ψ(g)."""
+    core_dim: int = 128
+    """LSTM hidden size (CleanRL ``ppo_atari_lstm``: 128); also the MLP core width."""
+
+
+def to_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """Wrap the env's numpy observation fields as float32 tensors (no copy when already float32)."""
+    return {k: torch.as_tensor(obs[k], dtype=torch.float32) for k in OBS_KEYS}
+
+
+def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2))) -> nn.Linear:
+    """Linear layer with orthogonal weights and zero bias (CleanRL's ``layer_init``)."""
+    layer = nn.Linear(n_in, n_out)
+    nn.init.orthogonal_(layer.weight, std)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class StateEncoder(nn.Module):
+    """φ(s_t): shared road MLP over the K slots, slot-ordered + pooled, plus ego features."""
+
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig):
+        super().__init__()
+        h = cfg.road_hidden
+        self.road = nn.Sequential(_layer(shapes.road_features, h), nn.Tanh(), _layer(h, h), nn.Tanh())
+        self.out = nn.Sequential(_layer(shapes.n_slots * h + h + shapes.ego_features, cfg.state_dim), nn.Tanh())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        roads = obs["roads"]
+        exists = (roads.abs().sum(-1, keepdim=True) > 0).to(roads.dtype)  # empty slots are all-zero rows
+        e = self.road(roads) * exists
+        pooled = e.sum(-2) / exists.sum(-2).clamp(min=1.0)
+        return self.out(torch.cat([e.flatten(-2), pooled, obs["ego"]], dim=-1))
+
+
+class GoalEncoder(nn.Module):
+    """ψ(g): goal embedding."""
+
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig):
+        super().__init__()
+        self.net = nn.Sequential(_layer(shapes.goal_features, cfg.goal_dim), nn.Tanh())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.net(obs["goal"])
+
+
+def masked_logits(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Set the logits of invalid actions to the lowest float so softmax gives them 0 (Eq. 18).
+
+    Raises
+    ------
+    ValueError
+        If some row has no valid action.
+    """
+    valid = mask > 0.5
+    if not bool(valid.any(-1).all()):
+        raise ValueError("an action mask row has no valid action; the env must always allow one (wait)")
+    return logits.masked_fill(~valid, torch.finfo(logits.dtype).min)
+
+
+def sample_actions(logits: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Sample one action per row from softmax(masked logits); zero-probability actions are never drawn."""
+    return torch.multinomial(torch.softmax(logits, -1), 1, generator=generator).squeeze(-1)
+
+
+def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
+    """H(π(·|s)) of softmax(masked logits), with 0·log 0 = 0 for the masked actions."""
+    logp = torch.log_softmax(logits, -1)
+    p = logp.exp()
+    return -(p * logp.masked_fill(p == 0, 0.0)).sum(-1)
+
+
+@dataclass(frozen=True)
+class Segments:
+    """Rollout sequences cut at episode starts, as index arrays into the env-major flat rollout.
+
+    The flat index of step ``t`` of env ``n`` is ``n * T + t``.
+    """
+
+    index: np.ndarray
+    """``(L, S)`` flat step index per position of each segment, ``-1`` past its end."""
+    lengths: np.ndarray
+    """``(S,)`` steps per segment."""
+    env: np.ndarray
+    """``(S,)`` env of each segment."""
+    carries_state: np.ndarray
+    """``(S,)`` True for a segment that begins at the rollout start (it continues the stored hidden state)."""
+
+
+def episode_segments(starts: np.ndarray, envs: np.ndarray) -> Segments:
+    """Cut the T-step sequences of ``envs`` at episode starts.
+
+    Parameters
+    ----------
+    starts
+        ``(T, N)`` bool, True where a new episode begins at that step (the hidden state is reset).
+    envs
+        Envs to include (a minibatch of whole env sequences), in order.
+    """
+    T = starts.shape[0]
+    s = starts[:, envs].T.copy()  # (B, T) env-major
+    s[:, 0] = True  # every env sequence opens a segment
+    flat_start = s.ravel()
+    seg_id = np.cumsum(flat_start) - 1
+    first = np.flatnonzero(flat_start)
+    lengths = np.diff(np.append(first, flat_start.size))
+    pos = np.arange(flat_start.size) - first[seg_id]
+    b = np.repeat(np.arange(len(envs)), T)
+    flat = envs[b] * T + np.tile(np.arange(T), len(envs))
+    index = np.full((int(lengths.max()), first.size), -1, dtype=np.int64)
+    index[pos, seg_id] = flat
+    return Segments(index=index, lengths=lengths, env=envs[b[first]], carries_state=(first % T) == 0)
+
+
+class ActorCritic(nn.Module):
+    """φ, ψ, a memory core (LSTM or MLP) and the actor/critic heads."""
+
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig, *, use_lstm: bool):
+        super().__init__()
+        self.shapes, self.cfg, self.use_lstm = shapes, cfg, use_lstm
+        self.phi = StateEncoder(shapes, cfg)
+        self.psi = GoalEncoder(shapes, cfg)
+        n_in = cfg.state_dim + cfg.goal_dim
+        if use_lstm:
+            self.lstm = nn.LSTM(n_in + shapes.n_actions + 1, cfg.core_dim)  # Eq. 12–17
+            for name, p in self.lstm.named_parameters():
+                if "bias" in name:
+                    nn.init.zeros_(p)
+                else:
+                    nn.init.orthogonal_(p, 1.0)
+        else:
+            self.mlp = nn.Sequential(_layer(n_in, cfg.core_dim), nn.Tanh())
+        self.actor = _layer(cfg.core_dim, shapes.n_actions, std=0.01)  # W_π, b_π (Eq. 18)
+        self.critic = _layer(cfg.core_dim, 1, std=1.0)  # W_v, b_v (Eq. 19)
+
+    def initial_state(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Zero (h_0, c_0) for ``n`` envs (Algorithm 1, line 9); empty tensors without LSTM."""
+        size = self.cfg.core_dim if self.use_lstm else 0
+        return torch.zeros(1, n, size), torch.zeros(1, n, size)
+
+    def lstm_input(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor,
+                   prev_reward: torch.Tensor) -> torch.Tensor:
+        """x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}] (Eq. 11); a_{-1} = none (zeros), r_{-1} = 0.
+
+        ``prev_action`` is ``-1`` where there is no previous action in the episode.
+        """
+        onehot = nn.functional.one_hot(prev_action.clamp(min=0), self.shapes.n_actions).to(torch.float32)
+        onehot = onehot * (prev_action >= 0).unsqueeze(-1)
+        return torch.cat([self.phi(obs), self.psi(obs), onehot, prev_reward.unsqueeze(-1)], dim=-1)
+
+    def heads(self, h: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Masked actor logits (Eq. 18) and critic value (Eq. 19) from the core output h_t."""
+        return masked_logits(self.actor(h), mask), self.critic(h).squeeze(-1)
+
+    def step(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
+             state: tuple[torch.Tensor, torch.Tensor]):
+        """One time step for a batch of envs: ``(logits, value, new_state)``."""
+        if self.use_lstm:
+            x = self.lstm_input(obs, prev_action, prev_reward)
+            out, state = self.lstm(x.unsqueeze(0), state)
+            h = out.squeeze(0)
+        else:
+            h = self.mlp(torch.cat([self.phi(obs), self.psi(obs)], dim=-1))
+        logits, value = self.heads(h, obs["action_mask"])
+        return logits, value, state
+
+    def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
+               segments: Segments, flat_index: np.ndarray, h0: tuple[torch.Tensor, torch.Tensor]):
+        """Logits and values for minibatch steps, the LSTM run once over packed episode segments.
+
+        Parameters
+        ----------
+        obs, prev_action, prev_reward
+            Inputs of the minibatch steps, in the order of ``flat_index``.
+        segments
+            The minibatch's episode segments (:func:`episode_segments`).
+        flat_index
+            Env-major flat rollout index of each minibatch step (row order of ``obs``).
+        h0
+            ``(1, N, H)`` hidden and cell states stored at the rollout start (truncated BPTT).
+        """
+        if not self.use_lstm:
+            return self.step(obs, prev_action, prev_reward, h0)[:2]
+        x = self.lstm_input(obs, prev_action, prev_reward)
+        row = np.empty(int(flat_index.max()) + 1, dtype=np.int64)
+        row[flat_index] = np.arange(flat_index.size)
+        pad = torch.from_numpy(np.where(segments.index >= 0, row[segments.index.clip(0)], 0))
+        carry = torch.from_numpy(segments.carries_state).to(torch.float32).view(1, -1, 1)
+        env = torch.from_numpy(segments.env)
+        h, c = (s[:, env] * carry for s in h0)  # stored state for the first segment, zeros after a reset
+        packed = pack_padded_sequence(x[pad], torch.from_numpy(segments.lengths), enforce_sorted=False)
+        out, _ = self.lstm(packed, (h, c))
+        out, _ = pad_packed_sequence(out)
+        valid = torch.from_numpy(segments.index >= 0)
+        core = torch.empty(x.shape[0], self.cfg.core_dim, dtype=out.dtype)
+        core[pad[valid]] = out[valid]
+        return self.heads(core, obs["action_mask"])

@@ -1,0 +1,105 @@
+"""The ``unav`` command: ``unav data {list,fetch,build}``, ``unav reproduce``, ``unav check``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .cities import CITIES, get_city
+from .config import PROFILES
+
+
+def _data_list(_args) -> int:
+    from .data import DataError, find_source
+
+    for city in CITIES:
+        try:
+            src = find_source(city)
+            where = f"{src.kind}: {src.path}"
+        except DataError as exc:
+            where = str(exc)
+        print(f"{city.key:8s} {city.name:17s} {where}")
+    return 0
+
+
+def _data_fetch(args) -> int:
+    from .data import NoDataError, fetch_city
+
+    try:
+        path = fetch_city(get_city(args.city), timeout_s=args.timeout)
+    except NoDataError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"saved {path}")
+    return 0
+
+
+def _data_build(args) -> int:
+    from .dataset import load_study_graphs, network_stats
+
+    for item in load_study_graphs(args.cities or None, radius_m=args.radius):
+        if item.graph is None:
+            print(f"{item.city.key:8s} no data: {item.reason}")
+            continue
+        s = network_stats(item.graph)
+        hit = "cache hit" if item.report.cache_hit else "built"
+        print(f"{item.city.key:8s} {s['nodes']} nodes, {s['edges']} edges, {s['road_length_km']} km "
+              f"({hit}, {item.report.seconds:.2f} s)")
+    return 0
+
+
+def _reproduce(args) -> int:
+    from .reproduce import NotebookFailed, reproduce
+
+    try:
+        reproduce(args.profile, out_dir=args.out_dir, only=args.only, force=args.force)
+    except NotebookFailed as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _check(args) -> int:
+    from .check import main_check
+
+    return main_check(args.rest)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``unav`` command."""
+    p = argparse.ArgumentParser(prog="unav", description="IraqiUNav reproduction artifact")
+    sub = p.add_subparsers(dest="command", required=True)
+    data = sub.add_parser("data", help="road data: list, fetch, build").add_subparsers(dest="action", required=True)
+    data.add_parser("list", help="where each city's roads come from").set_defaults(fn=_data_list)
+    f = data.add_parser("fetch", help="download a city's roads with osmnx")
+    f.add_argument("city")
+    f.add_argument("--timeout", type=float, default=30.0, help="seconds per request")
+    f.set_defaults(fn=_data_fetch)
+    b = data.add_parser("build", help="compile (or load cached) study graphs and print their size")
+    b.add_argument("cities", nargs="*")
+    b.add_argument("--radius", type=float, default=None, help="study radius override (m)")
+    b.set_defaults(fn=_data_build)
+    r = sub.add_parser("reproduce", help="run every notebook with papermill")
+    r.add_argument("--profile", default="quick", choices=sorted(PROFILES))
+    r.add_argument("--out-dir", default=None, help="where paper_tables/ and figures/ go (default: repo)")
+    r.add_argument("--only", nargs="*", default=None, help="notebook name prefixes, e.g. 01 05")
+    r.add_argument("--force", action="store_true", help="re-run notebooks whose inputs are unchanged")
+    r.set_defaults(fn=_reproduce)
+    c = sub.add_parser("check", help="compare generated tables with the paper's", add_help=False)
+    c.add_argument("rest", nargs=argparse.REMAINDER)
+    c.set_defaults(fn=_check)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``unav`` command."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.fn(args) or 0)
+    except (ValueError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""Figures: drawing road networks and saving figures atomically with the ODbL attribution.
+
+Notebooks call these; each figure that shows OSM-derived data carries :data:`ODBL_CREDIT`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+from .cache import atomic_path  # noqa: E402
+from .graph import RoadGraph  # noqa: E402
+
+ODBL_CREDIT = "Road data © OpenStreetMap contributors, ODbL 1.0"
+CLASS_STYLE = {0: ("#c0392b", 1.6), 1: ("#e67e22", 1.0), 2: ("#7f8c8d", 0.35)}
+"""Colour and line width per road class (highway, major, minor)."""
+
+
+def edge_segments(graph: RoadGraph, edges: np.ndarray | None = None) -> list[np.ndarray]:
+    """Polylines (``(k, 2)`` arrays, metres) of ``edges`` (default: one direction of every road)."""
+    if edges is None:
+        rev = graph.reverse_edge
+        edges = np.flatnonzero((rev < 0) | (np.arange(graph.n_edges) < rev))
+    off = graph.geom_offsets
+    return [np.column_stack((graph.geom_x[off[e]:off[e + 1]], graph.geom_y[off[e]:off[e + 1]])) for e in edges]
+
+
+def plot_network(ax: plt.Axes, graph: RoadGraph, *, edge_values: np.ndarray | None = None,
+                 cmap: str = "RdYlGn", vmin: float = 0.0, vmax: float = 1.0,
+                 title: str | None = None) -> LineCollection:
+    """Draw ``graph`` on ``ax``, coloured by road class or by ``edge_values`` (one per edge).
+
+    Returns the line collection (for a colour bar when ``edge_values`` is given).
+    """
+    rev = graph.reverse_edge
+    edges = np.flatnonzero((rev < 0) | (np.arange(graph.n_edges) < rev))
+    order = edges[np.argsort(-graph.edge_class[edges], kind="stable")]  # minor roads first, highways on top
+    segs = edge_segments(graph, order)
+    if edge_values is None:
+        colors = [CLASS_STYLE[int(c)][0] for c in graph.edge_class[order]]
+        widths = [CLASS_STYLE[int(c)][1] for c in graph.edge_class[order]]
+        lc = LineCollection(segs, colors=colors, linewidths=widths)
+    else:
+        widths = [CLASS_STYLE[int(c)][1] + 0.3 for c in graph.edge_class[order]]
+        lc = LineCollection(segs, array=np.asarray(edge_values)[order], cmap=cmap, linewidths=widths)
+        lc.set_clim(vmin, vmax)
+    ax.add_collection(lc)
+    ax.set_xlim(graph.x.min(), graph.x.max())
+    ax.set_ylim(graph.y.min(), graph.y.max())
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(title)
+    return lc
+
+
+def plot_no_data(ax: plt.Axes, name: str, reason: str) -> None:
+    """Fill ``ax`` with a "no data" panel for a city, with the reason wrapped."""
+    import textwrap
+
+    ax.text(0.5, 0.5, "no data\n\n" + textwrap.fill(reason, 38), ha="center", va="center",
+            fontsize=8, transform=ax.transAxes, color="#555555")
+    ax.set_title(name)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def save_figure(fig: plt.Figure, path: Path, *, credit: bool = True, dpi: int = 130) -> Path:
+    """Save ``fig`` to ``path`` atomically (PNG), with the ODbL credit line when ``credit``."""
+    path = Path(path)
+    if credit:
+        fig.text(0.99, 0.005, ODBL_CREDIT, ha="right", va="bottom", fontsize=7, color="#444444")
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
+    return path
