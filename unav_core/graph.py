@@ -24,7 +24,7 @@ from .cache import atomic_path, cache_dir, config_key
 from .cities import City, get_city
 from .data import ROAD_CLASSES, DataError, RoadSource, find_source, load_raw_graph
 
-COMPILER_VERSION = 1
+COMPILER_VERSION = 2
 """Bump when compilation changes: it is part of every graph cache key."""
 
 FREE_FLOW_KMH = {"highway": 80.0, "major": 50.0, "minor": 30.0}
@@ -181,6 +181,8 @@ def compile_graph(G: nx.MultiDiGraph, *, city: str, source_digest: str = "") -> 
     import osmnx as ox
 
     G = ox.simplify_graph(G, edge_attrs_differ=["road_class"])
+    for _, d in G.nodes(data=True):
+        d["lon"], d["lat"] = d["x"], d["y"]
     G = ox.project_graph(G)
     G = ox.truncate.largest_component(G, strongly=True)
     if G.number_of_nodes() < 2:

@@ -1,0 +1,282 @@
+"""Navigation tasks and their difficulty: goal pool, shortest routes, D(g) (paper Eq. 7–9).
+
+A task is a (start node, goal node) pair on a :class:`~unav_core.graph.RoadGraph`. Goals
+come from a bounded :class:`GoalPool` (at most :attr:`DifficultyConfig.max_goals` per city)
+so that the graph shortest-path distance from *every* node to each goal, ``d_geo``, can be
+precomputed once (one Dijkstra per goal on the reversed graph) and looked up by the env in
+O(1) per step.
+
+Difficulty (Eq. 7) of a task is ``D = α·d + β·c + η·o + δ·m`` over four terms measured on
+the task's shortest route (by length), each min–max normalised to ``[0, 1]`` over the
+city's candidate tasks (so the weights are comparable and ``D ∈ [0, 1]`` when the weights
+sum to one):
+
+``d``  shortest-path distance in metres.
+``c``  path complexity: decision points along the route — intermediate nodes with
+       ``degree >= 3`` (intersections crossed) plus turns sharper than
+       :attr:`DifficultyConfig.turn_deg` between consecutive route edges.
+``o``  expected obstacle density: expected number of obstacles or closures met per km of
+       the route, ``Σ_e p(e) / (len/1000)`` with ``p(e)`` the share of (realisation,
+       interval) samples of the events model in which edge ``e`` holds an obstacle or is
+       closed.
+``m``  topological bottleneck: ``max`` over route edges of a bottleneck score ``b(e)``,
+       ``b = 1`` for bridges of the undirected street graph (cut edges: removing one
+       disconnects the network), otherwise the edge's sampled betweenness centrality
+       divided by the city maximum (in ``[0, 1]``).
+
+Levels (Eq. 8–9): thresholds ``T_k`` are the ``k/K`` quantiles of D over the tasks, so the
+levels partition the tasks into ``K`` near-equal groups, ``T_k ≤ D < T_{k+1}`` (the top
+level includes the maximum).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse.csgraph as csgraph
+
+from .graph import RoadGraph
+
+TERMS = ("d", "c", "o", "m")
+"""The four difficulty terms of Eq. 7, in weight order (α, β, η, δ)."""
+
+
+@dataclass(frozen=True)
+class DifficultyConfig:
+    """Knobs of task generation and of D(g).
+
+    Parameters
+    ----------
+    weights
+        ``(α, β, η, δ)`` of Eq. 7 for ``(d, c, o, m)``. The paper gives no values; equal
+        weights (each term equally important) are our default. ``(1, 0, 0, 0)`` is the
+        distance-only variant of Table 8 (:data:`DISTANCE_ONLY`).
+    n_levels
+        ``K``, the number of curriculum levels (Eq. 8). Not given in the paper; 5.
+    max_goals
+        Size bound of the goal pool (memory: ``max_goals × n_nodes`` float32 distances).
+    min_distance_m
+        Trivial-task filter: tasks whose shortest route is shorter are dropped.
+    min_hops
+        Trivial-task filter: at least this many roads on the shortest route.
+    max_distance_m
+        Optional upper bound on the shortest route (``None``: any reachable goal).
+    turn_deg
+        Heading change (degrees) between consecutive route edges that counts as a turn in c.
+    betweenness_samples
+        Source nodes sampled for the edge-betweenness estimate in m.
+    eval_fraction
+        Share of tasks held out for evaluation (split ``"eval"``); train and eval tasks
+        never share a (start, goal) pair.
+    """
+
+    weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
+    n_levels: int = 5
+    max_goals: int = 512
+    min_distance_m: float = 300.0
+    min_hops: int = 3
+    max_distance_m: float | None = None
+    turn_deg: float = 45.0
+    betweenness_samples: int = 256
+    eval_fraction: float = 0.2
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.weights, dtype=float)
+        if w.shape != (4,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"DifficultyConfig.weights must be 4 finite numbers (α, β, η, δ), got {self.weights!r}")
+        if np.any(w < 0) or w.sum() == 0:
+            raise ValueError(
+                f"DifficultyConfig.weights {self.weights!r}: weights must be >= 0 and not all zero")
+        if int(self.n_levels) < 1:
+            raise ValueError(f"DifficultyConfig.n_levels must be >= 1, got {self.n_levels!r}")
+        if int(self.max_goals) < 1:
+            raise ValueError(f"DifficultyConfig.max_goals must be >= 1, got {self.max_goals!r}")
+        for name in ("min_distance_m", "turn_deg"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"DifficultyConfig.{name} must be finite and >= 0, got {v!r}")
+        if not 0.0 <= self.eval_fraction < 1.0:
+            raise ValueError(f"DifficultyConfig.eval_fraction must be in [0, 1), got {self.eval_fraction!r}")
+
+
+DISTANCE_ONLY = (1.0, 0.0, 0.0, 0.0)
+"""Weights of the distance-only difficulty (paper Table 8 ablation)."""
+
+
+@dataclass(frozen=True, eq=False)
+class GoalPool:
+    """Goal nodes with precomputed shortest routes from every node.
+
+    Parameters
+    ----------
+    nodes
+        ``(P,)`` goal node ids.
+    dist
+        ``(P, n)`` float32 shortest-path metres from each node to each goal (inf: unreachable).
+    next_edge
+        ``(P, n)`` int32 first edge of the shortest route from each node to each goal
+        (-1 at the goal itself and where unreachable).
+    """
+
+    nodes: np.ndarray
+    dist: np.ndarray
+    next_edge: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.nodes.shape[0])
+
+    @classmethod
+    def build(cls, graph: RoadGraph, nodes: np.ndarray) -> GoalPool:
+        """Run one Dijkstra per goal on the reversed graph (edge lengths as weights).
+
+        Raises
+        ------
+        ValueError
+            If a goal is not a node of ``graph`` or an edge length is not positive and finite.
+        """
+        nodes = np.asarray(nodes, dtype=np.int64)
+        _check_nodes(graph, nodes, "goal")
+        length = graph.edge_length
+        bad = ~np.isfinite(length) | (length <= 0)
+        if bad.any():
+            e = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{graph.city}: edge {e} has length {length[e]!r}; edge lengths must be positive "
+                             "and finite for shortest paths")
+        rev = graph.csr().T.tocsr()
+        dist, pred = csgraph.dijkstra(rev, directed=True, indices=nodes, return_predecessors=True)
+        # pred[p, v] is v's parent in the reversed tree, i.e. the next node from v toward goal p.
+        next_edge = np.full(pred.shape, -1, dtype=np.int32)
+        for p in range(len(nodes)):
+            v = np.flatnonzero(pred[p] >= 0)
+            next_edge[p, v] = _edge_between(graph, v, pred[p, v])
+        return cls(nodes, dist.astype(np.float32), next_edge)
+
+
+def _edge_between(graph: RoadGraph, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Edge id ``u -> v`` for arrays of node pairs known to be adjacent."""
+    cand = graph.out_edges[u]
+    hit = (cand >= 0) & (graph.edge_v[np.maximum(cand, 0)] == v[:, None])
+    return cand[np.arange(len(u)), hit.argmax(axis=1)]
+
+
+def _check_nodes(graph: RoadGraph, nodes: np.ndarray, what: str) -> None:
+    bad = (nodes < 0) | (nodes >= graph.n_nodes)
+    if bad.any():
+        raise ValueError(f"{graph.city}: {what} node {int(nodes[bad][0])} is not in the graph "
+                         f"(nodes are 0..{graph.n_nodes - 1})")
+
+
+def route_edges(graph: RoadGraph, pool: GoalPool, start: np.ndarray, goal_index: np.ndarray) -> np.ndarray:
+    """Edges of the shortest route of each task, ``(n_tasks, H)`` int32 padded with -1.
+
+    All routes are walked at once (one vectorised step per hop).
+    """
+    cur = np.asarray(start, dtype=np.int64).copy()
+    gi = np.asarray(goal_index, dtype=np.int64)
+    cols = []
+    while True:
+        e = pool.next_edge[gi, cur]
+        if not (e >= 0).any():
+            break
+        cols.append(e)
+        cur = np.where(e >= 0, graph.edge_v[np.maximum(e, 0)], cur)
+    if not cols:
+        return np.full((len(cur), 0), -1, dtype=np.int32)
+    return np.stack(cols, axis=1).astype(np.int32)
+
+
+@dataclass(frozen=True, eq=False)
+class TaskSet:
+    """A city's navigation tasks with difficulty, level and scenario.
+
+    Per-task arrays (length ``n``): ``start``, ``goal`` (node ids), ``goal_index`` (row in
+    :attr:`dist_to_goal`), ``hops`` (roads on the shortest route), ``shortest_m``, the four
+    normalised terms ``d``, ``c``, ``o``, ``m`` and their raw values ``raw_d`` (m),
+    ``raw_c`` (count), ``raw_o`` (per km), ``raw_m`` (score), ``D`` (Eq. 7), ``level``
+    (0-based, Eq. 9), ``scenario`` (index into :data:`unav_core.scenarios.SCENARIO_KEYS`),
+    ``traffic_time_s`` (simulated time the episode starts at), ``split`` (``"train"`` or
+    ``"eval"``).
+    """
+
+    city: str
+    start: np.ndarray
+    goal: np.ndarray
+    goal_index: np.ndarray
+    hops: np.ndarray
+    shortest_m: np.ndarray
+    raw_d: np.ndarray
+    raw_c: np.ndarray
+    raw_o: np.ndarray
+    raw_m: np.ndarray
+    d: np.ndarray
+    c: np.ndarray
+    o: np.ndarray
+    m: np.ndarray
+    D: np.ndarray
+    level: np.ndarray
+    scenario: np.ndarray
+    traffic_time_s: np.ndarray
+    split: np.ndarray
+    goal_pool: np.ndarray
+    dist_to_goal: np.ndarray
+    next_edge: np.ndarray
+    thresholds: np.ndarray
+    """``(K+1,)`` level boundaries ``T_0..T_K`` of Eq. 9 (``T_K`` is +inf)."""
+    weights: tuple[float, float, float, float] = field(default=(0.25, 0.25, 0.25, 0.25))
+
+    def __len__(self) -> int:
+        return int(self.start.shape[0])
+
+    @property
+    def n_levels(self) -> int:
+        return int(self.thresholds.shape[0] - 1)
+
+    def indices(self, *, split: str | None = None, scenario: str | None = None) -> np.ndarray:
+        """Task indices of one split and/or scenario (all tasks by default)."""
+        from .scenarios import scenario_code
+
+        keep = np.ones(len(self), dtype=bool)
+        if split is not None:
+            if split not in ("train", "eval"):
+                raise ValueError(f"unknown split {split!r}: expected 'train' or 'eval'")
+            keep &= self.split == split
+        if scenario is not None:
+            keep &= self.scenario == scenario_code(scenario)
+        return np.flatnonzero(keep)
+
+    def task_columns(self) -> dict[str, np.ndarray]:
+        """The per-task arrays by name (the parquet table's columns)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if isinstance(getattr(self, f.name), np.ndarray)
+                and f.name not in ("goal_pool", "dist_to_goal", "next_edge", "thresholds")}
+
+    def save(self, path: Path) -> None:
+        """Write the task table as ``path`` (parquet) and the goal pool beside it (``.npz``)."""
+        import pandas as pd
+
+        from .cache import atomic_path
+
+        path = Path(path)
+        with atomic_path(path.with_suffix(".npz")) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, goal_pool=self.goal_pool, dist_to_goal=self.dist_to_goal,
+                     next_edge=self.next_edge, thresholds=self.thresholds,
+                     weights=np.asarray(self.weights), city=np.asarray(self.city))
+        with atomic_path(path) as tmp:
+            pd.DataFrame(self.task_columns()).to_parquet(tmp, index=False)
+
+    @classmethod
+    def load(cls, path: Path) -> TaskSet:
+        """Read a task set written by :meth:`save`."""
+        import pandas as pd
+
+        path = Path(path)
+        df = pd.read_parquet(path)
+        with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
+            extra = {k: z[k] for k in ("goal_pool", "dist_to_goal", "next_edge", "thresholds")}
+            weights = tuple(float(w) for w in z["weights"])
+            city = str(z["city"])
+        cols = {c: (df[c].to_numpy().astype(str) if c == "split" else df[c].to_numpy()) for c in df.columns}
+        return cls(city=city, weights=weights, **cols, **extra)
