@@ -49,11 +49,11 @@ def _data_build(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from .reproduce import NotebookFailed, reproduce
+    from .reproduce import NotebookError, reproduce
 
     try:
         reproduce(args.profile, out_dir=args.out_dir, only=args.only, force=args.force)
-    except NotebookFailed as exc:
+    except NotebookError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0

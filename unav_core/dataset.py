@@ -7,11 +7,12 @@ reason there is none, so no city is ever dropped silently.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
 
+from .cache import REPO_ROOT
 from .cities import CITIES, City, get_city
 from .data import ROAD_CLASSES, NoDataError, fetch_city, find_source
 from .graph import CompileReport, RoadGraph, load_city_graph
@@ -49,6 +50,8 @@ def load_city_data(city: str | City, *, radius_m: float | None = None, fetch: bo
     Only a missing data set becomes a "no data" record; unreadable or corrupt files raise.
     """
     city = city if isinstance(city, City) else get_city(city)
+    if radius_m is not None:
+        city = replace(city, radius_m=float(radius_m))
     try:
         find_source(city)
     except NoDataError as missing:
@@ -58,7 +61,7 @@ def load_city_data(city: str | City, *, radius_m: float | None = None, fetch: bo
             fetch_city(city)
         except NoDataError as failed:
             return CityData(city, None, str(failed))
-    graph, report = load_city_graph(city, radius_m=radius_m)
+    graph, report = load_city_graph(city)
     return CityData(city, graph, "", report)
 
 
@@ -97,14 +100,24 @@ def network_stats(graph: RoadGraph) -> dict[str, float]:
 
 
 def dataset_table(data: list[CityData]) -> pd.DataFrame:
-    """Table 2 as generated: one row per city, "no data" rows keep the reason."""
+    """Table 2 as generated, beside the paper's node and edge counts.
+
+    One row per city; "no data" rows keep the reason and no numbers of their own.
+    """
     rows = []
     for item in data:
-        radius = item.report.source.city.radius_m if item.report else item.city.radius_m
-        row = {"city": item.city.name, "city_ar": item.city.name_ar, "study_radius_m": radius}
+        row = {"city": item.city.key, "name": item.city.name, "name_ar": item.city.name_ar,
+               "study_radius_m": item.city.radius_m}
         if item.graph is None:
             row.update(status="no data", reason=item.reason)
         else:
             row.update(status="ok", reason="", **network_stats(item.graph))
         rows.append(row)
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    paper = pd.read_csv(REPO_ROOT / "paper_tables" / "expected" / "table2_dataset.csv")
+    paper = paper[["city", "nodes", "edges"]].rename(columns={"nodes": "paper_nodes", "edges": "paper_edges"})
+    table = table.merge(paper, on="city", how="left")
+    if "nodes" in table:
+        table["nodes_vs_paper"] = (table["nodes"] / table["paper_nodes"]).round(2)
+        table["edges_vs_paper"] = (table["edges"] / table["paper_edges"]).round(2)
+    return table

@@ -280,3 +280,120 @@ class TaskSet:
             city = str(z["city"])
         cols = {c: (df[c].to_numpy().astype(str) if c == "split" else df[c].to_numpy()) for c in df.columns}
         return cls(city=city, weights=weights, **cols, **extra)
+
+
+def bottleneck_scores(graph: RoadGraph, pool: GoalPool, *, n_targets: int) -> np.ndarray:
+    """``(m,)`` bottleneck score ``b(e)`` of the m term (see the module docstring).
+
+    Betweenness is estimated from the shortest routes of *every* node to ``n_targets`` goals
+    of the pool (all walked at once), i.e. target-sampled edge betweenness.
+    """
+    import networkx as nx
+
+    targets = np.arange(min(int(n_targets), pool.size))
+    src = np.tile(np.arange(graph.n_nodes), len(targets))
+    gi = np.repeat(targets, graph.n_nodes)
+    usage = np.zeros(graph.n_edges)
+    cur = src
+    while True:
+        e = pool.next_edge[gi, cur]
+        live = e >= 0
+        if not live.any():
+            break
+        usage += np.bincount(e[live], minlength=graph.n_edges)
+        cur, gi = graph.edge_v[e[live]], gi[live]
+    score = usage / usage.max() if usage.max() > 0 else usage
+    und = nx.Graph()
+    und.add_edges_from(zip(graph.edge_u.tolist(), graph.edge_v.tolist()))
+    bridge_pairs = {frozenset(p) for p in nx.bridges(und)}
+    is_bridge = np.array([frozenset((int(u), int(v))) in bridge_pairs
+                          for u, v in zip(graph.edge_u, graph.edge_v)], dtype=bool)
+    return np.where(is_bridge, 1.0, score)
+
+
+def raw_terms(graph: RoadGraph, route: np.ndarray, *, occupancy: np.ndarray, bottleneck: np.ndarray,
+              turn_deg: float) -> dict[str, np.ndarray]:
+    """Raw Eq. 7 terms of each route in ``route`` (``(n, H)`` edges padded with -1).
+
+    Returns ``raw_d`` (m), ``raw_c`` (decision points), ``raw_o`` (expected obstacles per
+    km), ``raw_m`` (max bottleneck score) and ``hops``.
+    """
+    valid = route >= 0
+    e = np.maximum(route, 0)
+    length = np.where(valid, graph.edge_length[e], 0.0)
+    raw_d = length.sum(axis=1)
+    hops = valid.sum(axis=1)
+    # c: intermediate nodes are the heads of every route edge but the last.
+    inner = valid[:, 1:]
+    crossings = (inner & graph.is_intersection[graph.edge_v[e[:, :-1]]]).sum(axis=1)
+    dh = np.angle(np.exp(1j * (graph.edge_heading[e[:, 1:]] - graph.edge_heading[e[:, :-1]])))
+    turns = (inner & (np.abs(dh) > np.deg2rad(turn_deg))).sum(axis=1)
+    raw_c = (crossings + turns).astype(float)
+    raw_o = np.where(valid, occupancy[e], 0.0).sum(axis=1) / np.maximum(raw_d / 1000.0, 1e-9)
+    raw_m = np.where(valid, bottleneck[e], 0.0).max(axis=1, initial=0.0)
+    return {"raw_d": raw_d, "raw_c": raw_c, "raw_o": raw_o, "raw_m": raw_m, "hops": hops}
+
+
+def normalise(x: np.ndarray) -> np.ndarray:
+    """Min–max scale to ``[0, 1]`` (all zeros if ``x`` is constant)."""
+    lo, hi = float(np.min(x)), float(np.max(x))
+    return np.zeros_like(x, dtype=float) if hi <= lo else (x - lo) / (hi - lo)
+
+
+def difficulty(terms: dict[str, np.ndarray], weights: tuple[float, float, float, float]) -> np.ndarray:
+    """Eq. 7: ``D = α·d + β·c + η·o + δ·m`` over normalised terms, weights rescaled to sum 1."""
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (4,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() == 0:
+        raise ValueError(f"difficulty weights {weights!r} must be 4 finite numbers >= 0, not all zero")
+    w = w / w.sum()
+    return sum(wi * terms[t] for wi, t in zip(w, TERMS))
+
+
+def level_thresholds(D: np.ndarray, n_levels: int) -> np.ndarray:
+    """Eq. 8–9 thresholds ``T_0..T_K``: the ``k/K`` quantiles of D, with ``T_K = +inf``."""
+    if int(n_levels) < 1:
+        raise ValueError(f"number of curriculum levels K must be >= 1, got {n_levels!r}")
+    if len(D) == 0 or not np.all(np.isfinite(D)):
+        raise ValueError("difficulty values must be a non-empty array of finite numbers")
+    t = np.quantile(D, np.arange(n_levels) / n_levels)
+    return np.append(t, np.inf)
+
+
+def assign_levels(D: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """Eq. 9: level ``k`` (0-based) with ``T_k ≤ D < T_{k+1}``; values below ``T_0`` go to level 0."""
+    return np.clip(np.searchsorted(thresholds, D, side="right") - 1, 0, len(thresholds) - 2).astype(np.int16)
+
+
+def assemble_tasks(graph: RoadGraph, pool: GoalPool, start: np.ndarray, goal_index: np.ndarray, *,
+                   scenario: np.ndarray, traffic_time_s: np.ndarray, split: np.ndarray,
+                   occupancy: np.ndarray, bottleneck: np.ndarray,
+                   config: DifficultyConfig = DifficultyConfig()) -> TaskSet:
+    """Compute the terms, D and levels of (start, goal) pairs and bundle them as a :class:`TaskSet`.
+
+    Raises
+    ------
+    ValueError
+        If a start is not a node, a goal is unreachable from its start, or a start equals its goal.
+    """
+    start = np.asarray(start, dtype=np.int64)
+    goal_index = np.asarray(goal_index, dtype=np.int64)
+    _check_nodes(graph, start, "start")
+    dist = pool.dist[goal_index, start]
+    if not np.all(np.isfinite(dist)) or np.any(dist <= 0):
+        i = int(np.flatnonzero(~np.isfinite(dist) | (dist <= 0))[0])
+        raise ValueError(f"{graph.city}: task {i} (start {start[i]}, goal {pool.nodes[goal_index[i]]}) "
+                         "has its goal unreachable or equal to its start")
+    raw = raw_terms(graph, route_edges(graph, pool, start, goal_index), occupancy=occupancy,
+                    bottleneck=bottleneck, turn_deg=config.turn_deg)
+    norm = {t: normalise(raw[f"raw_{t}"]) for t in TERMS}
+    D = difficulty(norm, config.weights)
+    thresholds = level_thresholds(D, config.n_levels)
+    return TaskSet(
+        city=graph.city, start=start, goal=pool.nodes[goal_index], goal_index=goal_index,
+        hops=raw["hops"].astype(np.int32), shortest_m=dist.astype(np.float64),
+        raw_d=raw["raw_d"], raw_c=raw["raw_c"], raw_o=raw["raw_o"], raw_m=raw["raw_m"],
+        **norm, D=D, level=assign_levels(D, thresholds), scenario=np.asarray(scenario, dtype=np.int8),
+        traffic_time_s=np.asarray(traffic_time_s, dtype=np.float64), split=np.asarray(split).astype(str),
+        goal_pool=pool.nodes, dist_to_goal=pool.dist, next_edge=pool.next_edge, thresholds=thresholds,
+        weights=tuple(float(w) for w in config.weights),
+    )

@@ -1,6 +1,6 @@
 """Figures: drawing road networks and saving figures atomically with the ODbL attribution.
 
-Notebooks call these; each figure that shows OSM-derived data carries :data:`ODBL_CREDIT`.
+Notebooks call these; each figure that shows OSM-derived data carries the ODbL attribution.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from .cache import atomic_path  # noqa: E402
 from .graph import RoadGraph  # noqa: E402
+from .tables import ODBL_ATTRIBUTION  # noqa: E402
 
-ODBL_CREDIT = "Road data © OpenStreetMap contributors, ODbL 1.0"
 CLASS_STYLE = {0: ("#c0392b", 1.6), 1: ("#e67e22", 1.0), 2: ("#7f8c8d", 0.35)}
 """Colour and line width per road class (highway, major, minor)."""
 
@@ -76,7 +76,25 @@ def save_figure(fig: plt.Figure, path: Path, *, credit: bool = True, dpi: int = 
     """Save ``fig`` to ``path`` atomically (PNG), with the ODbL credit line when ``credit``."""
     path = Path(path)
     if credit:
-        fig.text(0.99, 0.005, ODBL_CREDIT, ha="right", va="bottom", fontsize=7, color="#444444")
+        fig.text(0.99, 0.005, ODBL_ATTRIBUTION, ha="right", va="bottom", fontsize=7, color="#444444")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
     return path
+
+
+def city_networks_figure(data: list, *, ncols: int = 3) -> plt.Figure:
+    """One panel per city (:class:`~unav_core.dataset.CityData`): its study network or a no-data panel."""
+    nrows = -(-len(data) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 4.2 * nrows), squeeze=False)
+    for ax, item in zip(axes.flat, data):
+        if item.graph is None:
+            plot_no_data(ax, item.city.name, item.reason)
+        else:
+            g = item.graph
+            plot_network(ax, g, title=f"{item.city.name} ({g.n_nodes:,} nodes)")
+    for ax in list(axes.flat)[len(data):]:
+        ax.set_visible(False)
+    handles = [plt.Line2D([], [], color=c, lw=w + 0.8) for c, w in CLASS_STYLE.values()]
+    fig.legend(handles, ["expressway", "arterial", "local street"], loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    return fig

@@ -13,7 +13,7 @@ expressways (80 km/h), arterials (50 km/h) and local streets (30 km/h).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import networkx as nx
@@ -161,7 +161,7 @@ def load_city_graph(city: str | City, *, radius_m: float | None = None) -> tuple
     if radius_m is not None:
         if not radius_m > 0:
             raise ValueError(f"radius_m must be positive, got {radius_m!r}")
-        city = City(**{**vars(city), "radius_m": float(radius_m)})
+        city = replace(city, radius_m=float(radius_m))
     t0 = time.perf_counter()
     source = find_source(city)
     key = config_key(source.digest, city.lat, city.lon, city.radius_m, COMPILER_VERSION,

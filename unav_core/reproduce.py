@@ -19,7 +19,7 @@ from .config import get_profile
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
 
-class NotebookFailed(RuntimeError):
+class NotebookError(RuntimeError):
     """A notebook raised; the message names it and carries the failing cell's error."""
 
 
@@ -71,7 +71,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
 
     Raises
     ------
-    NotebookFailed
+    NotebookError
         At the first notebook that fails.
     """
     import papermill as pm
@@ -98,7 +98,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
                                 kernel_name="python3", progress_bar=True, log_output=False)
         except pm.PapermillExecutionError as exc:
             stamp_file.unlink(missing_ok=True)
-            raise NotebookFailed(f"{book.name} failed in cell {exc.exec_count}: {exc.ename}: {exc.evalue}"
+            raise NotebookError(f"{book.name} failed in cell {exc.exec_count}: {exc.ename}: {exc.evalue}"
                                  f"\n(executed copy with the traceback: {target})") from None
         atomic_write_text(stamp_file, stamp)
         log(f"[{i}/{len(books)}] {book.name} done in {time.perf_counter() - t0:.0f} s")

@@ -21,10 +21,11 @@ Planners (all ``act(obs, env) -> (N,) int`` over a batched env, see CONTRACTS):
 
 from __future__ import annotations
 
+import heapq
 import math
-from heapq import heappop, heappush
 
 import numpy as np
+from numba import njit
 
 from ..graph import RoadGraph
 
@@ -62,64 +63,69 @@ class GraphSearch:
         pos = self._chord > 0
         return float(np.min(cost[pos] / self._chord[pos])) if pos.any() else 0.0
 
-    def shortest_path(self, source: int, target: int, cost: np.ndarray | list[float], *,
-                      scale: float | None = None) -> tuple[float, list[int]]:
+    def shortest_path(self, source: int, target: int, cost: np.ndarray, *,
+                      scale: float | None = None) -> tuple[float, np.ndarray]:
         """Return ``(cost, edge ids)`` of a least-cost path from ``source`` to ``target``.
 
         Parameters
         ----------
         cost
-            Per-edge cost (``inf`` = impassable). A Python list avoids a conversion per call.
+            ``(m,)`` non-negative per-edge cost, ``inf`` = impassable.
         scale
-            Heuristic scale from :meth:`heuristic_scale` for these costs (computed if omitted);
-            ``0`` gives Dijkstra.
+            Heuristic scale from :meth:`heuristic_scale` for these costs (computed, O(m), if
+            omitted; pass it when querying the same costs many times); ``0`` gives Dijkstra.
 
         Raises
         ------
         NoPathError
             If every path has infinite cost.
         """
-        n = len(self._x)
+        n = self.graph.n_nodes
         if not (0 <= source < n and 0 <= target < n):
             raise ValueError(f"nodes must be in [0, {n}), got source={source}, target={target}")
         if scale is None:
             scale = self.heuristic_scale(cost)
-        w = cost.tolist() if isinstance(cost, np.ndarray) else cost
-        cost_to, edge_in = _astar(self._indptr, self._head, w, self._x, self._y, source, target, scale)
-        if target not in edge_in:
-            raise NoPathError(f"no passable path from node {source} to node {target} in {self.graph.city}")
-        path = []
-        v = target
-        while v != source:
-            e = edge_in[v]
-            path.append(e)
-            v = self._tail(e)
-        path.reverse()
-        return cost_to, path
-
-    def _tail(self, e: int) -> int:
-        return int(self.graph.edge_u[e])
+        g = self.graph
+        total, path = _astar(g.indptr, g.edge_u, g.edge_v, np.asarray(cost, dtype=np.float64), g.x, g.y,
+                             int(source), int(target), float(scale))
+        if not np.isfinite(total):
+            raise NoPathError(f"no passable path from node {source} to node {target} in {g.city}")
+        return float(total), path
 
 
-def _astar(indptr, head, w, x, y, source, target, scale):
-    """A* core on lists; returns (cost to target, {node: edge it was reached by})."""
+@njit(cache=True)
+def _astar(indptr, tail, head, w, x, y, source, target, scale):  # pragma: no cover - compiled
+    """A* core: returns (cost to target, edge ids of the path); cost inf if unreachable."""
     tx, ty = x[target], y[target]
-    hypot = math.hypot
-    g = {source: 0.0}
-    edge_in = {source: -1}
-    heap = [(scale * hypot(x[source] - tx, y[source] - ty), 0.0, source)]
-    inf = math.inf
-    while heap:
-        _, gu, u = heappop(heap)
+    g = np.full(x.size, np.inf)
+    edge_in = np.full(x.size, -1, dtype=np.int64)
+    g[source] = 0.0
+    heap = [(scale * math.hypot(x[source] - tx, y[source] - ty), 0.0, source)]
+    found = False
+    while len(heap) > 0:
+        _, gu, u = heapq.heappop(heap)
         if u == target:
-            return gu, edge_in
+            found = True
+            break
         if gu > g[u]:
-            continue  # stale entry (the heuristic is consistent, so u was settled cheaper)
+            continue  # stale entry: u was already settled cheaper (the heuristic is consistent)
         for e in range(indptr[u], indptr[u + 1]):
             nd = gu + w[e]
             v = head[e]
-            if nd < g.get(v, inf):
+            if nd < g[v]:
                 g[v] = nd
                 edge_in[v] = e
-                heappush(heap, (nd + scale * hypot(x[v] - tx, y[v] - ty), nd, v))
-    return inf, edge_in
+                heapq.heappush(heap, (nd + scale * math.hypot(x[v] - tx, y[v] - ty), nd, v))
+    if not found:
+        return np.inf, np.empty(0, dtype=np.int64)
+    n_edges = 0
+    v = target
+    while v != source:
+        n_edges += 1
+        v = tail[edge_in[v]]
+    path = np.empty(n_edges, dtype=np.int64)
+    v = target
+    for i in range(n_edges - 1, -1, -1):
+        path[i] = edge_in[v]
+        v = tail[edge_in[v]]
+    return g[target], path

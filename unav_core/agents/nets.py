@@ -86,6 +86,33 @@ def to_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(obs[k], dtype=torch.float32) for k in OBS_KEYS}
 
 
+class NonFiniteError(FloatingPointError):
+    """A loss or gradient became NaN or infinite during an update."""
+
+
+def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, *, max_grad_norm: float | None,
+                   what: str) -> None:
+    """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
+
+    Raises
+    ------
+    NonFiniteError
+        Before any parameter changes, naming ``what`` and the offending value.
+    """
+    if not torch.isfinite(loss):
+        raise NonFiniteError(f"{what} is {loss.detach().item()}; the update was not applied")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+    if max_grad_norm is None:
+        norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in params]))
+    else:
+        norm = nn.utils.clip_grad_norm_(params, max_grad_norm)
+    if not torch.isfinite(norm):
+        raise NonFiniteError(f"gradient norm of {what} is {float(norm)}; the update was not applied")
+    optimizer.step()
+
+
 def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2))) -> nn.Linear:
     """Linear layer with orthogonal weights and zero bias (CleanRL's ``layer_init``)."""
     layer = nn.Linear(n_in, n_out)
@@ -188,6 +215,20 @@ def episode_segments(starts: np.ndarray, envs: np.ndarray) -> Segments:
     index = np.full((int(lengths.max()), first.size), -1, dtype=np.int64)
     index[pos, seg_id] = flat
     return Segments(index=index, lengths=lengths, env=envs[b[first]], carries_state=(first % T) == 0)
+
+
+class GoalConditionedMLP(nn.Module):
+    """[φ(s), ψ(g)] → tanh layer → ``n_out`` outputs (SAC's actor logits or Q-value per action)."""
+
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig, n_out: int, *, out_std: float):
+        super().__init__()
+        self.phi = StateEncoder(shapes, cfg)
+        self.psi = GoalEncoder(shapes, cfg)
+        self.core = nn.Sequential(_layer(cfg.state_dim + cfg.goal_dim, cfg.core_dim), nn.Tanh())
+        self.out = _layer(cfg.core_dim, n_out, std=out_std)
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.out(self.core(torch.cat([self.phi(obs), self.psi(obs)], dim=-1)))
 
 
 class ActorCritic(nn.Module):
