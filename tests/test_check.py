@@ -64,7 +64,8 @@ def test_values_and_claims_get_the_right_verdicts(tmp_path):
     erbil = _claim(report, "erbil_best_city")
     assert erbil["verdict"] == "not reproduced" and "3 of 6 with data" in erbil["detail"]
     assert _claim(report, "diyala_najaf_hardest")["verdict"] == "no data"
-    assert _claim(report, "table5_convergence_labels")["verdict"] == "not reproduced"  # mosul 600 > erbil 450? no:
+    # "Fast" baghdad 400, erbil 450 (basra no data) < "Medium" mosul 600
+    assert _claim(report, "table5_convergence_labels")["verdict"] == "reproduced"
     assert _claim(report, "no_shaping_worst")["verdict"] == "no data"  # table 8 not generated
 
     text = (tables / "check_report.md").read_text(encoding="utf-8")

@@ -31,7 +31,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -494,7 +494,7 @@ def write_demand(net: SumoNetwork, level: str, folder: Path, *, config: TrafficC
               city=net.city, what="randomTrips.py", cwd=folder)
     _run_tool([sumo_tool("duarouter", city=net.city), "-n", net.net_file, "-r", trips, "-o", routes,
                "--ignore-errors", "--no-step-log", "--no-warnings", "--remove-loops",
-               "--alternatives-output", "NUL", "--seed", str(seed),
+               "--seed", str(seed),
                "--weights.random-factor", f"{config.route_random_factor:g}"],
               city=net.city, what="duarouter", cwd=folder)
     n = _count_vehicles(routes)
@@ -726,8 +726,3 @@ def speed_ratio(series: TrafficSeries, graph: RoadGraph) -> float:
     """Vehicle-time-weighted recorded / free-flow speed over the whole series (1 = free flow)."""
     w = series.density * graph.edge_length[None, :]
     return float((w * series.speed).sum() / (w * graph.edge_speed[None, :]).sum())
-
-
-def traffic_fields() -> tuple[str, ...]:
-    """Names of the :class:`TrafficConfig` fields (for tables of the calibration)."""
-    return tuple(f.name for f in fields(TrafficConfig))
