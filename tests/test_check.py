@@ -1,8 +1,11 @@
+import shutil
+
 import pandas as pd
 import pytest
 import yaml
 
 from unav_core.check import DEFAULT_EXPECTED_DIR, CheckInputError, main_check, run_check
+from unav_core.cli import main as cli_main
 from unav_core.experiments import METHODS, method_label
 from unav_core.tables import complete_cities, save_table
 
@@ -83,6 +86,7 @@ def test_missing_tables_give_no_data_not_a_crash(tmp_path, capsys):
     assert "table6_baselines.csv not generated" in capsys.readouterr().out
     assert main_check(["--tables", str(tmp_path)]) == 0
     assert main_check(["--tables", str(tmp_path), "--strict"]) == 1
+    assert cli_main(["check", "--tables", str(tmp_path), "--strict"]) == 1
 
 
 def test_the_papers_own_tables_satisfy_every_claim_they_can_check(tmp_path):
@@ -125,3 +129,13 @@ def test_malformed_generated_tables_raise_one_clear_error(tmp_path, capsys):
     save_table(pd.DataFrame({"method": ["astar", "astar"]}), "table6_baselines", tmp_path)
     assert main_check(["--tables", str(tables)]) == 2
     assert "repeated rows" in capsys.readouterr().err
+
+
+def test_malformed_claims_file_names_the_claim_and_the_fix(tmp_path):
+    expected = tmp_path / "expected"
+    shutil.copytree(DEFAULT_EXPECTED_DIR, expected)
+    text = (expected / "claims.yaml").read_text(encoding="utf-8")
+    (expected / "claims.yaml").write_text(text.replace("order: [proposed, sac, ppo, astar]",
+                                                       "order: [proposed, sac, ppo, a_star]"), encoding="utf-8")
+    with pytest.raises(CheckInputError, match=r"claim 'baselines_success_order': unknown method keys \['a_star'\]"):
+        run_check(tmp_path, expected, echo=False)

@@ -62,15 +62,15 @@ DEFAULT_TABLES_DIR = REPO_ROOT / "paper_tables"
 DEFAULT_EXPECTED_DIR = DEFAULT_TABLES_DIR / "expected"
 REPORT_NAME = "check_report.md"
 
-GENERATED_TABLES: dict[str, str] = {
-    "table2_dataset": "Table 2",
-    "table5_cities": "Table 5",
-    "table6_baselines": "Table 6",
-    "table7_city_methods": "Table 7",
-    "table8_ablation": "Table 8",
-    "generalization": "cross-city generalization",
+GENERATED_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "table2_dataset": ("Table 2", ("city",)),
+    "table5_cities": ("Table 5", ("city",)),
+    "table6_baselines": ("Table 6", ("method",)),
+    "table7_city_methods": ("Table 7", ("city", "method")),
+    "table8_ablation": ("Table 8", ("method",)),
+    "generalization": ("cross-city generalization", ("city",)),
 }
-"""Generated table name -> what it reproduces (schemas in the module docstring)."""
+"""Generated table name -> (what it reproduces, its key columns); schemas in the module docstring."""
 
 REPRODUCED, NOT_REPRODUCED, NO_DATA, NOT_COMPARED = "reproduced", "not reproduced", "no data", "not compared"
 _KEY_VALUES = {"city": {c.key for c in CITIES}, "method": set(METHODS)}
@@ -178,7 +178,8 @@ def run_check(generated_dir: str | Path = DEFAULT_TABLES_DIR,
 
 def main_check(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``unav check``; returns the process exit code (2 on malformed input)."""
-    parser = argparse.ArgumentParser(prog="unav check", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="unav check", description="compare the generated tables with "
+                                     "the paper's, value by value and claim by claim")
     parser.add_argument("--tables", type=Path, default=DEFAULT_TABLES_DIR, help="generated tables folder")
     parser.add_argument("--expected", type=Path, default=DEFAULT_EXPECTED_DIR, help="paper's tables folder")
     parser.add_argument("--report", type=Path, default=None,
@@ -209,6 +210,8 @@ def _load_expected(folder: Path) -> tuple[dict, dict[str, pd.DataFrame]]:
     for name, table in spec["tables"].items():
         if name not in GENERATED_TABLES:
             raise CheckInputError(f"{claims_file}: table {name!r} is not one of {_known_tables()}")
+        if tuple(table["keys"]) != GENERATED_TABLES[name][1]:
+            raise CheckInputError(f"{claims_file}: table {name!r} must have keys {list(GENERATED_TABLES[name][1])}")
         path = folder / f"{name}.csv"
         if not path.is_file():
             raise CheckInputError(f"{path}: missing, but {claims_file.name} lists table {name!r}")
@@ -238,6 +241,9 @@ def _validate_claim(claim: dict, spec: dict, claims_file: Path) -> None:
         raise CheckInputError(f"{where}: missing fields {absent}")
     if claim["table"] not in GENERATED_TABLES:
         raise CheckInputError(f"{where}: table {claim['table']!r} is not one of {_known_tables()}")
+    keys = GENERATED_TABLES[claim["table"]][1]
+    if {claim["key"], *([claim["group"]] if claim.get("group") else [])} != set(keys):
+        raise CheckInputError(f"{where}: key (and group) must be the keys of {claim['table']}: {list(keys)}")
     if rule == "value" and claim["tolerance"] not in spec["tolerances"]:
         raise CheckInputError(f"{where}: unknown tolerance {claim['tolerance']!r}")
     if rule == "extreme" and claim["which"] not in ("max", "min"):
@@ -278,11 +284,9 @@ def _read_csv(path: Path, keys: Sequence[str]) -> pd.DataFrame:
 def _load_generated(path: Path) -> pd.DataFrame | None:
     if not path.is_file():
         return None
-    name = path.stem
-    keys = {"table6_baselines": ["method"], "table8_ablation": ["method"],
-            "table7_city_methods": ["city", "method"]}.get(name, ["city"])
+    keys = list(GENERATED_TABLES[path.stem][1])
     frame = _read_csv(path, keys)
-    frame.attrs["keys"], frame.attrs["file"] = keys, path.name
+    frame.attrs["file"] = path.name
     for column in frame.columns:
         if column.endswith("_pct") and pd.api.types.is_numeric_dtype(frame[column]):
             bad = frame[column][(frame[column] < 0) | (frame[column] > 100)]
@@ -298,8 +302,6 @@ def _lookup(table: pd.DataFrame | None, name: str, where: dict[str, str],
     if table is None:
         return None, f"{name}.csv not generated"
     file = table.attrs["file"]
-    if set(where) != set(table.attrs["keys"]):
-        raise CheckInputError(f"{file}: looked up by {sorted(where)} but its keys are {table.attrs['keys']}")
     mask = pd.Series(True, index=table.index)
     for k, v in where.items():
         mask &= table[k] == v
@@ -308,7 +310,8 @@ def _lookup(table: pd.DataFrame | None, name: str, where: dict[str, str],
         return None, f"no row {label} in {file}"
     row = table[mask].iloc[0]
     if str(row.get("status", "")).strip() == STATUS_NO_DATA:
-        return None, str(row.get("reason", "")) or f"row {label} marked no data"
+        reason = row.get("reason")
+        return None, str(reason) if isinstance(reason, str) and reason else f"row {label} marked no data"
     if column not in table:
         return None, f"no column {column!r} in {file}"
     value = pd.to_numeric(row[column], errors="coerce")
@@ -515,7 +518,7 @@ def _render(values: pd.DataFrame, claims: pd.DataFrame, spec: dict, missing: lis
     shown = values.assign(paper=values["paper"].map(_show), generated=values["generated"].map(_show),
                           difference=values["difference"].map(_show_difference))
     for name, frame in shown.groupby("table", sort=False):
-        parts += [f"### {GENERATED_TABLES[name]} (`{name}.csv`)\n", to_markdown(frame.drop(columns="table"))]
+        parts += [f"### {GENERATED_TABLES[name][0]} (`{name}.csv`)\n", to_markdown(frame.drop(columns="table"))]
     bands = pd.DataFrame([{"metric": m, "band": _band_text(t), "why": " ".join(str(t.get("why", "")).split())}
                           for m, t in spec["tolerances"].items()])
     parts += ["## Tolerance bands\n", to_markdown(bands)]

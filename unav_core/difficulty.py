@@ -151,11 +151,11 @@ class GoalPool:
         next_edge = np.full(pred.shape, -1, dtype=np.int32)
         for p in range(len(nodes)):
             v = np.flatnonzero(pred[p] >= 0)
-            next_edge[p, v] = _edge_between(graph, v, pred[p, v])
+            next_edge[p, v] = edges_between(graph, v, pred[p, v])
         return cls(nodes, dist.astype(np.float32), next_edge)
 
 
-def _edge_between(graph: RoadGraph, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+def edges_between(graph: RoadGraph, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Edge id ``u -> v`` for arrays of node pairs known to be adjacent."""
     cand = graph.out_edges[u]
     hit = (cand >= 0) & (graph.edge_v[np.maximum(cand, 0)] == v[:, None])
@@ -282,19 +282,29 @@ class TaskSet:
         return cls(city=city, weights=weights, **cols, **extra)
 
 
-def bottleneck_scores(graph: RoadGraph, pool: GoalPool, *, n_targets: int) -> np.ndarray:
-    """``(m,)`` bottleneck score ``b(e)`` of the m term (see the module docstring).
-
-    Betweenness is estimated from the shortest routes of *every* node to ``n_targets`` goals
-    of the pool (all walked at once), i.e. target-sampled edge betweenness.
-    """
+def bridge_edges(graph: RoadGraph) -> np.ndarray:
+    """``(m,)`` the edge (either direction) is a bridge of the undirected street graph:
+    removing it disconnects the network (networkx ``bridges``)."""
     import networkx as nx
 
+    und = nx.Graph()
+    und.add_edges_from(zip(graph.edge_u.tolist(), graph.edge_v.tolist()))
+    cut = {frozenset(p) for p in nx.bridges(und)}
+    return np.array([frozenset((u, v)) in cut for u, v in zip(graph.edge_u.tolist(), graph.edge_v.tolist())],
+                    dtype=bool)
+
+
+def bottleneck_scores(graph: RoadGraph, pool: GoalPool, *, n_targets: int, bridges: np.ndarray) -> np.ndarray:
+    """``(m,)`` bottleneck score ``b(e)`` of the m term (see the module docstring).
+
+    Betweenness is estimated from the shortest routes of *every* node to the first
+    ``n_targets`` goals of the pool (all walked at once), i.e. target-sampled edge
+    betweenness; ``bridges`` (from :func:`bridge_edges`) score 1.
+    """
     targets = np.arange(min(int(n_targets), pool.size))
-    src = np.tile(np.arange(graph.n_nodes), len(targets))
     gi = np.repeat(targets, graph.n_nodes)
+    cur = np.tile(np.arange(graph.n_nodes), len(targets))
     usage = np.zeros(graph.n_edges)
-    cur = src
     while True:
         e = pool.next_edge[gi, cur]
         live = e >= 0
@@ -303,17 +313,21 @@ def bottleneck_scores(graph: RoadGraph, pool: GoalPool, *, n_targets: int) -> np
         usage += np.bincount(e[live], minlength=graph.n_edges)
         cur, gi = graph.edge_v[e[live]], gi[live]
     score = usage / usage.max() if usage.max() > 0 else usage
-    und = nx.Graph()
-    und.add_edges_from(zip(graph.edge_u.tolist(), graph.edge_v.tolist()))
-    bridge_pairs = {frozenset(p) for p in nx.bridges(und)}
-    is_bridge = np.array([frozenset((int(u), int(v))) in bridge_pairs
-                          for u, v in zip(graph.edge_u, graph.edge_v)], dtype=bool)
-    return np.where(is_bridge, 1.0, score)
+    return np.where(bridges, 1.0, score)
+
+
+def event_occupancy(events) -> np.ndarray:
+    """``(m,)`` share of (realisation, interval) samples in which each edge holds an obstacle
+    or is closed: ``p(e)`` of the o term."""
+    return ((events.obstacle != 0) | events.closed).mean(axis=(0, 1))
 
 
 def raw_terms(graph: RoadGraph, route: np.ndarray, *, occupancy: np.ndarray, bottleneck: np.ndarray,
-              turn_deg: float) -> dict[str, np.ndarray]:
+              turn_deg: float, occupancy_row: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Raw Eq. 7 terms of each route in ``route`` (``(n, H)`` edges padded with -1).
+
+    ``occupancy`` is ``(m,)``, or ``(rows, m)`` with ``occupancy_row`` giving each route's row
+    (the events of the task's scenario).
 
     Returns ``raw_d`` (m), ``raw_c`` (decision points), ``raw_o`` (expected obstacles per
     km), ``raw_m`` (max bottleneck score) and ``hops``.
@@ -329,7 +343,8 @@ def raw_terms(graph: RoadGraph, route: np.ndarray, *, occupancy: np.ndarray, bot
     dh = np.angle(np.exp(1j * (graph.edge_heading[e[:, 1:]] - graph.edge_heading[e[:, :-1]])))
     turns = (inner & (np.abs(dh) > np.deg2rad(turn_deg))).sum(axis=1)
     raw_c = (crossings + turns).astype(float)
-    raw_o = np.where(valid, occupancy[e], 0.0).sum(axis=1) / np.maximum(raw_d / 1000.0, 1e-9)
+    occ = occupancy[e] if occupancy_row is None else occupancy[np.asarray(occupancy_row)[:, None], e]
+    raw_o = np.where(valid, occ, 0.0).sum(axis=1) / np.maximum(raw_d / 1000.0, 1e-9)
     raw_m = np.where(valid, bottleneck[e], 0.0).max(axis=1, initial=0.0)
     return {"raw_d": raw_d, "raw_c": raw_c, "raw_o": raw_o, "raw_m": raw_m, "hops": hops}
 
@@ -370,6 +385,9 @@ def assemble_tasks(graph: RoadGraph, pool: GoalPool, start: np.ndarray, goal_ind
                    config: DifficultyConfig = DifficultyConfig()) -> TaskSet:
     """Compute the terms, D and levels of (start, goal) pairs and bundle them as a :class:`TaskSet`.
 
+    ``occupancy`` is ``(m,)`` or, per scenario code, ``(n_scenarios, m)``; ``bottleneck`` is
+    ``(m,)`` (:func:`bottleneck_scores`).
+
     Raises
     ------
     ValueError
@@ -383,8 +401,11 @@ def assemble_tasks(graph: RoadGraph, pool: GoalPool, start: np.ndarray, goal_ind
         i = int(np.flatnonzero(~np.isfinite(dist) | (dist <= 0))[0])
         raise ValueError(f"{graph.city}: task {i} (start {start[i]}, goal {pool.nodes[goal_index[i]]}) "
                          "has its goal unreachable or equal to its start")
+    scenario = np.asarray(scenario, dtype=np.int8)
+    occupancy = np.asarray(occupancy, dtype=float)
     raw = raw_terms(graph, route_edges(graph, pool, start, goal_index), occupancy=occupancy,
-                    bottleneck=bottleneck, turn_deg=config.turn_deg)
+                    bottleneck=bottleneck, turn_deg=config.turn_deg,
+                    occupancy_row=None if occupancy.ndim == 1 else scenario)
     norm = {t: normalise(raw[f"raw_{t}"]) for t in TERMS}
     D = difficulty(norm, config.weights)
     thresholds = level_thresholds(D, config.n_levels)
@@ -392,7 +413,7 @@ def assemble_tasks(graph: RoadGraph, pool: GoalPool, start: np.ndarray, goal_ind
         city=graph.city, start=start, goal=pool.nodes[goal_index], goal_index=goal_index,
         hops=raw["hops"].astype(np.int32), shortest_m=dist.astype(np.float64),
         raw_d=raw["raw_d"], raw_c=raw["raw_c"], raw_o=raw["raw_o"], raw_m=raw["raw_m"],
-        **norm, D=D, level=assign_levels(D, thresholds), scenario=np.asarray(scenario, dtype=np.int8),
+        **norm, D=D, level=assign_levels(D, thresholds), scenario=scenario,
         traffic_time_s=np.asarray(traffic_time_s, dtype=np.float64), split=np.asarray(split).astype(str),
         goal_pool=pool.nodes, dist_to_goal=pool.dist, next_edge=pool.next_edge, thresholds=thresholds,
         weights=tuple(float(w) for w in config.weights),

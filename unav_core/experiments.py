@@ -187,9 +187,19 @@ def source_digest(package_dir: Path) -> str:
     return h.hexdigest()[:16]
 
 
-@lru_cache(maxsize=1)
 def code_version() -> str:
-    """Return the digest of the installed ``unav_core`` sources (computed once per process)."""
+    """Return the digest of the ``unav_core`` sources as they are on disk now.
+
+    Spawned workers import the sources from disk, so the key follows the files, not the modules
+    this process imported; the digest is recomputed only when a file's size or mtime changes.
+    """
+    stats = tuple((p.as_posix(), p.stat().st_mtime_ns, p.stat().st_size)
+                  for p in sorted(PACKAGE_DIR.rglob("*.py")))
+    return _digest_for(stats)
+
+
+@lru_cache(maxsize=8)
+def _digest_for(stats: tuple) -> str:
     return source_digest(PACKAGE_DIR)
 
 

@@ -3,7 +3,8 @@
 Executed notebooks are kept under ``runs/<profile>/``. A notebook is skipped when its
 inputs (its own source, the library's source, the profile and parameters) are unchanged
 since its last successful run; the first failing notebook stops the run with its name and
-the failing cell's error.
+the failing cell's error. A notebook whose metadata sets ``unav.always_run`` (the final
+check, which reads the tables every other notebook writes) runs every time.
 """
 
 from __future__ import annotations
@@ -15,21 +16,13 @@ from pathlib import Path
 
 from .cache import REPO_ROOT, atomic_write_text
 from .config import get_profile
+from .experiments import code_version
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
 
 class NotebookError(RuntimeError):
     """A notebook raised; the message names it and carries the failing cell's error."""
-
-
-def code_version() -> str:
-    """sha256 over the library's source files: part of every run key and notebook stamp."""
-    h = hashlib.sha256()
-    for path in sorted((REPO_ROOT / "unav_core").rglob("*.py")):
-        h.update(path.relative_to(REPO_ROOT).as_posix().encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
 
 
 def notebooks(selection: list[str] | None = None) -> list[Path]:
@@ -87,7 +80,8 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
         target = runs_dir / book.name
         stamp_file = runs_dir / f".{book.stem}.stamp"
         stamp = _stamp(book, parameters)
-        if not force and target.exists() and stamp_file.exists() and stamp_file.read_text() == stamp:
+        always = json.loads(book.read_text(encoding="utf-8")).get("metadata", {}).get("unav", {}).get("always_run")
+        if not force and not always and target.exists() and stamp_file.exists() and stamp_file.read_text() == stamp:
             log(f"[{i}/{len(books)}] {book.name}: inputs unchanged since the last successful run, skipped")
             done.append(target)
             continue

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
 import os
 import subprocess
 import sys
@@ -29,8 +28,7 @@ import tempfile
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -164,6 +162,8 @@ class TrafficConfig:
     join_junctions: bool = True
     junction_join_dist_m: float = 10.0
     guess_tls: bool = True
+    tls_guess_threshold_ms: float = 69.4444
+    tls_type: str = "static"
 
     def demand(self, level: str) -> float:
         """Trips per hour per lane-km of ``level``.
@@ -185,7 +185,8 @@ class TrafficConfig:
                 "--junctions.join", str(self.join_junctions).lower(),
                 "--junctions.join-dist", f"{self.junction_join_dist_m:g}"]
         if self.guess_tls:
-            opts += ["--tls.guess", "true"]
+            opts += ["--tls.guess", "true", "--tls.guess.threshold", f"{self.tls_guess_threshold_ms:g}",
+                     "--tls.default-type", self.tls_type]
         return opts
 
 
@@ -517,7 +518,7 @@ def _count_vehicles(routes: Path) -> int:
 
 
 def _simulate(spec: dict) -> dict:
-    """Run one SUMO simulation with libsumo (in a spawned child process); return statistics.
+    """Run one SUMO simulation with libsumo (in a child process, see :func:`_run_isolated`).
 
     ``spec`` holds the file names and the timing; ``edgeData`` goes to ``spec["edgedata"]``.
     """
@@ -534,7 +535,7 @@ def _simulate(spec: dict) -> dict:
             "--begin", "0", "--end", f"{spec['end_s']:g}", "--seed", str(spec["seed"]),
             "--step-length", f"{spec['step_length_s']:g}", "--time-to-teleport", f"{spec['time_to_teleport_s']:g}",
             "--no-step-log", "true", "--no-warnings", "true", "--error-log", str(errlog),
-            "--statistic-output", str(stats_file)]
+            "--statistic-output", str(stats_file), "--duration-log.statistics", "true"]
     t0 = time.perf_counter()
     try:
         libsumo.start(args)
@@ -565,14 +566,23 @@ def _read_statistics(path: Path) -> dict:
 
 
 def _run_isolated(spec: dict) -> dict:
-    """Run :func:`_simulate` in a fresh spawned process (libsumo: one instance per process)."""
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        try:
-            return pool.submit(_simulate, spec).result()
-        except BrokenProcessPool as exc:
-            log = Path(spec["folder"]) / "sumo.log"
-            text = log.read_text(encoding="utf-8", errors="replace") if log.exists() else ""
-            raise SumoError(f"{spec['city']}: the sumo process died ({exc})\n{_tail(text)}") from None
+    """Run :func:`_simulate` in a fresh Python process (libsumo allows one instance per process).
+
+    A new interpreter (``python -m unav_core.traffic spec.json``) rather than a multiprocessing
+    child: it needs no ``__main__`` guard in the caller's script, and SUMO's own stderr (fatal
+    errors print there) is captured for the error message.
+    """
+    folder = Path(spec["folder"])
+    spec_file, result_file = folder / "spec.json", folder / "result.json"
+    spec_file.write_text(json.dumps({**spec, "result": str(result_file)}), encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "unav_core.traffic", str(spec_file)], env=_tool_env(),
+                          capture_output=True, text=True)
+    if proc.returncode != 0 or not result_file.exists():
+        log = folder / "sumo.log"
+        text = log.read_text(encoding="utf-8", errors="replace") if log.exists() else ""
+        raise SumoError(f"{spec['city']}: sumo run failed (exit {proc.returncode}):\n"
+                        f"{_tail(proc.stderr)}\n{_tail(text)}".rstrip())
+    return json.loads(result_file.read_text(encoding="utf-8"))
 
 
 def _aggregate(graph: RoadGraph, net: SumoNetwork, edgedata: Path, *, n_intervals: int,
@@ -603,8 +613,10 @@ def _aggregate(graph: RoadGraph, net: SumoNetwork, edgedata: Path, *, n_interval
         t = np.rint((df["interval_begin"].astype(float).to_numpy() - config.warmup_s) / config.interval_s)
         ok = col.notna().to_numpy() & (t >= 0) & (t < T)
         t, col = t[ok].astype(np.int64), col[ok].to_numpy().astype(np.int64)
-        v[t, col] = df["edge_speed"].to_numpy()[ok]
-        k[t, col] = df["edge_density"].to_numpy()[ok]
+        rec_v, rec_k = df["edge_speed"].to_numpy()[ok], df["edge_density"].to_numpy()[ok]
+        has_v = np.isfinite(rec_v)  # NaN where vehicles entered but spent no sampled time
+        v[t[has_v], col[has_v]] = rec_v[has_v]
+        k[t, col] = np.nan_to_num(rec_k)
         entered[t, col] = df["edge_entered"].to_numpy()[ok]
     v = np.clip(v, config.min_speed_ms, v_free[None, :])
     M = sp.csr_matrix((np.ones(P), (np.arange(P), piece_edge)), shape=(P, m))
@@ -726,3 +738,13 @@ def speed_ratio(series: TrafficSeries, graph: RoadGraph) -> float:
     """Vehicle-time-weighted recorded / free-flow speed over the whole series (1 = free flow)."""
     w = series.density * graph.edge_length[None, :]
     return float((w * series.speed).sum() / (w * graph.edge_speed[None, :]).sum())
+
+
+if __name__ == "__main__":  # the child process of _run_isolated: python -m unav_core.traffic spec.json
+    _spec = json.loads(Path(sys.argv[1]).read_text(encoding="utf-8"))
+    try:
+        _result = _simulate(_spec)
+    except SumoError as _exc:
+        print(_exc, file=sys.stderr)
+        sys.exit(1)
+    atomic_write_text(Path(_spec["result"]), json.dumps(_result))

@@ -5,18 +5,19 @@ The networks are built from the environment's observation space only (``roads (K
 
 * φ(s_t) — :class:`StateEncoder`: a road MLP shared by the K outgoing-road slots (a graph
   encoder over the node's out-edges), the per-slot embeddings kept in slot order (the actor
-  must tell the roads apart) together with their mean over the existing roads, plus the
-  ego features, through one more layer.
+  must tell the roads apart) together with their mean, plus the ego features, through one
+  more layer. Empty slots are whatever the env puts there (its features say a slot is empty).
 * ψ(g) — :class:`GoalEncoder`: one layer over the goal features.
 * Core — LSTM (Eq. 12–17, ``torch.nn.LSTM``) over x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}]
   (Eq. 11), or for the memoryless ablation a tanh layer over [φ(s_t), ψ(g)].
 * Heads — actor logits W_π h_t + b_π, softmax over the *valid* actions only (Eq. 18);
   critic W_v h_t + b_v (Eq. 19).
 
-Recurrent training replays whole rollout sequences in one ``nn.LSTM`` call per minibatch:
-each env's sequence is cut at episode starts into segments (:func:`episode_segments`),
-the segments are packed, the first segment of each env starts from the hidden state stored
-at the rollout start and every later one from zeros — the same resets the rollout made.
+Recurrent training replays whole rollout sequences with a few ``nn.LSTM`` calls per
+minibatch, not a loop over time steps: each env's sequence is cut at episode starts into
+segments (:func:`episode_segments`); the first segment of each env starts from the hidden
+state stored at the rollout start and every later one from zeros — the same resets the
+rollout made (:meth:`ActorCritic.replay`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 OBS_KEYS = ("roads", "ego", "goal", "action_mask")
 """Observation fields every learner reads (the env's ``Dict`` space, see CONTRACTS)."""
@@ -71,12 +71,12 @@ class ObsShapes:
 class NetConfig:
     """Network sizes (the paper gives none; sources per field)."""
 
-    road_hidden: int = 64
-    """Width of the per-road MLP (small: 3–10 features per road)."""
-    state_dim: int = 128
-    """Size of φ(s_t); matches the LSTM input scale of CleanRL's ``ppo_atari_lstm`` (512 there for images)."""
-    goal_dim: int = 32
-    """Size of ψ(g)."""
+    road_hidden: int = 32
+    """Width of the per-road MLP (13 features per road)."""
+    state_dim: int = 64
+    """Size of φ(s_t) (a node has at most 8 roads; compute per env step is the budget)."""
+    goal_dim: int = 16
+    """Size of ψ(g) (3 goal features)."""
     core_dim: int = 128
     """LSTM hidden size (CleanRL ``ppo_atari_lstm``: 128); also the MLP core width."""
 
@@ -122,7 +122,7 @@ def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2))) -> nn.Linea
 
 
 class StateEncoder(nn.Module):
-    """φ(s_t): shared road MLP over the K slots, slot-ordered + pooled, plus ego features."""
+    """φ(s_t): shared road MLP over the K slots, slot-ordered and mean-pooled, plus ego features."""
 
     def __init__(self, shapes: ObsShapes, cfg: NetConfig):
         super().__init__()
@@ -131,11 +131,8 @@ class StateEncoder(nn.Module):
         self.out = nn.Sequential(_layer(shapes.n_slots * h + h + shapes.ego_features, cfg.state_dim), nn.Tanh())
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        roads = obs["roads"]
-        exists = (roads.abs().sum(-1, keepdim=True) > 0).to(roads.dtype)  # empty slots are all-zero rows
-        e = self.road(roads) * exists
-        pooled = e.sum(-2) / exists.sum(-2).clamp(min=1.0)
-        return self.out(torch.cat([e.flatten(-2), pooled, obs["ego"]], dim=-1))
+        e = self.road(obs["roads"])  # (B, K, H): the same MLP on every slot
+        return self.out(torch.cat([e.flatten(-2), e.mean(-2), obs["ego"]], dim=-1))
 
 
 class GoalEncoder(nn.Module):
@@ -271,21 +268,45 @@ class ActorCritic(nn.Module):
         """Masked actor logits (Eq. 18) and critic value (Eq. 19) from the core output h_t."""
         return masked_logits(self.actor(h), mask), self.critic(h).squeeze(-1)
 
+    def lstm_step(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+                  ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """One LSTM step written out (Eq. 12–17) with the weights of ``self.lstm``.
+
+        Numerically the cell ``nn.LSTM`` runs (gate order i, f, g, o), at a third of its
+        per-call cost for one step of a small batch; training replays use ``nn.LSTM`` itself.
+        """
+        h, c = state[0][0], state[1][0]
+        lstm = self.lstm
+        gates = x @ lstm.weight_ih_l0.T + lstm.bias_ih_l0 + h @ lstm.weight_hh_l0.T + lstm.bias_hh_l0
+        gi, gf, gc, go = gates.chunk(4, dim=-1)
+        i = torch.sigmoid(gi)  # Eq. 12: input gate
+        f = torch.sigmoid(gf)  # Eq. 13: forget gate
+        o = torch.sigmoid(go)  # Eq. 14: output gate
+        c_tilde = torch.tanh(gc)  # Eq. 15: candidate memory
+        c = f * c + i * c_tilde  # Eq. 16: C_t = f_t ⊙ C_{t-1} + i_t ⊙ C̃_t (the paper's "C_t ⊙ C_{t-1}" means f_t)
+        h = o * torch.tanh(c)  # Eq. 17
+        return h, (h.unsqueeze(0), c.unsqueeze(0))
+
     def step(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
              state: tuple[torch.Tensor, torch.Tensor]):
         """One time step for a batch of envs: ``(logits, value, new_state)``."""
         if self.use_lstm:
-            x = self.lstm_input(obs, prev_action, prev_reward)
-            out, state = self.lstm(x.unsqueeze(0), state)
-            h = out.squeeze(0)
+            h, state = self.lstm_step(self.lstm_input(obs, prev_action, prev_reward), state)
         else:
             h = self.mlp(torch.cat([self.phi(obs), self.psi(obs)], dim=-1))
         logits, value = self.heads(h, obs["action_mask"])
         return logits, value, state
 
     def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
-               segments: Segments, flat_index: np.ndarray, h0: tuple[torch.Tensor, torch.Tensor]):
-        """Logits and values for minibatch steps, the LSTM run once over packed episode segments.
+               segments: Segments, flat_index: np.ndarray, h0: tuple[torch.Tensor, torch.Tensor], *,
+               n_buckets: int = 3):
+        """Logits and values for minibatch steps, the LSTM run over whole episode segments.
+
+        The segments are sorted by length and split into ``n_buckets`` groups; each group is
+        padded to its longest segment and goes through one ``nn.LSTM`` call (padding sits
+        after a segment's end, so it never changes a valid output). On CPU this costs about
+        1.5× one call over the unsplit sequences, less than packed sequences (2–3×) or a
+        Python loop over time steps with per-step resets (2.5×), measured at T = 32, B = 64.
 
         Parameters
         ----------
@@ -301,16 +322,21 @@ class ActorCritic(nn.Module):
         if not self.use_lstm:
             return self.step(obs, prev_action, prev_reward, h0)[:2]
         x = self.lstm_input(obs, prev_action, prev_reward)
-        row = np.empty(int(flat_index.max()) + 1, dtype=np.int64)
+        row = np.zeros(int(flat_index.max()) + 1, dtype=np.int64)
         row[flat_index] = np.arange(flat_index.size)
-        pad = torch.from_numpy(np.where(segments.index >= 0, row[segments.index.clip(0)], 0))
         carry = torch.from_numpy(segments.carries_state).to(torch.float32).view(1, -1, 1)
         env = torch.from_numpy(segments.env)
-        h, c = (s[:, env] * carry for s in h0)  # stored state for the first segment, zeros after a reset
-        packed = pack_padded_sequence(x[pad], torch.from_numpy(segments.lengths), enforce_sorted=False)
-        out, _ = self.lstm(packed, (h, c))
-        out, _ = pad_packed_sequence(out)
-        valid = torch.from_numpy(segments.index >= 0)
-        core = torch.empty(x.shape[0], self.cfg.core_dim, dtype=out.dtype)
-        core[pad[valid]] = out[valid]
+        h, c = (s[:, env] * carry for s in h0)  # stored state for a first segment, zeros after a reset
+        outs, rows = [], []
+        order = np.argsort(-segments.lengths, kind="stable")
+        for group in np.array_split(order, min(n_buckets, order.size)):
+            length = int(segments.lengths[group[0]])
+            index = segments.index[:length, group]
+            valid = index >= 0
+            seq_rows = row[index.clip(0)]
+            g = torch.from_numpy(group)
+            out, _ = self.lstm(x[torch.from_numpy(seq_rows)], (h[:, g], c[:, g]))
+            outs.append(out[torch.from_numpy(valid)])
+            rows.append(seq_rows[valid])
+        core = torch.cat(outs)[torch.from_numpy(np.argsort(np.concatenate(rows)))]
         return self.heads(core, obs["action_mask"])

@@ -306,7 +306,7 @@ class PPO:
                                 clip_coef=cfg.clip_coef, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef)
                 optimizer_step(loss.total, self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss")
                 for name in ("total", "policy", "value", "entropy", "approx_kl", "clip_fraction"):
-                    sums[name] = sums.get(name, 0.0) + float(getattr(loss, name))
+                    sums[name] = sums.get(name, 0.0) + float(getattr(loss, name).detach())
                 n_mb += 1
         return {k: v / n_mb for k, v in sums.items()}
 

@@ -1,0 +1,321 @@
+"""Discrete soft actor-critic with action masks (Christodoulou 2019), the SAC baseline of Table 6.
+
+With a categorical policy the expectations over actions are computed exactly instead of
+sampled (Christodoulou 2019, Eq. 10–12), and here they run over the *valid* actions only:
+invalid actions have probability 0 (masked logits) and drop out of every sum.
+
+* Soft value of a next state: V(s') = Σ_a π(a|s') [min_j Q̄_j(s', a) − α log π(a|s')]
+  (twin target critics Q̄_1, Q̄_2, soft-updated with rate τ).
+* Critic loss: Σ_j E[(Q_j(s, a) − (r + γ(1 − terminated) V(s')))²]; truncated episodes
+  bootstrap (their next state is the final observation).
+* Actor loss: E_s Σ_a π(a|s) [α log π(a|s) − min_j Q_j(s, a)].
+* Temperature: the target entropy of a state is ``target_entropy_scale · log(#valid actions)``
+  (the maximum entropy there, scaled; Christodoulou uses 0.98 · log|A| with every action
+  valid). Loss α · E_s[H(π(·|s)) − H̄(s)], so α rises while the policy is less random than
+  the target and falls otherwise. States with a single valid action have H̄ = 0 = H.
+
+Goals are sampled uniformly (the caller builds the env with a ``UniformSampler``), as in the paper.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .nets import (
+    OBS_KEYS,
+    GoalConditionedMLP,
+    NetConfig,
+    ObsShapes,
+    masked_entropy,
+    masked_logits,
+    optimizer_step,
+    sample_actions,
+    to_tensors,
+)
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Discrete-SAC hyperparameters (paper where given, else Christodoulou 2019 / CleanRL).
+
+    Parameters
+    ----------
+    learning_rate
+        Adam step size of actor, critics and temperature: 3e-4 (paper; Christodoulou).
+    gamma
+        Discount 0.99 (paper).
+    batch_size
+        The paper's "batch size 64": **transitions per gradient step** sampled from the replay buffer.
+    buffer_size
+        Replay capacity in transitions (100,000; 10,000 episodes are a few hundred thousand).
+    learning_starts
+        Transitions collected with the initial policy before the first gradient step (CleanRL: 2e4 for
+        Atari; 2,000 here, the task episodes are short).
+    rollout_steps
+        Vector-env steps per :meth:`SAC.collect` (each adds N transitions).
+    gradient_steps
+        Gradient steps per :meth:`SAC.update`; with ``rollout_steps`` it sets the replay ratio.
+    tau
+        Soft target update rate 0.005 (Haarnoja et al. 2018).
+    target_entropy_scale
+        Target entropy as a fraction of the state's maximum entropy log(#valid actions).
+    initial_alpha
+        Starting temperature α.
+    net
+        Network sizes (the same φ/ψ as PPO, an MLP core).
+    """
+
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    batch_size: int = 64
+    buffer_size: int = 100_000
+    learning_starts: int = 2_000
+    rollout_steps: int = 4
+    gradient_steps: int = 4
+    tau: float = 0.005
+    target_entropy_scale: float = 0.5
+    initial_alpha: float = 0.1
+    net: NetConfig = field(default_factory=NetConfig)
+
+    def __post_init__(self):
+        for name in ("learning_rate", "batch_size", "buffer_size", "rollout_steps", "gradient_steps",
+                     "initial_alpha"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SACConfig.{name} must be positive, got {getattr(self, name)!r}")
+        for name in ("gamma", "tau", "target_entropy_scale"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"SACConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
+
+
+def target_entropy(mask: torch.Tensor, scale: float) -> torch.Tensor:
+    """H̄(s) = scale · log(#valid actions of s), per state."""
+    return scale * torch.log((mask > 0.5).sum(-1).to(torch.float32))
+
+
+def _probs_logp(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """π and log π of the masked softmax, with log π set to 0 where π = 0 (so 0·log 0 = 0)."""
+    logp = torch.log_softmax(logits, -1)
+    p = logp.exp()
+    return p, logp.masked_fill(p == 0, 0.0)
+
+
+def soft_target(reward: torch.Tensor, terminated: torch.Tensor, next_logits: torch.Tensor,
+                next_q1: torch.Tensor, next_q2: torch.Tensor, *, alpha: torch.Tensor | float,
+                gamma: float) -> torch.Tensor:
+    """r + γ(1 − terminated) Σ_a π(a|s')[min Q̄(s', a) − α log π(a|s')], over the valid actions of s'."""
+    p, logp = _probs_logp(next_logits)
+    v_next = (p * (torch.min(next_q1, next_q2) - alpha * logp)).sum(-1)
+    return reward + gamma * (1.0 - terminated) * v_next
+
+
+def actor_loss(logits: torch.Tensor, q1: torch.Tensor, q2: torch.Tensor, *, alpha: torch.Tensor | float
+               ) -> torch.Tensor:
+    """E_s Σ_a π(a|s)[α log π(a|s) − min Q(s, a)] over the valid actions."""
+    p, logp = _probs_logp(logits)
+    return (p * (alpha * logp - torch.min(q1, q2))).sum(-1).mean()
+
+
+def alpha_loss(log_alpha: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor, *, scale: float
+               ) -> torch.Tensor:
+    """α · E_s[H(π(·|s)) − H̄(s)] with the per-state target of :func:`target_entropy`."""
+    gap = (masked_entropy(logits) - target_entropy(mask, scale)).detach()
+    return (log_alpha.exp() * gap).mean()
+
+
+class _Replay:
+    """Circular buffer of transitions (observation fields as float32 tensors)."""
+
+    def __init__(self, shapes: ObsShapes, capacity: int):
+        dims = {"roads": (shapes.n_slots, shapes.road_features), "ego": (shapes.ego_features,),
+                "goal": (shapes.goal_features,), "action_mask": (shapes.n_actions,)}
+        self.capacity = capacity
+        self.obs = {k: torch.zeros((capacity, *dims[k])) for k in OBS_KEYS}
+        self.next_obs = {k: torch.zeros((capacity, *dims[k])) for k in OBS_KEYS}
+        self.action = torch.zeros(capacity, dtype=torch.int64)
+        self.reward = torch.zeros(capacity)
+        self.terminated = torch.zeros(capacity)
+        self.pos = 0
+        self.size = 0
+
+    def add(self, obs, next_obs, action, reward, terminated) -> None:
+        n = action.shape[0]
+        idx = torch.arange(self.pos, self.pos + n) % self.capacity
+        for k in OBS_KEYS:
+            self.obs[k][idx] = obs[k]
+            self.next_obs[k][idx] = next_obs[k]
+        self.action[idx], self.reward[idx], self.terminated[idx] = action, reward, terminated
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, rng: np.random.Generator, n: int):
+        idx = torch.from_numpy(rng.integers(0, self.size, size=n))
+        return ({k: v[idx] for k, v in self.obs.items()}, {k: v[idx] for k, v in self.next_obs.items()},
+                self.action[idx], self.reward[idx], self.terminated[idx])
+
+    def state_dict(self) -> dict[str, Any]:
+        n = self.size
+        return {"pos": self.pos, "size": n, "action": self.action[:n].clone(), "reward": self.reward[:n].clone(),
+                "terminated": self.terminated[:n].clone(),
+                "obs": {k: v[:n].clone() for k, v in self.obs.items()},
+                "next_obs": {k: v[:n].clone() for k, v in self.next_obs.items()}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        n = self.size = state["size"]
+        self.pos = state["pos"]
+        self.action[:n], self.reward[:n], self.terminated[:n] = state["action"], state["reward"], state["terminated"]
+        for k in OBS_KEYS:
+            self.obs[k][:n], self.next_obs[k][:n] = state["obs"][k], state["next_obs"][k]
+
+
+class SAC:
+    """Discrete SAC over a batched navigation env (same interface as :class:`~unav_core.agents.ppo.PPO`).
+
+    Parameters
+    ----------
+    observation_space
+        The env's single-env ``Dict`` observation space.
+    num_envs
+        N, the batch size of the env.
+    config
+        Hyperparameters.
+    seed
+        Seeds initialisation, action sampling and replay sampling.
+    """
+
+    def __init__(self, observation_space: gym.spaces.Dict, num_envs: int, *, config: SACConfig = SACConfig(),
+                 seed: int = 0):
+        self.config, self.num_envs = config, int(num_envs)
+        self.shapes = ObsShapes.from_space(observation_space)
+        torch.manual_seed(seed)
+        n_a = self.shapes.n_actions
+        self.actor = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=0.01)
+        self.q1 = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0)
+        self.q2 = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0)
+        self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
+        self.log_alpha = torch.tensor(float(np.log(config.initial_alpha)), requires_grad=True)
+        lr = config.learning_rate
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
+        self.q_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=lr)
+        self.replay = _Replay(self.shapes, config.buffer_size)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self._obs: dict[str, np.ndarray] | None = None
+
+    def start(self, obs: dict[str, np.ndarray]) -> None:
+        """Begin from the env's reset observation."""
+        self._obs = obs
+
+    def collect(self, env: gym.vector.VectorEnv) -> list[dict[str, np.ndarray]]:
+        """Step the env ``rollout_steps`` times into the replay buffer; return finished-episode infos."""
+        if self._obs is None:
+            raise RuntimeError("call start(obs) with the env's reset observation before collect()")
+        finished = []
+        for _ in range(self.config.rollout_steps):
+            obs = to_tensors(self._obs)
+            with torch.no_grad():
+                action = sample_actions(masked_logits(self.actor(obs), obs["action_mask"]), self.generator)
+            next_obs, reward, terminated, truncated, info = env.step(action.numpy())
+            done = np.logical_or(terminated, truncated)
+            stored_next = to_tensors(next_obs)
+            if done.any():  # the transition's next state is the finished episode's last observation
+                final = to_tensors(info["final_obs"])
+                sel = torch.from_numpy(done)
+                stored_next = {k: torch.where(sel.view(-1, *[1] * (v.dim() - 1)), final[k], v)
+                               for k, v in stored_next.items()}
+                finished.append(info["episode"])
+            self.replay.add(obs, stored_next, action, torch.as_tensor(reward, dtype=torch.float32),
+                            torch.from_numpy(np.asarray(terminated, dtype=np.float32)))
+            self._obs = next_obs
+        return finished
+
+    def update(self) -> dict[str, float]:
+        """``gradient_steps`` SAC steps (none before ``learning_starts``); returns mean losses.
+
+        Raises
+        ------
+        NonFiniteError
+            If a loss or gradient norm is NaN/inf (that step is not applied).
+        """
+        cfg = self.config
+        if self.replay.size < cfg.learning_starts:
+            return {}
+        sums: dict[str, float] = {}
+        for _ in range(cfg.gradient_steps):
+            obs, next_obs, action, reward, terminated = self.replay.sample(self.rng, cfg.batch_size)
+            mask, next_mask = obs["action_mask"], next_obs["action_mask"]
+            alpha = self.log_alpha.exp().detach()
+            with torch.no_grad():
+                target = soft_target(reward, terminated, masked_logits(self.actor(next_obs), next_mask),
+                                     self.q1_target(next_obs), self.q2_target(next_obs), alpha=alpha,
+                                     gamma=cfg.gamma)
+            a = action.unsqueeze(-1)
+            q_loss = (((self.q1(obs).gather(-1, a).squeeze(-1) - target) ** 2).mean()
+                      + ((self.q2(obs).gather(-1, a).squeeze(-1) - target) ** 2).mean())
+            optimizer_step(q_loss, self.q_opt, max_grad_norm=None, what="SAC critic loss")
+
+            logits = masked_logits(self.actor(obs), mask)
+            with torch.no_grad():
+                q1, q2 = self.q1(obs), self.q2(obs)
+            pi_loss = actor_loss(logits, q1, q2, alpha=alpha)
+            optimizer_step(pi_loss, self.actor_opt, max_grad_norm=None, what="SAC actor loss")
+
+            a_loss = alpha_loss(self.log_alpha, logits.detach(), mask, scale=cfg.target_entropy_scale)
+            optimizer_step(a_loss, self.alpha_opt, max_grad_norm=None, what="SAC temperature loss")
+
+            with torch.no_grad():
+                for net, targ in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
+                    for p, tp in zip(net.parameters(), targ.parameters()):
+                        tp.lerp_(p, cfg.tau)
+            for name, v in (("q", q_loss), ("actor", pi_loss), ("alpha_loss", a_loss), ("alpha", alpha)):
+                sums[name] = sums.get(name, 0.0) + float(v)
+        return {k: v / cfg.gradient_steps for k, v in sums.items()}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue training bit-for-bit (nets, optimisers, RNGs, replay, obs)."""
+        nets = ("actor", "q1", "q2", "q1_target", "q2_target", "actor_opt", "q_opt", "alpha_opt", "replay")
+        return {**{k: getattr(self, k).state_dict() for k in nets}, "log_alpha": self.log_alpha.detach().clone(),
+                "generator": self.generator.get_state(), "rng": self.rng.bit_generator.state, "obs": self._obs}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        for k in ("actor", "q1", "q2", "q1_target", "q2_target", "actor_opt", "q_opt", "alpha_opt", "replay"):
+            getattr(self, k).load_state_dict(state[k])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.generator.set_state(state["generator"])
+        self.rng.bit_generator.state = state["rng"]
+        self._obs = state["obs"]
+
+    def policy(self, *, greedy: bool = False, seed: int = 0) -> SACPolicy:
+        """A frozen copy of the actor for evaluation (``act(obs, env)``)."""
+        return SACPolicy(self.actor, greedy=greedy, seed=seed)
+
+
+class SACPolicy:
+    """Acts with a trained SAC actor (memoryless: ``reset``/``observe`` keep the common interface)."""
+
+    def __init__(self, actor: GoalConditionedMLP, *, greedy: bool = False, seed: int = 0):
+        self.actor = copy.deepcopy(actor).eval()
+        self.greedy = greedy
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def reset(self, num_envs: int) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs: dict[str, np.ndarray], env: Any = None) -> np.ndarray:
+        """Actions for all envs over the valid actions."""
+        t = to_tensors(obs)
+        with torch.no_grad():
+            logits = masked_logits(self.actor(t), t["action_mask"])
+            action = logits.argmax(-1) if self.greedy else sample_actions(logits, self.generator)
+        return action.numpy()
+
+    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
+        """Memoryless."""

@@ -1,0 +1,150 @@
+"""Knobs of the navigation MDP (:class:`EnvConfig`), its reward (:class:`RewardConfig`, Eq. 5–6)
+and the names of the observation features."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..data import ROAD_CLASSES
+
+ROAD_FEATURES = ("rel_cos", "rel_sin", "length", *ROAD_CLASSES, "congestion",
+                 "obstacle_seen", "closure_seen", "next_degree", "u_turn", "valid", "end_goal_dist")
+EGO_FEATURES = ("speed", "heading_cos", "heading_sin", "time_frac", "last_wait")
+GOAL_FEATURES = ("dx", "dy", "dist")
+EPISODE_KEYS = ("done", "success", "collision", "truncated", "return", "steps", "path_length_m",
+                "shortest_length_m", "travel_time_s", "task_index", "level", "scenario", "episode_id")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Knobs of the MDP (none are given in the paper; sources noted per field).
+
+    Parameters
+    ----------
+    max_actions_roads
+        ``K``: out-road slots, equal for all cities so policies transfer (max out-degree of
+        the six city cores is 8).
+    sensor_range_m
+        Range within which the planner view senses obstacles/closures; the out-roads of the
+        current node are always sensed. 150 m: typical automotive camera/LiDAR range.
+    sensor_miss_rate
+        Probability of missing an obstacle/closure on a sensed road (per road and interval).
+    closure_turnback_s
+        Seconds lost when the vehicle enters an unsensed closed road and must turn back.
+    min_speed_mps
+        Floor on recorded speeds for travel times (a stalled SUMO edge would be infinite).
+    step_limit_factor, min_step_limit
+        Step limit per episode: ``max(min_step_limit, ceil(step_limit_factor × hops))``.
+    length_scale_m, dist_scale_m, speed_scale_mps
+        Observation scales (typical road length, typical goal distance, 80 km/h).
+    obs_clip
+        Scaled features are clipped to ``[-obs_clip, obs_clip]``.
+    route_closure_at, route_closure_ahead, route_closure_s
+        ``road_closures`` scenario: when (fractions of the shortest-route hops), how far
+        ahead on the current shortest route and for how long roads close.
+    """
+
+    max_actions_roads: int = 8
+    sensor_range_m: float = 150.0
+    sensor_miss_rate: float = 0.05
+    closure_turnback_s: float = 30.0
+    min_speed_mps: float = 1.0
+    step_limit_factor: float = 3.0
+    min_step_limit: int = 32
+    length_scale_m: float = 200.0
+    dist_scale_m: float = 2000.0
+    speed_scale_mps: float = 80.0 / 3.6
+    obs_clip: float = 10.0
+    route_closure_at: tuple[float, ...] = (0.3, 0.6)
+    route_closure_ahead: int = 2
+    route_closure_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        if int(self.max_actions_roads) < 1:
+            raise ValueError(f"EnvConfig.max_actions_roads (K) must be >= 1, got {self.max_actions_roads!r}")
+        for name in ("min_speed_mps", "step_limit_factor", "length_scale_m", "dist_scale_m",
+                     "speed_scale_mps", "obs_clip", "route_closure_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"EnvConfig.{name} must be a finite number > 0, got {v!r}")
+        for name in ("sensor_range_m", "closure_turnback_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"EnvConfig.{name} must be a finite number >= 0, got {v!r}")
+        if not 0.0 <= self.sensor_miss_rate <= 1.0:
+            raise ValueError(f"EnvConfig.sensor_miss_rate must be in [0, 1], got {self.sensor_miss_rate!r}")
+        if any(not 0.0 <= f <= 1.0 for f in self.route_closure_at):
+            raise ValueError(f"EnvConfig.route_closure_at must be fractions in [0, 1], got {self.route_closure_at!r}")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Named terms of Eq. 5–6 and the sparse-to-dense schedule.
+
+    Parameters
+    ----------
+    goal_bonus
+        ``R_goal`` on reaching the goal.
+    step_cost
+        ``r_step`` charged every step (moves and waits).
+    collision_penalty
+        ``r_collision`` on a collision.
+    shaping_tau
+        ``τ`` of Eq. 5 per metre of shortest-path distance (1/km: crossing a typical 2 km
+        task is worth about ``2`` against ``goal_bonus`` 10).
+    shaping_mode
+        ``"potential"`` (default, policy-invariant) or ``"paper"`` (literal Eq. 5); see the
+        module docstring.
+    gamma
+        Discount used by the potential (set it to the learner's γ; paper: 0.99).
+    turn_weight, uturn_weight, stop_go_weight
+        ``R_smooth``: per π radians of heading change, per U-turn, per switch between
+        waiting and moving.
+    schedule
+        Shaping weight ``w``: ``"constant"`` (w = 1), ``"progress"`` (ramps from
+        ``schedule_start`` to 1 as training progress goes 0 → ``schedule_ramp``, driven by
+        :meth:`NavVectorEnv.set_progress`; the paper's sparse-to-dense transition) or
+        ``"level"`` (w = (level+1)/K of the task's curriculum level).
+    schedule_start, schedule_ramp
+        Start weight and the progress fraction at which the ramp reaches 1.
+    """
+
+    goal_bonus: float = 10.0
+    step_cost: float = 0.05
+    collision_penalty: float = 10.0
+    shaping_tau: float = 1e-3
+    shaping_mode: str = "potential"
+    gamma: float = 0.99
+    turn_weight: float = 0.02
+    uturn_weight: float = 0.1
+    stop_go_weight: float = 0.02
+    schedule: str = "progress"
+    schedule_start: float = 0.0
+    schedule_ramp: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.shaping_mode not in ("potential", "paper"):
+            raise ValueError(f"RewardConfig.shaping_mode must be 'potential' or 'paper', got {self.shaping_mode!r}")
+        if self.schedule not in ("constant", "progress", "level"):
+            raise ValueError(f"RewardConfig.schedule must be 'constant', 'progress' or 'level', "
+                             f"got {self.schedule!r}")
+        for name in ("goal_bonus", "step_cost", "collision_penalty", "shaping_tau", "turn_weight",
+                     "uturn_weight", "stop_go_weight", "schedule_start"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"RewardConfig.{name} must be finite and >= 0, got {v!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"RewardConfig.gamma must be in (0, 1], got {self.gamma!r}")
+        if not 0.0 < self.schedule_ramp <= 1.0:
+            raise ValueError(f"RewardConfig.schedule_ramp must be in (0, 1], got {self.schedule_ramp!r}")
+
+    def shaping_weight(self, progress: float, level: np.ndarray, n_levels: int) -> np.ndarray | float:
+        """The schedule's weight ``w`` for training ``progress`` and per-env task ``level``."""
+        if self.schedule == "constant":
+            return 1.0
+        if self.schedule == "progress":
+            return self.schedule_start + (1.0 - self.schedule_start) * min(progress / self.schedule_ramp, 1.0)
+        return (level + 1.0) / n_levels

@@ -1,0 +1,218 @@
+"""The gymnasium faces of the navigation core: :class:`NavVectorEnv` (batched) and :class:`NavEnv`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..curriculum import TaskSampler
+from .config import EGO_FEATURES, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
+from .core import NavCore
+from .render import render_env
+from .world import NavWorld, load_world
+
+
+class MaskedDiscrete(spaces.Discrete):
+    """``Discrete(K+1)`` whose :meth:`sample` without a mask draws among the actions allowed
+    now (so ``action_space.sample()`` is always a legal action, e.g. in ``check_env``)."""
+
+    def __init__(self, n: int, core: NavCore, row: int = 0) -> None:
+        super().__init__(n)
+        self._core, self._row = core, row
+
+    def sample(self, mask=None, probability=None):
+        if mask is None and probability is None:
+            mask = self._core.mask[self._row].astype(np.int8)
+        return super().sample(mask=mask, probability=probability)
+
+
+def _obs_space(K: int) -> spaces.Dict:
+    clip = float(EnvConfig.obs_clip)
+    return spaces.Dict({
+        "roads": spaces.Box(-clip, clip, (K, len(ROAD_FEATURES)), np.float32),
+        "ego": spaces.Box(-clip, clip, (len(EGO_FEATURES),), np.float32),
+        "goal": spaces.Box(-clip, clip, (len(GOAL_FEATURES),), np.float32),
+        "action_mask": spaces.Box(0.0, 1.0, (K + 1,), np.float32),
+    })
+
+
+class _CoreView:
+    """What both envs expose beyond gymnasium: the planner view, rendering, training progress."""
+
+    _core: NavCore
+    render_mode: str | None
+    _trace: list[int]
+
+    def set_progress(self, frac: float) -> None:
+        """Training progress in ``[0, 1]`` for the ``"progress"`` shaping schedule."""
+        if not 0.0 <= float(frac) <= 1.0:
+            raise ValueError(f"set_progress: progress must be in [0, 1], got {frac!r}")
+        self._core.progress = float(frac)
+
+    def render(self):
+        """``rgb_array`` of env 0: network, its route so far, obstacles, closures and goal."""
+        if self.render_mode != "rgb_array":
+            gym.logger.warn("render() needs render_mode='rgb_array'")
+            return None
+        return render_env(self._core, 0, self._trace)
+
+    # Planner view (agents/astar.py). The action for edge e at node u is slot e - graph.indptr[u].
+    def planner_state(self) -> dict[str, np.ndarray]:
+        """``node``, ``goal`` (node ids) and simulated ``time_s`` of every env, ``(N,)`` each."""
+        c = self._core
+        return {"node": c.node.copy(), "goal": c.goal.copy(), "time_s": c.t.copy()}
+
+    def sensed_edge_cost(self, i: int = 0) -> np.ndarray:
+        """``(m,)`` travel seconds as env ``i``'s vehicle senses them now: live congestion on
+        every edge, inf where it currently sees an obstacle or closure."""
+        return self._core.sensed_edge_cost(int(i))
+
+    def true_edge_cost(self, i: int, t_s: float) -> np.ndarray:
+        """``(m,)`` true travel seconds at time ``t_s`` in env ``i`` (inf if closed); oracle only."""
+        return self._core.true_edge_cost(int(i), t_s)
+
+    def free_flow_cost(self) -> np.ndarray:
+        """``(m,)`` free-flow travel seconds."""
+        return self._core.graph.free_flow_time()
+
+
+class NavVectorEnv(_CoreView, VectorEnv):
+    """N navigation envs stepped together with numpy (SAME_STEP autoreset).
+
+    Parameters
+    ----------
+    num_envs
+        Number of vehicles.
+    world
+        The :class:`NavWorld`; if omitted it is built by :func:`load_world` from
+        ``world_kwargs`` (``city=...``, ``radius_m=...``, ...) — the ``gymnasium.make_vec`` path.
+    sampler
+        Task sampler (default: uniform over the training split).
+    config, reward
+        :class:`EnvConfig` and :class:`RewardConfig`.
+    render_mode
+        ``"rgb_array"`` to record env 0's route for :meth:`render`.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, num_envs: int = 1, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
+                 config: EnvConfig | None = None, reward: RewardConfig | None = None,
+                 render_mode: str | None = None, **world_kwargs: Any) -> None:
+        if world is None:
+            world = load_world(**world_kwargs)
+        elif world_kwargs:
+            raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
+        self._core = NavCore(world, num_envs, sampler, config or EnvConfig(), reward or RewardConfig())
+        self.num_envs = self._core.N
+        self.world, self.graph, self.tasks = world, world.graph, world.tasks
+        self.single_observation_space = _obs_space(self._core.K)
+        self.single_action_space = spaces.Discrete(self._core.K + 1)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = render_mode
+        self._trace: list[int] = []
+
+    @property
+    def sampler(self) -> TaskSampler:
+        return self._core.sampler
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start new episodes in every env; ``options={"tasks": indices}`` fixes their tasks."""
+        super().reset(seed=seed)
+        core = self._core
+        core.seed(seed if seed is not None else int(self.np_random.integers(2**63)))
+        self.action_space.seed(seed)
+        tasks = None if not options else options.get("tasks")
+        core.start(np.arange(self.num_envs), tasks)
+        self._trace = [int(core.node[0])]
+        obs = core.observe()
+        return obs, {"action_mask": core.mask.copy()}
+
+    def step(self, actions):
+        core = self._core
+        reward, terminated, truncated, stats = core.step(actions)
+        done = terminated | truncated
+        info: dict[str, Any] = {}
+        if self.render_mode is not None:
+            self._trace.append(int(core.node[0]))
+        if done.any():
+            idx = np.flatnonzero(done)
+            info["episode"] = core.episode_stats(done, stats, truncated)
+            info["final_obs"], info["_final_obs"] = self._final_obs(idx), done
+            core.sampler.record(core.task[idx], stats["success"][idx])
+            core.start(idx)
+            if done[0]:
+                self._trace = [int(core.node[0])]
+        obs = core.observe()
+        info["action_mask"] = core.mask.copy()
+        return obs, reward, terminated, truncated, info
+
+    def _final_obs(self, idx: np.ndarray) -> dict[str, np.ndarray]:
+        """Observations of the finished episodes in ``idx`` as ``(N, ...)`` arrays (zeros elsewhere)."""
+        part = self._core.observe(idx)
+        full = {k: np.zeros((self.num_envs, *v.shape[1:]), dtype=v.dtype) for k, v in part.items()}
+        for k, v in part.items():
+            full[k][idx] = v
+        return full
+
+
+class NavEnv(_CoreView, gym.Env):
+    """One navigation env (the gymnasium single-env API over the same core).
+
+    Takes the same arguments as :class:`NavVectorEnv` without ``num_envs``. ``info`` holds
+    ``action_mask`` every step and ``episode`` (scalars) when the episode ends; call
+    :meth:`reset` after that.
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
+                 config: EnvConfig | None = None, reward: RewardConfig | None = None,
+                 render_mode: str | None = None, **world_kwargs: Any) -> None:
+        if world is None:
+            world = load_world(**world_kwargs)
+        elif world_kwargs:
+            raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
+        self._core = NavCore(world, 1, sampler, config or EnvConfig(), reward or RewardConfig())
+        self.world, self.graph, self.tasks = world, world.graph, world.tasks
+        self.observation_space = _obs_space(self._core.K)
+        self.action_space = MaskedDiscrete(self._core.K + 1, self._core)
+        self.render_mode = render_mode
+        self._done = True
+        self._trace: list[int] = []
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        core = self._core
+        core.seed(seed if seed is not None else int(self.np_random.integers(2**63)))
+        tasks = None if not options or options.get("task") is None else np.array([options["task"]])
+        core.start(np.zeros(1, dtype=np.int64), tasks)
+        self._done = False
+        self._trace = [int(core.node[0])]
+        return _first(core.observe()), {"action_mask": core.mask[0].copy()}
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("NavEnv.step called after the episode ended: call reset() first")
+        core = self._core
+        reward, terminated, truncated, stats = core.step(np.array([int(action)]))
+        self._trace.append(int(core.node[0]))
+        obs = _first(core.observe())
+        info: dict[str, Any] = {"action_mask": core.mask[0].copy()}
+        done = bool(terminated[0] or truncated[0])
+        if done:
+            ep = core.episode_stats(np.array([True]), stats, truncated)
+            info["episode"] = {k: v[0].item() for k, v in ep.items()}
+            core.sampler.record(core.task.copy(), stats["success"].copy())
+            self._done = True
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+
+def _first(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k: v[0] for k, v in obs.items()}

@@ -1,0 +1,77 @@
+"""Drawing a road network, a vehicle's route, obstacles, closures and the goal (matplotlib)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..difficulty import edges_between
+from ..graph import RoadGraph
+
+
+def edge_segments(graph: RoadGraph, edges: np.ndarray | None = None) -> list[np.ndarray]:
+    """Polylines (``(k, 2)`` metres) of ``edges`` (default: all edges)."""
+    edges = np.arange(graph.n_edges) if edges is None else np.asarray(edges, dtype=np.int64)
+    off = graph.geom_offsets
+    return [np.column_stack([graph.geom_x[off[e]:off[e + 1]], graph.geom_y[off[e]:off[e + 1]]]) for e in edges]
+
+
+def route_edges_of_nodes(graph: RoadGraph, nodes) -> np.ndarray:
+    """Edges driven along a node sequence (repeated nodes, i.e. waits, are skipped)."""
+    nodes = np.asarray(nodes, dtype=np.int64)
+    if len(nodes) < 2:
+        return np.zeros(0, dtype=np.int64)
+    moved = nodes[1:] != nodes[:-1]
+    return edges_between(graph, nodes[:-1][moved], nodes[1:][moved]).astype(np.int64)
+
+
+def draw_episode(ax, graph: RoadGraph, *, route_nodes=(), goal: int | None = None,
+                 obstacle_edges=(), closed_edges=(), route_color: str = "#d62728",
+                 route_label: str = "route", network: bool = True) -> None:
+    """Draw the network (grey), a route, obstacles (orange), closures (black) and start/goal on ``ax``."""
+    from matplotlib.collections import LineCollection
+
+    if network:
+        ax.add_collection(LineCollection(edge_segments(graph), colors="#c8c8c8", linewidths=0.5, zorder=1))
+    route = route_edges_of_nodes(graph, route_nodes)
+    if len(route):
+        ax.add_collection(LineCollection(edge_segments(graph, route), colors=route_color, linewidths=2.0,
+                                         zorder=3, label=route_label))
+    if len(closed_edges):
+        ax.add_collection(LineCollection(edge_segments(graph, closed_edges), colors="black", linewidths=2.5,
+                                         zorder=2, label="closed"))
+    obstacle_edges = np.asarray(obstacle_edges, dtype=np.int64)
+    if len(obstacle_edges):
+        mx = (graph.x[graph.edge_u[obstacle_edges]] + graph.x[graph.edge_v[obstacle_edges]]) / 2
+        my = (graph.y[graph.edge_u[obstacle_edges]] + graph.y[graph.edge_v[obstacle_edges]]) / 2
+        ax.scatter(mx, my, s=14, c="#ff7f0e", marker="x", zorder=4, label="obstacle")
+    if len(route_nodes):
+        s = int(route_nodes[0])
+        ax.scatter([graph.x[s]], [graph.y[s]], s=50, c="#1f77b4", zorder=5, label="start")
+    if goal is not None:
+        ax.scatter([graph.x[goal]], [graph.y[goal]], s=90, c="#2ca02c", marker="*", zorder=5, label="goal")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def figure_to_rgb(fig) -> np.ndarray:
+    """``(H, W, 3)`` uint8 pixels of a matplotlib figure (Agg canvas)."""
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
+
+
+def render_env(core, i: int, route_nodes, *, size_in: float = 6.0, dpi: int = 100) -> np.ndarray:
+    """RGB image of env ``i`` of a :class:`~unav_core.env.core.NavCore`: network, route so far,
+    current obstacles and closures, goal."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(size_in, size_in), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    obstacles, closed = core.events_now(i)
+    draw_episode(ax, core.graph, route_nodes=route_nodes, goal=int(core.goal[i]), obstacle_edges=obstacles,
+                 closed_edges=closed)
+    ax.set_title(f"{core.graph.city}: step {int(core.steps[i])}, t = {core.t[i]:.0f} s")
+    return figure_to_rgb(fig)
