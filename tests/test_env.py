@@ -148,6 +148,7 @@ def test_collision_on_an_obstacle_terminates_with_penalty(plus):
     _, r, term, trunc, info = env.step(_slot(g, 1, 2))  # collision probability 1
     assert term and not trunc and info["episode"]["collision"] and not info["episode"]["success"]
     assert r == pytest.approx(-10.0 + TAU * 100 - STEP)
+    assert env.true_edge_cost(0, 0.0)[e12] < math.inf and env.true_edge_cost(0, 0.0, obstacles=True)[e12] == math.inf
 
 
 def test_sensed_closure_is_masked_unsensed_closure_turns_back(plus):
@@ -254,7 +255,7 @@ def test_vector_env_autoreset_and_episode_info(crop_world):
 
 
 def test_check_env_and_registered_ids(crop_world):
-    check_env(NavEnv(world=crop_world))
+    check_env(gym.make("IraqiUNav-v0", world=crop_world, render_mode="rgb_array").unwrapped)
     venv = gym.make_vec("IraqiUNav-v0", num_envs=3, vectorization_mode="vector_entry_point", world=crop_world)
     obs, _ = venv.reset(seed=0)
     assert obs["roads"].shape == (3, 8, len(ROAD_FEATURES))
@@ -294,3 +295,27 @@ def test_bad_inputs(plus, crop_world):
     bad = TrafficSeries(ts.city, ts.level, ts.interval_s, ts.speed * np.nan, ts.density, ts.count, ts.covered)
     with pytest.raises(ValueError, match="non-finite"):
         NavWorld(plus, _world(plus).tasks, traffic=bad, events=no_events(ts))
+
+
+def test_travel_times_and_congestion_come_from_recorded_sumo_speeds():
+    from unav_core.graph import load_city_graph
+    from unav_core.traffic import load_traffic
+
+    g, _ = load_city_graph("erbil", radius_m=800.0)
+    ts = load_traffic(g, "peak", sim_seconds=600.0, seed=0)
+    tasks = build_task_set(g, n_tasks=120, n_eval=5, horizon_s=ts.horizon_s, seed=0)
+    env = NavEnv(world=NavWorld(g, tasks, traffic=ts, events=no_events(ts)))
+    k = int(tasks.indices(scenario="congestion")[0])
+    obs, info = env.reset(seed=0, options={"task": k})
+    t0, node = env.planner_state()["time_s"][0], tasks.start[k]
+    tb = int(t0 // ts.interval_s)
+    a = int(np.flatnonzero(info["action_mask"][:-1])[0])
+    e = int(g.out_edges[node, a])
+    assert obs["roads"][a, F["congestion"]] == pytest.approx(min(ts.speed[tb, e] / g.edge_speed[e], 1.0), rel=1e-5)
+    env.step(a)
+    dt = env.planner_state()["time_s"][0] - t0
+    assert dt == pytest.approx(g.edge_length[e] / max(ts.speed[tb, e], 1.0), rel=1e-5)
+    assert env.sensed_edge_cost(0)[e] == pytest.approx(
+        g.edge_length[e] / max(ts.speed[min(int((t0 + dt) // 60), ts.n_intervals - 1), e], 1.0), rel=1e-5)
+    # somewhere on this crop SUMO recorded a queue: slower than free flow
+    assert (ts.speed < 0.5 * g.edge_speed[None, :]).any()

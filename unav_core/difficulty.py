@@ -21,7 +21,8 @@ sum to one):
        closed.
 ``m``  topological bottleneck: ``max`` over route edges of a bottleneck score ``b(e)``,
        ``b = 1`` for bridges of the undirected street graph (cut edges: removing one
-       disconnects the network), otherwise the edge's sampled betweenness centrality
+       disconnects the network), otherwise the edge's betweenness — the number of
+       shortest routes from every node to ``betweenness_samples`` pool goals that use it —
        divided by the city maximum (in ``[0, 1]``).
 
 Levels (Eq. 8–9): thresholds ``T_k`` are the ``k/K`` quantiles of D over the tasks, so the
@@ -33,11 +34,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse.csgraph as csgraph
 
 from .graph import RoadGraph
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 TERMS = ("d", "c", "o", "m")
 """The four difficulty terms of Eq. 7, in weight order (α, β, η, δ)."""
@@ -66,10 +71,8 @@ class DifficultyConfig:
     turn_deg
         Heading change (degrees) between consecutive route edges that counts as a turn in c.
     betweenness_samples
-        Source nodes sampled for the edge-betweenness estimate in m.
-    eval_fraction
-        Share of tasks held out for evaluation (split ``"eval"``); train and eval tasks
-        never share a (start, goal) pair.
+        Goals of the pool used as targets of the edge-betweenness estimate in m (routes
+        from every node to each of them are counted).
     """
 
     weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
@@ -80,7 +83,6 @@ class DifficultyConfig:
     max_distance_m: float | None = None
     turn_deg: float = 45.0
     betweenness_samples: int = 256
-    eval_fraction: float = 0.2
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, dtype=float)
@@ -97,8 +99,6 @@ class DifficultyConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"DifficultyConfig.{name} must be finite and >= 0, got {v!r}")
-        if not 0.0 <= self.eval_fraction < 1.0:
-            raise ValueError(f"DifficultyConfig.eval_fraction must be in [0, 1), got {self.eval_fraction!r}")
 
 
 DISTANCE_ONLY = (1.0, 0.0, 0.0, 0.0)
@@ -233,6 +233,21 @@ class TaskSet:
     @property
     def n_levels(self) -> int:
         return int(self.thresholds.shape[0] - 1)
+
+    @property
+    def pool(self) -> GoalPool:
+        """The goal pool the tasks were built on."""
+        return GoalPool(self.goal_pool, self.dist_to_goal, self.next_edge)
+
+    def reweighted(self, weights: tuple[float, float, float, float], *, n_levels: int | None = None) -> TaskSet:
+        """The same tasks with D (Eq. 7) and levels (Eq. 8–9) recomputed for other weights,
+        e.g. :data:`DISTANCE_ONLY` for the Table 8 ablation."""
+        from dataclasses import replace
+
+        D = difficulty({t: getattr(self, t) for t in TERMS}, weights)
+        thresholds = level_thresholds(D, self.n_levels if n_levels is None else n_levels)
+        return replace(self, D=D, level=assign_levels(D, thresholds), thresholds=thresholds,
+                       weights=tuple(float(w) for w in weights))
 
     def indices(self, *, split: str | None = None, scenario: str | None = None) -> np.ndarray:
         """Task indices of one split and/or scenario (all tasks by default)."""
@@ -418,3 +433,80 @@ def assemble_tasks(graph: RoadGraph, pool: GoalPool, start: np.ndarray, goal_ind
         goal_pool=pool.nodes, dist_to_goal=pool.dist, next_edge=pool.next_edge, thresholds=thresholds,
         weights=tuple(float(w) for w in config.weights),
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Tables of a task set (notebook 03)
+# --------------------------------------------------------------------------------------------
+
+TERM_UNITS = {"d": "m", "c": "decision points", "o": "obstacles per km", "m": "bottleneck score"}
+
+
+def term_summary(tasks: TaskSet) -> pd.DataFrame:
+    """Distribution of each raw Eq. 7 term and of D: mean, std and quantiles."""
+    import pandas as pd
+
+    rows = []
+    for name, x, unit in [*((t, getattr(tasks, f"raw_{t}"), TERM_UNITS[t]) for t in TERMS), ("D", tasks.D, "")]:
+        q = np.quantile(x, [0.1, 0.5, 0.9])
+        rows.append({"city": tasks.city, "term": name, "unit": unit, "mean": float(x.mean()), "std": float(x.std()),
+                     "p10": q[0], "median": q[1], "p90": q[2]})
+    return pd.DataFrame(rows)
+
+
+def level_table(tasks: TaskSet) -> pd.DataFrame:
+    """Per curriculum level: Eq. 9 bounds, task counts (train/eval) and mean D, route length, hops."""
+    import pandas as pd
+
+    rows = []
+    for k in range(tasks.n_levels):
+        sel = tasks.level == k
+        rows.append({"city": tasks.city, "level": k + 1, "T_low": tasks.thresholds[k],
+                     "T_high": tasks.thresholds[k + 1],
+                     "tasks": int(sel.sum()), "train": int((sel & (tasks.split == "train")).sum()),
+                     "eval": int((sel & (tasks.split == "eval")).sum()),
+                     "mean_D": float(tasks.D[sel].mean()) if sel.any() else np.nan,
+                     "mean_route_m": float(tasks.shortest_m[sel].mean()) if sel.any() else np.nan,
+                     "mean_hops": float(tasks.hops[sel].mean()) if sel.any() else np.nan})
+    return pd.DataFrame(rows)
+
+
+def term_correlations(tasks: TaskSet) -> pd.DataFrame:
+    """Spearman rank correlations between the four terms and D (a square table)."""
+    import pandas as pd
+
+    df = pd.DataFrame({t: getattr(tasks, f"raw_{t}") for t in TERMS} | {"D": tasks.D})
+    corr = df.corr(method="spearman")
+    corr.insert(0, "term", corr.index)
+    corr.insert(0, "city", tasks.city)
+    return corr.reset_index(drop=True)
+
+
+def dataset_states(entries: list[tuple[str, TaskSet | None, str]]) -> pd.DataFrame:
+    """The navigation-task dataset per city (``(city, tasks or None, reason)`` each) and in total.
+
+    ``route_states`` counts the navigation states on the tasks' shortest routes (nodes
+    visited, start and goal included); the paper reports "more than 60,000 navigation
+    states" without defining them.
+    """
+    import pandas as pd
+
+    rows = []
+    for city, tasks, reason in entries:
+        if tasks is None:
+            rows.append({"city": city, "status": "no data", "reason": reason})
+            continue
+        rows.append({"city": city, "status": "ok", "reason": "", "tasks": len(tasks),
+                     "train_tasks": int((tasks.split == "train").sum()),
+                     "eval_tasks": int((tasks.split == "eval").sum()),
+                     "goal_pool": int(tasks.goal_pool.shape[0]), "start_nodes": int(np.unique(tasks.start).size),
+                     "route_states": int((tasks.hops + 1).sum()), "mean_route_m": float(tasks.shortest_m.mean()),
+                     "median_hops": float(np.median(tasks.hops)), "mean_D": float(tasks.D.mean())})
+    df = pd.DataFrame(rows)
+    ok = df[df["status"] == "ok"]
+    if len(ok):
+        total = {"city": "all", "status": "ok", "reason": ""}
+        for col in ("tasks", "train_tasks", "eval_tasks", "goal_pool", "start_nodes", "route_states"):
+            total[col] = int(ok[col].sum())
+        df = pd.concat([df, pd.DataFrame([total])], ignore_index=True)
+    return df

@@ -98,3 +98,55 @@ def city_networks_figure(data: list, *, ncols: int = 3) -> plt.Figure:
     fig.legend(handles, ["expressway", "arterial", "local street"], loc="lower center", ncol=3, frameon=False)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig
+
+
+def difficulty_figure(entries: list) -> plt.Figure:
+    """Distribution of D and of each raw Eq. 7 term, one row per city.
+
+    ``entries`` holds ``(name, TaskSet or None, reason)``; D panels mark the level thresholds.
+    """
+    from .difficulty import TERM_UNITS, TERMS
+
+    cols = ["D", *TERMS]
+    fig, axes = plt.subplots(len(entries), len(cols), figsize=(3.0 * len(cols), 2.3 * len(entries)),
+                             squeeze=False)
+    for row, (name, tasks, reason) in zip(axes, entries):
+        if tasks is None:
+            plot_no_data(row[0], name, reason)
+            for ax in row[1:]:
+                ax.set_visible(False)
+            continue
+        for ax, col in zip(row, cols):
+            x = tasks.D if col == "D" else getattr(tasks, f"raw_{col}")
+            ax.hist(x, bins=40, color="#34495e")
+            if col == "D":
+                for t in tasks.thresholds[1:-1]:
+                    ax.axvline(t, color="#e67e22", lw=1)
+            ax.set_title(f"{name}: {col}" if col == "D" else f"{col} ({TERM_UNITS[col]})", fontsize=9)
+            ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def level_examples_figure(graph: RoadGraph, tasks, *, per_level: int = 3, seed: int = 0) -> plt.Figure:
+    """One map per curriculum level with the shortest routes of ``per_level`` (<= 5) random
+    tasks (dot: start, star: goal)."""
+    from .difficulty import route_edges
+
+    rng = np.random.default_rng(seed)
+    K = tasks.n_levels
+    fig, axes = plt.subplots(1, K, figsize=(3.4 * K, 3.6), squeeze=False)
+    colors = ["#1f4e9c", "#8e44ad", "#17a589", "#2c3e50", "#d4ac0d"]
+    for k, ax in enumerate(axes[0]):
+        plot_network(ax, graph, title=f"level {k + 1}")
+        members = np.flatnonzero(tasks.level == k)
+        pick = rng.choice(members, size=min(per_level, len(members)), replace=False)
+        routes = route_edges(graph, tasks.pool, tasks.start[pick], tasks.goal_index[pick])
+        for i, route in enumerate(routes):
+            ax.add_collection(LineCollection(edge_segments(graph, route[route >= 0]), colors=[colors[i]],
+                                             linewidths=2.2, zorder=3))
+            s, g = tasks.start[pick[i]], tasks.goal[pick[i]]
+            ax.scatter([graph.x[s]], [graph.y[s]], s=18, color=colors[i], edgecolors="black", zorder=4)
+            ax.scatter([graph.x[g]], [graph.y[g]], s=60, marker="*", color=colors[i], edgecolors="black", zorder=4)
+    fig.tight_layout()
+    return fig

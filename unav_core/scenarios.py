@@ -10,6 +10,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,11 @@ from .difficulty import (
     route_edges,
 )
 from .graph import RoadGraph
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .traffic import TrafficSeries
 
 
 @dataclass(frozen=True)
@@ -374,3 +380,45 @@ def load_task_set(graph: RoadGraph, *, n_tasks: int, n_eval: int, horizon_s: flo
                            occupancy=occupancy, config=config)
     tasks.save(target)
     return tasks
+
+
+def scenario_characteristics(graph: RoadGraph, tasks: TaskSet, *,
+                             traffic: Mapping[str, TrafficSeries] | None = None) -> pd.DataFrame:
+    """Measured characteristics of each scenario's tasks (one row per scenario).
+
+    Columns: task count, share meeting the definition (re-measured on the shortest routes),
+    mean route length, mean minor-road share, share crossing a bridge, mean intersection
+    density at start and goal, share running core to periphery, the event settings, and —
+    when ``traffic`` is given — the mean recorded/free-flow speed ratio along the routes at
+    the tasks' start times under the scenario's traffic level.
+    """
+    import pandas as pd
+
+    area = AreaFeatures.compute(graph, bridge_edges(graph))
+    route = route_edges(graph, tasks.pool, tasks.start, tasks.goal_index)
+    valid, e = route >= 0, np.maximum(route, 0)
+    core, far = area.core(), area.periphery()
+    rows = []
+    for code, sc in enumerate(SCENARIOS):
+        sel = np.flatnonzero(tasks.scenario == code)
+        r, s, g = route[sel], tasks.start[sel], tasks.goal[sel]
+        row = {
+            "scenario": sc.key, "name": sc.name, "tasks": len(sel),
+            "meets_definition": float(meets_definition(sc.key, graph, area, s, g, r).mean()) if len(sel) else np.nan,
+            "route_m": float(tasks.shortest_m[sel].mean()) if len(sel) else np.nan,
+            "minor_share": float(minor_share(graph, r).mean()) if len(sel) else np.nan,
+            "crosses_bridge": float((area.edge_bridge_cut[e[sel]] & valid[sel]).any(axis=1).mean())
+            if len(sel) else np.nan,
+            "intersection_density": float(area.intersection_density[np.concatenate([s, g])].mean())
+            if len(sel) else np.nan,
+            "core_to_periphery": float(((core[s] & far[g]) | (far[s] & core[g])).mean()) if len(sel) else np.nan,
+            "traffic_level": sc.traffic_level, "obstacle_rate_scale": sc.obstacle_rate_scale,
+            "closure_rate_scale": sc.closure_rate_scale, "route_closures": sc.route_closures,
+        }
+        if traffic is not None and sc.traffic_level in traffic and len(sel):
+            ts = traffic[sc.traffic_level]
+            tb = np.minimum((tasks.traffic_time_s[sel] // ts.interval_s).astype(int), ts.n_intervals - 1)
+            ratio = ts.congestion(graph.edge_speed)[tb[:, None], e[sel]]
+            row["speed_ratio"] = float((ratio * valid[sel]).sum() / valid[sel].sum())
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -129,3 +129,165 @@ def _astar(indptr, tail, head, w, x, y, source, target, scale):  # pragma: no co
         path[i] = edge_in[v]
         v = tail[edge_in[v]]
     return g[target], path
+
+
+@njit(cache=True)
+def _earliest_arrival(indptr, tail, head, table, t_start, interval, b0, final, source,
+                      target):  # pragma: no cover - compiled
+    """Time-dependent Dijkstra: departure-time costs ``table[bin - b0, e]``.
+
+    Returns (arrival time, path edges, needs_more_bins). Bins past the table's end use its
+    last row, which is exact only when ``final`` (the table reaches the recorded horizon).
+    """
+    nb = table.shape[0]
+    arrival = np.full(indptr.size - 1, np.inf)
+    edge_in = np.full(indptr.size - 1, -1, dtype=np.int64)
+    arrival[source] = t_start
+    heap = [(t_start, source)]
+    more = False
+    found = False
+    while len(heap) > 0:
+        tu, u = heapq.heappop(heap)
+        if u == target:
+            found = True
+            break
+        if tu > arrival[u]:
+            continue
+        b = int(tu // interval) - b0
+        if b >= nb:
+            if not final:
+                more = True
+                break
+            b = nb - 1
+        for e in range(indptr[u], indptr[u + 1]):
+            ta = tu + table[b, e]
+            v = head[e]
+            if ta < arrival[v]:
+                arrival[v] = ta
+                edge_in[v] = e
+                heapq.heappush(heap, (ta, v))
+    if not found:
+        return np.inf, np.empty(0, dtype=np.int64), more
+    n_edges = 0
+    v = target
+    while v != source:
+        n_edges += 1
+        v = tail[edge_in[v]]
+    path = np.empty(n_edges, dtype=np.int64)
+    v = target
+    for i in range(n_edges - 1, -1, -1):
+        path[i] = edge_in[v]
+        v = tail[edge_in[v]]
+    return arrival[target], path, more
+
+
+class _Planner:
+    """Shared bookkeeping: one plan (edge list) per env, dropped when its episode ends."""
+
+    def __init__(self, graph: RoadGraph):
+        self.graph = graph
+        self.search = GraphSearch(graph)
+        self._plans: list[list[int]] = []
+
+    def reset(self, num_envs: int) -> None:
+        """Forget every plan (new episodes in all ``num_envs`` envs)."""
+        self._plans = [[] for _ in range(num_envs)]
+
+    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
+        """Drop the plans of envs whose episode ended (they start a new task)."""
+        for i in np.flatnonzero(np.logical_or(terminated, truncated)):
+            self._plans[i] = []
+
+    def act(self, obs: dict[str, np.ndarray], env) -> np.ndarray:
+        """One action per env: the slot of the next planned road, or wait (the last action)."""
+        mask = np.asarray(obs["action_mask"]) > 0.5
+        n, wait = mask.shape[0], mask.shape[1] - 1
+        if len(self._plans) != n:
+            self.reset(n)
+        state = env.planner_state()
+        actions = np.full(n, wait, dtype=np.int64)
+        indptr = self.graph.indptr
+        for i in range(n):
+            node, goal = int(state["node"][i]), int(state["goal"][i])
+            edge = self._next_edge(i, node, goal, float(state["time_s"][i]), mask[i], env)
+            if edge >= 0:
+                slot = edge - int(indptr[node])
+                if mask[i, slot]:
+                    actions[i] = slot
+        return actions
+
+    def _next_edge(self, i: int, node: int, goal: int, time_s: float, mask: np.ndarray, env) -> int:
+        raise NotImplementedError
+
+
+class AStarPlanner(_Planner):
+    """The paper's A*: one plan per episode on free-flow travel times, followed blindly.
+
+    It replans (still on free-flow times) only when the vehicle is not where its plan says
+    — after being turned back by a closed road — or when the planned road is masked at the
+    current node (sensed closed), with that node's masked roads removed; with no plan left it
+    waits. Obstacles and congestion never enter its costs: its collisions come from that.
+    """
+
+    def __init__(self, graph: RoadGraph):
+        super().__init__(graph)
+        self._cost = graph.free_flow_time()
+        self._scale = self.search.heuristic_scale(self._cost)
+
+    def _next_edge(self, i, node, goal, time_s, mask, env) -> int:
+        plan = self._plans[i]
+        indptr = self.graph.indptr
+        if plan and int(self.graph.edge_u[plan[0]]) == node and mask[plan[0] - indptr[node]]:
+            return plan.pop(0)
+        cost = self._cost
+        if plan and int(self.graph.edge_u[plan[0]]) == node:  # planned road sensed closed here
+            cost = cost.copy()
+            blocked = np.arange(indptr[node], indptr[node + 1])[~mask[:indptr[node + 1] - indptr[node]]]
+            cost[blocked] = np.inf
+        try:
+            _, path = self.search.shortest_path(node, goal, cost, scale=self._scale)
+        except NoPathError:
+            self._plans[i] = []
+            return -1
+        self._plans[i] = path.tolist()
+        return self._plans[i].pop(0) if self._plans[i] else -1
+
+
+class ReplanningAStar(_Planner):
+    """A* replanned at every node on the costs the vehicle senses now.
+
+    Costs: live congestion travel times on every road, +inf on roads where the sensor sees an
+    obstacle or a closure (``env.sensed_edge_cost``); it waits when no passable route is left.
+    """
+
+    def _next_edge(self, i, node, goal, time_s, mask, env) -> int:
+        try:
+            _, path = self.search.shortest_path(node, goal, env.sensed_edge_cost(i))
+        except NoPathError:
+            return -1
+        return int(path[0]) if path.size else -1
+
+
+class OraclePlanner(_Planner):
+    """Upper bound on path efficiency: earliest arrival on the true future travel times.
+
+    At every node it solves the time-dependent shortest path (departure-time travel time of
+    each road from ``env.true_edge_cost``; roads closed or holding an obstacle at the
+    departure time are impassable) over the traffic intervals ahead and takes the first road. It knows the future but cannot change it: it is a bound,
+    not a competitor.
+    """
+
+    def _next_edge(self, i, node, goal, time_s, mask, env) -> int:
+        g = self.graph
+        interval, n_bins = float(env.world.interval_s), int(env.world.n_intervals)
+        b0 = min(int(time_s // interval), n_bins - 1)
+        nb = 8
+        while True:
+            last = min(b0 + nb, n_bins)
+            table = np.stack([env.true_edge_cost(i, max(b * interval, time_s), obstacles=True) for b in range(b0, last)])
+            arrival, path, more = _earliest_arrival(g.indptr, g.edge_u, g.edge_v, table, time_s, interval, b0,
+                                                    last >= n_bins, node, goal)
+            if not more:
+                break
+            nb *= 2
+        return int(path[0]) if np.isfinite(arrival) and path.size else -1

@@ -85,6 +85,13 @@ class PPOConfig:
         Global gradient-norm clip: 0.5 (CleanRL).
     norm_adv
         Normalise advantages per minibatch (CleanRL).
+    reward_scale
+        Rewards are multiplied by this before they enter GAE, the value target and the LSTM
+        input r_{t-1}: 0.1 maps the env's goal bonus and collision penalty (10) to 1, the
+        scale PPO's defaults assume (CleanRL clips Atari rewards to ±1). Measured on an
+        800 m Erbil crop: unscaled, the value loss dominates the shared network's gradient
+        and LSTM-PPO collapses to waiting; scaled, it learns (episode returns in the log
+        stay in the env's units).
     net
         Network sizes.
     """
@@ -101,10 +108,12 @@ class PPOConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     norm_adv: bool = True
+    reward_scale: float = 0.1
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
-        for name in ("learning_rate", "batch_size", "rollout_steps", "update_epochs", "max_grad_norm"):
+        for name in ("learning_rate", "batch_size", "rollout_steps", "update_epochs", "max_grad_norm",
+                     "reward_scale"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PPOConfig.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("gamma", "gae_lambda"):
@@ -231,7 +240,7 @@ class PPO:
                 action = sample_actions(logits, self.generator)
                 logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
             next_obs, reward, terminated, truncated, info = env.step(action.numpy())
-            reward_t = torch.as_tensor(reward, dtype=torch.float32)
+            reward_t = torch.as_tensor(reward, dtype=torch.float32) * cfg.reward_scale
             done = np.logical_or(terminated, truncated)
             stored_reward = reward_t.clone()
             if truncated.any():
@@ -331,7 +340,7 @@ class PPO:
 
     def policy(self, *, greedy: bool = False, seed: int = 0) -> PPOPolicy:
         """A frozen copy of the current policy for evaluation (``act(obs, env)``)."""
-        return PPOPolicy(self.net, greedy=greedy, seed=seed)
+        return PPOPolicy(self.net, greedy=greedy, seed=seed, reward_scale=self.config.reward_scale)
 
 
 class PPOPolicy:
@@ -342,9 +351,9 @@ class PPOPolicy:
     needs r_{t-1}, and its state is reset where an episode ended).
     """
 
-    def __init__(self, net: ActorCritic, *, greedy: bool = False, seed: int = 0):
+    def __init__(self, net: ActorCritic, *, greedy: bool = False, seed: int = 0, reward_scale: float = 1.0):
         self.net = copy.deepcopy(net).eval()
-        self.greedy = greedy
+        self.greedy, self.reward_scale = greedy, reward_scale
         self.generator = torch.Generator().manual_seed(seed)
         self._n = 0
 
@@ -372,4 +381,5 @@ class PPOPolicy:
         keep = torch.from_numpy(~np.logical_or(terminated, truncated))
         self._state = tuple(s * keep.view(1, -1, 1) for s in self._state)
         self._prev_action = torch.where(keep, self._last_action, -1)
-        self._prev_reward = torch.where(keep, torch.as_tensor(reward, dtype=torch.float32), 0.0)
+        r = torch.as_tensor(reward, dtype=torch.float32) * self.reward_scale  # as in training
+        self._prev_reward = torch.where(keep, r, 0.0)

@@ -67,6 +67,9 @@ class SACConfig:
         Target entropy as a fraction of the state's maximum entropy log(#valid actions).
     initial_alpha
         Starting temperature α.
+    reward_scale
+        Rewards are multiplied by this before they enter the critic targets: 0.1, as for PPO
+        (:class:`~unav_core.agents.ppo.PPOConfig`), so Q-values are of order 1.
     net
         Network sizes (the same φ/ψ as PPO, an MLP core).
     """
@@ -81,11 +84,12 @@ class SACConfig:
     tau: float = 0.005
     target_entropy_scale: float = 0.5
     initial_alpha: float = 0.1
+    reward_scale: float = 0.1
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
         for name in ("learning_rate", "batch_size", "buffer_size", "rollout_steps", "gradient_steps",
-                     "initial_alpha"):
+                     "initial_alpha", "reward_scale"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"SACConfig.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("gamma", "tau", "target_entropy_scale"):
@@ -230,7 +234,8 @@ class SAC:
                 stored_next = {k: torch.where(sel.view(-1, *[1] * (v.dim() - 1)), final[k], v)
                                for k, v in stored_next.items()}
                 finished.append(info["episode"])
-            self.replay.add(obs, stored_next, action, torch.as_tensor(reward, dtype=torch.float32),
+            self.replay.add(obs, stored_next, action,
+                            torch.as_tensor(reward, dtype=torch.float32) * self.config.reward_scale,
                             torch.from_numpy(np.asarray(terminated, dtype=np.float32)))
             self._obs = next_obs
         return finished
@@ -274,7 +279,7 @@ class SAC:
                     for p, tp in zip(net.parameters(), targ.parameters()):
                         tp.lerp_(p, cfg.tau)
             for name, v in (("q", q_loss), ("actor", pi_loss), ("alpha_loss", a_loss), ("alpha", alpha)):
-                sums[name] = sums.get(name, 0.0) + float(v)
+                sums[name] = sums.get(name, 0.0) + float(v.detach())
         return {k: v / cfg.gradient_steps for k, v in sums.items()}
 
     def state_dict(self) -> dict[str, Any]:

@@ -42,7 +42,8 @@ Actions and dynamics
 action raises ``ValueError``. Travel time of road ``e`` entered at simulated time ``t`` is
 ``edge_length[e] / max(speed[bin(t), e], min_speed_mps)`` from the recorded SUMO series
 (after the recorded horizon the last interval holds). Each episode starts at its task's
-``traffic_time_s`` and draws one realisation of the events model (seeded).
+``traffic_time_s`` (or at a seeded random time, ``EnvConfig.start_time="random"``) and draws
+one realisation of the events model (seeded).
 
 * Sensor: the vehicle senses obstacles and closures on its current node's out-roads (and,
   for :meth:`NavVectorEnv.sensed_edge_cost`, on every road whose start lies within
@@ -58,8 +59,13 @@ action raises ``ValueError``. Travel time of road ``e`` entered at simulated tim
   goal node. Step limit ``max(min_step_limit, ceil(step_limit_factor × hops))`` with
   ``hops`` the roads on the shortest route → truncated (never terminated).
 * Scenario ``road_closures``: at the steps ``ceil(f × hops)`` for ``f`` in
-  ``route_closure_at``, the road ``route_closure_ahead`` hops ahead on the vehicle's
-  current shortest route (by length) closes for ``route_closure_s`` seconds.
+  ``route_closure_at``, the road that starts ``route_closure_ahead`` roads ahead on the
+  vehicle's current shortest route (by length, from where it is then) closes for
+  ``route_closure_s`` seconds (it is seen, like any closure, once within sensor range).
+
+Planners (:meth:`NavVectorEnv.planner_state`, ``sensed_edge_cost``, ``true_edge_cost``,
+``free_flow_cost``) act through the same slots: the action for edge ``e`` leaving node ``u``
+is ``e - graph.indptr[u]``.
 
 Reward (Eq. 5–6, :class:`RewardConfig`)
 -------------------------------------
@@ -74,7 +80,12 @@ and weight ``w`` from the sparse-to-dense schedule:
   a stream of negative rewards).
 * ``"paper"``: the literal Eq. 5, ``−w·τ·d(s')`` every step.
 
-``R_smooth = −turn_weight·|Δheading|/π − uturn_weight·[U-turn] − stop_go_weight·[wait ↔ move]``.
+The env starts at training progress 1 (``w`` = 1, dense); trainers call
+:meth:`NavVectorEnv.set_progress` for the ``"progress"`` schedule.
+
+``R_smooth = −turn_weight·(1 − cos Δheading)/2 − uturn_weight·[U-turn] − stop_go_weight·[wait ↔ move]``
+(the turn term is 0 going straight, 1/2 at a right angle; a U-turn is charged only its own
+weight).
 """
 
 from __future__ import annotations

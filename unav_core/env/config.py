@@ -45,6 +45,10 @@ class EnvConfig:
     route_closure_at, route_closure_ahead, route_closure_s
         ``road_closures`` scenario: when (fractions of the shortest-route hops), how far
         ahead on the current shortest route and for how long roads close.
+    start_time
+        ``"task"``: an episode starts at its task's ``traffic_time_s`` (reproducible
+        evaluation); ``"random"``: uniform over the recorded horizon, drawn per episode from
+        the env's seeded generator (more traffic situations per task in training).
     """
 
     max_actions_roads: int = 8
@@ -61,6 +65,7 @@ class EnvConfig:
     route_closure_at: tuple[float, ...] = (0.3, 0.6)
     route_closure_ahead: int = 2
     route_closure_s: float = 600.0
+    start_time: str = "task"
 
     def __post_init__(self) -> None:
         if int(self.max_actions_roads) < 1:
@@ -76,8 +81,16 @@ class EnvConfig:
                 raise ValueError(f"EnvConfig.{name} must be a finite number >= 0, got {v!r}")
         if not 0.0 <= self.sensor_miss_rate <= 1.0:
             raise ValueError(f"EnvConfig.sensor_miss_rate must be in [0, 1], got {self.sensor_miss_rate!r}")
+        if self.start_time not in ("task", "random"):
+            raise ValueError(f"EnvConfig.start_time must be 'task' or 'random', got {self.start_time!r}")
         if any(not 0.0 <= f <= 1.0 for f in self.route_closure_at):
             raise ValueError(f"EnvConfig.route_closure_at must be fractions in [0, 1], got {self.route_closure_at!r}")
+
+    def step_limit(self, hops):
+        """Step limit of tasks whose shortest route has ``hops`` roads: ``max(min_step_limit,
+        ceil(step_limit_factor × hops))`` (int64 array, or int for a scalar)."""
+        limit = np.maximum(self.min_step_limit, np.ceil(self.step_limit_factor * np.asarray(hops))).astype(np.int64)
+        return int(limit) if limit.ndim == 0 else limit
 
 
 @dataclass(frozen=True)
@@ -101,8 +114,8 @@ class RewardConfig:
     gamma
         Discount used by the potential (set it to the learner's γ; paper: 0.99).
     turn_weight, uturn_weight, stop_go_weight
-        ``R_smooth``: per π radians of heading change, per U-turn, per switch between
-        waiting and moving.
+        ``R_smooth``: times ``(1 − cos Δheading)/2`` between consecutive roads (0 straight,
+        1/2 at a right angle), per U-turn, per switch between waiting and moving.
     schedule
         Shaping weight ``w``: ``"constant"`` (w = 1), ``"progress"`` (ramps from
         ``schedule_start`` to 1 as training progress goes 0 → ``schedule_ramp``, driven by
@@ -140,6 +153,24 @@ class RewardConfig:
             raise ValueError(f"RewardConfig.gamma must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.schedule_ramp <= 1.0:
             raise ValueError(f"RewardConfig.schedule_ramp must be in (0, 1], got {self.schedule_ramp!r}")
+
+    def reward(self, *, success, collision, d_old, d_new, terminated, weight, cos_turn, uturn, stop_go):
+        """Eq. 5–6 reward of a step from its terms (numpy arrays or scalars, broadcast together).
+
+        ``d_old``/``d_new``: d_geo before/after the step (m); ``weight``: the schedule's ``w``;
+        ``cos_turn``: cos of the heading change between the previous and the new road (1 where
+        no turn counts: no move, first road, U-turn); ``uturn``/``stop_go``: 0/1 flags.
+        Shared by the graph env and the closed-loop SUMO evaluation.
+        """
+        w = weight * self.shaping_tau
+        if self.shaping_mode == "potential":
+            shaping = w * (d_old - self.gamma * np.where(terminated, 0.0, d_new))
+        else:
+            shaping = -w * d_new
+        turn = 0.5 - 0.5 * cos_turn
+        # Eq. 6: R_total = R (goal, step, collision) + R_shaping + R_smooth.
+        return (self.goal_bonus * success - self.collision_penalty * collision - self.step_cost + shaping
+                - self.turn_weight * turn - self.uturn_weight * uturn - self.stop_go_weight * stop_go)
 
     def shaping_weight(self, progress: float, level: np.ndarray, n_levels: int) -> np.ndarray | float:
         """The schedule's weight ``w`` for training ``progress`` and per-env task ``level``."""

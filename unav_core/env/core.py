@@ -13,18 +13,15 @@ import math
 import numpy as np
 
 from ..curriculum import TaskSampler, UniformSampler
-from ..data import ROAD_CLASSES
 from ..scenarios import SCENARIOS
-from .config import EGO_FEATURES, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
+from .config import EnvConfig, RewardConfig
+from .observation import ObservationBuilder
 from .world import NavWorld
 
 _OBSTACLE_BITS = 7
 _CLOSED_BIT = 8
 """Event code per (edge, interval): obstacle type in the low 3 bits, closure in bit 3."""
 
-# Columns of the per-edge geometry table (the static road features sit in ``road_static``).
-_G_COS, _G_SIN, _G_VX, _G_VY = 0, 1, 2, 3
-_F = {name: i for i, name in enumerate(ROAD_FEATURES)}
 
 
 def _mix64(z: np.ndarray) -> np.ndarray:
@@ -34,15 +31,41 @@ def _mix64(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> np.uint64(31))
 
 
+def _tables(world: NavWorld, config: EnvConfig) -> dict:
+    """The observation builder and the per-(interval, edge) lookup tables of the core, with
+    padding edge ``m`` (all read-only, shared by every core on the same world and settings)."""
+    g = world.graph
+    T = world.n_intervals
+    builder = ObservationBuilder(g, config)
+    zc = np.zeros((T, 1))
+    travel = np.concatenate([np.concatenate(
+        [g.edge_length[None, :] / np.maximum(ts.speed, config.min_speed_mps), zc], axis=1) for ts in world.traffic])
+    cong = np.concatenate([np.concatenate([ts.congestion(g.edge_speed), zc], axis=1) for ts in world.traffic])
+    code = np.concatenate([
+        np.pad(np.asarray(ev.obstacle, np.int8) | (np.asarray(ev.closed, np.int8) * _CLOSED_BIT),
+               ((0, 0), (0, 0), (0, 1))) for ev in world.events])
+    cprob = np.zeros((len(world.events), _OBSTACLE_BITS + 1))
+    for i, ev in enumerate(world.events):
+        cprob[i, :len(ev.collision_prob)] = ev.collision_prob
+    tables = {
+        "edge_len": np.append(g.edge_length, 0.0),
+        "tail_x": builder.x[g.edge_u], "tail_y": builder.y[g.edge_u],
+        "travel": travel.astype(np.float32).ravel(), "cong": cong.astype(np.float32).ravel(),
+        "code": code.ravel(), "cprob": cprob,
+        "task_limit": np.maximum(config.min_step_limit,
+                                 np.ceil(config.step_limit_factor * world.tasks.hops)).astype(np.int64),
+    }
+    for arr in tables.values():
+        arr.setflags(write=False)
+    return {"builder": builder, **tables}
+
+
 class NavCore:
     """N vehicles on one :class:`NavWorld` (see :mod:`unav_core.env` for the MDP)."""
 
     def __init__(self, world: NavWorld, num_envs: int, sampler: TaskSampler | None,
                  config: EnvConfig, reward: RewardConfig) -> None:
         g, K = world.graph, int(config.max_actions_roads)
-        if g.max_out_degree > K:
-            raise ValueError(f"{g.city}: a node has {g.max_out_degree} out-roads but EnvConfig.max_actions_roads "
-                             f"is {K}; raise K")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs!r}")
         self.world, self.graph, self.tasks = world, g, world.tasks
@@ -50,45 +73,19 @@ class NavCore:
         self.N, self.K = int(num_envs), K
         self.sampler = sampler if sampler is not None else UniformSampler(world.tasks.indices(split="train"))
         self.progress = 1.0
-        n, m = g.n_nodes, g.n_edges
+        m = g.n_edges
         self.m, self.M1 = m, m + 1
-        out = np.full((n, K), m, dtype=np.int64)
-        out[:, :g.max_out_degree] = np.where(g.out_edges >= 0, g.out_edges, m)
-        self.out = out
-        self.ox, self.oy = float(g.x.mean()), float(g.y.mean())
-        self.x, self.y = g.x - self.ox, g.y - self.oy
-        # Road features that do not change, laid out as the observation (dynamic columns 0).
-        rs = np.zeros((m + 1, len(ROAD_FEATURES)), dtype=np.float32)
-        rs[:m, _F["length"]] = np.minimum(g.edge_length / config.length_scale_m, config.obs_clip)
-        rs[np.arange(m), _F[ROAD_CLASSES[0]] + g.edge_class.astype(np.int64)] = 1.0
-        rs[:m, _F["next_degree"]] = g.degree[g.edge_v] / K
-        rs[:m, _F["valid"]] = 1.0
-        self.road_static = rs
-        geo = np.zeros((m + 1, 4), dtype=np.float32)
-        geo[:m, _G_COS], geo[:m, _G_SIN] = np.cos(g.edge_heading), np.sin(g.edge_heading)
-        geo[:m, _G_VX], geo[:m, _G_VY] = self.x[g.edge_v], self.y[g.edge_v]
-        self.geo = geo
-        self.edge_v = np.append(g.edge_v, -2)  # never equals a node or prev = -1
-        self.edge_len = np.append(g.edge_length, 0.0)
-        self.tail_x, self.tail_y = self.x[g.edge_u], self.y[g.edge_u]
-        T, R = world.n_intervals, world.n_realisations
-        self.T, self.R = T, R
-        zc = np.zeros((T, 1))
-        self.travel = np.concatenate([np.concatenate(
-            [g.edge_length[None, :] / np.maximum(ts.speed, config.min_speed_mps), zc], axis=1)
-            for ts in world.traffic]).astype(np.float32).ravel()
-        self.cong = np.concatenate([np.concatenate([ts.congestion(g.edge_speed), zc], axis=1)
-                                    for ts in world.traffic]).astype(np.float32).ravel()
-        pad = ((0, 0), (0, 0), (0, 1))
-        self.code = np.concatenate([
-            np.pad(np.asarray(ev.obstacle, np.int8) | (np.asarray(ev.closed, np.int8) * _CLOSED_BIT), pad)
-            for ev in world.events]).ravel()
-        self.cprob = np.zeros((len(world.events), _OBSTACLE_BITS + 1))
-        for i, ev in enumerate(world.events):
-            self.cprob[i, :len(ev.collision_prob)] = ev.collision_prob
-        self.task_limit = np.maximum(config.min_step_limit,
-                                     np.ceil(config.step_limit_factor * self.tasks.hops)).astype(np.int64)
-        self.horizon_s = T * world.interval_s
+        self.T, self.R = world.n_intervals, world.n_realisations
+        # Read-only lookup tables, shared by every core on the same world and settings.
+        key = (K, config.length_scale_m, config.obs_clip, config.min_speed_mps, config.step_limit_factor,
+               config.min_step_limit)
+        if key not in world.table_cache:
+            world.table_cache[key] = _tables(world, config)
+        for name, arr in world.table_cache[key].items():
+            setattr(self, name, arr)
+        b = self.builder
+        self.edge_v, self.geo, self.x, self.y = b.edge_v, b.geo, b.x, b.y
+        self.horizon_s = self.T * world.interval_s
         self.scen_route = np.array([s.route_closures for s in SCENARIOS])
         self.C = len(config.route_closure_at)
         self.rng = np.random.default_rng()
@@ -104,6 +101,12 @@ class NavCore:
         self.cl_edge = np.full((N, self.C), m, dtype=np.int64)
         self.cl_until = np.zeros((N, self.C))
         self.cl_last = np.zeros(N)  # latest end time of the env's placed closures
+        self.cl_next = np.full(N, -1, dtype=np.int64)  # next step at which a closure is placed
+        self.dcur = np.zeros(N)  # d_geo of the current node
+        self.base_ev, self.base_tr = np.zeros(N, np.int64), np.zeros(N, np.int64)
+        self.any_forced = False
+        self.inv_interval = 1.0 / world.interval_s
+        self.dist_flat = world.tasks.dist_to_goal.reshape(-1)
         self.cl_step = np.full((N, self.C), -1, dtype=np.int64)
         self.forced = np.zeros((N, K), dtype=bool)
         self.E = np.full((N, K), m, dtype=np.int64)
@@ -133,7 +136,10 @@ class NavCore:
         self.goal[envs] = t.goal[task_idx]
         self.gidx[envs] = t.goal_index[task_idx]
         self.prev[envs] = -1
-        self.t[envs] = self.t0[envs] = np.mod(t.traffic_time_s[task_idx], self.horizon_s)
+        if self.cfg.start_time == "random":
+            self.t[envs] = self.t0[envs] = self.rng.uniform(0.0, self.horizon_s, size=k)
+        else:
+            self.t[envs] = self.t0[envs] = np.mod(t.traffic_time_s[task_idx], self.horizon_s)
         self.r[envs] = self.rng.integers(0, self.R, size=k)
         sc = t.scenario[task_idx].astype(np.int64)
         self.scen[envs] = sc
@@ -150,10 +156,13 @@ class NavCore:
         self.cl_last[envs] = 0.0
         at = np.ceil(np.asarray(self.cfg.route_closure_at)[None, :] * t.hops[task_idx, None]).astype(np.int64)
         self.cl_step[envs] = np.where(self.scen_route[sc][:, None], np.maximum(at, 1), -1)
-        self.forced[envs] = False
+        self.cl_next[envs] = np.where(self.scen_route[sc], self.cl_step[envs].min(axis=1, initial=2**62), -1)
+        self.dcur[envs] = t.dist_to_goal[t.goal_index[task_idx], t.start[task_idx]]
+        if self.any_forced:
+            self.forced[envs] = False
 
     def _bin(self, t: np.ndarray) -> np.ndarray:
-        return np.minimum((t // self.world.interval_s).astype(np.int64), self.T - 1)
+        return np.minimum((t * self.inv_interval).astype(np.int64), self.T - 1)
 
     def _missed(self, uid: np.ndarray, e: np.ndarray, tb: np.ndarray) -> np.ndarray:
         """Sensor misses, a deterministic hash of (episode, edge, interval) — same in obs and planner view."""
@@ -176,22 +185,15 @@ class NavCore:
     # ------------------------------------------------------------- observation
     def observe(self, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Observation of ``rows`` (all envs by default); also refreshes their action masks."""
-        cfg, K = self.cfg, self.K
         ridx = self.all_rows if rows is None else rows
         rows = slice(None) if rows is None else rows
-        node, goal, t = self.node[rows], self.goal[rows], self.t[rows]
-        n = len(ridx)
-        E = self.out[node]
+        node, t = self.node[rows], self.t[rows]
+        E = self.builder.slots(node)
         tb = self._bin(t)
-        roads = self.road_static.take(E, axis=0)
-        geo = self.geo.take(E, axis=0)
-        gx, gy = self.x[goal], self.y[goal]
-        dx, dy = gx - self.x[node], gy - self.y[node]
-        dist = np.sqrt(dx * dx + dy * dy)
-        inv = 1.0 / np.maximum(dist, 1e-9)
-        cb = np.where(dist > 0, dx * inv, 1.0).astype(np.float32)[:, None]
-        sb = (dy * inv).astype(np.float32)[:, None]
-        code = self.code.take(((self.el[rows] * self.R + self.r[rows]) * self.T + tb)[:, None] * self.M1 + E)
+        base_ev = ((self.el[rows] * self.R + self.r[rows]) * self.T + tb) * self.M1
+        base_tr = (self.tl[rows] * self.T + tb) * self.M1
+        self.base_ev[rows], self.base_tr[rows] = base_ev, base_tr
+        code = self.code.take(base_ev[:, None] + E)
         obs_seen = (code & _OBSTACLE_BITS) != 0
         closed = (code & _CLOSED_BIT) != 0
         cr = self._closure_rows(rows)
@@ -203,34 +205,15 @@ class NavCore:
             hit = self._missed(self.uid[ridx[i]], E[i, j], tb[i])
             obs_seen[i[hit], j[hit]] = False
             closed[i[hit], j[hit]] = False
-        closed |= self.forced[rows]
-        valid = roads[:, :, _F["valid"]]
-        c, s = geo[:, :, _G_COS], geo[:, :, _G_SIN]
-        roads[:, :, _F["rel_cos"]] = c * cb + s * sb
-        roads[:, :, _F["rel_sin"]] = s * cb - c * sb
-        roads[:, :, _F["congestion"]] = self.cong.take(((self.tl[rows] * self.T + tb) * self.M1)[:, None] + E)
-        roads[:, :, _F["obstacle_seen"]] = obs_seen
-        roads[:, :, _F["closure_seen"]] = closed
-        roads[:, :, _F["u_turn"]] = self.edge_v[E] == self.prev[rows, None]
-        ex, ey = geo[:, :, _G_VX] - gx[:, None].astype(np.float32), geo[:, :, _G_VY] - gy[:, None].astype(np.float32)
-        gd = np.sqrt(ex * ex + ey * ey) * np.float32(1.0 / cfg.dist_scale_m)
-        roads[:, :, _F["end_goal_dist"]] = np.minimum(gd, cfg.obs_clip) * valid
-        mask = np.empty((n, K + 1), dtype=bool)
-        mask[:, :K] = (valid > 0) & ~closed
-        mask[:, K] = True
+        if self.any_forced:
+            closed |= self.forced[rows]
+        obs, mask = self.builder.build(
+            node, self.goal[rows], self.prev[rows], congestion=self.cong.take(base_tr[:, None] + E),
+            obstacle_seen=obs_seen, closure_seen=closed, speed=self.speed[rows], heading_cos=self.hc[rows],
+            heading_sin=self.hs[rows], time_frac=self.steps[rows] / self.limit[rows], last_wait=self.last_wait[rows])
         self.E[rows] = E
         self.mask[rows] = mask
-        ego = np.empty((n, len(EGO_FEATURES)), dtype=np.float32)
-        ego[:, 0] = np.minimum(self.speed[rows] * (1.0 / cfg.speed_scale_mps), cfg.obs_clip)
-        ego[:, 1], ego[:, 2] = self.hc[rows], self.hs[rows]
-        ego[:, 3] = self.steps[rows] / self.limit[rows]
-        ego[:, 4] = self.last_wait[rows]
-        sc, clip = 1.0 / cfg.dist_scale_m, cfg.obs_clip
-        gl = np.empty((n, len(GOAL_FEATURES)), dtype=np.float32)
-        gl[:, 0] = np.clip(dx * sc, -clip, clip)
-        gl[:, 1] = np.clip(dy * sc, -clip, clip)
-        gl[:, 2] = np.minimum(dist * sc, clip)
-        return {"roads": roads, "ego": ego, "goal": gl, "action_mask": mask.astype(np.float32)}
+        return obs
 
     # -------------------------------------------------------------------- step
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
@@ -249,8 +232,7 @@ class NavCore:
                              f"(allowed: {np.flatnonzero(self.mask[i]).tolist()}); use info['action_mask']")
         move = a < K
         e = np.where(move, self.E[rows, np.minimum(a, K - 1)], self.m)
-        tb = self._bin(self.t)
-        code = self.code.take(((self.el * self.R + self.r) * self.T + tb) * self.M1 + e)
+        code = self.code.take(self.base_ev + e)  # entry time = time of the last observation
         closed = (code & _CLOSED_BIT) != 0
         cr = self._closure_rows(rows)
         if len(cr):
@@ -260,29 +242,24 @@ class NavCore:
         p_col = self.cprob[self.el, code & _OBSTACLE_BITS]
         collide = go & (self.rng.random(N) < p_col)
         arrive = go & ~collide
-        travel = self.travel.take((self.tl * self.T + tb) * self.M1 + e)
+        travel = self.travel.take(self.base_tr + e)
         dt = np.where(go, travel, np.where(turned, cfg.closure_turnback_s, self.world.interval_s))
         old = self.node
         new = np.where(arrive, self.edge_v[e], old)
         uturn = arrive & (new == self.prev)
         # R_smooth: heading change against the previous road, U-turns, stop-go switches.
-        hc, hs = self.geo[e, _G_COS], self.geo[e, _G_SIN]
-        dtheta = np.arccos(np.clip(hc * self.hc + hs * self.hs, -1.0, 1.0))
-        turn = np.where(arrive & self.has_h & ~uturn, dtheta * (1.0 / np.pi), 0.0)
+        hc, hs = self.geo[e, 0], self.geo[e, 1]  # heading cos, sin of the road taken
+        cos_turn = np.where(arrive & self.has_h & ~uturn, hc * self.hc + hs * self.hs, 1.0)
         stop_go = (self.steps > 0) & (self.last_wait == move)
         success = arrive & (new == self.goal)
         terminated = success | collide
         # Eq. 5: shaping on d_geo, the graph shortest-path distance to the goal (precomputed).
-        dg = self.tasks.dist_to_goal
-        d_old, d_new = dg[self.gidx, old], dg[self.gidx, new]
-        w = rw.shaping_weight(self.progress, self.level, self.tasks.n_levels) * rw.shaping_tau
-        if rw.shaping_mode == "potential":
-            shaping = w * (d_old - rw.gamma * np.where(terminated, 0.0, d_new))
-        else:
-            shaping = -w * d_new
-        # Eq. 6: R_total = R (goal, step, collision) + R_shaping + R_smooth.
-        reward = (rw.goal_bonus * success - rw.collision_penalty * collide - rw.step_cost + shaping
-                  - rw.turn_weight * turn - rw.uturn_weight * uturn - rw.stop_go_weight * stop_go)
+        d_old = self.dcur
+        d_new = self.dist_flat.take(self.gidx * self.graph.n_nodes + new).astype(np.float64)
+        w = rw.shaping_weight(self.progress, self.level, self.tasks.n_levels)
+        reward = rw.reward(success=success, collision=collide, d_old=d_old, d_new=d_new, terminated=terminated,
+                           weight=w, cos_turn=cos_turn, uturn=uturn, stop_go=stop_go)
+        self.dcur = d_new
         self.prev = np.where(arrive, old, self.prev)
         self.node = new
         self.t = self.t + dt
@@ -294,10 +271,11 @@ class NavCore:
         self.hs = np.where(arrive, hs, self.hs)
         self.has_h = self.has_h | arrive
         self.last_wait = ~move
-        if arrive.any():
-            self.forced[arrive] = False
+        if self.any_forced:
+            self.forced &= ~arrive[:, None]
         if turned.any():
             self.forced[rows[turned], a[turned]] = True
+            self.any_forced = True
         self.ret = self.ret + reward
         truncated = ~terminated & (self.steps >= self.limit)
         if self.C:
@@ -307,10 +285,13 @@ class NavCore:
     def _place_route_closures(self, live: np.ndarray) -> None:
         """``road_closures`` scenario: close the road ``route_closure_ahead`` hops ahead on the
         vehicle's current shortest route (the goal's shortest-path tree) for ``route_closure_s``."""
-        hit = (self.cl_step == self.steps[:, None]) & live[:, None]
-        if not hit.any():
+        due = np.flatnonzero((self.cl_next == self.steps) & live)
+        if not len(due):
             return
-        envs, slots = np.nonzero(hit)
+        hit = self.cl_step[due] == self.steps[due, None]
+        envs, slots = due[np.nonzero(hit)[0]], np.nonzero(hit)[1]
+        later = np.where(self.cl_step[due] > self.steps[due, None], self.cl_step[due], np.iinfo(np.int64).max)
+        self.cl_next[due] = later.min(axis=1)
         cur, gi = self.node[envs], self.gidx[envs]
         e = np.full(len(envs), -1, dtype=np.int64)
         for _ in range(self.cfg.route_closure_ahead + 1):
@@ -361,15 +342,16 @@ class NavCore:
         closed = np.union1d(np.flatnonzero(code & _CLOSED_BIT), self.cl_edge[i][active])
         return np.flatnonzero(code & _OBSTACLE_BITS), closed
 
-    def true_edge_cost(self, i: int, t_s: float) -> np.ndarray:
-        """True travel seconds at time ``t_s`` in env ``i``, inf on closed edges (oracle only)."""
+    def true_edge_cost(self, i: int, t_s: float, *, obstacles: bool = False) -> np.ndarray:
+        """True travel seconds at time ``t_s`` in env ``i``, inf on closed edges (oracle only);
+        with ``obstacles``, also inf on edges holding an obstacle then."""
         m = self.m
         if not math.isfinite(t_s):
             raise ValueError(f"true_edge_cost: time must be finite, got {t_s!r}")
         tb = int(self._bin(np.array([float(t_s)]))[0])
         cost = self.travel[(self.tl[i] * self.T + tb) * self.M1:][:m].astype(np.float64)
         base = ((self.el[i] * self.R + self.r[i]) * self.T + tb) * self.M1
-        closed = (self.code[base:base + m] & _CLOSED_BIT) != 0
+        closed = (self.code[base:base + m] & (_CLOSED_BIT | (_OBSTACLE_BITS if obstacles else 0))) != 0
         active = (self.cl_until[i] > t_s) & (self.cl_edge[i] < m)
         closed[self.cl_edge[i][active]] = True
         cost[closed] = np.inf

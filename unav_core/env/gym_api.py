@@ -72,9 +72,10 @@ class _CoreView:
         every edge, inf where it currently sees an obstacle or closure."""
         return self._core.sensed_edge_cost(int(i))
 
-    def true_edge_cost(self, i: int, t_s: float) -> np.ndarray:
-        """``(m,)`` true travel seconds at time ``t_s`` in env ``i`` (inf if closed); oracle only."""
-        return self._core.true_edge_cost(int(i), t_s)
+    def true_edge_cost(self, i: int, t_s: float, *, obstacles: bool = False) -> np.ndarray:
+        """``(m,)`` true travel seconds at time ``t_s`` in env ``i`` (inf if closed, and with
+        ``obstacles`` also where an obstacle stands); oracle only."""
+        return self._core.true_edge_cost(int(i), t_s, obstacles=obstacles)
 
     def free_flow_cost(self) -> np.ndarray:
         """``(m,)`` free-flow travel seconds."""
@@ -99,7 +100,7 @@ class NavVectorEnv(_CoreView, VectorEnv):
         ``"rgb_array"`` to record env 0's route for :meth:`render`.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, num_envs: int = 1, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
@@ -170,7 +171,7 @@ class NavEnv(_CoreView, gym.Env):
     :meth:`reset` after that.
     """
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
@@ -188,6 +189,7 @@ class NavEnv(_CoreView, gym.Env):
         self._trace: list[int] = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a new episode; ``options={"task": index}`` fixes its task."""
         super().reset(seed=seed)
         core = self._core
         core.seed(seed if seed is not None else int(self.np_random.integers(2**63)))

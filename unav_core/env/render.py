@@ -8,13 +8,6 @@ from ..difficulty import edges_between
 from ..graph import RoadGraph
 
 
-def edge_segments(graph: RoadGraph, edges: np.ndarray | None = None) -> list[np.ndarray]:
-    """Polylines (``(k, 2)`` metres) of ``edges`` (default: all edges)."""
-    edges = np.arange(graph.n_edges) if edges is None else np.asarray(edges, dtype=np.int64)
-    off = graph.geom_offsets
-    return [np.column_stack([graph.geom_x[off[e]:off[e + 1]], graph.geom_y[off[e]:off[e + 1]]]) for e in edges]
-
-
 def route_edges_of_nodes(graph: RoadGraph, nodes) -> np.ndarray:
     """Edges driven along a node sequence (repeated nodes, i.e. waits, are skipped)."""
     nodes = np.asarray(nodes, dtype=np.int64)
@@ -25,34 +18,34 @@ def route_edges_of_nodes(graph: RoadGraph, nodes) -> np.ndarray:
 
 
 def draw_episode(ax, graph: RoadGraph, *, route_nodes=(), goal: int | None = None,
-                 obstacle_edges=(), closed_edges=(), route_color: str = "#d62728",
+                 obstacle_edges=(), closed_edges=(), route_color: str = "#1f77b4",
                  route_label: str = "route", network: bool = True) -> None:
-    """Draw the network (grey), a route, obstacles (orange), closures (black) and start/goal on ``ax``."""
+    """Draw the network (by road class), a route, obstacles (purple x), closures (black) and
+    start/goal on ``ax``; call again with ``network=False`` to overlay another route."""
     from matplotlib.collections import LineCollection
 
+    from ..figures import edge_segments, plot_network
+
     if network:
-        ax.add_collection(LineCollection(edge_segments(graph), colors="#c8c8c8", linewidths=0.5, zorder=1))
+        plot_network(ax, graph)
     route = route_edges_of_nodes(graph, route_nodes)
     if len(route):
-        ax.add_collection(LineCollection(edge_segments(graph, route), colors=route_color, linewidths=2.0,
+        ax.add_collection(LineCollection(edge_segments(graph, route), colors=route_color, linewidths=2.4,
                                          zorder=3, label=route_label))
     if len(closed_edges):
-        ax.add_collection(LineCollection(edge_segments(graph, closed_edges), colors="black", linewidths=2.5,
+        ax.add_collection(LineCollection(edge_segments(graph, closed_edges), colors="black", linewidths=3.0,
                                          zorder=2, label="closed"))
     obstacle_edges = np.asarray(obstacle_edges, dtype=np.int64)
     if len(obstacle_edges):
         mx = (graph.x[graph.edge_u[obstacle_edges]] + graph.x[graph.edge_v[obstacle_edges]]) / 2
         my = (graph.y[graph.edge_u[obstacle_edges]] + graph.y[graph.edge_v[obstacle_edges]]) / 2
-        ax.scatter(mx, my, s=14, c="#ff7f0e", marker="x", zorder=4, label="obstacle")
+        ax.scatter(mx, my, s=16, c="#8e44ad", marker="x", zorder=4, label="obstacle")
     if len(route_nodes):
         s = int(route_nodes[0])
-        ax.scatter([graph.x[s]], [graph.y[s]], s=50, c="#1f77b4", zorder=5, label="start")
+        ax.scatter([graph.x[s]], [graph.y[s]], s=50, c=route_color, edgecolors="black", zorder=5, label="start")
     if goal is not None:
-        ax.scatter([graph.x[goal]], [graph.y[goal]], s=90, c="#2ca02c", marker="*", zorder=5, label="goal")
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.set_xticks([])
-    ax.set_yticks([])
+        ax.scatter([graph.x[goal]], [graph.y[goal]], s=120, c="#27ae60", marker="*", edgecolors="black",
+                   zorder=5, label="goal")
 
 
 def figure_to_rgb(fig) -> np.ndarray:

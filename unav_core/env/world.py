@@ -83,8 +83,16 @@ class NavWorld:
             if not np.all(np.isfinite(cp)) or np.any((cp < 0) | (cp > 1)):
                 raise ValueError(f"{graph.city}: collision probabilities must be in [0, 1], got {cp.tolist()}")
         self.n_intervals, self.n_realisations = T, R
+        self.table_cache: dict[tuple, dict[str, np.ndarray]] = {}
+        """Lookup tables of the env cores on this world, by the settings they depend on."""
         self.traffic = tuple(t_list)
         self.events = tuple(e_list)
+        self._given = (traffic, events)
+
+    def with_tasks(self, tasks: TaskSet) -> NavWorld:
+        """The same graph, traffic and events with another task set (e.g. ``tasks.reweighted(...)``)."""
+        traffic, events = self._given
+        return NavWorld(self.graph, tasks, traffic=traffic, events=events)
 
 
 def _index_of(items: list, obj) -> int:

@@ -1,0 +1,89 @@
+"""Steps per second of the batched navigation env against gymnasium's SyncVectorEnv.
+
+Usage: ``python benchmarks/bench_env.py [--city erbil] [--traffic sumo|free_flow] [--pin]``.
+
+Random masked actions (uniform over each env's allowed actions, drawn for all envs at once)
+drive :class:`~unav_core.env.NavVectorEnv` at 1, 64 and 1024 envs and, for comparison,
+gymnasium's ``SyncVectorEnv`` over 64 :class:`~unav_core.env.NavEnv` (same world, same
+SAME_STEP autoreset). ``--traffic sumo`` uses the city's SUMO traffic and events
+(:func:`~unav_core.env.load_world`); ``free_flow`` uses empty roads and no events (the
+stepping cost is the same, only the values differ). ``--pin`` pins the process to one CPU.
+Each figure is the best of ``--repeat`` timed runs. Targets: >= 1M steps/s at 1024 envs on
+one core, and >= 20x SyncVectorEnv at 64 envs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+
+def _world(city: str, traffic: str, profile: str):
+    from unav_core.config import get_profile
+    from unav_core.env import NavWorld, load_world, no_events
+    from unav_core.graph import load_city_graph
+    from unav_core.scenarios import load_task_set
+    from unav_core.traffic import TrafficSeries
+
+    if traffic == "sumo":
+        return load_world(city, profile=profile)
+    prof = get_profile(profile)
+    graph, _ = load_city_graph(city, radius_m=prof.radius_m)
+    ts = TrafficSeries.free_flow(graph)
+    tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks, horizon_s=ts.horizon_s, seed=0)
+    return NavWorld(graph, tasks, traffic=ts, events=no_events(ts))
+
+
+def _random_actions(rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
+    return (rng.random(mask.shape) * mask).argmax(axis=1)
+
+
+def _rate(env, steps: int, repeat: int) -> tuple[float, int]:
+    """Best steps/s over ``repeat`` runs of ``steps`` batched steps, and episodes finished."""
+    rng = np.random.default_rng(0)
+    _, info = env.reset(seed=0)
+    best, episodes = 0.0, 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, term, trunc, info = env.step(_random_actions(rng, info["action_mask"]))
+            episodes += int((term | trunc).sum())
+        best = max(best, steps * env.num_envs / (time.perf_counter() - t0))
+    return best, episodes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--city", default="erbil")
+    parser.add_argument("--profile", default="quick")
+    parser.add_argument("--traffic", choices=("sumo", "free_flow"), default="sumo")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--pin", action="store_true")
+    args = parser.parse_args()
+    if args.pin:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    from unav_core.env import NavEnv, NavVectorEnv
+
+    world = _world(args.city, args.traffic, args.profile)
+    g = world.graph
+    print(f"{args.city}: {g.n_nodes} nodes, {g.n_edges} edges, {len(world.tasks)} tasks, traffic={args.traffic}, "
+          f"cpus={len(os.sched_getaffinity(0))}")
+    print(f"{'env':28s} {'N':>5s} {'steps/s':>12s} {'episodes':>9s}")
+    rates = {}
+    for n, steps in ((1, 3000), (64, 600), (1024, 150)):
+        rates[n], eps = _rate(NavVectorEnv(n, world=world), steps, args.repeat)
+        print(f"{'NavVectorEnv (numpy)':28s} {n:5d} {rates[n]:12,.0f} {eps:9d}")
+    sync = SyncVectorEnv([lambda: NavEnv(world=world) for _ in range(64)], autoreset_mode=AutoresetMode.SAME_STEP)
+    sync_rate, eps = _rate(sync, 100, args.repeat)
+    print(f"{'SyncVectorEnv(NavEnv)':28s} {64:5d} {sync_rate:12,.0f} {eps:9d}")
+    print(f"speed-up at 64 envs: {rates[64] / sync_rate:.1f}x (target >= 20x); "
+          f"1024 envs: {rates[1024] / 1e6:.2f}M steps/s (target >= 1M)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""One SUMO run of the closed loop: background traffic, events and a batch of ego episodes.
+
+Runs in its own process (``python -m unav_core.sumo_eval JOB OUT``; libsumo allows one
+simulation per process). Every ego episode of the batch drives in the same simulation, each
+starting at its own task's start time. Each finished episode is appended to the ``OUT`` JSON-lines
+file at once (flushed and fsynced), and the start of each episode is logged before it runs, so a
+crash loses nothing that finished and tells the parent which episodes were under way.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import time
+import traceback
+
+from ..env.observation import ObservationBuilder
+from .ego import EGO_TYPE, Ego, Outcome, StepEvents, Task, World
+from .live import EventRealiser, LiveNetwork
+
+EXIT_CRASH, EXIT_ERROR = 2, 3
+"""Child exit codes: the simulation crashed (the parent may restart it) / an error in the policy
+or the evaluator itself (the parent raises it)."""
+
+
+class _Log:
+    """Append-only JSON-lines file (an open text file), each line durable once written."""
+
+    def __init__(self, fh) -> None:
+        self.fh = fh
+
+    def write(self, record: dict) -> None:
+        self.fh.write(json.dumps(record) + "\n")
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+
+
+def run_batch(job: dict, log: _Log) -> dict:
+    """Simulate ``job`` (see :func:`unav_core.sumo_eval.evaluate._job`); returns run statistics."""
+    import libsumo as ts
+
+    cfg, env_cfg = job["config"], job["env_config"]
+    graph = job["graph"]
+    args = ["sumo", "-n", job["net_file"], "--begin", f"{job['begin_s']:g}", "--seed", str(job["seed"]),
+            *cfg.sumo_options()]
+    if job["routes"]:
+        args += ["-r", job["routes"]]
+    t0 = time.perf_counter()
+    ts.start(args)
+    ts.vehicletype.copy("DEFAULT_VEHTYPE", EGO_TYPE)
+    live = LiveNetwork(ts, graph, job["graph_to_sumo"], job["sumo_length"], min_speed_mps=env_cfg.min_speed_mps)
+    events = EventRealiser(ts, live, job["obstacle"], job["closed"], interval_s=job["interval_s"],
+                           t_offset_s=job["t_offset_s"], config=cfg, seed=job["seed"])
+    world = World(ts=ts, graph=graph, live=live, events=events, builder=ObservationBuilder(graph, env_cfg),
+                  goals=job["goals"], env=env_cfg, reward=job["reward"], config=cfg, interval_s=job["interval_s"],
+                  t_offset_s=job["t_offset_s"], n_levels=job["n_levels"], seed=job["seed"])
+    factory = job["factory"]
+    pending: list[Task] = sorted(job["tasks"], key=lambda k: (k.start_s, k.index))
+    active: list[Ego] = []
+    steps = 0
+    collisions: dict[str, int] = {}  # by 'collider type->victim type'
+    uid = 0
+    while pending or active:
+        ts.simulationStep()
+        steps += 1
+        t = ts.simulation.getTime()
+        live.new_step()
+        departed = set(ts.simulation.getDepartedIDList())
+        events.departed(departed)
+        collided: dict[str, str] = {}
+        for c in ts.simulation.getCollisions():
+            pair = f"{c.colliderType}->{c.victimType}"
+            collisions[pair] = collisions.get(pair, 0) + 1
+            collided[c.collider], collided[c.victim] = c.victimType, c.colliderType
+        step = StepEvents(running=set(ts.vehicle.getIDList()), departed=departed,
+                          arrived=set(ts.simulation.getArrivedIDList()),
+                          teleported=set(ts.simulation.getStartingTeleportIDList()), collided=collided,
+                          newly_closed=events.update(t))
+        while pending and pending[0].start_s <= t + 1e-9:
+            task = pending.pop(0)
+            log.write({"kind": "start", "task_index": task.index})
+            active.append(Ego(world, task, factory(graph), uid))
+            uid += 1
+        for ego in active:
+            try:
+                ego.after_step(t, step)
+                if ego.outcome is None and t - ego.task.start_s > cfg.max_episode_s:
+                    ego.abort(t, Outcome(truncated=True, reason="time limit"))
+                ego.drive(t)
+            except ts.TraCIException as exc:
+                ego.abort(t, Outcome(failed=True, reason=f"sumo error: {exc}"))
+        for ego in [e for e in active if e.outcome is not None]:
+            log.write({"kind": "episode", **ego.record()})
+            active.remove(ego)
+    wall = time.perf_counter() - t0
+    sim_s = ts.simulation.getTime() - job["begin_s"]
+    ts.close()
+    return {"kind": "done", "sim_s": sim_s, "wall_s": wall, "steps": steps, "collisions": collisions,
+            **events.stats}
+
+
+def main(job_file: str, out_file: str) -> int:
+    """Child entry point: run the pickled job, log episodes to ``out_file``; returns the exit code."""
+    import libsumo
+
+    with open(out_file, "a", encoding="utf-8") as out:
+        log = _Log(out)
+        try:
+            with open(job_file, "rb") as fh:
+                job = pickle.load(fh)
+            log.write(run_batch(job, log))
+            return 0
+        except (libsumo.FatalTraCIError, libsumo.TraCIException) as exc:
+            # outside an ego's episode (starting SUMO, realising events) or SUMO itself gone
+            log.write({"kind": "crash", "message": f"{type(exc).__name__}: {exc}"})
+            return EXIT_CRASH
+        except Exception:
+            log.write({"kind": "error", "message": traceback.format_exc()})
+            return EXIT_ERROR

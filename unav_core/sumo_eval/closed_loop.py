@@ -1,0 +1,295 @@
+"""The parent side of the closed loop: batches, background demand, child processes, results.
+
+Tasks are grouped into batches by the traffic series and event timeline their scenario uses
+(one SUMO run each; every episode of a batch drives in the same simulation, from its own start
+time, under the same event realisation, drawn per batch from ``seed``). Each batch runs in a
+fresh ``python -m unav_core.sumo_eval`` process (libsumo allows one simulation per process);
+``workers`` batches run at a time.
+
+Faults: an episode that SUMO ends (teleport, removal, insertion impossible, TraCI error) is a
+failed row with the reason, written by the child as soon as it ends. If the simulation itself
+crashes, the episodes under way become failed rows (``"simulation crashed: ..."``) and the
+tasks not yet started run again in a fresh process (up to ``max_restarts`` times). An error in
+the policy or in this evaluator is raised, not recorded. With ``progress_dir`` every batch's
+episodes stay in a JSON-lines file there, and a rerun with the same arguments only runs the
+tasks that have no row yet.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pickle
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..cache import atomic_path, cache_dir, config_key
+from ..difficulty import GoalPool
+from ..env import EnvConfig, NavWorld, RewardConfig
+from ..graph import RoadGraph
+from ..scenarios import SCENARIOS
+from ..traffic import LEVELS, SumoNetwork, TrafficConfig, TrafficSeries, _tool_env, sumo_network, write_demand
+from .batch import EXIT_CRASH
+from .config import EPISODE_COLUMNS, ClosedLoopConfig
+from .ego import Task
+
+PolicyFactory = Callable[[RoadGraph], Any]
+"""Builds a fresh policy for one episode from the graph (called in the SUMO child process)."""
+
+
+class ClosedLoopError(RuntimeError):
+    """The policy or the evaluator failed inside the SUMO child process (not a SUMO fault)."""
+
+
+def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, *, seed: int,
+                         config: ClosedLoopConfig | None = None, env_config: EnvConfig | None = None,
+                         reward: RewardConfig | None = None, traffic_config: TrafficConfig | None = None,
+                         workers: int = 1, progress_dir: Path | None = None) -> pd.DataFrame:
+    """Drive a policy once through each task inside a running SUMO simulation of the city.
+
+    Parameters
+    ----------
+    world
+        The graph env's world (graph, tasks, traffic series and event timelines per scenario):
+        the background demand is regenerated with the seed and length its traffic series was
+        recorded with, and the events are its timelines.
+    policy_factory
+        ``policy_factory(graph) -> policy`` with ``act(obs, env)`` (and optionally ``reset(n)``,
+        ``observe(reward, terminated, truncated)``), called once per episode in the child
+        process; it must pickle (a module-level function or class, or a ``functools.partial``).
+        The policy sees a batch of one env: ``obs`` arrays of shape ``(1, ...)`` and a planner
+        view with ``planner_state()``, ``sensed_edge_cost(0)``, ``free_flow_cost()``.
+    tasks
+        Task indices into ``world.tasks`` (each run once).
+    seed
+        Seed of the event realisation per batch, obstacle placement and sensor misses.
+    config, env_config, reward, traffic_config
+        SUMO settings, the env's settings (observation, sensor, step limit, turn-back) and reward
+        the policy was trained with, and the traffic settings the world's series were recorded with
+        (defaults: each class's defaults).
+    workers
+        Batches (SUMO processes) run at the same time.
+    progress_dir
+        Folder keeping each batch's episodes (resumable); a temporary folder if omitted.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per task, in the order of ``tasks``: :data:`~unav_core.sumo_eval.EPISODE_COLUMNS`,
+        ``graph_edges`` (roads entered) and ``trace_lonlat`` (SUMO positions every 5 s). Run
+        statistics per batch (simulated and wall seconds, steps, obstacles placed, closures, all
+        collisions) are in ``frame.attrs["batches"]``.
+
+    Raises
+    ------
+    ValueError
+        If a task index is invalid, or the traffic series do not match ``traffic_config``.
+    TypeError
+        If ``policy_factory`` does not pickle.
+    ClosedLoopError
+        If the policy (or the evaluator) raises inside the simulation.
+    """
+    config, env_config = config or ClosedLoopConfig(), env_config or EnvConfig()
+    reward, traffic_config = reward or RewardConfig(), traffic_config or TrafficConfig()
+    idx = _task_indices(world, tasks)
+    try:
+        pickle.dumps(policy_factory)
+    except Exception as exc:
+        raise TypeError(f"policy_factory {policy_factory!r} cannot be pickled ({exc}); it runs in a SUMO child "
+                        "process: pass a module-level function or class, or a functools.partial of one") from None
+    net = sumo_network(world.graph, config=traffic_config)
+    jobs = _batches(world, net, idx, policy_factory, seed=seed, config=config, env_config=env_config,
+                    reward=reward, traffic_config=traffic_config)
+    with tempfile.TemporaryDirectory(dir=cache_dir("sumo_eval", "runs")) as tmp:
+        folder = Path(progress_dir) if progress_dir is not None else Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
+            results = list(pool.map(lambda job: _run_job(job, folder, config.max_restarts), jobs))
+    rows = {r["task_index"]: r for recs, _ in results for r in recs}
+    frame = pd.DataFrame([rows[int(i)] for i in idx])
+    frame.insert(0, "city", world.graph.city)
+    frame.attrs["batches"] = [stats for _, stats in results]
+    return frame
+
+
+def _task_indices(world: NavWorld, tasks) -> np.ndarray:
+    idx = np.asarray(tasks)
+    n = len(world.tasks)
+    if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer):
+        raise ValueError(f"tasks must be a non-empty 1-D array of task indices, got {tasks!r}")
+    if np.any((idx < 0) | (idx >= n)) or len(np.unique(idx)) != len(idx):
+        raise ValueError(f"tasks must be distinct indices in 0..{n - 1} of {world.graph.city}'s task set, "
+                         f"got {idx.tolist()}")
+    return idx.astype(np.int64)
+
+
+def demand_routes(net: SumoNetwork, series: TrafficSeries, *, config: TrafficConfig) -> Path | None:
+    """The background routes ``series`` was recorded with (regenerated once with its seed, then cached);
+    ``None`` for a series that is not a SUMO run (:meth:`TrafficSeries.free_flow`).
+
+    Raises
+    ------
+    ValueError
+        If the series was recorded with other demand or warm-up settings than ``config``.
+    """
+    meta = series.meta
+    if series.level not in LEVELS or "seed" not in meta:
+        return None
+    if meta["warmup_s"] != config.warmup_s or meta["demand_veh_h_lane_km"] != config.demand(series.level):
+        raise ValueError(f"{net.city}: the {series.level} traffic series was recorded with warm-up "
+                         f"{meta['warmup_s']} s and {meta['demand_veh_h_lane_km']} veh/h/lane-km, traffic_config has "
+                         f"{config.warmup_s} s and {config.demand(series.level)}: pass the TrafficConfig the world "
+                         "was built with")
+    key = config_key(net.key, series.level, config, float(meta["sim_seconds"]), int(meta["seed"]))
+    target = cache_dir("sumo_eval", "demand") / f"{net.city}-{series.level}-{key}.rou.xml"
+    if not target.exists():
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            routes, _ = write_demand(net, series.level, Path(tmp), config=config,
+                                     sim_seconds=float(meta["sim_seconds"]), seed=int(meta["seed"]))
+            with atomic_path(target) as out:
+                shutil.copyfile(routes, out)
+    return target
+
+
+def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factory: PolicyFactory, *, seed: int,
+             config: ClosedLoopConfig, env_config: EnvConfig, reward: RewardConfig,
+             traffic_config: TrafficConfig) -> list[dict]:
+    """One job per (traffic series, event timeline) used by the tasks."""
+    t = world.tasks
+    sc = t.scenario[idx].astype(np.int64)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, s in zip(idx.tolist(), sc.tolist()):
+        groups.setdefault((int(world.scenario_traffic[s]), int(world.scenario_events[s])), []).append(i)
+    horizon = world.n_intervals * world.interval_s
+    jobs = []
+    for (tl, el), members in sorted(groups.items()):
+        series, events = world.traffic[tl], world.events[el]
+        routes = demand_routes(net, series, config=traffic_config)
+        offset = float(series.meta.get("warmup_s", 0.0)) if routes else 0.0
+        r = int(np.random.default_rng([seed, tl, el]).integers(events.n_realisations))
+        m = np.asarray(members, dtype=np.int64)
+        rows, goal_row = np.unique(t.goal_index[m], return_inverse=True)
+        goals = GoalPool(t.goal_pool[rows], np.asarray(t.dist_to_goal[rows]), np.asarray(t.next_edge[rows]))
+        tasks = [_task(world, int(i), int(g), offset=offset, horizon=horizon, realisation=r, env_config=env_config)
+                 for i, g in zip(m, goal_row)]
+        sumo_seed = int(series.meta.get("seed", seed))
+        key = config_key(net.key, str(routes), tl, el, r, seed, m, config, env_config, reward)
+        jobs.append({
+            "key": key, "city": world.graph.city, "graph": world.graph, "net_file": str(net.net_file),
+            "graph_to_sumo": net.graph_to_sumo, "sumo_length": net.sumo_length,
+            "routes": str(routes) if routes else "", "seed": sumo_seed, "event_seed": seed,
+            "begin_s": max(0.0, math.floor(min(k.start_s for k in tasks) - offset)), "t_offset_s": offset,
+            "interval_s": world.interval_s, "obstacle": np.asarray(events.obstacle[r]),
+            "closed": np.asarray(events.closed[r]), "tasks": tasks, "goals": goals, "config": config,
+            "env_config": env_config, "reward": reward, "n_levels": t.n_levels, "factory": factory})
+    return jobs
+
+
+def _task(world: NavWorld, i: int, goal_row: int, *, offset: float, horizon: float, realisation: int,
+          env_config: EnvConfig) -> Task:
+    t = world.tasks
+    hops = int(t.hops[i])
+    scen = int(t.scenario[i])
+    closures = ()
+    if SCENARIOS[scen].route_closures:
+        closures = tuple(max(1, math.ceil(f * hops)) for f in env_config.route_closure_at)
+    return Task(index=i, start=int(t.start[i]), goal=int(t.goal[i]), goal_row=goal_row, hops=hops,
+                limit=env_config.step_limit(hops), level=int(t.level[i]), scenario=scen,
+                shortest_m=float(t.shortest_m[i]), start_s=offset + float(np.mod(t.traffic_time_s[i], horizon)),
+                closure_steps=closures, realisation=realisation)
+
+
+def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], dict]:
+    """Run one batch (restarting after crashes); returns its episode rows and run statistics."""
+    log = folder / f"batch-{job['key']}.jsonl"
+    tasks = {k.index: k for k in job["tasks"]}
+    done, stats, message = _read_log(log, tasks)
+    attempts = 0
+    while len(done) < len(tasks) and attempts <= max_restarts:
+        todo = [k for i, k in tasks.items() if i not in done]
+        before = _line_count(log)
+        rc, stderr = _run_child({**job, "tasks": todo}, folder)
+        done, stats, message = _read_log(log, tasks)
+        new = _read_lines(log)[before:]
+        error = next((r for r in new if r["kind"] == "error"), None)
+        if error is not None:
+            raise ClosedLoopError(f"{job['city']}: the policy or the closed-loop evaluator failed inside the SUMO "
+                                  f"run:\n{error['message']}")
+        if len(done) == len(tasks):
+            break
+        crash = next((r["message"] for r in new if r["kind"] == "crash"), None)
+        message = crash or (f"SUMO process exited with code {rc}" + (f": {stderr[-1500:]}" if stderr else ""))
+        started = {r["task_index"] for r in new if r["kind"] == "start"}
+        with open(log, "a", encoding="utf-8") as fh:
+            for i in sorted(started - set(done)):
+                row = _failed_row(tasks[i], f"simulation crashed: {message}")
+                fh.write(json.dumps({"kind": "episode", **row}) + "\n")
+                done[i] = row
+        attempts += 1
+        if rc not in (0, EXIT_CRASH):
+            stats = {**stats, "exit_code": rc}
+    for i, k in tasks.items():
+        if i not in done:
+            done[i] = _failed_row(k, f"simulation crashed: not run after {max_restarts} restarts: {message}")
+    return [done[i] for i in tasks], stats
+
+
+def _run_child(job: dict, folder: Path) -> tuple[int, str]:
+    job_file = folder / f"job-{job['key']}.pkl"
+    with atomic_path(job_file) as tmp, open(tmp, "wb") as fh:
+        pickle.dump(job, fh)
+    env = {**_tool_env(), "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "unav_core.sumo_eval", str(job_file),
+                               str(folder / f"batch-{job['key']}.jsonl")], env=env, capture_output=True, text=True)
+    finally:
+        job_file.unlink(missing_ok=True)
+    return proc.returncode, proc.stderr.strip()
+
+
+def _read_lines(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut short by a crash
+    return out
+
+
+def _line_count(path: Path) -> int:
+    return len(_read_lines(path))
+
+
+def _read_log(path: Path, tasks: dict[int, Task]) -> tuple[dict[int, dict], dict, str]:
+    done: dict[int, dict] = {}
+    stats: dict = {}
+    for r in _read_lines(path):
+        if r["kind"] == "episode" and r["task_index"] in tasks:
+            done[r["task_index"]] = {k: v for k, v in r.items() if k != "kind"}
+        elif r["kind"] == "done":
+            stats = {k: v for k, v in r.items() if k != "kind"}
+    return done, stats, ""
+
+
+def _failed_row(task: Task, reason: str) -> dict:
+    row = {c: None for c in EPISODE_COLUMNS}
+    row.update(task_index=task.index, scenario=task.scenario, level=task.level, realisation=task.realisation,
+               success=False, collision=False, truncated=False, failed=True, reason=reason,
+               travel_time_s=float("nan"), path_length_m=float("nan"), graph_path_m=float("nan"),
+               shortest_length_m=task.shortest_m, steps=0, waits=0, turnbacks=0, bridged_edges=0,
+               start_s=task.start_s, end_s=float("nan"), graph_edges=[], trace_lonlat=[])
+    row["return"] = float("nan")
+    return row

@@ -1,0 +1,112 @@
+"""Knobs of the closed-loop SUMO evaluation and the columns of its episode table."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..events import OBSTACLE_TYPES
+
+EPISODE_COLUMNS = ("task_index", "scenario", "level", "realisation", "success", "collision", "truncated",
+                   "failed", "reason", "travel_time_s", "path_length_m", "graph_path_m", "shortest_length_m",
+                   "steps", "return", "waits", "turnbacks", "bridged_edges", "start_s", "end_s")
+"""Columns of :func:`~unav_core.sumo_eval.evaluate_closed_loop`'s frame (one row per task).
+
+``success``/``collision``/``truncated`` as in the graph env; ``failed``: SUMO ended the episode
+(teleport, removal, insertion, simulation error), with ``reason`` saying how (``""`` on success).
+``travel_time_s`` simulated seconds from the task's start time to the end; ``path_length_m`` the
+distance the SUMO vehicle drove (odometer); ``graph_path_m`` the summed graph lengths of the roads
+the policy chose and entered; ``steps`` decisions (moves, waits, turn-backs); ``return`` the
+env's reward summed over the decisions; ``bridged_edges`` SUMO edges inserted between chosen
+roads that SUMO does not connect directly; ``start_s``/``end_s`` SUMO clock times.
+"""
+
+REASONS = ("", "collision", "step limit", "time limit", "teleport", "ego removed", "insertion failed",
+           "route ended", "sumo error", "simulation crashed")
+"""Values of the ``reason`` column (``"sumo error: ..."`` carries SUMO's message after the colon)."""
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Settings of the SUMO run that the ego vehicles drive in.
+
+    Parameters
+    ----------
+    collision_action
+        SUMO ``--collision.action``. ``"warn"``: SUMO records the collision and leaves both
+        vehicles in place; the evaluator ends the ego's episode as a collision and removes the
+        ego itself, so an obstacle or background vehicle it hit is not removed with it (SUMO's
+        default ``"teleport"`` would move the crashed vehicle on and hide the crash).
+    collision_check_junctions
+        SUMO ``--collision.check-junctions`` (default false): also detect collisions between
+        vehicles on junction-internal lanes; crashes inside intersections are the urban case.
+    collision_mingap_factor
+        SUMO ``--collision.mingap-factor`` (default 1, i.e. any gap below the vehicle's
+        ``minGap`` of 2.5 m counts): 0 counts only physical overlap, not near misses.
+    time_to_teleport_s
+        SUMO ``--time-to-teleport``: the background run's value
+        (:attr:`~unav_core.traffic.TrafficConfig.time_to_teleport_s`); an ego that SUMO
+        teleports after being stuck this long fails with reason ``"teleport"``.
+    step_length_s
+        SUMO step; the background run's 1 s.
+    decision_min_m, decision_time_s
+        The ego commits to its next road when the route it still has to drive is shorter than
+        ``decision_min_m + decision_time_s × speed`` metres: a driver picks the turn before the
+        junction. The margin is larger than the braking distance ``v²/2b`` of SUMO's passenger
+        car (b = 4.5 m/s²) up to 30 m/s, so a wait can always stop before the junction.
+    max_depart_delay_s
+        An ego that SUMO cannot insert on its first road within this many seconds (the road's
+        start is blocked) fails with ``"insertion failed"``.
+    max_episode_s
+        Safety cap on one episode's simulated seconds (truncated, ``"time limit"``); the env's
+        step limit normally ends an episode first.
+    obstacle_length_m, obstacle_width_m
+        Size of the stopped SUMO vehicle realising each obstacle type of
+        :data:`unav_core.events.OBSTACLE_TYPES` (index 0 unused): a parked car (SUMO's passenger
+        length 5 m), a motorcycle 2.2 × 0.9 m, a pedestrian 0.5 × 0.5 m, a road-works site
+        10 × 2.5 m.
+    max_restarts
+        Fresh SUMO processes started for the tasks left over when a batch's simulation crashes.
+    """
+
+    collision_action: str = "warn"
+    collision_check_junctions: bool = True
+    collision_mingap_factor: float = 0.0
+    time_to_teleport_s: float = 300.0
+    step_length_s: float = 1.0
+    decision_min_m: float = 30.0
+    decision_time_s: float = 4.0
+    max_depart_delay_s: float = 120.0
+    max_episode_s: float = 3600.0
+    obstacle_length_m: tuple[float, ...] = (0.0, 5.0, 2.2, 0.5, 10.0)
+    obstacle_width_m: tuple[float, ...] = (0.0, 1.8, 0.9, 0.5, 2.5)
+    max_restarts: int = 2
+
+    def __post_init__(self) -> None:
+        if self.collision_action not in ("none", "warn", "teleport", "remove"):
+            raise ValueError(f"ClosedLoopConfig.collision_action must be one of none, warn, teleport, remove "
+                             f"(SUMO --collision.action), got {self.collision_action!r}")
+        for name in ("time_to_teleport_s", "step_length_s", "decision_min_m", "decision_time_s",
+                     "max_depart_delay_s", "max_episode_s", "collision_mingap_factor"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0) or (v == 0 and name in ("step_length_s", "max_episode_s")):
+                raise ValueError(f"ClosedLoopConfig.{name} must be a finite number >= 0 (> 0 for step length and "
+                                 f"episode cap), got {v!r}")
+        n = len(OBSTACLE_TYPES)
+        if len(self.obstacle_length_m) != n or len(self.obstacle_width_m) != n:
+            raise ValueError(f"ClosedLoopConfig.obstacle_length_m/obstacle_width_m need one value per obstacle "
+                             f"type {OBSTACLE_TYPES}, got {self.obstacle_length_m!r} / {self.obstacle_width_m!r}")
+        if int(self.max_restarts) < 0:
+            raise ValueError(f"ClosedLoopConfig.max_restarts must be >= 0, got {self.max_restarts!r}")
+
+    def sumo_options(self) -> list[str]:
+        """SUMO command-line options of the closed-loop run (beyond net, routes and times).
+
+        ``--ignore-route-errors``: a background vehicle whose route a closure cut (and that SUMO
+        cannot reroute) is dropped or waits instead of stopping the simulation with a fatal error.
+        """
+        return ["--step-length", f"{self.step_length_s:g}", "--time-to-teleport", f"{self.time_to_teleport_s:g}",
+                "--collision.action", self.collision_action,
+                "--collision.check-junctions", str(self.collision_check_junctions).lower(),
+                "--collision.mingap-factor", f"{self.collision_mingap_factor:g}",
+                "--ignore-route-errors", "true", "--no-step-log", "true", "--no-warnings", "true"]

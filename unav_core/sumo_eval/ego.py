@@ -1,0 +1,528 @@
+"""One ego vehicle driven by a policy through the running SUMO network, and its planner view.
+
+The ego lives on the graph and in SUMO at once. On the graph it is at a node (the end of the
+last road it committed to) and takes env steps: move to an out-road, wait, or be turned back
+from a closed road. In SUMO it is a vehicle whose route is the chain of the committed roads'
+SUMO edges. A decision is due when the route still to drive is shorter than the decision
+distance (:class:`~unav_core.sumo_eval.ClosedLoopConfig`), when a hold ends, and at the start.
+
+* Start: at the task's start time the policy chooses the first road at the start node; the
+  vehicle is inserted at the start of that road (``departSpeed=0``). Roads without a SUMO edge
+  (inside a joined junction) are passed on the graph without moving in SUMO.
+* Move: the road's SUMO edges are appended (``vehicle.setRoute``), joined by SUMO's fastest
+  route where SUMO does not connect them directly (counted in ``bridged_edges``).
+* Wait: a stop at the end of the route's last edge (rightmost lane); ``interval_s`` seconds after
+  the vehicle stands, the next decision is taken and ``vehicle.resume`` lets it go. A wait
+  chosen at the start delays the insertion instead.
+* Closed road (true state, whether or not the sensor saw it): the env's turn-back — the road is
+  shown closed from then on at this node and the ego holds ``closure_turnback_s`` at the node.
+  A road SUMO cannot reach from the route (no turn, no detour) is treated the same way. A road
+  that closes after the ego committed to it but before it entered it is taken back the same way.
+* Goal: once the goal's road is committed no more decisions are taken; success when SUMO
+  reports the vehicle arrived at the end of its route.
+* Ends: SUMO collision involving the ego (collision), the env's step limit (truncated), the
+  time cap, or a SUMO fault (teleport, vehicle gone, insertion impossible, TraCI error), which
+  fails the episode with the reason.
+
+The observation is built by the env's own :class:`~unav_core.env.core.ObservationBuilder` from
+live quantities: congestion = live graph-edge speed / free-flow speed (``edge.getLastStepMeanSpeed``
+over the road's SUMO pieces), obstacle seen = an obstacle vehicle of the events model stands on
+the road now, closure seen = the road's lanes are closed now (or it turned the ego back), each
+missed by the sensor with the env's ``sensor_miss_rate`` per (road, interval). Ego speed = mean
+speed since the previous decision (decisions are one road apart), 0 after a hold and at the start.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..difficulty import GoalPool, route_edges
+from ..env import EnvConfig, RewardConfig
+from ..env.observation import ObservationBuilder
+from ..graph import RoadGraph
+from .config import ClosedLoopConfig
+from .live import EGO_PREFIX, EventRealiser, LiveNetwork
+
+EGO_TYPE = "unav_ego"
+_HOLD_S = 1e9  # stop duration; holds are ended by vehicle.resume
+
+
+@dataclass
+class World:
+    """What every ego of one SUMO run shares."""
+
+    ts: Any
+    graph: RoadGraph
+    live: LiveNetwork
+    events: EventRealiser
+    builder: ObservationBuilder
+    goals: GoalPool
+    env: EnvConfig
+    reward: RewardConfig
+    config: ClosedLoopConfig
+    interval_s: float
+    t_offset_s: float
+    n_levels: int
+    seed: int
+
+
+@dataclass
+class Task:
+    """One closed-loop episode to run (a row of the task set, times on the SUMO clock)."""
+
+    index: int
+    start: int
+    goal: int
+    goal_row: int
+    hops: int
+    limit: int
+    level: int
+    scenario: int
+    shortest_m: float
+    start_s: float
+    closure_steps: tuple[int, ...] = ()
+    realisation: int = 0
+
+
+@dataclass
+class _Commit:
+    """Graph state before a committed move, to take it back if its road closes before entry."""
+
+    edge: int
+    route_pos: int
+    node: int
+    prev: int
+    steps: int
+    path: float
+    hc: float
+    hs: float
+    has_h: bool
+
+
+@dataclass
+class _Hold:
+    kind: str  # "wait" or "turnback"
+    duration: float
+    since: float | None = None  # SUMO time the vehicle stood still (None: not yet)
+
+
+@dataclass
+class StepEvents:
+    """What SUMO reported in one simulation step (read once for all egos)."""
+
+    running: set[str]
+    departed: set[str]
+    arrived: set[str]
+    teleported: set[str]
+    collided: dict[str, str]  # vehicle id -> type of the other vehicle
+    newly_closed: set[int]
+
+
+@dataclass
+class Outcome:
+    success: bool = False
+    collision: bool = False
+    truncated: bool = False
+    failed: bool = False
+    reason: str = ""
+
+
+class Ego:
+    """One episode: the policy's decisions turned into a SUMO route."""
+
+    def __init__(self, world: World, task: Task, policy: Any, uid: int) -> None:
+        self.w, self.task, self.policy = world, task, policy
+        self.vid = f"{EGO_PREFIX}{uid}_{task.index}"
+        self.view = EgoView(self)
+        self.uid = uid
+        self.node, self.prev = task.start, -1
+        self.steps, self.ret = 0, 0.0
+        self.speed, self.hc, self.hs, self.has_h, self.last_wait = 0.0, 0.0, 0.0, False, False
+        self.moved_last = False
+        K = world.builder.K
+        self.forced = np.zeros(K, dtype=bool)
+        self.slot_edges = np.full(K, world.graph.n_edges, dtype=np.int64)
+        self.mask = np.zeros(K + 1, dtype=bool)
+        self.path = 0.0
+        self.entered: list[int] = []  # graph edges entered, in order
+        self.commits: list[_Commit] = []  # committed moves not yet entered
+        self.route: list[str] = []  # SUMO edges of the route since insertion
+        self.route_base = 0  # index in self.route of the vehicle's SUMO route index 0
+        self.added_at: float | None = None
+        self.inserted = False
+        self.hold: _Hold | None = None
+        self.goal_committed = False
+        self.decided_at, self.decided_odo = task.start_s, 0.0
+        self.odo, self.remaining, self.route_pos = 0.0, 0.0, 0
+        self.waits = self.turnbacks = self.bridged = 0
+        self.trace: list[tuple[float, float]] = []
+        self.outcome: Outcome | None = None
+        self.end_s = task.start_s
+        self._miss_k, self._miss = -1, np.zeros(0, dtype=bool)
+        if hasattr(policy, "reset"):
+            policy.reset(1)
+
+    # ------------------------------------------------------------------ sensing
+    def _missed(self, k: int) -> np.ndarray:
+        """``(m,)`` sensor misses of interval ``k`` (fixed within the interval, seeded per episode)."""
+        if k != self._miss_k:
+            rate = self.w.env.sensor_miss_rate
+            rng = np.random.default_rng((self.w.seed, self.uid, k))
+            self._miss_k, self._miss = k, rng.random(self.w.graph.n_edges) < rate
+        return self._miss
+
+    def _events_seen(self, edges: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        ev = self.w.events
+        missed = self._missed(ev.interval(t))[edges]
+        obstacle = np.fromiter((e in ev.present for e in edges.tolist()), bool, len(edges))
+        closed = np.fromiter((e in ev.closed for e in edges.tolist()), bool, len(edges))
+        return obstacle & ~missed, closed & ~missed
+
+    def observe(self, t: float) -> dict[str, np.ndarray]:
+        """The env's observation of the ego now (batch of one), from the live simulation."""
+        w = self.w
+        b = w.builder
+        node = np.array([self.node])
+        E = b.slots(node)
+        m = w.graph.n_edges
+        real = E[0] < m
+        cong = np.ones((1, b.K), dtype=np.float32)
+        obstacle = np.zeros((1, b.K), dtype=bool)
+        closed = np.zeros((1, b.K), dtype=bool)
+        if real.any():
+            e = E[0][real]
+            cong[0, real] = np.clip(w.live.speeds(e) / w.graph.edge_speed[e], 0.0, 1.0)
+            obstacle[0, real], closed[0, real] = self._events_seen(e, t)
+        closed[0] |= self.forced
+        obs, mask = b.build(node, np.array([self.task.goal]), np.array([self.prev]),
+                            congestion=cong, obstacle_seen=obstacle, closure_seen=closed,
+                            speed=np.array([self.speed]), heading_cos=np.array([self.hc]),
+                            heading_sin=np.array([self.hs]), time_frac=np.array([self.steps / self.task.limit]),
+                            last_wait=np.array([self.last_wait]))
+        self.slot_edges, self.mask = E[0], mask[0]
+        return obs
+
+    # ---------------------------------------------------------------- simulation
+    def after_step(self, t: float, step: StepEvents) -> None:
+        """Read what SUMO did to the ego in the step that ended at ``t``."""
+        ts, vid = self.w.ts, self.vid
+        if self.added_at is None:
+            return
+        if vid in step.collided:
+            self.abort(t, Outcome(collision=True, reason=f"collision with {step.collided[vid]}"))
+            return
+        if vid in step.teleported:
+            self.abort(t, Outcome(failed=True, reason="teleport"))
+            return
+        if vid in step.arrived:
+            self.odo += self.remaining
+            if self.goal_committed:
+                self.entered.extend(c.edge for c in self.commits)
+                self.commits.clear()
+                self.finish(t, Outcome(success=True))
+            else:
+                self.finish(t, Outcome(failed=True, reason="route ended"))
+            return
+        if vid in step.departed:
+            self.inserted = True
+        if not self.inserted:
+            if t - self.added_at > self.w.config.max_depart_delay_s:
+                self.abort(t, Outcome(failed=True, reason="insertion failed"))
+            return
+        if vid not in step.running:
+            self.finish(t, Outcome(failed=True, reason="ego removed"))
+            return
+        self.odo = ts.vehicle.getDistance(vid)
+        self.route_pos = self.route_base + ts.vehicle.getRouteIndex(vid)
+        self.remaining = self._remaining()
+        if int(t) % 5 == 0:
+            x, y = ts.vehicle.getPosition(vid)
+            self.trace.append(ts.simulation.convertGeo(x, y))
+        self._entered_roads()
+        if step.newly_closed:
+            self._take_back(t, step.newly_closed)
+        if self.hold is not None and self.hold.since is None and ts.vehicle.isStopped(vid):
+            self.hold.since = t
+
+    def _remaining(self) -> float:
+        """Metres left to the end of the vehicle's route."""
+        ts, vid = self.w.ts, self.vid
+        pos = self.route_pos
+        rest = sum(self.w.live.sumo_length[s] for s in self.route[pos + 1:])
+        if ts.vehicle.getRoadID(vid).startswith(":"):
+            return rest
+        return rest + max(self.w.live.sumo_length[self.route[pos]] - ts.vehicle.getLanePosition(vid), 0.0)
+
+    def _entered_roads(self) -> None:
+        while self.commits and self.route_pos >= self.commits[0].route_pos:
+            c = self.commits.pop(0)
+            self.entered.append(c.edge)
+
+    def _take_back(self, t: float, closed: set[int]) -> None:
+        """A committed road closed before the ego entered it: back to its start node, turned back."""
+        hit = next((i for i, c in enumerate(self.commits) if c.edge in closed), None)
+        if hit is None:
+            return
+        c = self.commits[hit]
+        self.commits = self.commits[:hit]
+        keep = c.route_pos
+        self.route = self.route[:keep]
+        if self.inserted:
+            self._set_route()
+        self.node, self.prev, self.steps, self.path = c.node, c.prev, c.steps, c.path
+        self.hc, self.hs, self.has_h = c.hc, c.hs, c.has_h
+        self.goal_committed = False
+        self.remaining = self._remaining() if self.inserted else self._route_length()
+        self.forced[:] = False
+        self.observe(t)
+        slot = np.flatnonzero(self.slot_edges == c.edge)
+        self.forced[slot] = True
+        self.steps += 1
+        self._turned_back(t)
+
+    def _set_route(self) -> None:
+        """Give SUMO the route from the vehicle's current edge on (SUMO keeps the part already
+        driven in its route list; ``route_base`` is where SUMO's list starts in ours)."""
+        ts = self.w.ts
+        ts.vehicle.setRoute(self.vid, self.route[self.route_pos:])
+        self.route_base = len(self.route) - len(ts.vehicle.getRoute(self.vid))
+
+    def _route_length(self) -> float:
+        return sum(self.w.live.sumo_length[s] for s in self.route)
+
+    def _remove(self) -> None:
+        with contextlib.suppress(self.w.ts.TraCIException):  # already gone
+            self.w.ts.vehicle.remove(self.vid)
+
+    def finish(self, t: float, outcome: Outcome) -> None:
+        rw = self.w.reward
+        self.ret += rw.goal_bonus * outcome.success - rw.collision_penalty * outcome.collision
+        self.outcome, self.end_s = outcome, t
+
+    def abort(self, t: float, outcome: Outcome) -> None:
+        """End the episode now (SUMO error, caps) and take the vehicle out of the simulation."""
+        if self.added_at is not None:
+            self._remove()
+        self.finish(t, outcome)
+
+    # ------------------------------------------------------------------ decisions
+    def decision_due(self, t: float) -> bool:
+        if self.outcome is not None or self.goal_committed:
+            return False
+        if self.hold is not None:
+            return self.hold.since is not None and t - self.hold.since >= self.hold.duration - 1e-9
+        if not self.route:
+            return True
+        cfg = self.w.config
+        speed = self.w.ts.vehicle.getSpeed(self.vid) if self.inserted else 0.0
+        return self.remaining < cfg.decision_min_m + cfg.decision_time_s * speed
+
+    def drive(self, t: float) -> None:
+        """Take every decision due at SUMO time ``t``."""
+        while self.outcome is None and self.decision_due(t):
+            self._decide(t)
+
+    def _decide(self, t: float) -> None:
+        w, K = self.w, self.w.builder.K
+        if not self.moved_last:
+            self.speed = 0.0  # after a wait, a turn-back and at the start (as in the env)
+        elif t > self.decided_at:
+            self.speed = (self.odo - self.decided_odo) / (t - self.decided_at)
+        obs = self.observe(t)
+        a = int(np.asarray(self.policy.act(obs, self.view)).reshape(-1)[0])
+        if not (0 <= a <= K) or not self.mask[a]:
+            raise ValueError(f"task {self.task.index}: action {a} is not allowed at node {self.node} "
+                             f"(allowed: {np.flatnonzero(self.mask).tolist()}); use obs['action_mask']")
+        resume = self.hold is not None and self.hold.since is not None
+        node, heading = self.node, (self.hc, self.hs, self.has_h)
+        self.decided_at, self.decided_odo = t, self.odo
+        self.moved_last = False
+        if a == K:
+            reward = self._step_reward(node, node, moved=False, wait=True, heading=heading)
+            self.steps += 1
+            self.waits += 1
+            self.last_wait = True
+            self.speed = 0.0
+            self._hold(t, _Hold("wait", w.interval_s), resume)
+        else:
+            e = int(self.slot_edges[a])
+            joined = None if e in w.events.closed else self._join(e)
+            if joined is None:
+                reward = self._step_reward(node, node, moved=False, wait=False, heading=heading)
+                self.forced[a] = True
+                self.steps += 1
+                self._turned_back(t, resume)
+            else:
+                reward = self._step_reward(node, int(w.graph.edge_v[e]), moved=True, wait=False, heading=heading,
+                                           edge=e)
+                self._move(e, joined, t, resume)
+        self.ret += reward
+        truncated = self.steps >= self.task.limit and not self.goal_committed
+        if hasattr(self.policy, "observe"):
+            self.policy.observe(np.array([reward], np.float32), np.array([False]), np.array([truncated]))
+        if truncated:
+            self.abort(t, Outcome(truncated=True, reason="step limit"))
+            return
+        if self.task.closure_steps and self.steps in self.task.closure_steps:
+            self._close_route_ahead(t)
+
+    def _join(self, e: int) -> list[str] | None:
+        pieces = self.w.live.graph_to_sumo[e]
+        if not pieces:
+            return []
+        joined = self.w.live.join(self.route[-1] if self.route else None, pieces, EGO_TYPE)
+        if joined is None:
+            return None
+        edges, bridged = joined
+        self.bridged += bridged
+        return edges
+
+    def _move(self, e: int, edges: list[str], t: float, resume: bool) -> None:
+        w, ts = self.w, self.w.ts
+        self.commits.append(_Commit(e, len(self.route), self.node, self.prev, self.steps, self.path,
+                                    self.hc, self.hs, self.has_h))
+        self.prev, self.node = self.node, int(w.graph.edge_v[e])
+        self.steps += 1
+        self.path += float(w.graph.edge_length[e])
+        self.hc, self.hs, self.has_h = math.cos(w.graph.edge_heading[e]), math.sin(w.graph.edge_heading[e]), True
+        self.last_wait = False
+        self.moved_last = True
+        self.forced[:] = False
+        self.hold = None
+        self.goal_committed = self.node == self.task.goal
+        if not edges:
+            if not self.route:  # not in SUMO yet: the road is passed on the graph at the start node
+                self.commits.pop()
+                self.entered.append(e)
+            return
+        self.route.extend(edges)
+        if self.added_at is None:
+            ts.route.add(f"{self.vid}_route", self.route)
+            ts.vehicle.add(self.vid, f"{self.vid}_route", typeID=EGO_TYPE, depart="now", departLane="best",
+                           departPos="base", departSpeed="0")
+            self.added_at = t
+            self.remaining = self._route_length()
+        else:
+            self._set_route()
+            self.remaining += sum(w.live.sumo_length[s] for s in edges)
+            if resume:
+                ts.vehicle.resume(self.vid)
+
+    def _turned_back(self, t: float, resume: bool = False) -> None:
+        self.turnbacks += 1
+        self.last_wait = False
+        self.speed = 0.0
+        self._hold(t, _Hold("turnback", self.w.env.closure_turnback_s), resume)
+
+    def _hold(self, t: float, hold: _Hold, standing: bool) -> None:
+        """Stand at the current node for ``hold.duration`` (a stop at the end of the route)."""
+        ts = self.w.ts
+        if standing or not self.route:  # already standing, or not yet on the road: the clock starts now
+            hold.since = t
+        else:
+            last = self.route[-1]
+            try:
+                ts.vehicle.setStop(self.vid, last, pos=self.w.live.sumo_length[last], laneIndex=0, duration=_HOLD_S)
+            except ts.TraCIException:
+                if hold.kind == "wait":
+                    raise
+                hold = None  # too close to brake for a turn-back: no time lost, decide again at once
+        self.hold = hold
+
+    def _step_reward(self, old: int, new: int, *, moved: bool, wait: bool, heading: tuple, edge: int = -1) -> float:
+        """The env's reward (:meth:`RewardConfig.reward`, Eq. 5–6) of this decision; the goal bonus
+        and the collision penalty are added when SUMO decides them (:meth:`finish`)."""
+        rw, d = self.w.reward, self.w.goals.dist[self.task.goal_row]
+        weight = float(np.asarray(rw.shaping_weight(1.0, np.array([self.task.level]), self.w.n_levels)).reshape(-1)[0])
+        uturn = moved and new == self.prev
+        hc, hs, has_h = heading
+        cos_turn = 1.0
+        if moved and has_h and not uturn:
+            h = self.w.graph.edge_heading[edge]
+            cos_turn = math.cos(h) * hc + math.sin(h) * hs
+        return float(rw.reward(success=False, collision=False, d_old=float(d[old]), d_new=float(d[new]),
+                               terminated=moved and new == self.task.goal, weight=weight, cos_turn=cos_turn,
+                               uturn=float(uturn), stop_go=float(self.steps > 0 and self.last_wait != wait)))
+
+    def _close_route_ahead(self, t: float) -> None:
+        """``road_closures`` scenario: close the road ``route_closure_ahead`` hops ahead on the
+        current shortest route, for ``route_closure_s`` (a real SUMO closure, for all traffic)."""
+        route = route_edges(self.w.graph, self.w.goals, np.array([self.node]), np.array([self.task.goal_row]))[0]
+        route = route[route >= 0]
+        if len(route):
+            e = int(route[min(self.w.env.route_closure_ahead, len(route) - 1)])
+            if self.w.live.covered[e]:
+                self.w.events.close_extra(e, t + self.w.env.route_closure_s)
+
+    # ------------------------------------------------------------------- results
+    def record(self) -> dict:
+        o = self.outcome
+        return {"task_index": self.task.index, "scenario": self.task.scenario, "level": self.task.level,
+                "realisation": self.task.realisation, "success": o.success, "collision": o.collision,
+                "truncated": o.truncated, "failed": o.failed, "reason": o.reason,
+                "travel_time_s": self.end_s - self.task.start_s, "path_length_m": self.odo,
+                "graph_path_m": float(sum(self.w.graph.edge_length[e] for e in self.entered)),
+                "shortest_length_m": self.task.shortest_m, "steps": self.steps, "return": self.ret,
+                "waits": self.waits, "turnbacks": self.turnbacks, "bridged_edges": self.bridged,
+                "start_s": self.task.start_s, "end_s": self.end_s,
+                "graph_edges": [int(e) for e in self.entered], "trace_lonlat": [list(p) for p in self.trace]}
+
+
+@dataclass
+class EgoView:
+    """The graph env's planner view (CONTRACTS: ``planner_state``, ``sensed_edge_cost``,
+    ``free_flow_cost``) of one ego, computed from the live simulation; a batch of one env."""
+
+    ego: Ego
+    num_envs: int = field(default=1, init=False)
+
+    @property
+    def graph(self) -> RoadGraph:
+        return self.ego.w.graph
+
+    @property
+    def vehicle_id(self) -> str:
+        """The ego's SUMO vehicle id."""
+        return self.ego.vid
+
+    def planner_state(self) -> dict[str, np.ndarray]:
+        """``node``, ``goal`` and ``time_s`` (on the traffic series' clock) of the ego."""
+        ego = self.ego
+        t = ego.w.ts.simulation.getTime() - ego.w.t_offset_s
+        return {"node": np.array([ego.node]), "goal": np.array([ego.task.goal]), "time_s": np.array([t])}
+
+    def sensed_edge_cost(self, i: int = 0) -> np.ndarray:
+        """``(m,)`` live travel seconds (``length / max(live speed, min_speed)``), inf on the roads
+        within ``sensor_range_m`` of the node (and its out-roads) where the ego senses an obstacle
+        or a closure, and on roads that turned it back at this node."""
+        self._check(i)
+        ego = self.ego
+        w, g = ego.w, ego.w.graph
+        cost = g.edge_length / np.maximum(w.live.all_speeds(), w.env.min_speed_mps)
+        x0, y0 = g.x[ego.node], g.y[ego.node]
+        tail = g.edge_u
+        near = np.flatnonzero(np.hypot(g.x[tail] - x0, g.y[tail] - y0) <= w.env.sensor_range_m)
+        slots = ego.slot_edges[ego.slot_edges < g.n_edges]
+        near = np.union1d(near, slots)
+        obstacle, closed = ego._events_seen(near, w.ts.simulation.getTime())
+        cost[near[obstacle | closed]] = np.inf
+        cost[ego.slot_edges[ego.forced & (ego.slot_edges < g.n_edges)]] = np.inf
+        return cost
+
+    def free_flow_cost(self) -> np.ndarray:
+        """``(m,)`` free-flow travel seconds."""
+        return self.ego.w.graph.free_flow_time()
+
+    def true_edge_cost(self, i: int, t_s: float) -> np.ndarray:
+        """Not available: a live simulation does not know future travel times (the oracle needs them)."""
+        raise NotImplementedError("true_edge_cost: the closed-loop SUMO run does not know future travel times; "
+                                  "the oracle planner can only run in the graph env")
+
+    def _check(self, i: int) -> None:
+        if int(i) != 0:
+            raise IndexError(f"the closed-loop view holds one ego (env 0), got env {i}")
