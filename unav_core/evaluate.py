@@ -125,3 +125,27 @@ def generalization_score(unseen_success: float, seen_success: float) -> float:
     if not np.isfinite(unseen_success) or not np.isfinite(seen_success) or seen_success <= 0:
         return float("nan")
     return float(unseen_success / seen_success)
+
+
+def trace_episode(world: NavWorld, policy, task_index: int, *, seed: int = 0,
+                  config: EnvConfig | None = None) -> dict:
+    """Drive one task and record the route: ``nodes`` visited in order, the episode's outcome
+    (``success``, ``collision``, ``path_length_m``, ``travel_time_s``) and the events on the map
+    at departure (``obstacle_edges``, ``closed_edges``) — for the path-comparison figure."""
+    env = NavVectorEnv(1, world=world, sampler=FixedSampler([task_index]), config=config)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(1)
+    observe = getattr(policy, "observe", None)
+    obstacle_edges, closed_edges = env.events_now(0)
+    nodes = [int(env.planner_state()["node"][0])]
+    while True:
+        obs, rew, term, trunc, info = env.step(policy.act(obs, env))
+        if observe is not None:
+            observe(rew, term, trunc)
+        ep = info["episode"]
+        if ep["done"][0]:
+            if ep["success"][0]:
+                nodes.append(int(world.tasks.goal[task_index]))
+            return {"nodes": np.asarray(nodes), "obstacle_edges": obstacle_edges, "closed_edges": closed_edges,
+                    **{k: ep[k][0].item() for k in ("success", "collision", "path_length_m", "travel_time_s")}}
+        nodes.append(int(env.planner_state()["node"][0]))

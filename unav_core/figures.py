@@ -150,3 +150,82 @@ def level_examples_figure(graph: RoadGraph, tasks, *, per_level: int = 3, seed: 
             ax.scatter([graph.x[g]], [graph.y[g]], s=60, marker="*", color=colors[i], edgecolors="black", zorder=4)
     fig.tight_layout()
     return fig
+
+
+def learning_curves_figure(logs, *, labels: dict[str, str], window: int = 100) -> plt.Figure:
+    """Figure 3: rolling training success rate per method (mean over cities and seeds, band = min–max),
+    and the curriculum level over training for the methods with a curriculum.
+
+    ``logs`` is :func:`unav_core.study.training_logs`'s frame.
+    """
+    fig, (ax, axl) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [2, 1]})
+    for method, grp in logs.groupby("method", sort=False):
+        curves = [g["success"].astype(float).rolling(window, min_periods=1).mean().to_numpy() * 100
+                  for _, g in grp.groupby(["city", "seed"])]
+        n = min(len(c) for c in curves)
+        stack = np.vstack([c[:n] for c in curves])
+        x = np.arange(1, n + 1)
+        (line,) = ax.plot(x, stack.mean(axis=0), lw=1.4, label=labels.get(method, method))
+        ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), color=line.get_color(), alpha=0.12)
+        if (grp["curriculum_level"] >= 0).any():
+            lv = np.vstack([g["curriculum_level"].to_numpy()[:n] for _, g in grp.groupby(["city", "seed"])])
+            axl.plot(x, lv.mean(axis=0) + 1, lw=1.2, color=line.get_color(), label=labels.get(method, method))
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(f"success rate, last {window} episodes (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8, ncol=2)
+    ax.set_title("Training success (mean over cities and seeds; band: min–max)")
+    axl.set_xlabel("training episode")
+    axl.set_ylabel("curriculum level (mean)")
+    axl.set_title("Curriculum level")
+    axl.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def scenario_bars_figure(table) -> plt.Figure:
+    """Figure 2: success rate per scenario type (groups) and method (bars), with 95 % CI whiskers.
+
+    ``table`` is :func:`unav_core.results.scenario_table`'s frame.
+    """
+    scen = list(dict.fromkeys(table["scenario"]))
+    methods = list(dict.fromkeys(table["method"]))
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    for j, m in enumerate(methods):
+        rows = table[table["method"] == m].set_index("scenario").reindex(scen)
+        err = np.vstack([rows["success_rate_pct"] - rows["success_rate_pct_lo"],
+                         rows["success_rate_pct_hi"] - rows["success_rate_pct"]])
+        ax.bar(np.arange(len(scen)) + (j - (len(methods) - 1) / 2) * width, rows["success_rate_pct"], width,
+               yerr=np.nan_to_num(err), capsize=2, label=rows["label"].dropna().iloc[0])
+    ax.set_xticks(np.arange(len(scen)), scen, rotation=15)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8, ncol=4)
+    ax.set_title("Success rate per urban scenario (held-out tasks, available cities pooled)")
+    fig.tight_layout()
+    return fig
+
+
+def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, start: int, goal: int,
+                           obstacle_edges: np.ndarray, closed_edges: np.ndarray, title: str) -> plt.Figure:
+    """Figure 4: routes (node sequences) of several methods on the same task, with events drawn."""
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    plot_network(ax, graph, title=title)
+    nodes = np.concatenate([np.asarray(r) for r in routes.values()] + [[start, goal]])
+    pad = 250.0
+    ax.set_xlim(graph.x[nodes].min() - pad, graph.x[nodes].max() + pad)
+    ax.set_ylim(graph.y[nodes].min() - pad, graph.y[nodes].max() + pad)
+    for label, route in routes.items():
+        route = np.asarray(route)
+        ax.plot(graph.x[route], graph.y[route], lw=3, alpha=0.8, label=label)
+    for edges, colour, name in ((obstacle_edges, "#8e44ad", "obstacle"), (closed_edges, "black", "closure")):
+        if len(edges):
+            mid = [seg[len(seg) // 2] for seg in edge_segments(graph, np.asarray(edges))]
+            ax.scatter(*np.array(mid).T, marker="x" if name == "closure" else "o", s=30, color=colour,
+                       zorder=5, label=f"{name} (at departure)")
+    ax.scatter(graph.x[start], graph.y[start], s=80, marker="s", color="tab:green", zorder=6, label="start")
+    ax.scatter(graph.x[goal], graph.y[goal], s=120, marker="*", color="tab:red", zorder=6, label="goal")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return fig

@@ -19,7 +19,7 @@ from .dataset import load_study_graphs
 from .evaluate import episode_metrics, generalization_score, summarize
 from .experiments import ABLATIONS, BASELINES, METHODS, load_results, method_label, run_grid
 from .scenarios import SCENARIOS
-from .study import run_spec, study_specs, with_aliases
+from .study import estimate_seconds, run_spec, study_specs, with_aliases
 from .tables import complete_cities
 
 METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio", "convergence_episodes")
@@ -36,6 +36,9 @@ def load_study(profile: str, *, workers: int | None = None, progress: bool = Tru
     """
     specs = study_specs(profile)
     workers = get_profile(profile).workers if workers is None else workers
+    if profile == "paper":
+        print(f"measured estimate for the paper profile's training: {estimate_seconds(profile) / 3600:.1f} h "
+              f"on {workers} worker(s) (finished runs are skipped)")
     run_grid(specs, run_spec, workers=workers, progress=progress)
     return with_aliases(load_results(specs))
 

@@ -2,7 +2,25 @@
 
 A :class:`Scenario` fixes the conditions an episode runs under (traffic level, obstacle and
 closure rate multipliers of the events model, closures placed on the route by the env) and
-a sampler that draws (start, goal) pairs meeting the scenario's measurable definition.
+a sampler (:func:`sample_scenario_pairs`) that draws (start, goal) pairs meeting the
+scenario's measurable definition (:func:`meets_definition`, on the shortest route by length):
+
+=========================  ==================================================================
+dense_intersections        start and goal in the top quartile of intersection density
+                           (intersections within :data:`LOCAL_RADIUS_M` = 300 m)
+narrow_roads               >= :data:`MINOR_SHARE` (80%) of the route length on minor roads;
+                           obstacle rates x1.5
+road_closures              route >= :data:`MIN_CLOSURE_HOPS` roads; the env closes roads on the
+                           vehicle's current shortest route during the episode
+congestion                 peak-hour SUMO demand (the only scenario run at peak)
+sparse_connectivity        goal in the bottom quartile of local mean node degree and the route
+                           crosses a bridge (cut edge) of the street graph
+mixed_urban_village        core (radial <= 0.4) to periphery (radial >= 0.7) or back, radial =
+                           distance from the study-area centre / farthest node
+=========================  ==================================================================
+
+:func:`build_task_set` splits a city's tasks evenly over the six scenarios;
+:func:`scenario_characteristics` re-measures each scenario's tasks for the tables.
 """
 
 from __future__ import annotations

@@ -179,9 +179,31 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
     return out
 
 
-def training_log(spec: RunSpec) -> pd.DataFrame:
-    """The per-episode training log of a finished training run."""
-    return pd.read_parquet(train_dir(spec) / "episodes.parquet")
+def training_logs(profile: str, *, methods: tuple[str, ...] = TRAINED) -> pd.DataFrame:
+    """Per-episode training logs of the profile's finished training runs (``method``, ``city``,
+    ``seed`` columns added); runs not trained yet are left out."""
+    frames = []
+    for spec in study_specs(profile, methods=methods):
+        path = train_dir(spec) / "episodes.parquet"
+        if spec.kind == "train_eval" and path.exists():
+            frames.append(pd.read_parquet(path).assign(method=spec.method, city=spec.city, seed=spec.seed))
+    return with_aliases(pd.concat(frames, ignore_index=True)) if frames else pd.DataFrame()
+
+
+def estimate_seconds(profile: str, *, probe_episodes: int = 200) -> float:
+    """Measured estimate of the grid's training time: a short probe run of the proposed method,
+    scaled to the profile's episodes, runs and workers (planners and evaluation not counted)."""
+    from .train import TrainConfig, train
+
+    prof = get_profile(profile)
+    specs = [s for s in study_specs(profile) if s.kind == "train_eval"]
+    if not specs:
+        return 0.0
+    w = world(specs[0].city, profile)
+    env = training_env(w, "proposed", num_envs=prof.num_envs)
+    probe = train(env, learner_config("proposed"), config=TrainConfig(total_episodes=probe_episodes))
+    per_episode = probe.wall_s / max(probe.episodes, 1)
+    return per_episode * prof.train_episodes * len(specs) / max(1, min(prof.workers, len(specs)))
 
 
 def with_aliases(results: pd.DataFrame) -> pd.DataFrame:

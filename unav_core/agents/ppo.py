@@ -23,10 +23,11 @@ carried between steps and zeroed where an episode ends (Algorithm 1, line 9). On
 (step limit) the reward is bootstrapped with γ·V(final observation), computed with the
 state the episode ended in, so the cut-off is not mistaken for a terminal state.
 
-Update (truncated BPTT): each env's T-step sequence is replayed from the LSTM state stored at
-the rollout start. Minibatches hold ``batch_size`` whole env sequences; each sequence is cut
-at its episode starts into segments that run through one packed ``nn.LSTM`` call (a later
-segment starts from zeros, as in the rollout), not a Python loop over time steps.
+Update (truncated BPTT): each env's T steps are cut into sequences of ``bptt_steps`` steps;
+each sequence is replayed from the LSTM state stored at its first step during the rollout.
+Minibatches hold ``batch_size`` whole sequences; a sequence is cut at its episode starts into
+segments that run through a few ``nn.LSTM`` calls over whole segments (a segment after an
+episode start begins from zeros, as in the rollout), not a Python loop over time steps.
 """
 
 from __future__ import annotations
@@ -65,12 +66,18 @@ class PPOConfig:
     gamma
         Discount γ = 0.99 (paper).
     batch_size
-        The paper's "batch size 64": **env sequences per minibatch** — each sequence is one
-        env's ``rollout_steps`` consecutive steps, so a minibatch holds ``64 × rollout_steps``
-        transitions. With N envs an epoch has ``ceil(N / 64)`` minibatches.
+        The paper's "batch size 64": **sequences per minibatch** — a sequence is
+        ``bptt_steps`` consecutive steps of one env, so a minibatch holds ``64 × bptt_steps``
+        transitions; a rollout of N envs has ``N × rollout_steps / bptt_steps`` sequences.
     rollout_steps
-        T, steps per env per rollout, also the truncated-BPTT length: 32 (CleanRL uses 128
-        with 8 envs; with 64+ envs 32 keeps a rollout at about 2,000 transitions).
+        T, steps per env per rollout: 32 (CleanRL uses 128 with 8 envs; with 64 envs 32 keeps
+        a rollout at about 2,000 transitions and episodes last about 10–60 steps).
+    bptt_steps
+        L, the truncated-BPTT length: 8. Each sequence is replayed from the LSTM state
+        stored at its first step during the rollout (zeros after an episode start), with
+        the state reset at episode starts inside it. With 64 envs this gives 4 minibatches
+        per epoch, 16 gradient steps per rollout — CleanRL's ``ppo_atari_lstm`` ratio of
+        gradient steps to transitions (16 per 1,024) within a factor of two.
     gae_lambda
         λ of GAE (Eq. 22): 0.95 (PPO paper; CleanRL).
     clip_coef
@@ -101,6 +108,7 @@ class PPOConfig:
     gamma: float = 0.99
     batch_size: int = 64
     rollout_steps: int = 32
+    bptt_steps: int = 8
     gae_lambda: float = 0.95
     clip_coef: float = 0.2
     update_epochs: int = 4
@@ -112,10 +120,13 @@ class PPOConfig:
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
-        for name in ("learning_rate", "batch_size", "rollout_steps", "update_epochs", "max_grad_norm",
-                     "reward_scale"):
+        for name in ("learning_rate", "batch_size", "rollout_steps", "bptt_steps", "update_epochs",
+                     "max_grad_norm", "reward_scale"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PPOConfig.{name} must be positive, got {getattr(self, name)!r}")
+        if self.rollout_steps % self.bptt_steps:
+            raise ValueError(f"PPOConfig.rollout_steps ({self.rollout_steps}) must be a multiple of "
+                             f"bptt_steps ({self.bptt_steps})")
         for name in ("gamma", "gae_lambda"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"PPOConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
@@ -211,6 +222,8 @@ class PPO:
         self.buf_values = torch.zeros((T, N))
         self.buf_rewards = torch.zeros((T, N))
         self.buf_dones = torch.zeros((T, N))
+        h = self.config.net.core_dim if self.config.use_lstm else 0
+        self.buf_h = (torch.zeros((T // self.config.bptt_steps, N, h)), torch.zeros((T // self.config.bptt_steps, N, h)))
 
     # ------------------------------------------------------------------ rollout
     def start(self, obs: dict[str, np.ndarray]) -> None:
@@ -227,8 +240,10 @@ class PPO:
             raise RuntimeError("call start(obs) with the env's reset observation before collect()")
         cfg = self.config
         finished = []
-        self.h0 = tuple(s.clone() for s in self._state)  # stored for truncated BPTT
         for t in range(cfg.rollout_steps):
+            if t % cfg.bptt_steps == 0:  # stored state each replayed sequence starts from (truncated BPTT)
+                for stored, s in zip(self.buf_h, self._state):
+                    stored[t // cfg.bptt_steps] = s[0]
             obs = to_tensors(self._obs)
             for k in OBS_KEYS:
                 self.buf_obs[k][t] = obs[k]
@@ -287,25 +302,33 @@ class PPO:
         with torch.no_grad():
             advantages, returns = gae(self.buf_rewards, self.buf_values, self.buf_dones, self._next_value,
                                       gamma=cfg.gamma, lam=cfg.gae_lambda)
+        # Cut every env's T steps into C = T / L sequences of L = bptt_steps; sequence q = c·N + n
+        # holds steps c·L .. c·L+L−1 of env n and starts from the LSTM state stored there.
+        L = cfg.bptt_steps
+        C, S = T // L, (T // L) * N
 
-        def env_major(x: torch.Tensor) -> torch.Tensor:
-            return x.transpose(0, 1).reshape(N * T, *x.shape[2:])
+        def seq_major(x: torch.Tensor) -> torch.Tensor:
+            """(T, N, ...) -> (S·L, ...), flat index q·L + l."""
+            x = x.reshape(C, L, N, *x.shape[2:]).transpose(1, 2)  # (C, N, L, ...)
+            return x.reshape(S * L, *x.shape[3:])
 
-        flat_obs = {k: env_major(v) for k, v in self.buf_obs.items()}
-        flat = {name: env_major(x) for name, x in (
+        flat_obs = {k: seq_major(v) for k, v in self.buf_obs.items()}
+        flat = {name: seq_major(x) for name, x in (
             ("prev_action", self.buf_prev_action), ("prev_reward", self.buf_prev_reward),
             ("action", self.buf_actions), ("logp", self.buf_logp), ("adv", advantages), ("ret", returns))}
+        starts = self.buf_starts.reshape(C, L, N).transpose(1, 0, 2).reshape(L, S)  # (L, S), column q = c·N + n
+        h0 = tuple(s.reshape(1, S, -1) for s in self.buf_h)
         sums: dict[str, float] = {}
         n_mb = 0
         for _ in range(cfg.update_epochs):
-            order = self.rng.permutation(N)
-            for lo in range(0, N, cfg.batch_size):
-                envs = np.sort(order[lo:lo + cfg.batch_size])
-                idx = (envs[:, None] * T + np.arange(T)).ravel()
+            order = self.rng.permutation(S)
+            for lo in range(0, S, cfg.batch_size):
+                seqs = np.sort(order[lo:lo + cfg.batch_size])
+                idx = (seqs[:, None] * L + np.arange(L)).ravel()
                 sel = torch.from_numpy(idx)
                 logits, values = self.net.replay({k: v[sel] for k, v in flat_obs.items()},
                                                  flat["prev_action"][sel], flat["prev_reward"][sel],
-                                                 episode_segments(self.buf_starts, envs), idx, self.h0)
+                                                 episode_segments(starts, seqs), idx, h0)
                 logp_all = torch.log_softmax(logits, -1)
                 new_logp = logp_all.gather(-1, flat["action"][sel].unsqueeze(-1)).squeeze(-1)
                 adv = flat["adv"][sel]

@@ -112,11 +112,11 @@ def load_world(city: str, *, radius_m: float | None = None, profile: str = "quic
     :func:`unav_core.scenarios.load_task_set` (``profile.n_tasks``, ``profile.n_eval_tasks``);
     all cached on disk. ``radius_m`` defaults to the profile's.
     """
-    from .config import get_profile
-    from .events import EventsConfig, sample_events
-    from .graph import load_city_graph
-    from .scenarios import load_task_set
-    from .traffic import load_traffic
+    from ..config import get_profile
+    from ..events import EventsConfig, sample_events
+    from ..graph import load_city_graph
+    from ..scenarios import load_task_set
+    from ..traffic import load_traffic
 
     prof = get_profile(profile)
     graph, _ = load_city_graph(city, radius_m=radius_m if radius_m is not None else prof.radius_m)

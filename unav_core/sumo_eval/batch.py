@@ -37,7 +37,9 @@ class _Log:
 
 
 def run_batch(job: dict, log: _Log) -> dict:
-    """Simulate ``job`` (see :func:`unav_core.sumo_eval.evaluate._job`); returns run statistics."""
+    """Simulate ``job`` (built by :func:`unav_core.sumo_eval.closed_loop._batches`); returns run statistics:
+    simulated and wall seconds, the wall seconds inside ``simulationStep`` (``sumo_s``) and in the egos'
+    reads and decisions (``ego_s``), collisions of all vehicles by type, events realised."""
     import libsumo as ts
 
     cfg, env_cfg = job["config"], job["env_config"]
@@ -51,18 +53,22 @@ def run_batch(job: dict, log: _Log) -> dict:
     ts.vehicletype.copy("DEFAULT_VEHTYPE", EGO_TYPE)
     live = LiveNetwork(ts, graph, job["graph_to_sumo"], job["sumo_length"], min_speed_mps=env_cfg.min_speed_mps)
     events = EventRealiser(ts, live, job["obstacle"], job["closed"], interval_s=job["interval_s"],
-                           t_offset_s=job["t_offset_s"], config=cfg, seed=job["seed"])
+                           t_offset_s=job["t_offset_s"], config=cfg, seed=job["event_seed"])
     world = World(ts=ts, graph=graph, live=live, events=events, builder=ObservationBuilder(graph, env_cfg),
                   goals=job["goals"], env=env_cfg, reward=job["reward"], config=cfg, interval_s=job["interval_s"],
-                  t_offset_s=job["t_offset_s"], n_levels=job["n_levels"], seed=job["seed"])
+                  t_offset_s=job["t_offset_s"], n_levels=job["n_levels"], seed=job["event_seed"])
     factory = job["factory"]
     pending: list[Task] = sorted(job["tasks"], key=lambda k: (k.start_s, k.index))
     active: list[Ego] = []
     steps = 0
     collisions: dict[str, int] = {}  # by 'collider type->victim type'
     uid = 0
+    sumo_s = ego_s = 0.0
     while pending or active:
+        t1 = time.perf_counter()
         ts.simulationStep()
+        t2 = time.perf_counter()
+        sumo_s += t2 - t1
         steps += 1
         t = ts.simulation.getTime()
         live.new_step()
@@ -89,15 +95,17 @@ def run_batch(job: dict, log: _Log) -> dict:
                     ego.abort(t, Outcome(truncated=True, reason="time limit"))
                 ego.drive(t)
             except ts.TraCIException as exc:
-                ego.abort(t, Outcome(failed=True, reason=f"sumo error: {exc}"))
+                gone = ego.inserted and ego.vid not in ts.vehicle.getIDList()
+                ego.abort(t, Outcome(failed=True, reason="ego removed" if gone else f"sumo error: {exc}"))
         for ego in [e for e in active if e.outcome is not None]:
             log.write({"kind": "episode", **ego.record()})
             active.remove(ego)
+        ego_s += time.perf_counter() - t2
     wall = time.perf_counter() - t0
     sim_s = ts.simulation.getTime() - job["begin_s"]
     ts.close()
-    return {"kind": "done", "sim_s": sim_s, "wall_s": wall, "steps": steps, "collisions": collisions,
-            **events.stats}
+    return {"kind": "done", "sim_s": sim_s, "wall_s": wall, "sumo_s": sumo_s, "ego_s": ego_s, "steps": steps,
+            "episodes": uid, "collisions": collisions, **events.stats}
 
 
 def main(job_file: str, out_file: str) -> int:

@@ -38,8 +38,16 @@ from ..difficulty import GoalPool
 from ..env import EnvConfig, NavWorld, RewardConfig
 from ..graph import RoadGraph
 from ..scenarios import SCENARIOS
-from ..traffic import LEVELS, SumoNetwork, TrafficConfig, TrafficSeries, _tool_env, sumo_network, write_demand
-from .batch import EXIT_CRASH
+from ..traffic import (
+    LEVELS,
+    SumoNetwork,
+    TrafficConfig,
+    TrafficSeries,
+    _tool_env,
+    sumo_home,
+    sumo_network,
+    write_demand,
+)
 from .config import EPISODE_COLUMNS, ClosedLoopConfig
 from .ego import Task
 
@@ -213,48 +221,65 @@ def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], di
     """Run one batch (restarting after crashes); returns its episode rows and run statistics."""
     log = folder / f"batch-{job['key']}.jsonl"
     tasks = {k.index: k for k in job["tasks"]}
-    done, stats, message = _read_log(log, tasks)
-    attempts = 0
+    records = _read_lines(log)
+    done, stats = _episodes(records, tasks), _last_stats(records)
+    message, attempts = "", 0
     while len(done) < len(tasks) and attempts <= max_restarts:
-        todo = [k for i, k in tasks.items() if i not in done]
-        before = _line_count(log)
-        rc, stderr = _run_child({**job, "tasks": todo}, folder)
-        done, stats, message = _read_log(log, tasks)
-        new = _read_lines(log)[before:]
+        rc, stderr = _run_child({**job, "tasks": [k for i, k in tasks.items() if i not in done]}, log)
+        new = _read_lines(log)[len(records):]
+        records += new
         error = next((r for r in new if r["kind"] == "error"), None)
         if error is not None:
             raise ClosedLoopError(f"{job['city']}: the policy or the closed-loop evaluator failed inside the SUMO "
                                   f"run:\n{error['message']}")
+        done.update(_episodes(new, tasks))
+        stats = _last_stats(records)
         if len(done) == len(tasks):
             break
         crash = next((r["message"] for r in new if r["kind"] == "crash"), None)
-        message = crash or (f"SUMO process exited with code {rc}" + (f": {stderr[-1500:]}" if stderr else ""))
-        started = {r["task_index"] for r in new if r["kind"] == "start"}
-        with open(log, "a", encoding="utf-8") as fh:
-            for i in sorted(started - set(done)):
-                row = _failed_row(tasks[i], f"simulation crashed: {message}")
-                fh.write(json.dumps({"kind": "episode", **row}) + "\n")
-                done[i] = row
+        message = crash or f"SUMO process exited with code {rc}" + (f": {stderr[-1500:]}" if stderr else "")
+        under_way = sorted({r["task_index"] for r in new if r["kind"] == "start"} - set(done))
+        lost = [{"kind": "episode", **_failed_row(tasks[i], f"simulation crashed: {message}")} for i in under_way]
+        _append(log, lost)
+        records += lost
+        done.update(_episodes(lost, tasks))
         attempts += 1
-        if rc not in (0, EXIT_CRASH):
-            stats = {**stats, "exit_code": rc}
     for i, k in tasks.items():
         if i not in done:
             done[i] = _failed_row(k, f"simulation crashed: not run after {max_restarts} restarts: {message}")
     return [done[i] for i in tasks], stats
 
 
-def _run_child(job: dict, folder: Path) -> tuple[int, str]:
-    job_file = folder / f"job-{job['key']}.pkl"
+def _run_child(job: dict, log: Path) -> tuple[int, str]:
+    """Run ``job`` in a fresh ``python -m unav_core.sumo_eval`` process appending to ``log``."""
+    job_file = log.with_name(f"job-{job['key']}.pkl")
     with atomic_path(job_file) as tmp, open(tmp, "wb") as fh:
         pickle.dump(job, fh)
-    env = {**_tool_env(), "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    # libsumo's bundled PROJ reads PROJ_LIB (not PROJ_DATA) and wants SUMO's own proj.db; the child
+    # gets this process's sys.path so the pickled policy factory imports as it does here.
+    env = {**_tool_env(), "PROJ_LIB": str(sumo_home() / "data" / "proj"),
+           "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    _append(log, [])
     try:
-        proc = subprocess.run([sys.executable, "-m", "unav_core.sumo_eval", str(job_file),
-                               str(folder / f"batch-{job['key']}.jsonl")], env=env, capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, "-m", "unav_core.sumo_eval", str(job_file), str(log)], env=env,
+                              capture_output=True, text=True)
     finally:
         job_file.unlink(missing_ok=True)
     return proc.returncode, proc.stderr.strip()
+
+
+def _append(log: Path, records: list[dict]) -> None:
+    """Append ``records`` to ``log``, first ending a line a crashed child left unfinished."""
+    with open(log, "a+b") as fh:
+        fh.seek(0, os.SEEK_END)
+        if fh.tell():
+            fh.seek(-1, os.SEEK_END)
+            if fh.read(1) != b"\n":
+                fh.write(b"\n")
+        for r in records:
+            fh.write((json.dumps(r) + "\n").encode())
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def _read_lines(path: Path) -> list[dict]:
@@ -269,19 +294,14 @@ def _read_lines(path: Path) -> list[dict]:
     return out
 
 
-def _line_count(path: Path) -> int:
-    return len(_read_lines(path))
+def _episodes(records: list[dict], tasks: dict[int, Task]) -> dict[int, dict]:
+    return {r["task_index"]: {k: v for k, v in r.items() if k != "kind"}
+            for r in records if r["kind"] == "episode" and r["task_index"] in tasks}
 
 
-def _read_log(path: Path, tasks: dict[int, Task]) -> tuple[dict[int, dict], dict, str]:
-    done: dict[int, dict] = {}
-    stats: dict = {}
-    for r in _read_lines(path):
-        if r["kind"] == "episode" and r["task_index"] in tasks:
-            done[r["task_index"]] = {k: v for k, v in r.items() if k != "kind"}
-        elif r["kind"] == "done":
-            stats = {k: v for k, v in r.items() if k != "kind"}
-    return done, stats, ""
+def _last_stats(records: list[dict]) -> dict:
+    stats = [r for r in records if r["kind"] == "done"]
+    return {k: v for k, v in stats[-1].items() if k != "kind"} if stats else {}
 
 
 def _failed_row(task: Task, reason: str) -> dict:
