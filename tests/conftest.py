@@ -12,3 +12,14 @@ def erbil_crop() -> RoadGraph:
     """The real Erbil network within 1.5 km of the centre (compiled once, then cached)."""
     graph, _ = load_city_graph("erbil", radius_m=1500.0)
     return graph
+
+
+@pytest.fixture(scope="session")
+def nav_world():
+    """Navigation world on the real Erbil crop within 800 m of the centre: SUMO traffic, sampled
+    events and a task set with short routes (200–700 m), built once (``smoke`` profile, cached)."""
+    from unav_core.difficulty import DifficultyConfig
+    from unav_core.env import load_world
+
+    return load_world("erbil", radius_m=800.0, profile="smoke",
+                      difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))

@@ -62,3 +62,18 @@ def test_impassable_edges_and_bad_input(search, erbil_crop):
         search.heuristic_scale(np.ones(3))
     with pytest.raises(ValueError, match="nodes must be in"):
         search.shortest_path(-1, 2, erbil_crop.edge_length)
+
+
+def test_planners_drive_the_env_and_rank_as_expected(nav_world):
+    from unav_core.agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
+    from unav_core.evaluate import run_episodes
+
+    idx = nav_world.tasks.indices(split="eval")
+    rates = {}
+    for cls in (AStarPlanner, ReplanningAStar, OraclePlanner):
+        df = run_episodes(nav_world, cls(nav_world.graph), idx, seed=11)  # a masked action would raise
+        rates[cls.__name__] = (df["success"].mean(), df["collision"].mean())
+    assert rates["OraclePlanner"][1] == 0.0  # it knows every obstacle and closure ahead
+    assert rates["OraclePlanner"][0] >= rates["ReplanningAStar"][0] - 0.02
+    assert rates["ReplanningAStar"][0] >= rates["AStarPlanner"][0]
+    assert rates["ReplanningAStar"][1] <= rates["AStarPlanner"][1]

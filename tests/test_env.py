@@ -319,3 +319,35 @@ def test_travel_times_and_congestion_come_from_recorded_sumo_speeds():
         g.edge_length[e] / max(ts.speed[min(int((t0 + dt) // 60), ts.n_intervals - 1), e], 1.0), rel=1e-5)
     # somewhere on this crop SUMO recorded a queue: slower than free flow
     assert (ts.speed < 0.5 * g.edge_speed[None, :]).any()
+
+
+def test_world_from_sumo_traffic_and_events():
+    from unav_core.env import load_world
+    from unav_core.scenarios import SCENARIOS
+
+    world = load_world("erbil", radius_m=800.0, profile="smoke")
+    assert len(world.traffic) == 2 and {ts.level for ts in world.traffic} == {"offpeak", "peak"}
+    peak = [ts for ts in world.traffic if ts.level == "peak"][0]
+    assert world.traffic[world.scenario_traffic[scenario_code("congestion")]] is peak
+    assert len(world.events) == len({s.condition for s in SCENARIOS})
+    assert world.tasks.raw_o.max() > 0  # the o term sees the events model
+    env = NavVectorEnv(32, world=world)
+    obs, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    seen, collisions, episodes = 0.0, 0, 0
+    for _ in range(400):
+        a = (rng.random(info["action_mask"].shape) * info["action_mask"]).argmax(axis=1)
+        obs, r, term, trunc, info = env.step(a)
+        seen += obs["roads"][:, :, F["obstacle_seen"]].sum()
+        if "episode" in info:
+            ep = info["episode"]
+            collisions += int(ep["collision"].sum())
+            episodes += int(ep["done"].sum())
+    assert seen > 0 and collisions > 0 and episodes > collisions
+
+
+def test_unknown_city_is_a_clear_error():
+    from unav_core.env import load_world
+
+    with pytest.raises(ValueError, match="atlantis"):
+        load_world("atlantis")

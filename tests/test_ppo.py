@@ -170,3 +170,44 @@ def test_config_and_space_errors_are_clear():
                              "goal": gym.spaces.Box(0, 1, (2,)), "action_mask": gym.spaces.Box(0, 1, (4,))})
     with pytest.raises(ValueError, match="action_mask has shape"):
         ObsShapes.from_space(space)
+
+
+# ---------------------------------------------------------------------------------------------
+# Rollouts on the real crop (fixture ``nav_world``)
+# ---------------------------------------------------------------------------------------------
+
+def _perturbed_ppo(world, n, **cfg):
+    from unav_core.agents.ppo import PPO
+    from unav_core.env import NavVectorEnv
+
+    env = NavVectorEnv(n, world=world)
+    obs, _ = env.reset(seed=0)
+    ppo = PPO(env.single_observation_space, n, config=PPOConfig(**cfg), seed=0)
+    with torch.no_grad():  # a non-uniform policy, so that a replay mismatch would show
+        for p in ppo.net.parameters():
+            p.add_(torch.randn_like(p) * 0.3)
+    ppo.start(obs)
+    return env, ppo
+
+
+def test_rollout_masks_actions_and_resets_state_where_episodes_end(nav_world):
+    env, ppo = _perturbed_ppo(nav_world, 16)
+    for _ in range(3):
+        ppo.collect(env)  # the env raises on any masked action
+        mask = ppo.buf_obs["action_mask"]
+        assert bool(mask.gather(-1, ppo.buf_actions.unsqueeze(-1)).all())
+        h, c = ppo._state
+        ended = torch.from_numpy(ppo._starts)
+        assert ended.any() and (~ended).any()
+        assert torch.all(h[0, ended] == 0) and torch.all(c[0, ended] == 0)
+        assert torch.all(h[0, ~ended].abs().sum(-1) > 0)  # carried where the episode goes on
+        np.testing.assert_array_equal(ppo.buf_prev_action[1:][torch.from_numpy(ppo.buf_starts[1:])].numpy(), -1)
+
+
+def test_replayed_sequences_reproduce_the_rollout_log_probs(nav_world):
+    env, ppo = _perturbed_ppo(nav_world, 16, learning_rate=1e-12, update_epochs=1)
+    for _ in range(2):
+        ppo.collect(env)
+        assert ppo.buf_starts[1:].any()  # episodes start inside the replayed sequences
+        metrics = ppo.update()
+        assert metrics["approx_kl"] < 1e-7 and metrics["clip_fraction"] == 0.0

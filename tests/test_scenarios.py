@@ -48,7 +48,7 @@ def test_each_scenario_meets_its_definition(erbil_crop, built):
     assert (dens[tasks.start[s]] >= q75).all() and (dens[tasks.goal[s]] >= q75).all()
     s = _sel(tasks, "narrow_roads")
     assert (minor_share(erbil_crop, route[s]) >= MINOR_SHARE).all()
-    assert get_scenario("narrow_roads").obstacle_rate_scale > 1
+    assert get_scenario("narrow_roads").minor_rate_scale > 1
     s = _sel(tasks, "road_closures")
     assert (tasks.hops[s] >= MIN_CLOSURE_HOPS).all() and get_scenario("road_closures").route_closures
     assert get_scenario("congestion").traffic_level == "peak"

@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from unav_core.agents.astar import AStarPlanner, GraphSearch
@@ -51,6 +52,30 @@ class Recorder(AStarPlanner):
         with open(self.out / f"{vid}.jsonl", "a", encoding="utf-8") as fh:
             fh.write(json.dumps(rec) + "\n")
         return np.array([a])
+
+
+class Waits(AStarPlanner):
+    """A* that waits at its first decision (before the vehicle is on the road) and at its first
+    decision on the road from the fourth on, and logs whether SUMO holds the vehicle stopped when
+    the decision after that second wait comes."""
+
+    def __init__(self, graph, *, out: str):
+        super().__init__(graph)
+        self.out, self.calls, self.second = Path(out), 0, None
+
+    def act(self, obs, env):
+        import libsumo
+
+        self.calls += 1
+        wait = obs["action_mask"].shape[1] - 1
+        self.times = getattr(self, "times", []) + [float(env.planner_state()["time_s"][0])]
+        if self.second is not None and self.calls == self.second + 1:
+            (self.out / f"{env.vehicle_id}.json").write_text(json.dumps(
+                {"stopped": bool(libsumo.vehicle.isStopped(env.vehicle_id)), "last_wait": float(obs["ego"][0, 4]),
+                 "times": self.times, "second": self.second}))
+        if self.second is None and self.calls >= 4 and env.vehicle_id in libsumo.vehicle.getIDList():
+            self.second = self.calls
+        return np.array([wait]) if self.calls == 1 or self.calls == self.second else super().act(obs, env)
 
 
 class RemovesItself(AStarPlanner):
@@ -189,6 +214,22 @@ def test_live_observation_matches_the_env_and_actions_become_the_route(crop, tmp
     assert covered[e_obst] and covered[e_closed]
 
 
+def test_wait_holds_the_vehicle_at_the_junction_for_one_interval(crop, tmp_path):
+    world = _world(crop)
+    task = int(world.tasks.indices(split="eval")[0])
+    plain = evaluate_closed_loop(world, AStarPlanner, [task], seed=0)
+    waits = evaluate_closed_loop(world, functools.partial(Waits, out=str(tmp_path)), [task], seed=0)
+    assert plain["success"][0] and waits["success"][0], waits["reason"][0]
+    assert waits["waits"][0] == 2 and waits["steps"][0] == plain["steps"][0] + 2
+    assert waits["graph_edges"][0] == plain["graph_edges"][0]
+    (log,) = tmp_path.glob("*.json")
+    seen = json.loads(log.read_text())
+    assert seen["stopped"] and seen["last_wait"] == 1.0  # standing at the stop when the hold ends
+    times, k = seen["times"], seen["second"]
+    assert times[1] - times[0] == world.interval_s  # the wait before the start delays the departure
+    assert times[k] - times[k - 1] >= world.interval_s  # one interval standing (plus driving to the stop)
+
+
 def test_a_removed_ego_is_a_failed_episode_and_the_others_are_kept(crop, tmp_path):
     world = _world(crop)
     tasks = world.tasks.indices(split="eval")[:2]
@@ -228,3 +269,41 @@ def test_bad_input_is_rejected_with_a_clear_error(crop):
         evaluate_closed_loop(world, lambda g: AStarPlanner(g), [0], seed=0)
     with pytest.raises(ClosedLoopError, match="not allowed"):
         evaluate_closed_loop(world, Illegal, world.tasks.indices(split="eval")[:1], seed=0)
+
+
+def test_a_recurrent_ppo_policy_drives_in_closed_loop(crop):
+    """The learned-policy path: a (untrained) PPO-LSTM policy copied per episode, fed r_{t-1}."""
+    from unav_core.agents.ppo import PPOConfig
+    from unav_core.env import NavVectorEnv
+    from unav_core.sumo_eval.compare import PolicyTemplate
+    from unav_core.train import make_learner
+
+    world = _world(crop)
+    learner = make_learner(PPOConfig(use_lstm=True), NavVectorEnv(1, world=world), seed=0)
+    tasks = world.tasks.indices(split="eval")[:2]
+    df = evaluate_closed_loop(world, PolicyTemplate(learner.policy(seed=0)), tasks, seed=0)
+    assert len(df) == 2 and (df["steps"] > 0).all()
+    assert not df["reason"].str.startswith("simulation crashed").any()
+    # an untrained policy wanders: it ends by reaching the goal, the step limit or a SUMO outcome
+    limit = EnvConfig().step_limit(world.tasks.hops[tasks])
+    assert ((df["steps"] <= limit) | df["success"]).all()
+    assert np.isfinite(df["return"]).all()
+
+
+def test_transfer_gap_table_puts_both_backends_side_by_side():
+    from unav_core.sumo_eval.compare import failure_reasons_table, transfer_gap_table
+
+    base = {"city": "erbil", "method": "astar", "collision": False, "shortest_length_m": 100.0}
+    graph = [dict(base, backend="graph", success=s, path_length_m=120.0, travel_time_s=60.0) for s in (1, 1, 1, 0)]
+    sumo = [dict(base, backend="sumo", success=s, path_length_m=115.0, graph_path_m=130.0, travel_time_s=90.0,
+                 failed=not s, reason="" if s else "teleport", background_collision_pct=2.0) for s in (1, 0, 0, 0)]
+    episodes = pd.DataFrame(graph + sumo)
+    row = transfer_gap_table(episodes, {("erbil", "ppo"): "no checkpoint"}).set_index("method")
+    assert row.loc["astar", "success_graph_pct"] == 75.0 and row.loc["astar", "success_sumo_pct"] == 25.0
+    assert row.loc["astar", "success_gap_pp"] == -50.0
+    assert row.loc["astar", "path_ratio_graph"] == pytest.approx(1.2)
+    assert row.loc["astar", "path_ratio_sumo"] == pytest.approx(1.3)  # graph lengths of the roads taken
+    assert row.loc["astar", "sumo_odometer_m"] == 115.0 and row.loc["astar", "sumo_failed_pct"] == 75.0
+    assert row.loc["ppo", "status"] == "not trained"
+    out = failure_reasons_table(episodes).set_index("outcome")["episodes"]
+    assert out.to_dict() == {"success": 1, "teleport": 3}

@@ -46,7 +46,9 @@ def run_episodes(world: NavWorld, policy, task_indices: np.ndarray, *, num_envs:
         obs, rew, term, trunc, info = env.step(policy.act(obs, env))
         if observe is not None:
             observe(rew, term, trunc)
-        ep = info["episode"]
+        ep = info.get("episode")  # present only in steps where an episode ended
+        if ep is None:
+            continue
         for i in np.flatnonzero(ep["done"] & (ep["episode_id"] < n)):
             rows[int(ep["episode_id"][i])] = {k: ep[k][i].item() for k in EPISODE_KEYS if k != "done"}
     return pd.DataFrame([rows[i] for i in range(n)])
@@ -142,8 +144,8 @@ def trace_episode(world: NavWorld, policy, task_index: int, *, seed: int = 0,
         obs, rew, term, trunc, info = env.step(policy.act(obs, env))
         if observe is not None:
             observe(rew, term, trunc)
-        ep = info["episode"]
-        if ep["done"][0]:
+        ep = info.get("episode")  # present only in steps where an episode ended
+        if ep is not None and ep["done"][0]:
             if ep["success"][0]:
                 nodes.append(int(world.tasks.goal[task_index]))
             return {"nodes": np.asarray(nodes), "obstacle_edges": obstacle_edges, "closed_edges": closed_edges,

@@ -229,3 +229,42 @@ def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, s
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     return fig
+
+
+def closed_loop_trajectory_figure(graph: RoadGraph, episode: dict, *, goal: int,
+                                  graph_route: np.ndarray | None = None, title: str) -> plt.Figure:
+    """One closed-loop SUMO episode (a row of :func:`unav_core.sumo_eval.evaluate_closed_loop`) on the
+    map: the roads the policy chose (``graph_edges``), the vehicle's SUMO positions every 5 s
+    (``trace_lonlat``), the ``goal`` node and, if given, the route (node sequence) the same policy
+    drove on the same task in the graph env."""
+    import pyproj
+
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    plot_network(ax, graph, title=title)
+    edges = np.asarray(episode["graph_edges"], dtype=np.int64)
+    xs = [graph.x[graph.edge_u[edges]], graph.x[graph.edge_v[edges]]]
+    ys = [graph.y[graph.edge_u[edges]], graph.y[graph.edge_v[edges]]]
+    for seg in edge_segments(graph, edges):
+        ax.plot(seg[:, 0], seg[:, 1], color="tab:blue", lw=4, alpha=0.6)
+    ax.plot([], [], color="tab:blue", lw=4, alpha=0.6, label="roads chosen in SUMO")
+    trace = np.asarray(episode["trace_lonlat"], dtype=float).reshape(-1, 2)
+    if len(trace):
+        tx, ty = pyproj.Transformer.from_crs("EPSG:4326", graph.crs, always_xy=True).transform(trace[:, 0], trace[:, 1])
+        ax.scatter(tx, ty, s=9, color="black", zorder=5, label="SUMO vehicle every 5 s")
+        xs.append(np.asarray(tx))
+        ys.append(np.asarray(ty))
+    if graph_route is not None and len(graph_route):
+        route = np.asarray(graph_route)
+        ax.plot(graph.x[route], graph.y[route], color="tab:orange", lw=2, ls="--", label="same policy, graph env")
+        xs.append(graph.x[route])
+        ys.append(graph.y[route])
+    start = int(graph.edge_u[edges[0]])
+    ax.scatter(graph.x[start], graph.y[start], s=80, marker="s", color="tab:green", zorder=6, label="start")
+    ax.scatter(graph.x[goal], graph.y[goal], s=120, marker="*", color="tab:red", zorder=6, label="goal")
+    pad = 250.0
+    allx, ally = np.concatenate([*xs, [graph.x[goal]]]), np.concatenate([*ys, [graph.y[goal]]])
+    ax.set_xlim(allx.min() - pad, allx.max() + pad)
+    ax.set_ylim(ally.min() - pad, ally.max() + pad)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return fig

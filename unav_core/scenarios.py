@@ -9,7 +9,7 @@ scenario's measurable definition (:func:`meets_definition`, on the shortest rout
 dense_intersections        start and goal in the top quartile of intersection density
                            (intersections within :data:`LOCAL_RADIUS_M` = 300 m)
 narrow_roads               >= :data:`MINOR_SHARE` (80%) of the route length on minor roads;
-                           obstacle rates x1.5
+                           obstacle rates on minor roads x1.5
 road_closures              route >= :data:`MIN_CLOSURE_HOPS` roads; the env closes roads on the
                            vehicle's current shortest route during the episode
 congestion                 peak-hour SUMO demand (the only scenario run at peak)
@@ -65,8 +65,9 @@ class Scenario:
         The measurable definition every task of this scenario meets.
     traffic_level
         SUMO demand level the episodes run under (``"offpeak"`` or ``"peak"``).
-    obstacle_rate_scale, closure_rate_scale
-        Multipliers of the events model's obstacle and closure rates.
+    obstacle_rate_scale, closure_rate_scale, minor_rate_scale
+        Multipliers of the events model's obstacle rates (all roads), closure rates, and
+        obstacle rates on minor roads (:class:`~unav_core.events.EventsConfig`).
     route_closures
         The env closes roads on the vehicle's current shortest route during the episode.
     """
@@ -77,12 +78,13 @@ class Scenario:
     traffic_level: str = "offpeak"
     obstacle_rate_scale: float = 1.0
     closure_rate_scale: float = 1.0
+    minor_rate_scale: float = 1.0
     route_closures: bool = False
 
     @property
-    def condition(self) -> tuple[str, float, float]:
-        """``(traffic_level, obstacle_rate_scale, closure_rate_scale)``: what the events need."""
-        return (self.traffic_level, self.obstacle_rate_scale, self.closure_rate_scale)
+    def condition(self) -> tuple[str, float, float, float]:
+        """``(traffic_level, obstacle, closure, minor-road rate scales)``: what the events need."""
+        return (self.traffic_level, self.obstacle_rate_scale, self.closure_rate_scale, self.minor_rate_scale)
 
 
 SCENARIOS: tuple[Scenario, ...] = (
@@ -90,8 +92,8 @@ SCENARIOS: tuple[Scenario, ...] = (
              "start and goal both in the top quartile of intersection density "
              "(intersections within 300 m)"),
     Scenario("narrow_roads", "Narrow roads",
-             "at least 80% of the shortest route's length on minor roads; obstacle rates x1.5",
-             obstacle_rate_scale=1.5),
+             "at least 80% of the shortest route's length on minor roads; obstacle rates on minor "
+             "roads x1.5", minor_rate_scale=1.5),
     Scenario("road_closures", "Temporary road closures",
              "roads on the vehicle's current shortest route close during the episode "
              "(placed by the env); route at least 6 roads long", route_closures=True),
@@ -431,7 +433,8 @@ def scenario_characteristics(graph: RoadGraph, tasks: TaskSet, *,
             if len(sel) else np.nan,
             "core_to_periphery": float(((core[s] & far[g]) | (far[s] & core[g])).mean()) if len(sel) else np.nan,
             "traffic_level": sc.traffic_level, "obstacle_rate_scale": sc.obstacle_rate_scale,
-            "closure_rate_scale": sc.closure_rate_scale, "route_closures": sc.route_closures,
+            "closure_rate_scale": sc.closure_rate_scale, "minor_rate_scale": sc.minor_rate_scale,
+            "route_closures": sc.route_closures,
         }
         if traffic is not None and sc.traffic_level in traffic and len(sel):
             ts = traffic[sc.traffic_level]

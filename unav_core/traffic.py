@@ -131,10 +131,11 @@ class TrafficConfig:
     min_trip_m
         randomTrips ``--min-distance``: straight-line distance between trip ends, so trips use
         the network rather than one street.
-    route_random_factor
-        duarouter ``--weights.random-factor``: edge costs are disturbed by up to this factor per
-        trip, spreading drivers over near-equal routes instead of all taking one shortest path
-        (1 = all-or-nothing assignment).
+    routing_algorithm
+        duarouter ``--routing-algorithm``. ``"CH"`` (contraction hierarchies on free-flow travel
+        times): measured 21 s for 3,353 trips on the 5 km Erbil network against 97-118 s for
+        ``dijkstra`` / ``astar``, whose cost grows with every trip (peak hours have ~10x more).
+        Routes are fastest paths at free flow (all-or-nothing assignment).
     step_length_s
         SUMO step (SUMO default 1 s).
     time_to_teleport_s
@@ -145,9 +146,17 @@ class TrafficConfig:
         netconvert ``--junctions.join`` and its distance (SUMO default 10 m): clusters of close
         nodes (dual carriageways crossing) become one intersection. Graph edges inside a
         cluster have no SUMO edge; they are reported as uncovered and keep free flow.
-    guess_tls
-        netconvert ``--tls.guess``: signals where the sum of incoming lane speeds exceeds
-        SUMO's threshold (the data has no signal locations).
+    guess_tls, tls_guess_threshold_ms, tls_type
+        netconvert ``--tls.guess`` (signals where the sum of incoming lane speeds exceeds the
+        threshold; SUMO default 69.44 m/s) and the signal algorithm. Off by default: the data
+        has no signal locations (no ``highway=traffic_signals`` nodes, so ``--tls.guess-signals``
+        places none), and SUMO's guess put signals on 78 of 1,498 junctions of the 1.5 km Erbil
+        crop, where the off-peak network speed then fell to 26% of free flow (81% without),
+        i.e. waiting at red lights swamped the off-peak/peak contrast.
+    mesoscopic
+        Run SUMO's mesoscopic model (``--mesosim``, queues per edge segment, with junction
+        control) instead of the microscopic one: ~25x faster on the 5 km cores, coarser
+        junction delays. The knob for profiles that cannot afford microscopic hours.
     """
 
     interval_s: float = 60.0
@@ -155,15 +164,16 @@ class TrafficConfig:
     peak_veh_h_lane_km: float = 10.0
     warmup_s: float = 300.0
     min_trip_m: float = 300.0
-    route_random_factor: float = 1.5
+    routing_algorithm: str = "CH"
     step_length_s: float = 1.0
     time_to_teleport_s: float = 300.0
     min_speed_ms: float = 1.0
     join_junctions: bool = True
     junction_join_dist_m: float = 10.0
-    guess_tls: bool = True
+    guess_tls: bool = False
     tls_guess_threshold_ms: float = 69.4444
     tls_type: str = "static"
+    mesoscopic: bool = False
 
     def demand(self, level: str) -> float:
         """Trips per hour per lane-km of ``level``.
@@ -236,10 +246,11 @@ def sumo_version() -> str:
 
 
 def _tool_env() -> dict[str, str]:
-    """Environment for SUMO tools: SUMO_HOME, and PROJ_DATA from pyproj (else 'Cannot find proj.db')."""
+    """Environment for SUMO tools: SUMO_HOME, and pyproj's data folder (else 'Cannot find proj.db')."""
     import pyproj.datadir
 
-    return {**os.environ, "SUMO_HOME": str(sumo_home()), "PROJ_DATA": pyproj.datadir.get_data_dir()}
+    proj = pyproj.datadir.get_data_dir()  # PROJ_LIB too: the sumo binary's PROJ reads that name
+    return {**os.environ, "SUMO_HOME": str(sumo_home()), "PROJ_DATA": proj, "PROJ_LIB": proj}
 
 
 def _run_tool(args: list, *, city: str, what: str, cwd: Path | None = None) -> None:
@@ -477,7 +488,9 @@ def write_demand(net: SumoNetwork, level: str, folder: Path, *, config: TrafficC
 
     Trips depart uniformly at random over ``warmup_s + sim_seconds`` at
     ``config.demand(level)`` per hour per lane-km (randomTrips ``--insertion-density``),
-    origins and destinations weighted by edge length x lanes.
+    origins and destinations weighted by edge length x lanes; duarouter routes them (one
+    routing pass, trips it cannot route are dropped) instead of randomTrips' own validation,
+    which would route every trip twice.
 
     Raises
     ------
@@ -489,14 +502,14 @@ def write_demand(net: SumoNetwork, level: str, folder: Path, *, config: TrafficC
     end = config.warmup_s + sim_seconds
     _run_tool([sys.executable, sumo_tool("randomTrips.py", city=net.city), "-n", net.net_file, "-o", trips,
                "--insertion-density", f"{config.demand(level):g}", "-b", "0", "-e", f"{end:g}",
-               "--seed", str(seed), "--length", "--lanes", "--random-depart",
+               "--seed", str(seed), "--length", "--lanes", "--random-depart", "--no-validate",
                "--min-distance", f"{config.min_trip_m:g}",
                "--trip-attributes", 'departLane="best" departSpeed="max"'],
               city=net.city, what="randomTrips.py", cwd=folder)
     _run_tool([sumo_tool("duarouter", city=net.city), "-n", net.net_file, "-r", trips, "-o", routes,
                "--ignore-errors", "--no-step-log", "--no-warnings", "--remove-loops",
-               "--seed", str(seed),
-               "--weights.random-factor", f"{config.route_random_factor:g}"],
+               "--seed", str(seed), "--routing-algorithm", config.routing_algorithm,
+               "--weight-period", f"{end + 1:g}"],
               city=net.city, what="duarouter", cwd=folder)
     n = _count_vehicles(routes)
     if n == 0:
@@ -536,6 +549,8 @@ def _simulate(spec: dict) -> dict:
             "--step-length", f"{spec['step_length_s']:g}", "--time-to-teleport", f"{spec['time_to_teleport_s']:g}",
             "--no-step-log", "true", "--no-warnings", "true", "--error-log", str(errlog),
             "--statistic-output", str(stats_file), "--duration-log.statistics", "true"]
+    if spec["mesoscopic"]:
+        args += ["--mesosim", "true", "--meso-junction-control", "true"]
     t0 = time.perf_counter()
     try:
         libsumo.start(args)
@@ -703,7 +718,7 @@ def _simulate_to(target: Path, graph: RoadGraph, net: SumoNetwork, level: str, *
             "city": graph.city, "folder": str(folder), "net_file": str(net.net_file), "routes": str(routes),
             "edgedata": str(edgedata), "interval_s": config.interval_s, "warmup_s": config.warmup_s,
             "end_s": config.warmup_s + sim_seconds, "seed": seed, "step_length_s": config.step_length_s,
-            "time_to_teleport_s": config.time_to_teleport_s})
+            "time_to_teleport_s": config.time_to_teleport_s, "mesoscopic": config.mesoscopic})
         speed, density, count = _aggregate(graph, net, edgedata, n_intervals=n_intervals, config=config)
     meta = {"routed_vehicles": n_vehicles, "demand_veh_h_lane_km": config.demand(level),
             "lane_km": net.lane_km, "demand_s": demand_s, "sim_seconds": sim_seconds,

@@ -37,8 +37,9 @@ bit for bit (tested).
 
 Non-finite values
 -----------------
-A NaN/inf loss or gradient norm raises :class:`TrainingDivergedError` naming the update; the
-parameters are not stepped and the last checkpoint on disk (the last good state) is kept.
+A NaN/inf reward from the env, loss or gradient norm raises :class:`TrainingDivergedError`
+naming the update; the parameters are not stepped and the last checkpoint on disk (the
+last good state) is kept.
 
 Convergence episodes (Table 8)
 ------------------------------
@@ -170,13 +171,13 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
     out = Path(out_dir) if out_dir is not None else None
     ckpt = out / "checkpoint.pt" if out is not None else None
     log_path = out / "episodes.parquet" if out is not None else None
-    run_key = config_key(type(learner_config).__name__, asdict(learner_config), config.seed,
-                         config.total_episodes, env.num_envs)
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.torch_threads)
     torch.use_deterministic_algorithms(True)
     try:
         learner = make_learner(learner_config, env, seed=config.seed)
+        run_key = config_key(type(learner_config).__name__, asdict(learner_config), config.seed,
+                             config.total_episodes, env.num_envs)
         log = _EpisodeLog()
         updates = env_steps = 0
         if resume and ckpt is not None and ckpt.exists():
@@ -199,10 +200,10 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
             if hasattr(env, "set_progress"):
                 env.set_progress(min(len(log) / config.total_episodes, 1.0))
             before = len(log)
-            for info in learner.collect(env):
-                log.add(info, update=updates, env_step=env_steps, sampler=getattr(env, "sampler", None))
-            env_steps += learner.config.rollout_steps * env.num_envs
             try:
+                for info in learner.collect(env):
+                    log.add(info, update=updates, env_step=env_steps, sampler=getattr(env, "sampler", None))
+                env_steps += learner.config.rollout_steps * env.num_envs
                 metrics = learner.update()
             except NonFiniteError as err:
                 kept = f"the last good checkpoint is {ckpt}" if ckpt is not None and ckpt.exists() else \
@@ -320,7 +321,7 @@ def _env_state(env) -> dict[str, Any]:
 
 def _load_env_state(env, state: dict[str, Any]) -> None:
     core = env.unwrapped._core
-    if core.N != state["core"]["N"]:
+    if state["core"]["N"] != core.N:
         raise ValueError(f"checkpoint has {state['core']['N']} envs, this env has {core.N}")
     for k, v in state["core"].items():
         setattr(core, k, v)

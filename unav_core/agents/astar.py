@@ -273,8 +273,8 @@ class OraclePlanner(_Planner):
 
     At every node it solves the time-dependent shortest path (departure-time travel time of
     each road from ``env.true_edge_cost``; roads closed or holding an obstacle at the
-    departure time are impassable) over the traffic intervals ahead and takes the first road. It knows the future but cannot change it: it is a bound,
-    not a competitor.
+    departure time are impassable) over the traffic intervals ahead and takes the first road.
+    It knows the future but cannot change it: a bound, not a competitor.
     """
 
     def _next_edge(self, i, node, goal, time_s, mask, env) -> int:
@@ -284,7 +284,8 @@ class OraclePlanner(_Planner):
         nb = 8
         while True:
             last = min(b0 + nb, n_bins)
-            table = np.stack([env.true_edge_cost(i, max(b * interval, time_s), obstacles=True) for b in range(b0, last)])
+            table = np.stack([env.true_edge_cost(i, max(b * interval, time_s), obstacles=True)
+                              for b in range(b0, last)])
             arrival, path, more = _earliest_arrival(g.indptr, g.edge_u, g.edge_v, table, time_s, interval, b0,
                                                     last >= n_bins, node, goal)
             if not more:

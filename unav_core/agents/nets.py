@@ -90,6 +90,20 @@ class NonFiniteError(FloatingPointError):
     """A loss or gradient became NaN or infinite during an update."""
 
 
+def check_finite_reward(reward: np.ndarray) -> None:
+    """Refuse a NaN/inf reward from the env before it reaches a network input or a target.
+
+    Raises
+    ------
+    NonFiniteError
+        Naming the first env with a bad reward.
+    """
+    bad = ~np.isfinite(reward)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise NonFiniteError(f"env {i} returned reward {float(reward[i])}; check the env's reward terms and data")
+
+
 def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, *, max_grad_norm: float | None,
                    what: str) -> None:
     """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
@@ -298,15 +312,15 @@ class ActorCritic(nn.Module):
         return logits, value, state
 
     def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
-               segments: Segments, flat_index: np.ndarray, h0: tuple[torch.Tensor, torch.Tensor], *,
-               n_buckets: int = 3):
+               segments: Segments, flat_index: np.ndarray, h0: tuple[torch.Tensor, torch.Tensor]):
         """Logits and values for minibatch steps, the LSTM run over whole episode segments.
 
-        The segments are sorted by length and split into ``n_buckets`` groups; each group is
-        padded to its longest segment and goes through one ``nn.LSTM`` call (padding sits
-        after a segment's end, so it never changes a valid output). On CPU this costs about
-        1.5× one call over the unsplit sequences, less than packed sequences (2–3×) or a
-        Python loop over time steps with per-step resets (2.5×), measured at T = 32, B = 64.
+        The segments are sorted by length and split into ``max(1, longest // 8)`` groups; each
+        group is padded to its longest segment and goes through one ``nn.LSTM`` call (padding
+        sits after a segment's end, so it never changes a valid output). Measured on this CPU
+        for 64 sequences of 32 steps: about 1.5× one call over the unsplit sequences, less than
+        packed sequences (2–3×) or a Python loop over time steps with per-step resets (2.5×);
+        for 8-step sequences a single padded call is fastest.
 
         Parameters
         ----------
@@ -329,7 +343,8 @@ class ActorCritic(nn.Module):
         h, c = (s[:, env] * carry for s in h0)  # stored state for a first segment, zeros after a reset
         outs, rows = [], []
         order = np.argsort(-segments.lengths, kind="stable")
-        for group in np.array_split(order, min(n_buckets, order.size)):
+        n_groups = min(max(1, int(segments.lengths.max()) // 8), order.size)
+        for group in np.array_split(order, n_groups):
             length = int(segments.lengths[group[0]])
             index = segments.index[:length, group]
             valid = index >= 0

@@ -45,6 +45,7 @@ from .nets import (
     ActorCritic,
     NetConfig,
     ObsShapes,
+    check_finite_reward,
     episode_segments,
     masked_entropy,
     optimizer_step,
@@ -223,7 +224,8 @@ class PPO:
         self.buf_rewards = torch.zeros((T, N))
         self.buf_dones = torch.zeros((T, N))
         h = self.config.net.core_dim if self.config.use_lstm else 0
-        self.buf_h = (torch.zeros((T // self.config.bptt_steps, N, h)), torch.zeros((T // self.config.bptt_steps, N, h)))
+        C = T // self.config.bptt_steps
+        self.buf_h = (torch.zeros((C, N, h)), torch.zeros((C, N, h)))
 
     # ------------------------------------------------------------------ rollout
     def start(self, obs: dict[str, np.ndarray]) -> None:
@@ -235,7 +237,13 @@ class PPO:
         self._starts = np.ones(self.num_envs, dtype=bool)
 
     def collect(self, env: gym.vector.VectorEnv) -> list[dict[str, np.ndarray]]:
-        """Run one rollout of T steps; return the ``info["episode"]`` dicts of steps where episodes ended."""
+        """Run one rollout of T steps; return the ``info["episode"]`` dicts of steps where episodes ended.
+
+        Raises
+        ------
+        NonFiniteError
+            If the env returns a NaN/inf reward.
+        """
         if self._obs is None:
             raise RuntimeError("call start(obs) with the env's reset observation before collect()")
         cfg = self.config
@@ -255,6 +263,7 @@ class PPO:
                 action = sample_actions(logits, self.generator)
                 logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
             next_obs, reward, terminated, truncated, info = env.step(action.numpy())
+            check_finite_reward(reward)
             reward_t = torch.as_tensor(reward, dtype=torch.float32) * cfg.reward_scale
             done = np.logical_or(terminated, truncated)
             stored_reward = reward_t.clone()

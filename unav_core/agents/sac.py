@@ -32,6 +32,7 @@ from .nets import (
     GoalConditionedMLP,
     NetConfig,
     ObsShapes,
+    check_finite_reward,
     masked_entropy,
     masked_logits,
     optimizer_step,
@@ -58,18 +59,22 @@ class SACConfig:
         Transitions collected with the initial policy before the first gradient step (CleanRL: 2e4 for
         Atari; 2,000 here, the task episodes are short).
     rollout_steps
-        Vector-env steps per :meth:`SAC.collect` (each adds N transitions).
+        Vector-env steps per :meth:`SAC.collect` (each adds N transitions): 1.
     gradient_steps
-        Gradient steps per :meth:`SAC.update`; with ``rollout_steps`` it sets the replay ratio.
+        Gradient steps per :meth:`SAC.update`: 4, so with 64 envs each transition is drawn
+        about 4 times (``gradient_steps × batch_size / (rollout_steps × N)``).
     tau
         Soft target update rate 0.005 (Haarnoja et al. 2018).
     target_entropy_scale
-        Target entropy as a fraction of the state's maximum entropy log(#valid actions).
+        Target entropy as a fraction of the state's maximum entropy log(#valid actions): 0.5
+        (Christodoulou uses 0.98 · log|A|, a nearly uniform policy over the valid roads).
     initial_alpha
         Starting temperature α.
     reward_scale
-        Rewards are multiplied by this before they enter the critic targets: 0.1, as for PPO
-        (:class:`~unav_core.agents.ppo.PPOConfig`), so Q-values are of order 1.
+        Rewards are multiplied by this before they enter the critic targets: 1 (unscaled).
+        Measured on an 800 m Erbil crop: at 0.1 (PPO's scale) the per-step entropy bonus
+        α·H, summed over the discounted horizon, outweighs the goal bonus, the agent learns to
+        keep episodes going instead of finishing them, and success stays at the random level.
     net
         Network sizes (the same φ/ψ as PPO, an MLP core).
     """
@@ -79,12 +84,12 @@ class SACConfig:
     batch_size: int = 64
     buffer_size: int = 100_000
     learning_starts: int = 2_000
-    rollout_steps: int = 4
+    rollout_steps: int = 1
     gradient_steps: int = 4
     tau: float = 0.005
     target_entropy_scale: float = 0.5
     initial_alpha: float = 0.1
-    reward_scale: float = 0.1
+    reward_scale: float = 1.0
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
@@ -217,7 +222,13 @@ class SAC:
         self._obs = obs
 
     def collect(self, env: gym.vector.VectorEnv) -> list[dict[str, np.ndarray]]:
-        """Step the env ``rollout_steps`` times into the replay buffer; return finished-episode infos."""
+        """Step the env ``rollout_steps`` times into the replay buffer; return finished-episode infos.
+
+        Raises
+        ------
+        NonFiniteError
+            If the env returns a NaN/inf reward.
+        """
         if self._obs is None:
             raise RuntimeError("call start(obs) with the env's reset observation before collect()")
         finished = []
@@ -226,6 +237,7 @@ class SAC:
             with torch.no_grad():
                 action = sample_actions(masked_logits(self.actor(obs), obs["action_mask"]), self.generator)
             next_obs, reward, terminated, truncated, info = env.step(action.numpy())
+            check_finite_reward(reward)
             done = np.logical_or(terminated, truncated)
             stored_next = to_tensors(next_obs)
             if done.any():  # the transition's next state is the finished episode's last observation

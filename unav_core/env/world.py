@@ -126,7 +126,7 @@ def load_world(city: str, *, radius_m: float | None = None, profile: str = "quic
     for sc in SCENARIOS:
         if sc.condition not in by_condition:
             cfg = replace(EventsConfig(), obstacle_rate_scale=sc.obstacle_rate_scale,
-                          closure_rate_scale=sc.closure_rate_scale)
+                          closure_rate_scale=sc.closure_rate_scale, minor_rate_scale=sc.minor_rate_scale)
             by_condition[sc.condition] = sample_events(graph, traffic[sc.traffic_level], config=cfg, seed=seed)
     events = {sc.key: by_condition[sc.condition] for sc in SCENARIOS}
     tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks,

@@ -12,13 +12,15 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import sys
 import time
 import traceback
 
 from ..env.observation import ObservationBuilder
 from .ego import EGO_TYPE, Ego, Outcome, StepEvents, Task, World
-from .live import EventRealiser, LiveNetwork
+from .live import EGO_PREFIX, OBSTACLE_PREFIX, EventRealiser, LiveNetwork
 
+OURS = (EGO_PREFIX, OBSTACLE_PREFIX)
 EXIT_CRASH, EXIT_ERROR = 2, 3
 """Child exit codes: the simulation crashed (the parent may restart it) / an error in the policy
 or the evaluator itself (the parent raises it)."""
@@ -38,8 +40,10 @@ class _Log:
 
 def run_batch(job: dict, log: _Log) -> dict:
     """Simulate ``job`` (built by :func:`unav_core.sumo_eval.closed_loop._batches`); returns run statistics:
-    simulated and wall seconds, the wall seconds inside ``simulationStep`` (``sumo_s``) and in the egos'
-    reads and decisions (``ego_s``), collisions of all vehicles by type, events realised."""
+    simulated and wall seconds, the wall seconds inside ``simulationStep`` (``sumo_s``) and outside it
+    (``ego_s``: reading SUMO, realising events, the egos' observations and decisions), collisions of all
+    vehicles by type, the share of background vehicles that were in a collision (SUMO's own baseline
+    for the egos' collision rate), events realised."""
     import libsumo as ts
 
     cfg, env_cfg = job["config"], job["env_config"]
@@ -64,6 +68,7 @@ def run_batch(job: dict, log: _Log) -> dict:
     collisions: dict[str, int] = {}  # by 'collider type->victim type'
     uid = 0
     sumo_s = ego_s = 0.0
+    background, crashed = 0, set()  # background vehicles inserted / in a collision
     while pending or active:
         t1 = time.perf_counter()
         ts.simulationStep()
@@ -74,12 +79,16 @@ def run_batch(job: dict, log: _Log) -> dict:
         live.new_step()
         departed = set(ts.simulation.getDepartedIDList())
         events.departed(departed)
+        background += sum(not v.startswith(OURS) for v in departed)
         collided: dict[str, str] = {}
         for c in ts.simulation.getCollisions():
             pair = f"{c.colliderType}->{c.victimType}"
             collisions[pair] = collisions.get(pair, 0) + 1
-            collided[c.collider], collided[c.victim] = c.victimType, c.colliderType
-        step = StepEvents(running=set(ts.vehicle.getIDList()), departed=departed,
+            collided[c.collider] = f"{c.victimType} ({c.type})"
+            collided[c.victim] = f"{c.colliderType} ({c.type})"
+            crashed.update(v for v in (c.collider, c.victim) if not v.startswith(OURS))
+        waiting = any(e.added_at is not None and not e.inserted for e in active)
+        step = StepEvents(pending=set(ts.simulation.getPendingVehicles()) if waiting else set(), departed=departed,
                           arrived=set(ts.simulation.getArrivedIDList()),
                           teleported=set(ts.simulation.getStartingTeleportIDList()), collided=collided,
                           newly_closed=events.update(t))
@@ -105,7 +114,8 @@ def run_batch(job: dict, log: _Log) -> dict:
     sim_s = ts.simulation.getTime() - job["begin_s"]
     ts.close()
     return {"kind": "done", "sim_s": sim_s, "wall_s": wall, "sumo_s": sumo_s, "ego_s": ego_s, "steps": steps,
-            "episodes": uid, "collisions": collisions, **events.stats}
+            "episodes": uid, "collisions": collisions, "background_vehicles": background,
+            "background_collision_pct": 100.0 * len(crashed) / max(background, 1), **events.stats}
 
 
 def main(job_file: str, out_file: str) -> int:
@@ -117,6 +127,8 @@ def main(job_file: str, out_file: str) -> int:
         try:
             with open(job_file, "rb") as fh:
                 job = pickle.load(fh)
+            if "torch" in sys.modules:  # a learned policy: one process is one core (small nets, batch of one)
+                sys.modules["torch"].set_num_threads(1)
             log.write(run_batch(job, log))
             return 0
         except (libsumo.FatalTraCIError, libsumo.TraCIException) as exc:

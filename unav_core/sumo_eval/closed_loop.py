@@ -17,6 +17,7 @@ tasks that have no row yet.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -94,7 +95,8 @@ def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, 
     -------
     pandas.DataFrame
         One row per task, in the order of ``tasks``: :data:`~unav_core.sumo_eval.EPISODE_COLUMNS`,
-        ``graph_edges`` (roads entered) and ``trace_lonlat`` (SUMO positions every 5 s). Run
+        ``graph_edges`` (roads entered), ``trace_lonlat`` (SUMO positions every 5 s) and
+        ``background_collision_pct`` (share of the batch's background vehicles in a collision). Run
         statistics per batch (simulated and wall seconds, steps, obstacles placed, closures, all
         collisions) are in ``frame.attrs["batches"]``.
 
@@ -123,7 +125,8 @@ def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, 
         folder.mkdir(parents=True, exist_ok=True)
         with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
             results = list(pool.map(lambda job: _run_job(job, folder, config.max_restarts), jobs))
-    rows = {r["task_index"]: r for recs, _ in results for r in recs}
+    rows = {r["task_index"]: {**r, "background_collision_pct": stats.get("background_collision_pct", float("nan"))}
+            for recs, stats in results for r in recs}
     frame = pd.DataFrame([rows[int(i)] for i in idx])
     frame.insert(0, "city", world.graph.city)
     frame.attrs["batches"] = [stats for _, stats in results]
@@ -172,7 +175,8 @@ def demand_routes(net: SumoNetwork, series: TrafficSeries, *, config: TrafficCon
 def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factory: PolicyFactory, *, seed: int,
              config: ClosedLoopConfig, env_config: EnvConfig, reward: RewardConfig,
              traffic_config: TrafficConfig) -> list[dict]:
-    """One job per (traffic series, event timeline) used by the tasks."""
+    """One job per (traffic series, event timeline) used by the tasks, keyed by everything it runs
+    (network, demand, events, tasks, settings and the pickled policy factory)."""
     t = world.tasks
     sc = t.scenario[idx].astype(np.int64)
     groups: dict[tuple[int, int], list[int]] = {}
@@ -191,7 +195,10 @@ def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factory: Policy
         tasks = [_task(world, int(i), int(g), offset=offset, horizon=horizon, realisation=r, env_config=env_config)
                  for i, g in zip(m, goal_row)]
         sumo_seed = int(series.meta.get("seed", seed))
-        key = config_key(net.key, str(routes), tl, el, r, seed, m, config, env_config, reward)
+        content = hashlib.sha256(pickle.dumps(factory))
+        for arr in (events.obstacle[r], events.closed[r], t.start[m], t.goal[m], t.traffic_time_s[m]):
+            content.update(np.ascontiguousarray(arr).tobytes())
+        key = config_key(net.key, str(routes), sumo_seed, r, seed, m, config, env_config, reward, content.hexdigest())
         jobs.append({
             "key": key, "city": world.graph.city, "graph": world.graph, "net_file": str(net.net_file),
             "graph_to_sumo": net.graph_to_sumo, "sumo_length": net.sumo_length,

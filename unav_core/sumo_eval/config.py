@@ -21,9 +21,10 @@ env's reward summed over the decisions; ``bridged_edges`` SUMO edges inserted be
 roads that SUMO does not connect directly; ``start_s``/``end_s`` SUMO clock times.
 """
 
-REASONS = ("", "collision", "step limit", "time limit", "teleport", "ego removed", "insertion failed",
-           "route ended", "sumo error", "simulation crashed")
-"""Values of the ``reason`` column (``"sumo error: ..."`` carries SUMO's message after the colon)."""
+REASONS = ("", "collision with", "step limit", "time limit", "teleport", "ego removed", "insertion failed",
+           "route ended", "dead end in SUMO", "sumo error", "simulation crashed")
+"""How ``reason`` values begin: ``""`` on success; ``"collision with <other vehicle type> (<SUMO
+collision type>)"``; ``"sumo error: <TraCI message>"``; ``"simulation crashed: <message>"``."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,14 @@ class ClosedLoopConfig:
         ``decision_min_m + decision_time_s × speed`` metres: a driver picks the turn before the
         junction. The margin is larger than the braking distance ``v²/2b`` of SUMO's passenger
         car (b = 4.5 m/s²) up to 30 m/s, so a wait can always stop before the junction.
+    min_stop_edge_m
+        Shortest SUMO edge a hold (wait, turn-back) stands on: a passenger car (5 m) plus its
+        minGap (2.5 m) and a margin. When the route ends in shorter pieces (inside junction
+        clusters) the vehicle stands at the end of the last longer edge before them.
+    hold_gap_m
+        A hold stands this far before the end of its edge (behind the stop line), out of the way
+        of vehicles turning on the junction's internal lanes, which on converted OSM junctions
+        can sweep over the last metres of an approach lane.
     max_depart_delay_s
         An ego that SUMO cannot insert on its first road within this many seconds (the road's
         start is blocked) fails with ``"insertion failed"``.
@@ -76,6 +85,8 @@ class ClosedLoopConfig:
     step_length_s: float = 1.0
     decision_min_m: float = 30.0
     decision_time_s: float = 4.0
+    min_stop_edge_m: float = 10.0
+    hold_gap_m: float = 3.0
     max_depart_delay_s: float = 120.0
     max_episode_s: float = 3600.0
     obstacle_length_m: tuple[float, ...] = (0.0, 5.0, 2.2, 0.5, 10.0)

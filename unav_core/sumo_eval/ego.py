@@ -7,24 +7,32 @@ SUMO edges. A decision is due when the route still to drive is shorter than the 
 distance (:class:`~unav_core.sumo_eval.ClosedLoopConfig`), when a hold ends, and at the start.
 
 * Start: at the task's start time the policy chooses the first road at the start node; the
-  vehicle is inserted at the start of that road (``departSpeed=0``). Roads without a SUMO edge
-  (inside a joined junction) are passed on the graph without moving in SUMO.
+  vehicle is inserted at the start of that road (``departSpeed=0``). Roads without a SUMO edge,
+  and SUMO pieces shorter than ``min_stop_edge_m`` at the start (inside a joined junction), are
+  passed on the graph without moving in SUMO; the vehicle is inserted on the first longer one.
 * Move: the road's SUMO edges are appended (``vehicle.setRoute``), joined by SUMO's fastest
   route where SUMO does not connect them directly (counted in ``bridged_edges``).
-* Wait: a stop at the end of the route's last edge (rightmost lane); ``interval_s`` seconds after
-  the vehicle stands, the next decision is taken and ``vehicle.resume`` lets it go. A wait
-  chosen at the start delays the insertion instead.
+* Wait: a stop ``hold_gap_m`` before the end of the route's last edge (on the vehicle's lane if
+  it is already on that edge, else the rightmost lane; on the last edge at least
+  ``min_stop_edge_m`` long if the last ones are shorter, so the vehicle never stands across a
+  junction); ``interval_s`` seconds after the vehicle stands, the next decision is taken and
+  ``vehicle.resume`` lets it go. A wait chosen before the vehicle is on the road delays its
+  insertion instead.
 * Closed road (true state, whether or not the sensor saw it): the env's turn-back — the road is
   shown closed from then on at this node and the ego holds ``closure_turnback_s`` at the node.
-  A road SUMO cannot reach from the route (no turn, no detour) is treated the same way. A road
-  that closes after the ego committed to it but before it entered it is taken back the same way.
+  A road SUMO cannot reach from the route (no turn, no detour) is treated the same way; if no
+  out-road of the node can be reached the episode fails (``"dead end in SUMO"``). A road that
+  closes after the ego committed to it but before it entered it is taken back the same way.
+* ``road_closures`` scenario: the env's closures on the vehicle's shortest route close the road
+  for this ego only (the env places them per vehicle; closing SUMO lanes would close them for
+  every episode of the batch), so SUMO traffic is not affected by them.
 * Goal: once the goal's road is committed no more decisions are taken; success when SUMO
   reports the vehicle arrived at the end of its route.
 * Ends: SUMO collision involving the ego (collision), the env's step limit (truncated), the
   time cap, or a SUMO fault (teleport, vehicle gone, insertion impossible, TraCI error), which
   fails the episode with the reason.
 
-The observation is built by the env's own :class:`~unav_core.env.core.ObservationBuilder` from
+The observation is built by the env's own :class:`~unav_core.env.observation.ObservationBuilder` from
 live quantities: congestion = live graph-edge speed / free-flow speed (``edge.getLastStepMeanSpeed``
 over the road's SUMO pieces), obstacle seen = an obstacle vehicle of the events model stands on
 the road now, closure seen = the road's lanes are closed now (or it turned the ego back), each
@@ -115,11 +123,11 @@ class _Hold:
 class StepEvents:
     """What SUMO reported in one simulation step (read once for all egos)."""
 
-    running: set[str]
+    pending: set[str]  # added, waiting for SUMO to insert them (read only while an ego waits)
     departed: set[str]
     arrived: set[str]
     teleported: set[str]
-    collided: dict[str, str]  # vehicle id -> type of the other vehicle
+    collided: dict[str, str]  # vehicle id -> "<type of the other vehicle> (<SUMO collision type>)"
     newly_closed: set[int]
 
 
@@ -154,6 +162,7 @@ class Ego:
         self.route: list[str] = []  # SUMO edges of the route since insertion
         self.route_base = 0  # index in self.route of the vehicle's SUMO route index 0
         self.added_at: float | None = None
+        self.uid_routes = 0
         self.inserted = False
         self.hold: _Hold | None = None
         self.goal_committed = False
@@ -164,6 +173,7 @@ class Ego:
         self.outcome: Outcome | None = None
         self.end_s = task.start_s
         self._miss_k, self._miss = -1, np.zeros(0, dtype=bool)
+        self.route_closed: dict[int, float] = {}  # road_closures scenario: graph edge -> SUMO end time
         if hasattr(policy, "reset"):
             policy.reset(1)
 
@@ -176,11 +186,15 @@ class Ego:
             self._miss_k, self._miss = k, rng.random(self.w.graph.n_edges) < rate
         return self._miss
 
+    def _closed(self, e: int, t: float) -> bool:
+        """Road ``e`` is closed now: its lanes are closed in SUMO, or the scenario closed it for this ego."""
+        return e in self.w.events.closed or self.route_closed.get(e, -1.0) > t
+
     def _events_seen(self, edges: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         ev = self.w.events
         missed = self._missed(ev.interval(t))[edges]
         obstacle = np.fromiter((e in ev.present for e in edges.tolist()), bool, len(edges))
-        closed = np.fromiter((e in ev.closed for e in edges.tolist()), bool, len(edges))
+        closed = np.fromiter((self._closed(e, t) for e in edges.tolist()), bool, len(edges))
         return obstacle & ~missed, closed & ~missed
 
     def observe(self, t: float) -> dict[str, np.ndarray]:
@@ -231,13 +245,14 @@ class Ego:
         if vid in step.departed:
             self.inserted = True
         if not self.inserted:
-            if t - self.added_at > self.w.config.max_depart_delay_s:
+            if vid not in step.pending or t - self.added_at > self.w.config.max_depart_delay_s:
                 self.abort(t, Outcome(failed=True, reason="insertion failed"))
             return
-        if vid not in step.running:
+        try:
+            self.odo = ts.vehicle.getDistance(vid)
+        except ts.TraCIException:  # not known to SUMO any more
             self.finish(t, Outcome(failed=True, reason="ego removed"))
             return
-        self.odo = ts.vehicle.getDistance(vid)
         self.route_pos = self.route_base + ts.vehicle.getRouteIndex(vid)
         self.remaining = self._remaining()
         if int(t) % 5 == 0:
@@ -264,15 +279,25 @@ class Ego:
             self.entered.append(c.edge)
 
     def _take_back(self, t: float, closed: set[int]) -> None:
-        """A committed road closed before the ego entered it: back to its start node, turned back."""
+        """A committed road closed before the ego entered it: back to its start node, turned back.
+
+        A road the vehicle is already driving into (on the junction before it) is kept: it is
+        entered, as in the env once a move has started.
+        """
         hit = next((i for i, c in enumerate(self.commits) if c.edge in closed), None)
         if hit is None:
             return
         c = self.commits[hit]
+        ts = self.w.ts
+        if self.inserted and (self.route_pos >= c.route_pos or (
+                self.route_pos + 1 == c.route_pos and ts.vehicle.getRoadID(self.vid).startswith(":"))):
+            return
         self.commits = self.commits[:hit]
-        keep = c.route_pos
-        self.route = self.route[:keep]
-        if self.inserted:
+        self.route = self.route[:c.route_pos]
+        if self.added_at is not None and not self.route:  # the first road, not on it yet: out, start again
+            self._remove()
+            self.added_at, self.inserted = None, False
+        elif self.added_at is not None:
             self._set_route()
         self.node, self.prev, self.steps, self.path = c.node, c.prev, c.steps, c.path
         self.hc, self.hs, self.has_h = c.hc, c.hs, c.has_h
@@ -280,8 +305,7 @@ class Ego:
         self.remaining = self._remaining() if self.inserted else self._route_length()
         self.forced[:] = False
         self.observe(t)
-        slot = np.flatnonzero(self.slot_edges == c.edge)
-        self.forced[slot] = True
+        self.forced[self.slot_edges == c.edge] = True
         self.steps += 1
         self._turned_back(t)
 
@@ -316,7 +340,7 @@ class Ego:
             return False
         if self.hold is not None:
             return self.hold.since is not None and t - self.hold.since >= self.hold.duration - 1e-9
-        if not self.route:
+        if self.added_at is None:
             return True
         cfg = self.w.config
         speed = self.w.ts.vehicle.getSpeed(self.vid) if self.inserted else 0.0
@@ -326,6 +350,10 @@ class Ego:
         """Take every decision due at SUMO time ``t``."""
         while self.outcome is None and self.decision_due(t):
             self._decide(t)
+        if self.outcome is None and self.goal_committed and self.added_at is None:
+            self.entered.extend(c.edge for c in self.commits)  # the goal lies in the start's junction cluster
+            self.commits.clear()
+            self.finish(t, Outcome(success=True))
 
     def _decide(self, t: float) -> None:
         w, K = self.w, self.w.builder.K
@@ -351,11 +379,15 @@ class Ego:
             self._hold(t, _Hold("wait", w.interval_s), resume)
         else:
             e = int(self.slot_edges[a])
-            joined = None if e in w.events.closed else self._join(e)
+            closed = self._closed(e, t)
+            joined = None if closed else self._join(e)
             if joined is None:
                 reward = self._step_reward(node, node, moved=False, wait=False, heading=heading)
                 self.forced[a] = True
                 self.steps += 1
+                if not closed and self._stranded(t):
+                    self.abort(t, Outcome(failed=True, reason="dead end in SUMO"))
+                    return
                 self._turned_back(t, resume)
             else:
                 reward = self._step_reward(node, int(w.graph.edge_v[e]), moved=True, wait=False, heading=heading,
@@ -382,6 +414,24 @@ class Ego:
         self.bridged += bridged
         return edges
 
+    def _stop_edge(self) -> str:
+        """Where a hold stands: the end of the route's last edge, or of the last edge ahead of the
+        vehicle long enough to hold it (``min_stop_edge_m``) when the last ones are shorter (pieces
+        inside junction clusters), so the vehicle never stands across a junction."""
+        ahead = self.route[self.route_pos:] if self.inserted else self.route
+        long = [s for s in ahead if self.w.live.sumo_length[s] >= self.w.config.min_stop_edge_m]
+        return long[-1] if long else self.route[-1]
+
+    def _stranded(self, t: float) -> bool:
+        """No out-road of the node can ever be driven in SUMO from the route's end (none is merely
+        closed, none is reachable): the graph continues where the SUMO network does not."""
+        last = self.route[-1] if self.route else None
+        for f in self.slot_edges[self.slot_edges < self.w.graph.n_edges].tolist():
+            pieces = self.w.live.graph_to_sumo[f]
+            if self._closed(f, t) or not pieces or self.w.live.join(last, pieces, EGO_TYPE) is not None:
+                return False
+        return True
+
     def _move(self, e: int, edges: list[str], t: float, resume: bool) -> None:
         w, ts = self.w, self.w.ts
         self.commits.append(_Commit(e, len(self.route), self.node, self.prev, self.steps, self.path,
@@ -395,23 +445,33 @@ class Ego:
         self.forced[:] = False
         self.hold = None
         self.goal_committed = self.node == self.task.goal
-        if not edges:
-            if not self.route:  # not in SUMO yet: the road is passed on the graph at the start node
-                self.commits.pop()
-                self.entered.append(e)
-            return
         self.route.extend(edges)
         if self.added_at is None:
-            ts.route.add(f"{self.vid}_route", self.route)
-            ts.vehicle.add(self.vid, f"{self.vid}_route", typeID=EGO_TYPE, depart="now", departLane="best",
-                           departPos="base", departSpeed="0")
-            self.added_at = t
-            self.remaining = self._route_length()
-        else:
+            self._insert(t)
+        elif edges:
             self._set_route()
             self.remaining += sum(w.live.sumo_length[s] for s in edges)
             if resume:
                 ts.vehicle.resume(self.vid)
+
+    def _insert(self, t: float) -> None:
+        """Put the vehicle on the road once its route has an edge it fits on (``min_stop_edge_m``);
+        the pieces before that one lie inside the start's junction cluster and are passed on the graph
+        (a car inserted on them would stand across the junction)."""
+        w, ts = self.w, self.w.ts
+        first = next((i for i, s in enumerate(self.route) if w.live.sumo_length[s] >= w.config.min_stop_edge_m), None)
+        if first is None:
+            return
+        self.route = self.route[first:]
+        for c in self.commits:
+            c.route_pos = max(0, c.route_pos - first)
+        route_id = f"{self.vid}_route{self.uid_routes}"
+        self.uid_routes += 1
+        ts.route.add(route_id, self.route)
+        ts.vehicle.add(self.vid, route_id, typeID=EGO_TYPE, depart="now", departLane="best", departPos="base",
+                       departSpeed="0")
+        self.added_at = t
+        self.remaining = self._route_length()
 
     def _turned_back(self, t: float, resume: bool = False) -> None:
         self.turnbacks += 1
@@ -422,12 +482,17 @@ class Ego:
     def _hold(self, t: float, hold: _Hold, standing: bool) -> None:
         """Stand at the current node for ``hold.duration`` (a stop at the end of the route)."""
         ts = self.w.ts
-        if standing or not self.route:  # already standing, or not yet on the road: the clock starts now
+        if standing or self.added_at is None:  # already standing, or not yet on the road: the clock starts now
             hold.since = t
         else:
-            last = self.route[-1]
+            sid = self._stop_edge()
+            on_it = self.inserted and self.route[self.route_pos] == sid
+            lane = ts.vehicle.getLaneIndex(self.vid) if on_it and not ts.vehicle.getRoadID(self.vid).startswith(":") \
+                else 0
             try:
-                ts.vehicle.setStop(self.vid, last, pos=self.w.live.sumo_length[last], laneIndex=0, duration=_HOLD_S)
+                length = self.w.live.sumo_length[sid]
+                pos = max(length - self.w.config.hold_gap_m, min(length, self.w.config.min_stop_edge_m))
+                ts.vehicle.setStop(self.vid, sid, pos=pos, laneIndex=lane, duration=_HOLD_S)
             except ts.TraCIException:
                 if hold.kind == "wait":
                     raise
@@ -451,13 +516,15 @@ class Ego:
 
     def _close_route_ahead(self, t: float) -> None:
         """``road_closures`` scenario: close the road ``route_closure_ahead`` hops ahead on the
-        current shortest route, for ``route_closure_s`` (a real SUMO closure, for all traffic)."""
+        current shortest route for ``route_closure_s``, for this ego only (as in the env, where these
+        closures are placed per vehicle; closing the lanes in SUMO would close them for the other
+        episodes of the batch too). The ego treats it like a closed road; SUMO traffic is unaffected."""
         route = route_edges(self.w.graph, self.w.goals, np.array([self.node]), np.array([self.task.goal_row]))[0]
         route = route[route >= 0]
         if len(route):
             e = int(route[min(self.w.env.route_closure_ahead, len(route) - 1)])
-            if self.w.live.covered[e]:
-                self.w.events.close_extra(e, t + self.w.env.route_closure_s)
+            self.route_closed[e] = t + self.w.env.route_closure_s
+            self._take_back(t, {e})
 
     # ------------------------------------------------------------------- results
     def record(self) -> dict:

@@ -149,8 +149,6 @@ class EventRealiser:
         self._edge_of: dict[str, int] = {}  # obstacle vehicle id -> graph edge
         self.present: set[int] = set()  # graph edges whose obstacle vehicle is on the road now
         self.closed: set[int] = set()
-        self.extra: dict[int, float] = {}  # env-placed closures: graph edge -> SUMO end time
-        self._new_extra: set[int] = set()
         self._allowed: dict[str, tuple[str, ...]] = {}
         self._routes: set[str] = set()
         self._n = 0
@@ -173,29 +171,17 @@ class EventRealiser:
         for vid in ids.intersection(self._edge_of):
             self.present.add(self._edge_of[vid])
 
-    def close_extra(self, e: int, until_s: float) -> None:
-        """Close graph edge ``e`` until SUMO time ``until_s`` (the ``road_closures`` scenario)."""
-        self.extra[e] = max(until_s, self.extra.get(e, 0.0))
-        if e not in self.closed:
-            self._set_closed({e}, set())
-            self._new_extra.add(e)
-
     def update(self, t: float) -> set[int]:
-        """Apply the events of SUMO time ``t``; returns the graph edges closed since the last call."""
-        new_extra, self._new_extra = self._new_extra, set()
-        expired = {e for e, until in self.extra.items() if until <= t}
-        for e in expired:
-            del self.extra[e]
+        """Apply the events of SUMO time ``t``; returns the graph edges closed by this call."""
         k = self.interval(t)
-        if k == self.k and not expired:
-            return new_extra
-        if k != self.k:
-            self.k = k
-            self._set_obstacles(k)
-        want = set(np.flatnonzero(self.closed_tl[k] & self.live.covered).tolist()) | set(self.extra)
+        if k == self.k:
+            return set()
+        self.k = k
+        self._set_obstacles(k)
+        want = set(np.flatnonzero(self.closed_tl[k] & self.live.covered).tolist())
         opened, closing = self.closed - want, want - self.closed
         self._set_closed(closing, opened)
-        return closing | new_extra
+        return closing
 
     def _set_obstacles(self, k: int) -> None:
         ts = self.ts
