@@ -8,8 +8,9 @@ gymnasium's ``SyncVectorEnv`` over 64 :class:`~unav_core.env.NavEnv` (same world
 SAME_STEP autoreset). ``--traffic sumo`` uses the city's SUMO traffic and events
 (:func:`~unav_core.env.load_world`); ``free_flow`` uses empty roads and no events (the
 stepping cost is the same, only the values differ). ``--pin`` pins the process to one CPU.
-Each figure is the best of ``--repeat`` timed runs. Targets: >= 1M steps/s at 1024 envs on
-one core, and >= 20x SyncVectorEnv at 64 envs.
+Each figure is the best of ``--repeat`` timed runs, by CPU time of this process (other load
+on a shared machine does not count) and by wall time. Targets: >= 1M steps/s at 1024 envs
+on one core, and >= 20x SyncVectorEnv at 64 envs.
 """
 
 from __future__ import annotations
@@ -41,18 +42,20 @@ def _random_actions(rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
     return (rng.random(mask.shape) * mask).argmax(axis=1)
 
 
-def _rate(env, steps: int, repeat: int) -> tuple[float, int]:
-    """Best steps/s over ``repeat`` runs of ``steps`` batched steps, and episodes finished."""
+def _rate(env, steps: int, repeat: int) -> tuple[float, float, int]:
+    """Best steps/s over ``repeat`` runs of ``steps`` batched steps, by CPU time of this
+    process and by wall time, and the episodes finished."""
     rng = np.random.default_rng(0)
     _, info = env.reset(seed=0)
-    best, episodes = 0.0, 0
+    cpu, wall, episodes = 0.0, 0.0, 0
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, w0 = time.process_time(), time.perf_counter()
         for _ in range(steps):
             _, _, term, trunc, info = env.step(_random_actions(rng, info["action_mask"]))
             episodes += int((term | trunc).sum())
-        best = max(best, steps * env.num_envs / (time.perf_counter() - t0))
-    return best, episodes
+        cpu = max(cpu, steps * env.num_envs / (time.process_time() - c0))
+        wall = max(wall, steps * env.num_envs / (time.perf_counter() - w0))
+    return cpu, wall, episodes
 
 
 def main() -> None:
@@ -73,16 +76,16 @@ def main() -> None:
     g = world.graph
     print(f"{args.city}: {g.n_nodes} nodes, {g.n_edges} edges, {len(world.tasks)} tasks, traffic={args.traffic}, "
           f"cpus={len(os.sched_getaffinity(0))}")
-    print(f"{'env':28s} {'N':>5s} {'steps/s':>12s} {'episodes':>9s}")
+    print(f"{'env':28s} {'N':>5s} {'steps/s (cpu)':>14s} {'steps/s (wall)':>15s} {'episodes':>9s}")
     rates = {}
     for n, steps in ((1, 3000), (64, 600), (1024, 150)):
-        rates[n], eps = _rate(NavVectorEnv(n, world=world), steps, args.repeat)
-        print(f"{'NavVectorEnv (numpy)':28s} {n:5d} {rates[n]:12,.0f} {eps:9d}")
+        rates[n], wall, eps = _rate(NavVectorEnv(n, world=world), steps, args.repeat)
+        print(f"{'NavVectorEnv (numpy)':28s} {n:5d} {rates[n]:14,.0f} {wall:15,.0f} {eps:9d}")
     sync = SyncVectorEnv([lambda: NavEnv(world=world) for _ in range(64)], autoreset_mode=AutoresetMode.SAME_STEP)
-    sync_rate, eps = _rate(sync, 100, args.repeat)
-    print(f"{'SyncVectorEnv(NavEnv)':28s} {64:5d} {sync_rate:12,.0f} {eps:9d}")
-    print(f"speed-up at 64 envs: {rates[64] / sync_rate:.1f}x (target >= 20x); "
-          f"1024 envs: {rates[1024] / 1e6:.2f}M steps/s (target >= 1M)")
+    sync_rate, wall, eps = _rate(sync, 100, args.repeat)
+    print(f"{'SyncVectorEnv(NavEnv)':28s} {64:5d} {sync_rate:14,.0f} {wall:15,.0f} {eps:9d}")
+    print(f"by CPU time: speed-up at 64 envs {rates[64] / sync_rate:.1f}x (target >= 20x); "
+          f"1024 envs {rates[1024] / 1e6:.2f}M steps/s (target >= 1M)")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from unav_core.reproduce import NotebookError, notebooks, reproduce
 
 def test_every_notebook_has_a_parameters_cell():
     import nbformat
+    from papermill.translators import PythonTranslator
 
     books = notebooks()
     assert books and books[0].name == "01_dataset.ipynb"
@@ -18,7 +19,8 @@ def test_every_notebook_has_a_parameters_cell():
         nb = nbformat.read(book, as_version=4)
         tagged = [c for c in nb.cells if "parameters" in c.metadata.get("tags", [])]
         assert len(tagged) == 1, f"{book.name} needs exactly one cell tagged 'parameters'"
-        assert "profile" in tagged[0].source and "out_dir" in tagged[0].source
+        names = {p.name for p in PythonTranslator.inspect(tagged[0])}
+        assert {"profile", "out_dir"} <= names, f"{book.name}: papermill cannot parse its parameters"
 
 
 def test_dataset_notebook_smoke(tmp_path):

@@ -509,4 +509,7 @@ def dataset_states(entries: list[tuple[str, TaskSet | None, str]]) -> pd.DataFra
         for col in ("tasks", "train_tasks", "eval_tasks", "goal_pool", "start_nodes", "route_states"):
             total[col] = int(ok[col].sum())
         df = pd.concat([df, pd.DataFrame([total])], ignore_index=True)
+    for col in ("tasks", "train_tasks", "eval_tasks", "goal_pool", "start_nodes", "route_states"):
+        if col in df:
+            df[col] = df[col].astype("Int64")  # counts stay integers beside "no data" rows
     return df

@@ -500,12 +500,20 @@ def write_demand(net: SumoNetwork, level: str, folder: Path, *, config: TrafficC
     folder = Path(folder)
     trips, routes = folder / f"{level}.trips.xml", folder / f"{level}.rou.xml"
     end = config.warmup_s + sim_seconds
-    _run_tool([sys.executable, sumo_tool("randomTrips.py", city=net.city), "-n", net.net_file, "-o", trips,
-               "--insertion-density", f"{config.demand(level):g}", "-b", "0", "-e", f"{end:g}",
-               "--seed", str(seed), "--length", "--lanes", "--random-depart", "--no-validate",
-               "--min-distance", f"{config.min_trip_m:g}",
-               "--trip-attributes", 'departLane="best" departSpeed="max"'],
-              city=net.city, what="randomTrips.py", cwd=folder)
+    no_trips = (f"{net.city}: no routable trips for level {level!r} ({config.demand(level):g} veh/h/lane-km "
+                f"on {net.lane_km:.1f} lane-km, trips at least {config.min_trip_m:g} m apart): the network "
+                "is too small or disconnected for this demand")
+    try:
+        _run_tool([sys.executable, sumo_tool("randomTrips.py", city=net.city), "-n", net.net_file, "-o", trips,
+                   "--insertion-density", f"{config.demand(level):g}", "-b", "0", "-e", f"{end:g}",
+                   "--seed", str(seed), "--length", "--lanes", "--random-depart", "--no-validate",
+                   "--min-distance", f"{config.min_trip_m:g}",
+                   "--trip-attributes", 'departLane="best" departSpeed="max"'],
+                  city=net.city, what="randomTrips.py", cwd=folder)
+    except SumoError as exc:
+        if "couldn't be generated" in str(exc):
+            raise SumoError(f"{no_trips}\n{exc}") from None
+        raise
     _run_tool([sumo_tool("duarouter", city=net.city), "-n", net.net_file, "-r", trips, "-o", routes,
                "--ignore-errors", "--no-step-log", "--no-warnings", "--remove-loops",
                "--seed", str(seed), "--routing-algorithm", config.routing_algorithm,
@@ -513,9 +521,7 @@ def write_demand(net: SumoNetwork, level: str, folder: Path, *, config: TrafficC
               city=net.city, what="duarouter", cwd=folder)
     n = _count_vehicles(routes)
     if n == 0:
-        raise SumoError(f"{net.city}: no routable trips for level {level!r} ({config.demand(level):g} "
-                        f"veh/h/lane-km on {net.lane_km:.1f} lane-km, trips at least {config.min_trip_m:g} m "
-                        "apart): the network is too small or disconnected for this demand")
+        raise SumoError(f"{no_trips}\nduarouter routed none of the trips in {trips.name}")
     return routes, n
 
 

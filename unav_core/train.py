@@ -306,16 +306,23 @@ def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, u
 
 
 def _env_state(env) -> dict[str, Any]:
-    """The mutable state of a :class:`~unav_core.env.NavVectorEnv`.
+    """The mutable state of a :class:`~unav_core.env.NavVectorEnv` core.
 
-    The env core keeps its static lookup tables as read-only arrays (shared with other
-    envs on the same world); every writeable array, scalar, RNG and the task sampler is
-    per-run state. The world, graph, tasks and configs are rebuilt by the caller.
+    Per-run state is every writeable array with one row per env, every scalar, the RNG and
+    the task sampler; everything else on the core (read-only lookup tables, the observation
+    builder, views of the task set, world, graph and configs) is rebuilt with the env.
     """
     core = env.unwrapped._core
-    static = {"world", "graph", "tasks", "cfg", "rew"}
-    state = {k: v for k, v in vars(core).items()
-             if k not in static and not (isinstance(v, np.ndarray) and not v.flags.writeable)}
+    n = core.N
+
+    def is_state(key: str, value: Any) -> bool:
+        if key == "sampler":
+            return True
+        if isinstance(value, np.ndarray):
+            return value.flags.writeable and value.ndim >= 1 and value.shape[0] == n
+        return isinstance(value, (bool, int, float, np.generic, np.random.Generator))
+
+    state = {k: v for k, v in vars(core).items() if is_state(k, v)}
     return {"core": state, "trace": list(getattr(env, "_trace", []))}
 
 

@@ -49,6 +49,7 @@ def _tables(world: NavWorld, config: EnvConfig) -> dict:
         cprob[i, :len(ev.collision_prob)] = ev.collision_prob
     tables = {
         "edge_len": np.append(g.edge_length, 0.0),
+        "head": np.ascontiguousarray(builder.geo[:, :2].T),
         "tail_x": builder.x[g.edge_u], "tail_y": builder.y[g.edge_u],
         "travel": travel.astype(np.float32).ravel(), "cong": cong.astype(np.float32).ravel(),
         "code": code.ravel(), "cprob": cprob,
@@ -84,7 +85,8 @@ class NavCore:
         for name, arr in world.table_cache[key].items():
             setattr(self, name, arr)
         b = self.builder
-        self.edge_v, self.geo, self.x, self.y = b.edge_v, b.geo, b.x, b.y
+        self.edge_v, self.x, self.y = b.edge_v, b.x, b.y
+        self.head_cos, self.head_sin = self.head  # contiguous per-edge heading cos/sin (padding 0)
         self.horizon_s = self.T * world.interval_s
         self.scen_route = np.array([s.route_closures for s in SCENARIOS])
         self.C = len(config.route_closure_at)
@@ -107,6 +109,7 @@ class NavCore:
         self.any_forced = False
         self.inv_interval = 1.0 / world.interval_s
         self.dist_flat = world.tasks.dist_to_goal.reshape(-1)
+        self.next_flat = world.tasks.next_edge.reshape(-1)
         self.cl_step = np.full((N, self.C), -1, dtype=np.int64)
         self.forced = np.zeros((N, K), dtype=bool)
         self.E = np.full((N, K), m, dtype=np.int64)
@@ -225,13 +228,13 @@ class NavCore:
         rows = self.all_rows
         bad = (a < 0) | (a > K)
         if not bad.any():
-            bad = ~self.mask[rows, a]
+            bad = ~self.mask.reshape(-1).take(rows * (K + 1) + a)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(f"env {i}: action {int(a[i])} is not allowed at node {int(self.node[i])} "
                              f"(allowed: {np.flatnonzero(self.mask[i]).tolist()}); use info['action_mask']")
         move = a < K
-        e = np.where(move, self.E[rows, np.minimum(a, K - 1)], self.m)
+        e = np.where(move, self.E.reshape(-1).take(rows * K + np.minimum(a, K - 1)), self.m)
         code = self.code.take(self.base_ev + e)  # entry time = time of the last observation
         closed = (code & _CLOSED_BIT) != 0
         cr = self._closure_rows(rows)
@@ -239,16 +242,16 @@ class NavCore:
             closed[cr] |= self._route_closed(cr, e[cr, None], self.t[cr])[:, 0]
         turned = move & closed
         go = move & ~closed
-        p_col = self.cprob[self.el, code & _OBSTACLE_BITS]
+        p_col = self.cprob.reshape(-1).take(self.el * (_OBSTACLE_BITS + 1) + (code & _OBSTACLE_BITS))
         collide = go & (self.rng.random(N) < p_col)
         arrive = go & ~collide
         travel = self.travel.take(self.base_tr + e)
         dt = np.where(go, travel, np.where(turned, cfg.closure_turnback_s, self.world.interval_s))
         old = self.node
-        new = np.where(arrive, self.edge_v[e], old)
+        new = np.where(arrive, self.edge_v.take(e), old)
         uturn = arrive & (new == self.prev)
         # R_smooth: heading change against the previous road, U-turns, stop-go switches.
-        hc, hs = self.geo[e, 0], self.geo[e, 1]  # heading cos, sin of the road taken
+        hc, hs = self.head_cos.take(e), self.head_sin.take(e)  # heading of the road taken
         cos_turn = np.where(arrive & self.has_h & ~uturn, hc * self.hc + hs * self.hs, 1.0)
         stop_go = (self.steps > 0) & (self.last_wait == move)
         success = arrive & (new == self.goal)
@@ -264,7 +267,7 @@ class NavCore:
         self.node = new
         self.t = self.t + dt
         self.steps = self.steps + 1
-        length = self.edge_len[e]
+        length = self.edge_len.take(e)
         self.path = self.path + np.where(arrive, length, 0.0)
         self.speed = np.where(arrive, length / np.maximum(dt, 1e-9), 0.0)
         self.hc = np.where(arrive, hc, self.hc)
@@ -292,10 +295,10 @@ class NavCore:
         envs, slots = due[np.nonzero(hit)[0]], np.nonzero(hit)[1]
         later = np.where(self.cl_step[due] > self.steps[due, None], self.cl_step[due], np.iinfo(np.int64).max)
         self.cl_next[due] = later.min(axis=1)
-        cur, gi = self.node[envs], self.gidx[envs]
+        cur, gi, n = self.node[envs], self.gidx[envs], self.graph.n_nodes
         e = np.full(len(envs), -1, dtype=np.int64)
         for _ in range(self.cfg.route_closure_ahead + 1):
-            nxt = self.tasks.next_edge[gi, cur].astype(np.int64)
+            nxt = self.next_flat.take(gi * n + cur).astype(np.int64)
             ok = nxt >= 0
             e = np.where(ok, nxt, e)
             cur = np.where(ok, self.edge_v[np.maximum(nxt, 0)], cur)
