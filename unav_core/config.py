@@ -41,10 +41,14 @@ class Profile:
         Held-out evaluation tasks per city and scenario.
     workers
         Parallel worker processes for the experiment grid (default: one per core).
-    closed_loop_tasks, closed_loop_window_s
+    closed_loop_tasks, closed_loop_window_s, closed_loop_radius_m
         Closed-loop SUMO evaluation (notebook 12): held-out tasks per city and scenario, taken
         from those starting within the first ``closed_loop_window_s`` seconds of the traffic
-        series (each SUMO run simulates the whole city from the first start to the last end).
+        series (each SUMO run simulates the whole area from the first start to the last end),
+        on the city's world within ``closed_loop_radius_m`` of the centre (``None``: the profile's
+        radius). The trained policies (trained on the profile's world) drive there; a smaller
+        area keeps SUMO fast (``benchmarks/bench_sumo_eval.py``: Erbil at 1.5 km runs some 600x
+        faster than real time, at 3 km about 25x on this machine).
     """
 
     name: str
@@ -59,15 +63,16 @@ class Profile:
     workers: int = max(1, os.cpu_count() or 1)
     closed_loop_tasks: int = 2
     closed_loop_window_s: float = 600.0
+    closed_loop_radius_m: float | None = 1500.0
 
 
 PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", radius_m=1500.0, seeds=(0,), train_episodes=400, num_envs=32,
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=40, closed_loop_tasks=1,
-                     closed_loop_window_s=300.0),
+                     closed_loop_window_s=300.0, closed_loop_radius_m=None),
     "quick": Profile("quick"),
     "paper": Profile("paper", seeds=(0, 1, 2, 3, 4), train_episodes=10_000, n_eval_tasks=500,
-                     closed_loop_tasks=20, closed_loop_window_s=3600.0),
+                     closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),
 }
 
 

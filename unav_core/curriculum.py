@@ -160,6 +160,14 @@ class CurriculumSampler:
         self._window: deque[float] = deque(maxlen=int(self.config.window))
         self.history: list[dict] = [{"episode": 0, "level": self.level, "success_rate": float("nan")}]
 
+    def __getstate__(self) -> dict:
+        """Picklable state with the success window as a list (checkpoints load with ``weights_only``)."""
+        return {**self.__dict__, "_window": list(self._window)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._window = deque(state["_window"], maxlen=int(self.config.window))
+
     def _next_nonempty(self, k: int) -> int:
         while k < self.n_levels - 1 and len(self._members[k]) == 0:
             k += 1

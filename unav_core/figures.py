@@ -268,3 +268,25 @@ def closed_loop_trajectory_figure(graph: RoadGraph, episode: dict, *, goal: int,
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     return fig
+
+
+def traffic_figure(graph: RoadGraph, offpeak, peak, *, title: str | None = None) -> plt.Figure:
+    """Congestion map (peak-hour mean of recorded / free-flow speed per road) and the network's
+    vehicle-time-weighted speed over time, off-peak against peak."""
+    from .traffic import network_speed
+
+    fig, (ax_map, ax_t) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.15, 1]})
+    ratio = peak.congestion(graph.edge_speed).mean(axis=0)
+    lc = plot_network(ax_map, graph, edge_values=ratio, cmap="RdYlGn", vmin=0.3, vmax=1.0,
+                      title=f"{title or graph.city}: peak-hour speed / free flow")
+    fig.colorbar(lc, ax=ax_map, shrink=0.7, label="mean recorded / free-flow speed")
+    for series, color in ((offpeak, "tab:green"), (peak, "tab:red")):
+        minutes = (np.arange(series.n_intervals) + 0.5) * series.interval_s / 60.0
+        ax_t.plot(minutes, network_speed(series, graph) * 3.6, color=color, label=series.level)
+    ax_t.set_xlabel("simulated minute (after warm-up)")
+    ax_t.set_ylabel("network speed, km/h (vehicle-time weighted)")
+    ax_t.set_ylim(bottom=0)
+    ax_t.grid(alpha=0.3)
+    ax_t.legend()
+    fig.tight_layout()
+    return fig

@@ -108,6 +108,9 @@ TRAFFIC_VERSION = 1
 LEVELS = ("offpeak", "peak")
 """Demand levels, lightest first."""
 
+TRAFFIC_SEED = 0
+"""Seed of the one traffic dataset per city and level that a profile's runs share."""
+
 
 @dataclass(frozen=True)
 class TrafficConfig:
@@ -695,6 +698,13 @@ def load_traffic(graph: RoadGraph, level: str, *, config: TrafficConfig = Traffi
     return _read_series(target, graph.city, level)
 
 
+def profile_traffic(graph: RoadGraph, level: str, profile, *,
+                    config: TrafficConfig = TrafficConfig()) -> TrafficSeries:
+    """The traffic every notebook and experiment of a :class:`~unav_core.config.Profile` shares:
+    ``profile.sumo_seconds`` recorded seconds, seed :data:`TRAFFIC_SEED`."""
+    return load_traffic(graph, level, config=config, sim_seconds=profile.sumo_seconds, seed=TRAFFIC_SEED)
+
+
 def load_traffic_many(graphs: Iterable[RoadGraph], *, levels: Iterable[str] = LEVELS,
                       config: TrafficConfig = TrafficConfig(), sim_seconds: float, seed: int,
                       workers: int = 2) -> dict[tuple[str, str], TrafficSeries]:
@@ -759,6 +769,28 @@ def speed_ratio(series: TrafficSeries, graph: RoadGraph) -> float:
     """Vehicle-time-weighted recorded / free-flow speed over the whole series (1 = free flow)."""
     w = series.density * graph.edge_length[None, :]
     return float((w * series.speed).sum() / (w * graph.edge_speed[None, :]).sum())
+
+
+def travel_time_index(series: TrafficSeries) -> float:
+    """Mean trip duration over its free-flow duration, from SUMO's trip statistics
+    (``duration / (duration - timeLoss)``; 1 = no delay)."""
+    m = series.meta
+    return float(m["trip_duration_s"] / max(m["trip_duration_s"] - m["trip_time_loss_s"], 1e-9))
+
+
+def traffic_summary(graph: RoadGraph, net: SumoNetwork, series: TrafficSeries) -> dict:
+    """One table row: network size and coverage, demand, run statistics, speed ratio of ``series``."""
+    m = series.meta
+    return {
+        "city": graph.city, "level": series.level, "graph_edges": graph.n_edges,
+        "sumo_edges": net.n_sumo_edges, "sumo_junctions": net.n_junctions, "tls": net.n_tls,
+        "lane_km": net.lane_km, "coverage_count": net.coverage_count, "coverage_length": net.coverage_length,
+        "veh_h_lane_km": m["demand_veh_h_lane_km"], "vehicles_routed": m["routed_vehicles"],
+        "vehicles_inserted": m["inserted"], "mean_running": m["mean_running"], "teleports": m["teleports"],
+        "sim_seconds": m["sim_seconds"], "speed_ratio": speed_ratio(series, graph),
+        "travel_time_index": travel_time_index(series), "trip_speed_kmh": m["trip_speed_ms"] * 3.6,
+        "sim_wall_s": m["sim_wall_s"], "network_build_s": net.build_seconds,
+    }
 
 
 if __name__ == "__main__":  # the child process of _run_isolated: python -m unav_core.traffic spec.json

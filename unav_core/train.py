@@ -181,7 +181,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         log = _EpisodeLog()
         updates = env_steps = 0
         if resume and ckpt is not None and ckpt.exists():
-            state = torch.load(ckpt, weights_only=False)
+            state = load_checkpoint(ckpt)
             if state["run_key"] != run_key:
                 raise ValueError(f"{ckpt}: checkpoint belongs to another run (learner config, seed, episodes or "
                                  "number of envs differ); use another out_dir or resume=False")
@@ -293,6 +293,27 @@ class _EpisodeLog:
         self.cols = {k: [v] for k, v in state["cols"].items()}
         self.n = len(next(iter(state["cols"].values()))) if state["cols"] else 0
         self._recent = list(state["recent"])
+
+
+def _checkpoint_globals() -> list:
+    """The only non-tensor types a checkpoint may hold: numpy arrays and RNG states, and the
+    task samplers (their state is part of the run); anything else refuses to load."""
+    import numpy.random._pickle as np_pickle
+    from numpy.random import PCG64, SeedSequence, bit_generator
+
+    from .curriculum import CurriculumConfig, CurriculumSampler, FixedSampler, UniformSampler
+
+    dtypes = [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
+    return [np.ndarray, np.dtype, *dtypes, np.core.multiarray._reconstruct, np.core.multiarray.scalar, PCG64,
+            SeedSequence, np_pickle.__generator_ctor, np_pickle.__bit_generator_ctor,
+            bit_generator.__pyx_unpickle_SeedSequence, CurriculumSampler, CurriculumConfig,
+            UniformSampler, FixedSampler]
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`train` with ``weights_only=True`` (no arbitrary code)."""
+    with torch.serialization.safe_globals(_checkpoint_globals()):
+        return torch.load(path, weights_only=True)
 
 
 def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, updates: int, env_steps: int,

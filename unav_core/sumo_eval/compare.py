@@ -2,7 +2,8 @@
 
 For every available city of a profile and every method of :data:`CLOSED_LOOP_METHODS`, the
 method's policy (the study's trained checkpoint, :func:`unav_core.study.train_dir`, or its
-planner) drives the same held-out tasks (:func:`closed_loop_tasks`) once in the graph env
+planner) drives the same held-out tasks (:func:`closed_loop_tasks` of :func:`closed_loop_world`,
+the city within the profile's ``closed_loop_radius_m``) once in the graph env
 (:func:`unav_core.evaluate.run_episodes`) and once inside SUMO (:func:`evaluate_closed_loop`).
 :func:`transfer_gap_table` puts the two side by side. A trained method without a checkpoint is
 reported as missing (train it with the study first: ``unav reproduce``), not replaced.
@@ -102,6 +103,19 @@ def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed:
                           seed=seed)
 
 
+def closed_loop_world(city: str, profile: str) -> NavWorld:
+    """The world the closed loop runs in: the study's world of ``city``, or its world within the
+    profile's ``closed_loop_radius_m`` (same seed, traffic length and task counts)."""
+    from .. import study
+    from ..config import get_profile
+    from ..env import load_world
+
+    radius = get_profile(profile).closed_loop_radius_m
+    if radius is None:
+        return study.world(city, profile)
+    return load_world(city, radius_m=radius, profile=profile, seed=study.WORLD_SEED)
+
+
 def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
                    methods: Sequence[str] = CLOSED_LOOP_METHODS, seed: int = 0,
                    workers: int | None = None) -> tuple[pd.DataFrame, dict[tuple[str, str], str]]:
@@ -125,7 +139,7 @@ def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
     workers = prof.workers if workers is None else workers
     frames, missing = [], {}
     for city in cities if cities is not None else study.available_cities(profile):
-        world = study.world(city, profile)
+        world = closed_loop_world(city, profile)
         idx = closed_loop_tasks(world.tasks, per_scenario=prof.closed_loop_tasks, window_s=prof.closed_loop_window_s)
         for method in methods:
             try:
