@@ -68,7 +68,7 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", radius_m=1500.0, seeds=(0,), train_episodes=400, num_envs=32,
-                     sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=40, closed_loop_tasks=1,
+                     sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None),
     "quick": Profile("quick"),
     "paper": Profile("paper", seeds=(0, 1, 2, 3, 4), train_episodes=10_000, n_eval_tasks=500,

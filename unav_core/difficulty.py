@@ -67,7 +67,10 @@ class DifficultyConfig:
     min_hops
         Trivial-task filter: at least this many roads on the shortest route.
     max_distance_m
-        Optional upper bound on the shortest route (``None``: any reachable goal).
+        Upper bound on the shortest route (``None``: any reachable goal). 3 km: trips inside a
+        city core. Without it, routes across the 5 km study circles run to 8–10 km (median
+        about 80 roads in Erbil), far beyond what 10,000 training episodes can learn from a
+        local view; the planners and every learner get the same tasks.
     turn_deg
         Heading change (degrees) between consecutive route edges that counts as a turn in c.
     betweenness_samples
@@ -80,7 +83,7 @@ class DifficultyConfig:
     max_goals: int = 512
     min_distance_m: float = 300.0
     min_hops: int = 3
-    max_distance_m: float | None = None
+    max_distance_m: float | None = 3000.0
     turn_deg: float = 45.0
     betweenness_samples: int = 256
 

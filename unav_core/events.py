@@ -247,3 +247,11 @@ def _paint(T: int, m: int, t0: np.ndarray, e: np.ndarray, d: np.ndarray, *, code
         key = t0[rep] * 8 + code[rep]  # onset first, code breaks ties (codes < 8)
         np.maximum.at(out, t[keep] * m + e[rep][keep], key[keep])
     return np.where(out >= 0, out % 8, 0).astype(np.int8).reshape(T, m)
+
+
+def event_shares(timeline: EventTimeline) -> dict[str, float]:
+    """Share of (realisation, interval, edge) samples holding each obstacle type, and closed."""
+    counts = np.bincount(timeline.obstacle.ravel().astype(np.int64), minlength=len(OBSTACLE_TYPES))
+    shares = {f"{name}_share": float(c / timeline.obstacle.size) for name, c in zip(OBSTACLE_TYPES[1:], counts[1:])}
+    return {**shares, "any_obstacle_share": float(counts[1:].sum() / timeline.obstacle.size),
+            "closed_share": float(timeline.closed.mean())}

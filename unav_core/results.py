@@ -19,7 +19,7 @@ from .dataset import load_study_graphs
 from .evaluate import episode_metrics, generalization_score, summarize
 from .experiments import ABLATIONS, BASELINES, METHODS, load_results, method_label, run_grid
 from .scenarios import SCENARIOS
-from .study import estimate_seconds, run_spec, study_specs, with_aliases
+from .study import estimate_seconds, prepare_worlds, run_spec, study_specs, with_aliases
 from .tables import complete_cities
 
 METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio", "convergence_episodes")
@@ -34,6 +34,7 @@ def load_study(profile: str, *, workers: int | None = None, progress: bool = Tru
     unav_core.experiments.GridError
         If a run failed (its error is recorded and printed; the next call retries it).
     """
+    prepare_worlds(profile)
     specs = study_specs(profile)
     workers = get_profile(profile).workers if workers is None else workers
     if profile == "paper":

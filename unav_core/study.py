@@ -91,6 +91,15 @@ def world(city: str, profile: str) -> NavWorld:
     return load_world(city, profile=profile, seed=WORLD_SEED)
 
 
+def prepare_worlds(profile: str) -> list[str]:
+    """Build (or load) every available city's world once, in this process, before workers start:
+    workers then only read the caches instead of racing to build the same SUMO network."""
+    cities = available_cities(profile)
+    for city in cities:
+        world(city, profile)
+    return cities
+
+
 def study_specs(profile: str, *, methods: tuple[str, ...] = TRAINED + PLANNERS) -> list[RunSpec]:
     """All runs of the study for ``profile``: methods × available cities × seeds."""
     prof = get_profile(profile)

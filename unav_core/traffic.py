@@ -405,10 +405,10 @@ def sumo_network(graph: RoadGraph, *, config: TrafficConfig = TrafficConfig()) -
     net_file, mapping_file = folder / "net.xml", folder / "mapping.json"
     if not mapping_file.exists():
         t0 = time.perf_counter()
-        osm_file = folder / "roads.osm"
-        write_osm_xml(graph, osm_file)
-        run_netconvert(osm_file, net_file, city=graph.city, config=config)
-        osm_file.unlink()
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:  # private: builders may race
+            osm_file = Path(tmp) / "roads.osm"
+            write_osm_xml(graph, osm_file)
+            run_netconvert(osm_file, net_file, city=graph.city, config=config)
         mapping = _map_network(graph, net_file)
         mapping["build_seconds"] = time.perf_counter() - t0
         atomic_write_text(mapping_file, json.dumps(mapping))

@@ -81,6 +81,10 @@ class _CoreView:
         """``(m,)`` free-flow travel seconds."""
         return self._core.graph.free_flow_time()
 
+    def events_now(self, i: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Edges holding an obstacle and closed edges (true state) in env ``i`` now (for figures)."""
+        return self._core.events_now(int(i))
+
 
 class NavVectorEnv(_CoreView, VectorEnv):
     """N navigation envs stepped together with numpy (SAME_STEP autoreset).

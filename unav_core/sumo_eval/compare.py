@@ -71,15 +71,13 @@ def learned_policy(world: NavWorld, checkpoint: Path, learner_config, *, seed: i
     NotTrainedError
         If ``checkpoint`` does not exist.
     """
-    import torch
-
-    from ..train import make_learner
+    from ..train import load_checkpoint, make_learner
 
     checkpoint = Path(checkpoint)
     if not checkpoint.exists():
         raise NotTrainedError(f"no checkpoint at {checkpoint}: train the method first (unav reproduce)")
     learner = make_learner(learner_config, NavVectorEnv(1, world=world, config=env_config), seed=seed)
-    learner.load_state_dict(torch.load(checkpoint, weights_only=False)["learner"])
+    learner.load_state_dict(load_checkpoint(checkpoint)["learner"])
     return learner.policy(greedy=greedy, seed=seed)
 
 

@@ -585,7 +585,7 @@ class EgoView:
         """``(m,)`` free-flow travel seconds."""
         return self.ego.w.graph.free_flow_time()
 
-    def true_edge_cost(self, i: int, t_s: float) -> np.ndarray:
+    def true_edge_cost(self, i: int, t_s: float, *, obstacles: bool = False) -> np.ndarray:
         """Not available: a live simulation does not know future travel times (the oracle needs them)."""
         raise NotImplementedError("true_edge_cost: the closed-loop SUMO run does not know future travel times; "
                                   "the oracle planner can only run in the graph env")
