@@ -276,15 +276,14 @@ def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path):
     its LSTM fed r_{t-1} by the closed loop."""
     from unav_core.agents.ppo import PPOConfig
     from unav_core.env import NavVectorEnv
-    from unav_core.sumo_eval.compare import PolicyTemplate, learned_policy
+    from unav_core.sumo_eval.compare import CheckpointPolicy
     from unav_core.train import TrainConfig, train
 
     world = _world(crop)
     cfg = PPOConfig(use_lstm=True)
     train(NavVectorEnv(4, world=world), cfg, config=TrainConfig(total_episodes=4), out_dir=tmp_path)
-    policy = learned_policy(world, tmp_path / "checkpoint.pt", cfg, seed=0)
     tasks = world.tasks.indices(split="eval")[:2]
-    df = evaluate_closed_loop(world, PolicyTemplate(policy), tasks, seed=0)
+    df = evaluate_closed_loop(world, CheckpointPolicy(tmp_path / "checkpoint.pt", cfg, seed=0), tasks, seed=0)
     assert len(df) == 2 and (df["steps"] > 0).all()
     assert not df["reason"].str.startswith("simulation crashed").any()
     # an untrained policy wanders: it ends by reaching the goal, the step limit or a SUMO outcome

@@ -23,7 +23,7 @@ from unav_core.traffic import (
 SIM_S = 300.0
 # The crop's trips are ~1 km against ~4.5 km on the 5 km cores, so the same density needs a
 # higher insertion rate: on this crop 4 vs 60 veh/h/lane-km gave network speed ratios of
-# 0.71 vs 0.49 (measured, 300 s after a 120 s warm-up); the defaults are calibrated on the cores.
+# 0.63 vs 0.47 (measured, 300 s after a 120 s warm-up); the defaults are calibrated on the cores.
 CROP = TrafficConfig(offpeak_veh_h_lane_km=4.0, peak_veh_h_lane_km=60.0, warmup_s=120.0)
 
 

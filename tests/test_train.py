@@ -12,7 +12,7 @@ from unav_core.agents.sac import SACConfig
 from unav_core.curriculum import CurriculumSampler, UniformSampler
 from unav_core.env import NavVectorEnv
 from unav_core.evaluate import run_episodes
-from unav_core.train import TrainConfig, TrainingDivergedError, convergence_episode, train
+from unav_core.train import TrainConfig, TrainingDivergedError, convergence_episode, load_checkpoint, train
 
 
 def _env(world, n=16, *, curriculum=False):
@@ -102,7 +102,7 @@ def test_non_finite_reward_stops_with_clear_error_and_keeps_last_checkpoint(nav_
     env.step = bad_step
     with pytest.raises(TrainingDivergedError, match=r"update 3: env 3 returned reward nan.*last good checkpoint"):
         train(env, PPOConfig(), config=TrainConfig(total_episodes=10_000, checkpoint_every=1), out_dir=tmp_path)
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    state = load_checkpoint(tmp_path / "checkpoint.pt")
     assert state["updates"] == 2
     assert all(torch.isfinite(v).all() for v in state["learner"]["net"].values())
 

@@ -277,6 +277,8 @@ def traffic_figure(graph: RoadGraph, offpeak, peak, *, title: str | None = None)
 
     fig, (ax_map, ax_t) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.15, 1]})
     ratio = peak.congestion(graph.edge_speed).mean(axis=0)
+    two_way = graph.reverse_edge >= 0  # a road shows its slower direction
+    ratio[two_way] = np.minimum(ratio[two_way], ratio[graph.reverse_edge[two_way]])
     lc = plot_network(ax_map, graph, edge_values=ratio, cmap="RdYlGn", vmin=0.3, vmax=1.0,
                       title=f"{title or graph.city}: peak-hour speed / free flow")
     fig.colorbar(lc, ax=ax_map, shrink=0.7, label="mean recorded / free-flow speed")

@@ -12,9 +12,11 @@ Pipeline, one direction, every step cached by the content of its inputs:
 2. Demand per level: ``randomTrips.py`` draws trips uniformly per lane-km
    (``--insertion-density``, vehicles per hour per lane-km, see :class:`TrafficConfig`) and
    ``duarouter`` routes them; unroutable trips are dropped.
-3. ``libsumo`` runs the hour in a fresh spawned process (libsumo allows one instance per
-   process) with an ``edgeData`` meandata output per :attr:`TrafficConfig.interval_s`, which is
-   aggregated onto graph edges and stored as an ``.npz`` :class:`TrafficSeries`.
+3. ``libsumo`` runs warm-up plus recorded seconds in a fresh Python process per run (libsumo
+   allows one instance per process; runs of several cities go in parallel, see
+   :func:`load_traffic_many`) with an ``edgeData`` meandata output per
+   :attr:`TrafficConfig.interval_s`, which is aggregated onto graph edges and stored as an
+   ``.npz`` :class:`TrafficSeries` keyed by network + demand + seed + simulated seconds.
 """
 
 from __future__ import annotations
@@ -102,7 +104,7 @@ class TrafficSeries:
 # Configuration
 # --------------------------------------------------------------------------------------------
 
-TRAFFIC_VERSION = 1
+TRAFFIC_VERSION = 2
 """Bump when the pipeline changes: it is part of every network and series cache key."""
 
 LEVELS = ("offpeak", "peak")
@@ -125,9 +127,13 @@ class TrafficConfig:
         Trips inserted per hour per lane-km of the SUMO network (randomTrips
         ``--insertion-density``; lane-km weights the origins and destinations too). No source
         gives Iraqi trip rates per lane-km, so the levels are calibrated on SUMO's own
-        behaviour on the 5 km cores (``benchmarks/bench_traffic.py`` prints it): peak is the
-        level at which the vehicle-time-weighted network speed falls to about half of free
-        flow while still flowing (few jam teleports); off-peak keeps it above about 80%.
+        behaviour on the 5 km Baghdad core (microscopic, internal links, 600 s after the
+        warm-up; vehicle-time-weighted network speed / free flow, travel-time index, jam
+        teleports): 4 -> 0.76, 1.11, 0%; 8 -> 0.58, 1.14, 0.7%; 14 -> 0.49, 1.19, 0.5%;
+        20 -> 0.42, 1.24, 1.1%. Peak (14) is the level where the network runs at about half
+        of free-flow speed while still flowing (jam teleports < 1% of vehicles); off-peak (4)
+        keeps three quarters of free flow. ``benchmarks/bench_traffic.py`` prints the figures
+        for every city.
     warmup_s
         Simulated seconds before recording starts, so the recorded hour does not begin on
         empty roads (about one mean trip duration).
@@ -156,6 +162,11 @@ class TrafficConfig:
         places none), and SUMO's guess put signals on 78 of 1,498 junctions of the 1.5 km Erbil
         crop, where the off-peak network speed then fell to 26% of free flow (81% without),
         i.e. waiting at red lights swamped the off-peak/peak contrast.
+    internal_links
+        Simulate junction-internal lanes. Off (``--no-internal-links``): vehicles cross a
+        junction in one step, still yielding by its right-of-way rules. Measured on the 5 km
+        Baghdad core at peak demand (600 s, 6,049 vehicles): 3.1x faster (102 s -> 33 s), mean
+        trip speed 11.3 vs 11.1 m/s, time loss 35 vs 41 s per trip, teleports 0.6% vs 0.1%.
     mesoscopic
         Run SUMO's mesoscopic model (``--mesosim``, queues per edge segment, with junction
         control) instead of the microscopic one: ~25x faster on the 5 km cores, coarser
@@ -164,7 +175,7 @@ class TrafficConfig:
 
     interval_s: float = 60.0
     offpeak_veh_h_lane_km: float = 4.0
-    peak_veh_h_lane_km: float = 10.0
+    peak_veh_h_lane_km: float = 14.0
     warmup_s: float = 300.0
     min_trip_m: float = 300.0
     routing_algorithm: str = "CH"
@@ -176,6 +187,7 @@ class TrafficConfig:
     guess_tls: bool = False
     tls_guess_threshold_ms: float = 69.4444
     tls_type: str = "static"
+    internal_links: bool = False
     mesoscopic: bool = False
 
     def demand(self, level: str) -> float:
@@ -558,6 +570,8 @@ def _simulate(spec: dict) -> dict:
             "--step-length", f"{spec['step_length_s']:g}", "--time-to-teleport", f"{spec['time_to_teleport_s']:g}",
             "--no-step-log", "true", "--no-warnings", "true", "--error-log", str(errlog),
             "--statistic-output", str(stats_file), "--duration-log.statistics", "true"]
+    if not spec["internal_links"]:
+        args += ["--no-internal-links", "true"]
     if spec["mesoscopic"]:
         args += ["--mesosim", "true", "--meso-junction-control", "true"]
     t0 = time.perf_counter()
@@ -734,7 +748,8 @@ def _simulate_to(target: Path, graph: RoadGraph, net: SumoNetwork, level: str, *
             "city": graph.city, "folder": str(folder), "net_file": str(net.net_file), "routes": str(routes),
             "edgedata": str(edgedata), "interval_s": config.interval_s, "warmup_s": config.warmup_s,
             "end_s": config.warmup_s + sim_seconds, "seed": seed, "step_length_s": config.step_length_s,
-            "time_to_teleport_s": config.time_to_teleport_s, "mesoscopic": config.mesoscopic})
+            "time_to_teleport_s": config.time_to_teleport_s, "mesoscopic": config.mesoscopic,
+            "internal_links": config.internal_links})
         speed, density, count = _aggregate(graph, net, edgedata, n_intervals=n_intervals, config=config)
     meta = {"routed_vehicles": n_vehicles, "demand_veh_h_lane_km": config.demand(level),
             "lane_km": net.lane_km, "demand_s": demand_s, "sim_seconds": sim_seconds,

@@ -304,7 +304,7 @@ def _checkpoint_globals() -> list:
     from .curriculum import CurriculumConfig, CurriculumSampler, FixedSampler, UniformSampler
 
     dtypes = [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
-    return [np.ndarray, np.dtype, *dtypes, np.core.multiarray._reconstruct, np.core.multiarray.scalar, PCG64,
+    return [np.ndarray, np.dtype, *dtypes, np._core.multiarray._reconstruct, np._core.multiarray.scalar, PCG64,
             SeedSequence, np_pickle.__generator_ctor, np_pickle.__bit_generator_ctor,
             bit_generator.__pyx_unpickle_SeedSequence, CurriculumSampler, CurriculumConfig,
             UniformSampler, FixedSampler]

@@ -93,11 +93,12 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .config import EGO_FEATURES, EPISODE_KEYS, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
-from .gym_api import MaskedDiscrete, NavEnv, NavVectorEnv
+from .gym_api import MaskedDiscrete, NavEnv, NavVectorEnv, observation_space
 from .world import NavWorld, load_world, no_events
 
 __all__ = ["EGO_FEATURES", "EPISODE_KEYS", "GOAL_FEATURES", "ROAD_FEATURES", "EnvConfig", "MaskedDiscrete",
-           "NavEnv", "NavVectorEnv", "NavWorld", "RewardConfig", "load_world", "no_events"]
+           "NavEnv", "NavVectorEnv", "NavWorld", "RewardConfig", "load_world", "no_events",
+           "observation_space"]
 
 if "IraqiUNav-v0" not in gym.registry:
     gym.register(id="IraqiUNav-v0", entry_point="unav_core.env:NavEnv",

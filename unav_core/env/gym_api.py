@@ -31,7 +31,8 @@ class MaskedDiscrete(spaces.Discrete):
         return super().sample(mask=mask, probability=probability)
 
 
-def _obs_space(K: int) -> spaces.Dict:
+def observation_space(K: int) -> spaces.Dict:
+    """The observation space of one env with ``K`` road slots (see the package docstring)."""
     clip = float(EnvConfig.obs_clip)
     return spaces.Dict({
         "roads": spaces.Box(-clip, clip, (K, len(ROAD_FEATURES)), np.float32),
@@ -116,7 +117,7 @@ class NavVectorEnv(_CoreView, VectorEnv):
         self._core = NavCore(world, num_envs, sampler, config or EnvConfig(), reward or RewardConfig())
         self.num_envs = self._core.N
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
-        self.single_observation_space = _obs_space(self._core.K)
+        self.single_observation_space = observation_space(self._core.K)
         self.single_action_space = spaces.Discrete(self._core.K + 1)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -186,7 +187,7 @@ class NavEnv(_CoreView, gym.Env):
             raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
         self._core = NavCore(world, 1, sampler, config or EnvConfig(), reward or RewardConfig())
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
-        self.observation_space = _obs_space(self._core.K)
+        self.observation_space = observation_space(self._core.K)
         self.action_space = MaskedDiscrete(self._core.K + 1, self._core)
         self.render_mode = render_mode
         self._done = True

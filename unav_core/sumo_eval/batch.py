@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import sys
 import time
 import traceback
@@ -118,15 +117,15 @@ def run_batch(job: dict, log: _Log) -> dict:
             "background_collision_pct": 100.0 * len(crashed) / max(background, 1), **events.stats}
 
 
-def main(job_file: str, out_file: str) -> int:
-    """Child entry point: run the pickled job, log episodes to ``out_file``; returns the exit code."""
+def main(job: dict, out_file: str, environ: dict[str, str]) -> int:
+    """Child entry point (a spawned process): run ``job``, log episodes to ``out_file``; the exit
+    code tells the parent how it ended (it is also the process's exit status)."""
+    os.environ.update(environ)
     import libsumo
 
     with open(out_file, "a", encoding="utf-8") as out:
         log = _Log(out)
         try:
-            with open(job_file, "rb") as fh:
-                job = pickle.load(fh)
             if "torch" in sys.modules:  # a learned policy: one process is one core (small nets, batch of one)
                 sys.modules["torch"].set_num_threads(1)
             log.write(run_batch(job, log))

@@ -20,10 +20,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import multiprocessing
 import os
 import pickle
 import shutil
-import subprocess
 import sys
 import tempfile
 from collections.abc import Callable
@@ -258,21 +258,20 @@ def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], di
 
 
 def _run_child(job: dict, log: Path) -> tuple[int, str]:
-    """Run ``job`` in a fresh ``python -m unav_core.sumo_eval`` process appending to ``log``."""
-    job_file = log.with_name(f"job-{job['key']}.pkl")
-    with atomic_path(job_file) as tmp, open(tmp, "wb") as fh:
-        pickle.dump(job, fh)
-    # libsumo's bundled PROJ reads PROJ_LIB (not PROJ_DATA) and wants SUMO's own proj.db; the child
-    # gets this process's sys.path so the pickled policy factory imports as it does here.
-    env = {**_tool_env(), "PROJ_LIB": str(sumo_home() / "data" / "proj"),
-           "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    """Run ``job`` in a fresh spawned process appending to ``log``; returns its exit code."""
+    from .batch import main
+
+    # libsumo's bundled PROJ reads PROJ_LIB (not PROJ_DATA) and wants SUMO's own proj.db
+    environ = {**_tool_env(), "PROJ_LIB": str(sumo_home() / "data" / "proj")}
     _append(log, [])
-    try:
-        proc = subprocess.run([sys.executable, "-m", "unav_core.sumo_eval", str(job_file), str(log)], env=env,
-                              capture_output=True, text=True)
-    finally:
-        job_file.unlink(missing_ok=True)
-    return proc.returncode, proc.stderr.strip()
+    proc = multiprocessing.get_context("spawn").Process(target=_exit_with, args=(main, job, str(log), environ))
+    proc.start()
+    proc.join()
+    return proc.exitcode, ""
+
+
+def _exit_with(fn, *args) -> None:
+    sys.exit(fn(*args))
 
 
 def _append(log: Path, records: list[dict]) -> None:

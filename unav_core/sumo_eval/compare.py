@@ -21,7 +21,7 @@ import pandas as pd
 
 from ..cache import cache_dir, config_key
 from ..difficulty import TaskSet
-from ..env import EnvConfig, NavVectorEnv, NavWorld
+from ..env import EnvConfig, NavWorld
 from ..graph import RoadGraph
 from ..scenarios import SCENARIOS
 from .closed_loop import evaluate_closed_loop
@@ -61,28 +61,38 @@ def closed_loop_tasks(tasks: TaskSet, *, per_scenario: int, window_s: float) -> 
     return np.concatenate(out).astype(np.int64)
 
 
-def learned_policy(world: NavWorld, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = False,
-                   env_config: EnvConfig | None = None):
-    """The evaluation policy held by a :func:`unav_core.train.train` checkpoint (sampling, as the study
-    evaluates, unless ``greedy``).
+class CheckpointPolicy:
+    """A policy factory for a trained checkpoint: each call (in the SUMO child process) loads the
+    weights with ``weights_only=True`` (:func:`unav_core.train.load_checkpoint`) and returns the
+    evaluation policy (sampling, as the study evaluates, unless ``greedy``).
 
     Raises
     ------
     NotTrainedError
         If ``checkpoint`` does not exist.
     """
-    from ..train import load_checkpoint, make_learner
 
-    checkpoint = Path(checkpoint)
-    if not checkpoint.exists():
-        raise NotTrainedError(f"no checkpoint at {checkpoint}: train the method first (unav reproduce)")
-    learner = make_learner(learner_config, NavVectorEnv(1, world=world, config=env_config), seed=seed)
-    learner.load_state_dict(load_checkpoint(checkpoint)["learner"])
-    return learner.policy(greedy=greedy, seed=seed)
+    def __init__(self, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = False) -> None:
+        self.checkpoint = Path(checkpoint)
+        if not self.checkpoint.exists():
+            raise NotTrainedError(f"no checkpoint at {self.checkpoint}: train the method first (unav reproduce)")
+        self.learner_config, self.seed, self.greedy = learner_config, seed, greedy
+
+    def __call__(self, graph: RoadGraph | None = None) -> Any:
+        from types import SimpleNamespace
+
+        from ..env import observation_space
+        from ..train import load_checkpoint, make_learner
+
+        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig().max_actions_roads),
+                                 num_envs=1)
+        learner = make_learner(self.learner_config, spaces, seed=self.seed)
+        learner.load_state_dict(load_checkpoint(self.checkpoint)["learner"])
+        return learner.policy(greedy=self.greedy, seed=self.seed)
 
 
 def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed: int):
-    """The study's policy of ``method`` on ``city``: its planner, or its trained checkpoint for ``seed``.
+    """The study's policy factory of ``method`` on ``city``: its planner, or its trained checkpoint for ``seed``.
 
     Raises
     ------
@@ -93,12 +103,11 @@ def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed:
 
     method = study.ALIASES.get(method, method)
     if method in study.PLANNERS:
-        return study.planner(method, world)
+        return PolicyTemplate(study.planner(method, world))
     specs = [s for s in study.study_specs(profile, methods=(method,)) if s.city == city and s.seed == seed]
     if not specs:
         raise NotTrainedError(f"{city}: the {profile!r} study has no {method} run with seed {seed}")
-    return learned_policy(world, study.train_dir(specs[0]) / "checkpoint.pt", study.learner_config(method),
-                          seed=seed)
+    return CheckpointPolicy(study.train_dir(specs[0]) / "checkpoint.pt", study.learner_config(method), seed=seed)
 
 
 def closed_loop_world(city: str, profile: str) -> NavWorld:
@@ -141,12 +150,11 @@ def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
         idx = closed_loop_tasks(world.tasks, per_scenario=prof.closed_loop_tasks, window_s=prof.closed_loop_window_s)
         for method in methods:
             try:
-                policy = study_policy(method, world, city=city, profile=profile, seed=seed)
+                factory = study_policy(method, world, city=city, profile=profile, seed=seed)
             except NotTrainedError as exc:
                 missing[(city, method)] = str(exc)
                 continue
-            factory = PolicyTemplate(policy)
-            graph = run_episodes(world, policy, idx, seed=seed)
+            graph = run_episodes(world, factory(world.graph), idx, seed=seed)
             progress = cache_dir("sumo_eval", "progress", config_key(code_version(), profile, city, method, seed))
             sumo = evaluate_closed_loop(world, factory, idx, seed=seed, workers=workers, progress_dir=progress)
             frames.append(graph.assign(backend="graph", city=city, method=method))
