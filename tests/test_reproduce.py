@@ -23,19 +23,39 @@ def test_every_notebook_has_a_parameters_cell():
         assert {"profile", "out_dir"} <= names, f"{book.name}: papermill cannot parse its parameters"
 
 
-def test_dataset_notebook_smoke(tmp_path):
+TABLES = ("table2_dataset", "scenarios", "dataset_states", "table5_cities", "table6_baselines",
+          "table7_city_methods", "table8_ablation", "fig2_scenarios", "generalization", "convergence_episodes")
+FIGURES = ("fig_city_networks", "fig2_scenarios", "fig3_learning_curves", "fig4_paths")
+
+
+def test_smoke_profile_end_to_end(tmp_path):
+    """Every notebook runs under papermill on the smoke profile and writes its outputs; a second
+    run skips every notebook whose inputs are unchanged (all but the always-run check)."""
+    out, runs = tmp_path / "out", tmp_path / "runs"
     logs: list[str] = []
-    reproduce("smoke", out_dir=tmp_path / "out", runs_dir=tmp_path / "runs", only=["01"], log=logs.append)
-    table = pd.read_csv(tmp_path / "out" / "paper_tables" / "table2_dataset.csv")
-    assert table["city"].tolist() == ["baghdad", "mosul", "basra", "najaf", "diyala", "erbil"]
-    assert (table.loc[table.city.isin(["basra", "najaf", "diyala"]), "status"] == "no data").all()
-    assert table.loc[table.city == "basra", "nodes"].isna().all()
-    assert (table.loc[table.city.isin(["baghdad", "mosul", "erbil"]), "nodes"] > 100).all()
-    assert "OpenStreetMap" in (tmp_path / "out" / "paper_tables" / "table2_dataset.md").read_text()
-    assert (tmp_path / "out" / "figures" / "fig_city_networks.png").stat().st_size > 10_000
-    assert (tmp_path / "runs" / "01_dataset.ipynb").exists()
-    reproduce("smoke", out_dir=tmp_path / "out", runs_dir=tmp_path / "runs", only=["01"], log=logs.append)
-    assert "skipped" in logs[-1]
+    reproduce("smoke", out_dir=out, runs_dir=runs, log=logs.append)
+    for name in TABLES:
+        assert (out / "paper_tables" / f"{name}.csv").exists(), name
+        assert (out / "paper_tables" / f"{name}.md").exists(), name
+    for name in FIGURES:
+        assert (out / "figures" / f"{name}.png").stat().st_size > 10_000, name
+    assert list((out / "figures").glob("fig_traffic_*.png"))
+    report = (out / "paper_tables" / "check_report.md").read_text()
+    assert "## Claims" in report and "headline_success" in report
+    table2 = pd.read_csv(out / "paper_tables" / "table2_dataset.csv")
+    assert table2["city"].tolist() == ["baghdad", "mosul", "basra", "najaf", "diyala", "erbil"]
+    assert (table2.loc[table2.city.isin(["basra", "najaf", "diyala"]), "status"] == "no data").all()
+    assert table2.loc[table2.city == "basra", "nodes"].isna().all()
+    assert "OpenStreetMap" in (out / "paper_tables" / "table2_dataset.md").read_text()
+    t6 = pd.read_csv(out / "paper_tables" / "table6_baselines.csv")
+    assert {"astar", "astar_replan", "oracle", "ppo", "ppo_lstm", "sac", "proposed"} <= set(t6["method"])
+    assert t6["success_rate_pct"].between(0, 100).all()
+    t5 = pd.read_csv(out / "paper_tables" / "table5_cities.csv")
+    assert (t5.loc[t5.city.isin(["basra", "najaf", "diyala"]), "status"] == "no data").all()
+    logs.clear()
+    reproduce("smoke", out_dir=out, runs_dir=runs, log=logs.append)
+    skipped = [line for line in logs if "skipped" in line]
+    assert len(skipped) == len(notebooks()) - 1, logs
 
 
 def test_failing_notebook_names_itself(tmp_path, monkeypatch):
