@@ -34,7 +34,9 @@ class Profile:
     num_envs
         Parallel environments in the batched env during training.
     sumo_seconds
-        Simulated seconds of SUMO traffic per demand level.
+        Simulated seconds of SUMO traffic per demand level (recorded after the warm-up). The
+        quick profile records half an hour: a 5 km core's peak hour alone takes SUMO 4–7 minutes
+        of wall time on this machine (``benchmarks/bench_traffic.py``).
     n_tasks
         Tasks in the navigation-task dataset per city (training and held-out together).
     n_eval_tasks
@@ -70,7 +72,7 @@ PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", radius_m=1500.0, seeds=(0,), train_episodes=400, num_envs=32,
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None),
-    "quick": Profile("quick"),
+    "quick": Profile("quick", sumo_seconds=1800.0, closed_loop_tasks=1),
     "paper": Profile("paper", seeds=(0, 1, 2, 3, 4), train_episodes=10_000, n_eval_tasks=500,
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),
 }
