@@ -14,6 +14,7 @@ from unav_core.traffic import (
     SumoNetwork,
     TrafficConfig,
     load_traffic,
+    load_traffic_many,
     run_netconvert,
     speed_ratio,
     sumo_network,
@@ -182,3 +183,10 @@ def test_bad_level_and_horizon(crop):
         load_traffic(crop, "peak", config=CROP, sim_seconds=90.0, seed=0)
     with pytest.raises(ValueError, match="unknown traffic level"):
         CROP.demand("evening")
+
+
+def test_many_returns_the_cached_series(crop, offpeak, peak):
+    series = load_traffic_many([crop], config=CROP, sim_seconds=SIM_S, seed=0, workers=2)
+    assert set(series) == {("erbil", "offpeak"), ("erbil", "peak")}
+    assert np.array_equal(series[("erbil", "peak")].speed, peak.speed)
+    assert series[("erbil", "offpeak")].meta["cache_file"] == offpeak.meta["cache_file"]

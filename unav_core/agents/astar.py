@@ -94,6 +94,22 @@ class GraphSearch:
 
 
 @njit(cache=True)
+def _walk_back(tail, edge_in, source, target):  # pragma: no cover - compiled
+    """Edge ids of the search tree's path from ``source`` to ``target``, in driving order."""
+    n_edges = 0
+    v = target
+    while v != source:
+        n_edges += 1
+        v = tail[edge_in[v]]
+    path = np.empty(n_edges, dtype=np.int64)
+    v = target
+    for i in range(n_edges - 1, -1, -1):
+        path[i] = edge_in[v]
+        v = tail[edge_in[v]]
+    return path
+
+
+@njit(cache=True)
 def _astar(indptr, tail, head, w, x, y, source, target, scale):  # pragma: no cover - compiled
     """A* core: returns (cost to target, edge ids of the path); cost inf if unreachable."""
     tx, ty = x[target], y[target]
@@ -118,17 +134,7 @@ def _astar(indptr, tail, head, w, x, y, source, target, scale):  # pragma: no co
                 heapq.heappush(heap, (nd + scale * math.hypot(x[v] - tx, y[v] - ty), nd, v))
     if not found:
         return np.inf, np.empty(0, dtype=np.int64)
-    n_edges = 0
-    v = target
-    while v != source:
-        n_edges += 1
-        v = tail[edge_in[v]]
-    path = np.empty(n_edges, dtype=np.int64)
-    v = target
-    for i in range(n_edges - 1, -1, -1):
-        path[i] = edge_in[v]
-        v = tail[edge_in[v]]
-    return g[target], path
+    return g[target], _walk_back(tail, edge_in, source, target)
 
 
 @njit(cache=True)
@@ -168,17 +174,7 @@ def _earliest_arrival(indptr, tail, head, table, t_start, interval, b0, final, s
                 heapq.heappush(heap, (ta, v))
     if not found:
         return np.inf, np.empty(0, dtype=np.int64), more
-    n_edges = 0
-    v = target
-    while v != source:
-        n_edges += 1
-        v = tail[edge_in[v]]
-    path = np.empty(n_edges, dtype=np.int64)
-    v = target
-    for i in range(n_edges - 1, -1, -1):
-        path[i] = edge_in[v]
-        v = tail[edge_in[v]]
-    return arrival[target], path, more
+    return arrival[target], _walk_back(tail, edge_in, source, target), more
 
 
 class _Planner:

@@ -42,6 +42,15 @@ def observation_space(K: int) -> spaces.Dict:
     })
 
 
+def _resolve_world(world: NavWorld | None, world_kwargs: dict[str, Any]) -> NavWorld:
+    """The given world, or one built by :func:`load_world` from the keyword arguments (not both)."""
+    if world is None:
+        return load_world(**world_kwargs)
+    if world_kwargs:
+        raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
+    return world
+
+
 class _CoreView:
     """What both envs expose beyond gymnasium: the planner view, rendering, training progress."""
 
@@ -110,10 +119,7 @@ class NavVectorEnv(_CoreView, VectorEnv):
     def __init__(self, num_envs: int = 1, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
                  render_mode: str | None = None, **world_kwargs: Any) -> None:
-        if world is None:
-            world = load_world(**world_kwargs)
-        elif world_kwargs:
-            raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
+        world = _resolve_world(world, world_kwargs)
         self._core = NavCore(world, num_envs, sampler, config or EnvConfig(), reward or RewardConfig())
         self.num_envs = self._core.N
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
@@ -181,10 +187,7 @@ class NavEnv(_CoreView, gym.Env):
     def __init__(self, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
                  render_mode: str | None = None, **world_kwargs: Any) -> None:
-        if world is None:
-            world = load_world(**world_kwargs)
-        elif world_kwargs:
-            raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
+        world = _resolve_world(world, world_kwargs)
         self._core = NavCore(world, 1, sampler, config or EnvConfig(), reward or RewardConfig())
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
         self.observation_space = observation_space(self._core.K)
