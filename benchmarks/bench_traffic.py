@@ -1,7 +1,7 @@
 """Time to build each city's SUMO network and to simulate each demand level with libsumo.
 
 Usage: ``python benchmarks/bench_traffic.py [--cities baghdad erbil mosul] [--sim-seconds 3600]
-[--levels offpeak peak] [--radius 5000] [--workers 1] [--keep-cache]``.
+[--levels offpeak peak] [--radius 5000] [--workers 1] [--microscopic] [--keep-cache]``.
 
 Per city: netconvert + mapping seconds, coverage; per level: demand generation seconds
 (randomTrips + duarouter), libsumo wall seconds, simulated-to-wall ratio, steps/s, mean
@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("--sim-seconds", type=float, default=3600.0)
     parser.add_argument("--radius", type=float, default=None, help="study radius in m (default: city core)")
     parser.add_argument("--workers", type=int, default=1, help="SUMO runs at a time")
-    parser.add_argument("--mesoscopic", action="store_true", help="SUMO's mesoscopic model")
+    parser.add_argument("--microscopic", action="store_true", help="SUMO's microscopic model (default: mesoscopic)")
     parser.add_argument("--keep-cache", action="store_true")
     args = parser.parse_args()
     if not args.keep_cache:
@@ -36,10 +36,10 @@ def main() -> None:
     from unav_core.graph import load_city_graph
     from unav_core.traffic import TrafficConfig, load_traffic_many, sumo_network, traffic_summary
 
-    config = TrafficConfig(mesoscopic=args.mesoscopic)
+    config = TrafficConfig(mesoscopic=not args.microscopic)
     graphs = [load_city_graph(c, radius_m=args.radius)[0] for c in args.cities]
     print(f"cache {os.environ.get('UNAV_CACHE_DIR', 'data/cache')}, {args.sim_seconds:g} s recorded after "
-          f"{config.warmup_s:g} s warm-up, {'mesoscopic' if args.mesoscopic else 'microscopic'}, "
+          f"{config.warmup_s:g} s warm-up, {'microscopic' if args.microscopic else 'mesoscopic'}, "
           f"{args.workers} worker(s), {os.cpu_count()} CPUs")
     for g in graphs:
         t0 = time.perf_counter()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import xml.etree.ElementTree as ET
 
 import networkx as nx
@@ -22,10 +23,11 @@ from unav_core.traffic import (
 )
 
 SIM_S = 300.0
-# The crop's trips are ~1 km against ~4.5 km on the 5 km cores, so the same density needs a
-# higher insertion rate: on this crop 4 vs 60 veh/h/lane-km gave network speed ratios of
-# 0.63 vs 0.47 (measured, 300 s after a 120 s warm-up); the defaults are calibrated on the cores.
-CROP = TrafficConfig(offpeak_veh_h_lane_km=4.0, peak_veh_h_lane_km=60.0, warmup_s=120.0)
+# The crop's trips are ~0.75 km against ~5 km on the 5 km cores, so the same density needs a
+# higher insertion rate: on this crop (mesoscopic, 300 s after a 120 s warm-up) 4 vs 120
+# veh/h/lane-km gave network speed ratios of 0.91 vs 0.43 (60 gave 0.88: the capacity edge);
+# the defaults are calibrated on the cores.
+CROP = TrafficConfig(offpeak_veh_h_lane_km=4.0, peak_veh_h_lane_km=120.0, warmup_s=120.0)
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +79,7 @@ def test_network_builds_and_maps_back(crop, net):
     assert np.corrcoef(sumo_len, graph_len)[0, 1] > 0.95
 
 
-def test_series_shapes_and_ranges(crop, net, offpeak):
+def test_series_shapes_and_ranges(crop, net, offpeak, peak):
     T, m = int(SIM_S / CROP.interval_s), crop.n_edges
     for arr in (offpeak.speed, offpeak.density, offpeak.count):
         assert arr.shape == (T, m) and arr.dtype == np.float32 and np.isfinite(arr).all()
@@ -89,8 +91,8 @@ def test_series_shapes_and_ranges(crop, net, offpeak):
     used = offpeak.density.sum(axis=0) > 0
     assert used.sum() > 0.2 * m  # vehicles ran on a good share of the roads
     assert not used[~offpeak.covered].any()  # uncovered edges stay empty (free flow)
-    congested = offpeak.speed[:, used] < 0.999 * crop.edge_speed[used]
-    assert congested.any()  # recorded speeds, not free flow everywhere
+    slowed = peak.speed[:, used] < 0.9 * crop.edge_speed[used]
+    assert slowed.mean() > 0.05  # recorded speeds, not free flow everywhere
     assert offpeak.meta["inserted"] > 0 and offpeak.meta["routed_vehicles"] >= offpeak.meta["inserted"]
 
 
@@ -190,3 +192,10 @@ def test_many_returns_the_cached_series(crop, offpeak, peak):
     assert set(series) == {("erbil", "offpeak"), ("erbil", "peak")}
     assert np.array_equal(series[("erbil", "peak")].speed, peak.speed)
     assert series[("erbil", "offpeak")].meta["cache_file"] == offpeak.meta["cache_file"]
+
+
+def test_microscopic_model_runs_on_the_crop(crop, offpeak):
+    micro = load_traffic(crop, "peak", config=dataclasses.replace(CROP, mesoscopic=False), sim_seconds=SIM_S, seed=0)
+    assert micro.meta["cache_file"] != offpeak.meta["cache_file"] and micro.meta["inserted"] > 0
+    assert np.isfinite(micro.speed).all() and (micro.speed <= crop.edge_speed[None, :] + 1e-4).all()
+    assert speed_ratio(micro, crop) < speed_ratio(offpeak, crop)

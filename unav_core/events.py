@@ -21,8 +21,9 @@ an exponential ``closure_mean_duration_s``. Realisation ``r`` draws from child `
 not change when more are asked for.
 
 The paper gives no rates (it names the obstacle types: vehicles, motorcycles, pedestrians,
-road works). Every number below is our assumption, chosen so that a 100 m minor street holds
-some obstacle about 1-2% of the time at free flow; each field says what it stands for.
+road works). Every number below is our assumption, chosen so that a street holds some obstacle
+about 1% of the time at free flow (measured on the 5 km Erbil core: 1.1% of minor-street and
+1.3% of all edge-minutes); each field says what it stands for.
 """
 
 from __future__ import annotations

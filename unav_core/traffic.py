@@ -127,12 +127,13 @@ class TrafficConfig:
         Trips inserted per hour per lane-km of the SUMO network (randomTrips
         ``--insertion-density``; lane-km weights the origins and destinations too). No source
         gives Iraqi trip rates per lane-km, so the levels are calibrated on SUMO's own
-        behaviour on the 5 km Baghdad core (microscopic, internal links, 600 s after the
-        warm-up; vehicle-time-weighted network speed / free flow, travel-time index, jam
-        teleports): 4 -> 0.76, 1.11, 0%; 8 -> 0.58, 1.14, 0.7%; 14 -> 0.49, 1.19, 0.5%;
-        20 -> 0.42, 1.24, 1.1%. Peak (14) is the level where the network runs at about half
-        of free-flow speed while still flowing (jam teleports < 1% of vehicles); off-peak (4)
-        keeps three quarters of free flow. ``benchmarks/bench_traffic.py`` prints the figures
+        behaviour on the 5 km Baghdad core (mesoscopic, one recorded hour after the warm-up;
+        vehicle-time-weighted network speed / free flow, travel-time index, network speed in
+        the first -> last recorded minutes): 4 -> 0.92, 1.01, 44 -> 43 km/h (stationary);
+        6 -> 0.89, 1.03; 8 -> 0.78, 1.06, 43 -> 24 km/h; 10 -> 0.42, 1.31, 43 -> 11 km/h;
+        14 -> 0.28; 20 -> 0.17 (gridlock). Off-peak (4) is stationary near free flow; peak (9)
+        sits at the network's capacity edge, where queues build through the hour as in a rush
+        hour without ending in gridlock. ``benchmarks/bench_traffic.py`` prints the figures
         for every city.
     warmup_s
         Simulated seconds before recording starts, so the recorded hour does not begin on
@@ -162,20 +163,28 @@ class TrafficConfig:
         places none), and SUMO's guess put signals on 78 of 1,498 junctions of the 1.5 km Erbil
         crop, where the off-peak network speed then fell to 26% of free flow (81% without),
         i.e. waiting at red lights swamped the off-peak/peak contrast.
-    internal_links
-        Simulate junction-internal lanes. Off (``--no-internal-links``): vehicles cross a
-        junction in one step, still yielding by its right-of-way rules. Measured on the 5 km
-        Baghdad core at peak demand (600 s, 6,049 vehicles): 3.1x faster (102 s -> 33 s), mean
-        trip speed 11.3 vs 11.1 m/s, time loss 35 vs 41 s per trip, teleports 0.6% vs 0.1%.
     mesoscopic
-        Run SUMO's mesoscopic model (``--mesosim``, queues per edge segment, with junction
-        control) instead of the microscopic one: ~25x faster on the 5 km cores, coarser
-        junction delays. The knob for profiles that cannot afford microscopic hours.
+        Run SUMO's mesoscopic model (``--mesosim`` with ``--meso-junction-control``: queues per
+        edge segment, right of way at junctions) rather than the microscopic one. On by
+        default, for two measured reasons. (1) The microscopic model accumulates queues at
+        unsignalised junctions of these networks even at low demand, because the data has no
+        one-way flags (dual carriageways become two parallel two-way roads), no signals and no
+        turn lanes: on the 5 km Baghdad core at 2 veh/h/lane-km the halting vehicles rose from
+        3 to 250 in 30 min and the network speed fell from 44 to 31 km/h; at 4, from 43 to
+        17 km/h (no-turnarounds, larger junction joining, guessed signals, faster teleports and
+        dynamic rerouting were tried; none made it stationary). The mesoscopic model at 4 stays
+        at 44 km/h for the hour. (2) Cost: one recorded hour of Baghdad takes 13 s (off-peak)
+        to 30 s (peak) of simulation against ~4-20 min microscopic on this 2-core machine.
+    internal_links
+        Microscopic model only: simulate junction-internal lanes. Off (``--no-internal-links``):
+        vehicles cross a junction in one step, still yielding by its right-of-way rules.
+        Measured on the 5 km Baghdad core (600 s, 6,049 vehicles): 3.1x faster (102 s -> 33 s),
+        mean trip speed 11.3 vs 11.1 m/s, time loss 35 vs 41 s per trip, teleports 0.6% vs 0.1%.
     """
 
     interval_s: float = 60.0
     offpeak_veh_h_lane_km: float = 4.0
-    peak_veh_h_lane_km: float = 14.0
+    peak_veh_h_lane_km: float = 9.0
     warmup_s: float = 300.0
     min_trip_m: float = 300.0
     routing_algorithm: str = "CH"
@@ -187,8 +196,8 @@ class TrafficConfig:
     guess_tls: bool = False
     tls_guess_threshold_ms: float = 69.4444
     tls_type: str = "static"
+    mesoscopic: bool = True
     internal_links: bool = False
-    mesoscopic: bool = False
 
     def demand(self, level: str) -> float:
         """Trips per hour per lane-km of ``level``.
@@ -570,10 +579,10 @@ def _simulate(spec: dict) -> dict:
             "--step-length", f"{spec['step_length_s']:g}", "--time-to-teleport", f"{spec['time_to_teleport_s']:g}",
             "--no-step-log", "true", "--no-warnings", "true", "--error-log", str(errlog),
             "--statistic-output", str(stats_file), "--duration-log.statistics", "true"]
-    if not spec["internal_links"]:
-        args += ["--no-internal-links", "true"]
     if spec["mesoscopic"]:
         args += ["--mesosim", "true", "--meso-junction-control", "true"]
+    elif not spec["internal_links"]:
+        args += ["--no-internal-links", "true"]
     t0 = time.perf_counter()
     try:
         libsumo.start(args)
