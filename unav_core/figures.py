@@ -22,11 +22,16 @@ CLASS_STYLE = {0: ("#c0392b", 1.6), 1: ("#e67e22", 1.0), 2: ("#7f8c8d", 0.35)}
 """Colour and line width per road class (highway, major, minor)."""
 
 
+def _one_direction(graph: RoadGraph) -> np.ndarray:
+    """Edge ids drawing every road once (one direction of each two-way road)."""
+    rev = graph.reverse_edge
+    return np.flatnonzero((rev < 0) | (np.arange(graph.n_edges) < rev))
+
+
 def edge_segments(graph: RoadGraph, edges: np.ndarray | None = None) -> list[np.ndarray]:
     """Polylines (``(k, 2)`` arrays, metres) of ``edges`` (default: one direction of every road)."""
     if edges is None:
-        rev = graph.reverse_edge
-        edges = np.flatnonzero((rev < 0) | (np.arange(graph.n_edges) < rev))
+        edges = _one_direction(graph)
     off = graph.geom_offsets
     return [np.column_stack((graph.geom_x[off[e]:off[e + 1]], graph.geom_y[off[e]:off[e + 1]])) for e in edges]
 
@@ -38,8 +43,7 @@ def plot_network(ax: plt.Axes, graph: RoadGraph, *, edge_values: np.ndarray | No
 
     Returns the line collection (for a colour bar when ``edge_values`` is given).
     """
-    rev = graph.reverse_edge
-    edges = np.flatnonzero((rev < 0) | (np.arange(graph.n_edges) < rev))
+    edges = _one_direction(graph)
     order = edges[np.argsort(-graph.edge_class[edges], kind="stable")]  # minor roads first, highways on top
     segs = edge_segments(graph, order)
     if edge_values is None:

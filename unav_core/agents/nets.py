@@ -355,3 +355,15 @@ class ActorCritic(nn.Module):
             rows.append(seq_rows[valid])
         core = torch.cat(outs)[torch.from_numpy(np.argsort(np.concatenate(rows)))]
         return self.heads(core, obs["action_mask"])
+
+
+def check_config_ranges(config, *, positive: tuple[str, ...], unit: tuple[str, ...]) -> None:
+    """Raise ``ValueError`` naming the field if one of ``positive`` is not > 0 or one of ``unit``
+    lies outside [0, 1] (shared validation of the learner configs)."""
+    name = type(config).__name__
+    for field_name in positive:
+        if not getattr(config, field_name) > 0:
+            raise ValueError(f"{name}.{field_name} must be positive, got {getattr(config, field_name)!r}")
+    for field_name in unit:
+        if not 0 <= getattr(config, field_name) <= 1:
+            raise ValueError(f"{name}.{field_name} must lie in [0, 1], got {getattr(config, field_name)!r}")

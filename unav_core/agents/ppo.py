@@ -45,6 +45,7 @@ from .nets import (
     ActorCritic,
     NetConfig,
     ObsShapes,
+    check_config_ranges,
     check_finite_reward,
     episode_segments,
     masked_entropy,
@@ -121,16 +122,12 @@ class PPOConfig:
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
-        for name in ("learning_rate", "batch_size", "rollout_steps", "bptt_steps", "update_epochs",
-                     "max_grad_norm", "reward_scale"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"PPOConfig.{name} must be positive, got {getattr(self, name)!r}")
+        check_config_ranges(self, positive=("learning_rate", "batch_size", "rollout_steps", "bptt_steps",
+                                            "update_epochs", "max_grad_norm", "reward_scale"),
+                            unit=("gamma", "gae_lambda"))
         if self.rollout_steps % self.bptt_steps:
             raise ValueError(f"PPOConfig.rollout_steps ({self.rollout_steps}) must be a multiple of "
                              f"bptt_steps ({self.bptt_steps})")
-        for name in ("gamma", "gae_lambda"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"PPOConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
 
 
 def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_value: torch.Tensor, *,

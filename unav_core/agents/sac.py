@@ -32,6 +32,7 @@ from .nets import (
     GoalConditionedMLP,
     NetConfig,
     ObsShapes,
+    check_config_ranges,
     check_finite_reward,
     masked_entropy,
     masked_logits,
@@ -93,13 +94,9 @@ class SACConfig:
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
-        for name in ("learning_rate", "batch_size", "buffer_size", "rollout_steps", "gradient_steps",
-                     "initial_alpha", "reward_scale"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SACConfig.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("gamma", "tau", "target_entropy_scale"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"SACConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
+        check_config_ranges(self, positive=("learning_rate", "batch_size", "buffer_size", "rollout_steps",
+                                            "gradient_steps", "initial_alpha", "reward_scale"),
+                            unit=("gamma", "tau", "target_entropy_scale"))
 
 
 def target_entropy(mask: torch.Tensor, scale: float) -> torch.Tensor:
