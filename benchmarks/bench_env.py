@@ -25,8 +25,8 @@ import numpy as np
 def _world(city: str, traffic: str, profile: str):
     from unav_core.config import get_profile
     from unav_core.env import NavWorld, load_world, no_events
-    from unav_core.graph import load_city_graph
-    from unav_core.scenarios import load_task_set
+    from unav_core.maps.graph import load_city_graph
+    from unav_core.tasks.scenarios import load_task_set
     from unav_core.traffic import TrafficSeries
 
     if traffic == "sumo":

@@ -11,8 +11,8 @@ import os
 import tempfile
 import time
 
-from unav_core.cities import CITIES
-from unav_core.data import NoDataError, find_source
+from unav_core.maps.cities import CITIES
+from unav_core.maps.sources import NoDataError, find_source
 
 
 def main() -> None:
@@ -21,7 +21,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["UNAV_CACHE_DIR"] = tmp
-        from unav_core.graph import load_city_graph
+        from unav_core.maps.graph import load_city_graph
 
         print(f"{'city':10s} {'nodes':>7s} {'edges':>7s} {'cold build s':>13s} {'warm load ms':>13s} {'ratio':>7s}")
         for city in CITIES:

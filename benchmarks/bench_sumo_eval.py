@@ -35,9 +35,9 @@ def main() -> None:
 
     from unav_core.agents.astar import AStarPlanner, ReplanningAStar
     from unav_core.env import NavWorld, no_events
-    from unav_core.graph import load_city_graph
-    from unav_core.scenarios import load_task_set
+    from unav_core.maps.graph import load_city_graph
     from unav_core.sumo_eval import evaluate_closed_loop
+    from unav_core.tasks.scenarios import load_task_set
     from unav_core.traffic import load_traffic, sumo_network
 
     t0 = time.perf_counter()
@@ -45,7 +45,7 @@ def main() -> None:
     net = sumo_network(graph)
     traffic = load_traffic(graph, "offpeak", sim_seconds=args.sim_seconds, seed=0)
     if args.events == "model":
-        from unav_core.events import sample_events
+        from unav_core.traffic.events import sample_events
 
         events = sample_events(graph, traffic, seed=0)
     else:

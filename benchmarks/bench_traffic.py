@@ -33,7 +33,7 @@ def main() -> None:
     if not args.keep_cache:
         os.environ["UNAV_CACHE_DIR"] = tempfile.mkdtemp(prefix="bench_traffic-")
 
-    from unav_core.graph import load_city_graph
+    from unav_core.maps.graph import load_city_graph
     from unav_core.traffic import TrafficConfig, load_traffic_many, sumo_network, traffic_summary
 
     config = TrafficConfig(mesoscopic=not args.microscopic)

@@ -29,10 +29,10 @@ import torch
 from unav_core.agents.astar import GraphSearch
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
-from unav_core.curriculum import CurriculumSampler, UniformSampler
+from unav_core.agents.train import TrainConfig, train
 from unav_core.env import NavVectorEnv, load_world
-from unav_core.graph import load_city_graph
-from unav_core.train import TrainConfig, train
+from unav_core.maps.graph import load_city_graph
+from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
 
 
 def _env(world, n, *, curriculum):

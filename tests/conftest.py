@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from unav_core.graph import RoadGraph, load_city_graph
+from unav_core.maps.graph import RoadGraph, load_city_graph
 
 
 @pytest.fixture(scope="session")
@@ -18,8 +18,8 @@ def erbil_crop() -> RoadGraph:
 def nav_world():
     """Navigation world on the real Erbil crop within 800 m of the centre: SUMO traffic, sampled
     events and a task set with short routes (200–700 m), built once (``smoke`` profile, cached)."""
-    from unav_core.difficulty import DifficultyConfig
     from unav_core.env import load_world
+    from unav_core.tasks.difficulty import DifficultyConfig
 
     return load_world("erbil", radius_m=800.0, profile="smoke",
                       difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))

@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .cities import CITIES, get_city
 from .config import PROFILES
+from .maps.cities import CITIES, get_city
 
 
 def _data_list(_args) -> int:
-    from .data import DataError, find_source
+    from .maps.sources import DataError, find_source
 
     for city in CITIES:
         try:
@@ -23,7 +23,7 @@ def _data_list(_args) -> int:
 
 
 def _data_fetch(args) -> int:
-    from .data import NoDataError, fetch_city
+    from .maps.sources import NoDataError, fetch_city
 
     try:
         path = fetch_city(get_city(args.city), timeout_s=args.timeout)
@@ -35,7 +35,7 @@ def _data_fetch(args) -> int:
 
 
 def _data_build(args) -> int:
-    from .dataset import load_study_graphs, network_stats
+    from .maps.dataset import load_study_graphs, network_stats
 
     for item in load_study_graphs(args.cities or None, radius_m=args.radius):
         if item.graph is None:
@@ -60,7 +60,7 @@ def _reproduce(args) -> int:
 
 
 def _check(args) -> int:
-    from .check import main_check
+    from .report.check import main_check
 
     return main_check(args.rest)
 

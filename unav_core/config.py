@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 
-from .cities import CITIES
+from .maps.cities import CITIES
 
 
 @dataclass(frozen=True)

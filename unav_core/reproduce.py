@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .cache import REPO_ROOT, atomic_write_text
 from .config import get_profile
-from .experiments import code_version
+from .study.grid import code_version
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 

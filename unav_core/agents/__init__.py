@@ -1,7 +1,7 @@
 """Learners and planners: PPO (LSTM / MLP), discrete SAC, A* / replanning A* / oracle.
 
 Every policy offers ``reset(num_envs)``, ``act(obs, env) -> (N,) int`` and
-``observe(reward, terminated, truncated)``; learners are trained by :func:`unav_core.train.train`.
+``observe(reward, terminated, truncated)``; learners are trained by :func:`unav_core.agents.train.train`.
 """
 
 from .astar import AStarPlanner, GraphSearch, NoPathError, OraclePlanner, ReplanningAStar

@@ -1,6 +1,6 @@
 """A* on the compiled road arrays, and the three classical planners of the comparison.
 
-:class:`GraphSearch` runs A* directly on a :class:`~unav_core.graph.RoadGraph`'s CSR arrays
+:class:`GraphSearch` runs A* directly on a :class:`~unav_core.maps.graph.RoadGraph`'s CSR arrays
 (``indptr``, ``edge_v``) with any non-negative edge costs. Its heuristic is the straight-line
 distance to the goal times ``scale = min_e cost_e / chord_e`` (the cheapest cost per metre of
 straight-line progress over all edges), so ``h(v) <= cost(path)`` for every path and every cost
@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..graph import RoadGraph
+from ..maps.graph import RoadGraph
 
 
 class NoPathError(ValueError):

@@ -19,9 +19,11 @@ equation numbers where each quantity is computed: GAE (Eq. 21–22) in :func:`ga
 total loss (Eq. 26) in :func:`ppo_loss`.
 
 Rollout: the N envs of the batched env step T times (``rollout_steps``); the LSTM state is
-carried between steps and zeroed where an episode ends (Algorithm 1, line 9). On truncation
-(step limit) the reward is bootstrapped with γ·V(final observation), computed with the
-state the episode ended in, so the cut-off is not mistaken for a terminal state.
+carried between steps and zeroed where an episode ends (Algorithm 1, line 9). The step limit
+is part of the MDP: the observation carries ``time_frac`` (steps / limit), so reaching the
+limit is a terminal transition for the learner — no bootstrap from the final observation
+(time-aware PPO, Pardo et al. 2018, "Time limits in reinforcement learning"). Bootstrapping
+there would tell the critic that waiting out the clock leads on to more value.
 
 Update (truncated BPTT): each env's T steps are cut into sequences of ``bptt_steps`` steps;
 each sequence is replayed from the LSTM state stored at its first step during the rollout.
@@ -134,8 +136,8 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_v
         gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Generalised advantage estimation over a ``(T, N)`` rollout; returns ``(A_t, R̂_t)``.
 
-    ``dones[t]`` is 1 where the episode ended at step t (terminated, or truncated with the
-    bootstrap already folded into ``rewards[t]``); ``next_value`` is V(s_T) of the state after
+    ``dones[t]`` is 1 where the episode ended at step t (terminated, or at the step limit,
+    which is terminal for the learner: see the module docstring); ``next_value`` is V(s_T) of the state after
     the rollout. The paper's Eq. 21–22 are the standard GAE of Schulman et al. (2016),
     written here in its recursive form: the sum over l of (γλ)^l δ_{t+l}.
     """
@@ -262,12 +264,9 @@ class PPO:
             next_obs, reward, terminated, truncated, info = env.step(action.numpy())
             check_finite_reward(reward)
             reward_t = torch.as_tensor(reward, dtype=torch.float32) * cfg.reward_scale
-            done = np.logical_or(terminated, truncated)
-            stored_reward = reward_t.clone()
-            if truncated.any():
-                stored_reward += cfg.gamma * self._bootstrap(info["final_obs"], truncated, action, reward_t, state)
+            done = np.logical_or(terminated, truncated)  # the step limit is terminal (time_frac is observed)
             self.buf_actions[t], self.buf_logp[t], self.buf_values[t] = action, logp, value
-            self.buf_rewards[t] = stored_reward
+            self.buf_rewards[t] = reward_t
             self.buf_dones[t] = torch.from_numpy(done.astype(np.float32))
             keep = torch.from_numpy(~done)
             self._state = tuple(s * keep.view(1, -1, 1) for s in state)  # reset h, c at episode starts
@@ -281,18 +280,6 @@ class PPO:
             _, self._next_value, _ = self.net.step(to_tensors(self._obs), self._prev_action, self._prev_reward,
                                                    self._state)
         return finished
-
-    def _bootstrap(self, final_obs: dict[str, np.ndarray], truncated: np.ndarray, action: torch.Tensor,
-                   reward: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        """V(final obs) for truncated envs (0 elsewhere), continuing each episode's own LSTM state."""
-        idx = np.flatnonzero(truncated)
-        sel = torch.from_numpy(idx)
-        obs = {k: v[sel] for k, v in to_tensors(final_obs).items()}
-        with torch.no_grad():
-            _, v, _ = self.net.step(obs, action[sel], reward[sel], tuple(s[:, sel] for s in state))
-        out = torch.zeros(self.num_envs)
-        out[sel] = v
-        return out
 
     # ------------------------------------------------------------------ update
     def update(self) -> dict[str, float]:

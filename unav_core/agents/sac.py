@@ -6,8 +6,9 @@ invalid actions have probability 0 (masked logits) and drop out of every sum.
 
 * Soft value of a next state: V(s') = Σ_a π(a|s') [min_j Q̄_j(s', a) − α log π(a|s')]
   (twin target critics Q̄_1, Q̄_2, soft-updated with rate τ).
-* Critic loss: Σ_j E[(Q_j(s, a) − (r + γ(1 − terminated) V(s')))²]; truncated episodes
-  bootstrap (their next state is the final observation).
+* Critic loss: Σ_j E[(Q_j(s, a) − (r + γ(1 − done) V(s')))²]; ``done`` includes the step
+  limit: the observation carries ``time_frac``, so the limit is part of the MDP and terminal
+  for the learner (Pardo et al. 2018), as in :mod:`unav_core.agents.ppo`.
 * Actor loss: E_s Σ_a π(a|s) [α log π(a|s) − min_j Q_j(s, a)].
 * Temperature: the target entropy of a state is ``target_entropy_scale · log(#valid actions)``
   (the maximum entropy there, scaled; Christodoulou uses 0.98 · log|A| with every action
@@ -245,7 +246,7 @@ class SAC:
                 finished.append(info["episode"])
             self.replay.add(obs, stored_next, action,
                             torch.as_tensor(reward, dtype=torch.float32) * self.config.reward_scale,
-                            torch.from_numpy(np.asarray(terminated, dtype=np.float32)))
+                            torch.from_numpy(done.astype(np.float32)))  # the step limit is terminal
             self._obs = next_obs
         return finished
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..data import ROAD_CLASSES
+from ..maps.sources import ROAD_CLASSES
 
 ROAD_FEATURES = ("rel_cos", "rel_sin", "length", *ROAD_CLASSES, "congestion",
                  "obstacle_seen", "closure_seen", "next_degree", "u_turn", "valid", "end_goal_dist")

@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from ..curriculum import TaskSampler, UniformSampler
-from ..scenarios import SCENARIOS
+from ..tasks.curriculum import TaskSampler, UniformSampler
+from ..tasks.scenarios import SCENARIOS
 from .config import EnvConfig, RewardConfig
 from .observation import ObservationBuilder
 from .world import NavWorld

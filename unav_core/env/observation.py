@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import ROAD_CLASSES
-from ..graph import RoadGraph
+from ..maps.graph import RoadGraph
+from ..maps.sources import ROAD_CLASSES
 from .config import EGO_FEATURES, GOAL_FEATURES, ROAD_FEATURES, EnvConfig
 
 _F = {name: i for i, name in enumerate(ROAD_FEATURES)}

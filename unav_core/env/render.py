@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..difficulty import edges_between
-from ..graph import RoadGraph
+from ..maps.graph import RoadGraph
+from ..tasks.difficulty import edges_between
 
 
 def route_edges_of_nodes(graph: RoadGraph, nodes) -> np.ndarray:
@@ -24,7 +24,7 @@ def draw_episode(ax, graph: RoadGraph, *, route_nodes=(), goal: int | None = Non
     start/goal on ``ax``; call again with ``network=False`` to overlay another route."""
     from matplotlib.collections import LineCollection
 
-    from ..figures import edge_segments, plot_network
+    from ..report.figures import edge_segments, plot_network
 
     if network:
         plot_network(ax, graph)

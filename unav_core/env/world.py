@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..difficulty import DifficultyConfig, TaskSet, event_occupancy
-from ..events import OBSTACLE_TYPES, EventTimeline
-from ..graph import RoadGraph
-from ..scenarios import SCENARIOS
+from ..maps.graph import RoadGraph
+from ..tasks.difficulty import DifficultyConfig, TaskSet, event_occupancy
+from ..tasks.scenarios import SCENARIOS
 from ..traffic import TrafficSeries
+from ..traffic.events import OBSTACLE_TYPES, EventTimeline
 
 
 def no_events(traffic: TrafficSeries, *, realisations: int = 1) -> EventTimeline:
@@ -108,15 +108,15 @@ def load_world(city: str, *, radius_m: float | None = None, profile: str = "quic
     """Build the world of ``city``: graph, SUMO traffic per level, events per scenario, tasks.
 
     Uses :func:`unav_core.traffic.load_traffic` (both levels, ``profile.sumo_seconds``),
-    :func:`unav_core.events.sample_events` (per scenario, with its rate multipliers) and
-    :func:`unav_core.scenarios.load_task_set` (``profile.n_tasks``, ``profile.n_eval_tasks``);
+    :func:`unav_core.traffic.events.sample_events` (per scenario, with its rate multipliers) and
+    :func:`unav_core.tasks.scenarios.load_task_set` (``profile.n_tasks``, ``profile.n_eval_tasks``);
     all cached on disk. ``radius_m`` defaults to the profile's.
     """
     from ..config import get_profile
-    from ..events import EventsConfig, sample_events
-    from ..graph import load_city_graph
-    from ..scenarios import load_task_set
+    from ..maps.graph import load_city_graph
+    from ..tasks.scenarios import load_task_set
     from ..traffic import load_traffic
+    from ..traffic.events import EventsConfig, sample_events
 
     prof = get_profile(profile)
     graph, _ = load_city_graph(city, radius_m=radius_m if radius_m is not None else prof.radius_m)

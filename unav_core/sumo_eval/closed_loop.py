@@ -35,10 +35,10 @@ import numpy as np
 import pandas as pd
 
 from ..cache import atomic_path, cache_dir, config_key
-from ..difficulty import GoalPool
 from ..env import EnvConfig, NavWorld, RewardConfig
-from ..graph import RoadGraph
-from ..scenarios import SCENARIOS
+from ..maps.graph import RoadGraph
+from ..tasks.difficulty import GoalPool
+from ..tasks.scenarios import SCENARIOS
 from ..traffic import (
     LEVELS,
     SumoNetwork,

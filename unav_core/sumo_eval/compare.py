@@ -1,10 +1,10 @@
 """The transfer gap: each method on the same held-out tasks in the graph env and in closed-loop SUMO.
 
 For every available city of a profile and every method of :data:`CLOSED_LOOP_METHODS`, the
-method's policy (the study's trained checkpoint, :func:`unav_core.study.train_dir`, or its
+method's policy (the study's trained checkpoint, :func:`unav_core.study.runs.train_dir`, or its
 planner) drives the same held-out tasks (:func:`closed_loop_tasks` of :func:`closed_loop_world`,
 the city within the profile's ``closed_loop_radius_m``) once in the graph env
-(:func:`unav_core.evaluate.run_episodes`) and once inside SUMO (:func:`evaluate_closed_loop`).
+(:func:`unav_core.study.evaluate.run_episodes`) and once inside SUMO (:func:`evaluate_closed_loop`).
 :func:`transfer_gap_table` puts the two side by side. A trained method without a checkpoint is
 reported as missing (train it with the study first: ``unav reproduce``), not replaced.
 """
@@ -20,10 +20,10 @@ import numpy as np
 import pandas as pd
 
 from ..cache import cache_dir, config_key
-from ..difficulty import TaskSet
 from ..env import EnvConfig, NavWorld
-from ..graph import RoadGraph
-from ..scenarios import SCENARIOS
+from ..maps.graph import RoadGraph
+from ..tasks.difficulty import TaskSet
+from ..tasks.scenarios import SCENARIOS
 from .closed_loop import evaluate_closed_loop
 
 CLOSED_LOOP_METHODS: tuple[str, ...] = ("proposed", "ppo", "sac", "astar", "astar_replan")
@@ -63,7 +63,7 @@ def closed_loop_tasks(tasks: TaskSet, *, per_scenario: int, window_s: float) -> 
 
 class CheckpointPolicy:
     """A policy factory for a trained checkpoint: each call (in the SUMO child process) loads the
-    weights with ``weights_only=True`` (:func:`unav_core.train.load_checkpoint`) and returns the
+    weights with ``weights_only=True`` (:func:`unav_core.agents.train.load_checkpoint`) and returns the
     evaluation policy (sampling, as the study evaluates, unless ``greedy``).
 
     Raises
@@ -81,8 +81,8 @@ class CheckpointPolicy:
     def __call__(self, graph: RoadGraph | None = None) -> Any:
         from types import SimpleNamespace
 
+        from ..agents.train import load_checkpoint, make_learner
         from ..env import observation_space
-        from ..train import load_checkpoint, make_learner
 
         spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig().max_actions_roads),
                                  num_envs=1)
@@ -99,7 +99,7 @@ def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed:
     NotTrainedError
         If the method is trained and the study has not trained it for this city, profile and seed.
     """
-    from .. import study
+    from ..study import runs as study
 
     method = study.ALIASES.get(method, method)
     if method in study.PLANNERS:
@@ -113,9 +113,9 @@ def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed:
 def closed_loop_world(city: str, profile: str) -> NavWorld:
     """The world the closed loop runs in: the study's world of ``city``, or its world within the
     profile's ``closed_loop_radius_m`` (same seed, traffic length and task counts)."""
-    from .. import study
     from ..config import get_profile
     from ..env import load_world
+    from ..study import runs as study
 
     radius = get_profile(profile).closed_loop_radius_m
     if radius is None:
@@ -137,10 +137,10 @@ def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
     missing
         ``(city, method) -> reason`` for methods that could not run (no trained checkpoint).
     """
-    from .. import study
     from ..config import get_profile
-    from ..evaluate import run_episodes
-    from ..experiments import code_version
+    from ..study import runs as study
+    from ..study.evaluate import run_episodes
+    from ..study.grid import code_version
 
     prof = get_profile(profile)
     workers = prof.workers if workers is None else workers
@@ -169,8 +169,8 @@ def transfer_gap_table(episodes: pd.DataFrame, missing: dict[tuple[str, str], st
     vehicle lost, simulation error) and, as the reference for the SUMO collision rate, the share of
     SUMO's own background vehicles that collided in the same runs. Path ratio: graph length of the
     roads taken / shortest route, over successful episodes (SUMO's own odometer is ``sumo_odometer_m``)."""
-    from ..evaluate import episode_metrics
-    from ..experiments import method_label
+    from ..study.evaluate import episode_metrics
+    from ..study.grid import method_label
 
     rows = []
     for (city, method), grp in episodes.groupby(["city", "method"], sort=False) if len(episodes) else ():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..events import OBSTACLE_TYPES
+from ..traffic.events import OBSTACLE_TYPES
 
 EPISODE_COLUMNS = ("task_index", "scenario", "level", "realisation", "success", "collision", "truncated",
                    "failed", "reason", "travel_time_s", "path_length_m", "graph_path_m", "shortest_length_m",
@@ -71,7 +71,7 @@ class ClosedLoopConfig:
         step limit normally ends an episode first.
     obstacle_length_m, obstacle_width_m
         Size of the stopped SUMO vehicle realising each obstacle type of
-        :data:`unav_core.events.OBSTACLE_TYPES` (index 0 unused): a parked car (SUMO's passenger
+        :data:`unav_core.traffic.events.OBSTACLE_TYPES` (index 0 unused): a parked car (SUMO's passenger
         length 5 m), a motorcycle 2.2 × 0.9 m, a pedestrian 0.5 × 0.5 m, a road-works site
         10 × 2.5 m.
     max_restarts

@@ -49,10 +49,10 @@ from typing import Any
 
 import numpy as np
 
-from ..difficulty import GoalPool, route_edges
 from ..env import EnvConfig, RewardConfig
 from ..env.observation import ObservationBuilder
-from ..graph import RoadGraph
+from ..maps.graph import RoadGraph
+from ..tasks.difficulty import GoalPool, route_edges
 from .config import ClosedLoopConfig
 from .live import EGO_PREFIX, EventRealiser, LiveNetwork
 

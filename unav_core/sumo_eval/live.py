@@ -4,7 +4,7 @@
 as the recorded series: travel times of a graph edge's SUMO pieces add up), knows which SUMO
 edges follow which, and joins route pieces that SUMO does not connect directly.
 
-:class:`EventRealiser` plays one realisation of an :class:`~unav_core.events.EventTimeline`
+:class:`EventRealiser` plays one realisation of an :class:`~unav_core.traffic.events.EventTimeline`
 in SUMO: an obstacle of type ``k`` on graph edge ``e`` during interval ``t`` is a stopped
 vehicle of type ``unav_obstacle_k`` on one lane of ``e``'s middle SUMO piece (inserted when
 SUMO's insertion checks allow, i.e. not inside another vehicle's braking distance, removed
@@ -20,8 +20,8 @@ import contextlib
 
 import numpy as np
 
-from ..events import OBSTACLE_TYPES
-from ..graph import RoadGraph
+from ..maps.graph import RoadGraph
+from ..traffic.events import OBSTACLE_TYPES
 from .config import ClosedLoopConfig
 
 EGO_PREFIX = "unav_ego_"

@@ -1,0 +1,145 @@
+"""Training loop: log, checkpoints, exact resume, determinism, NaN guard; learning on a real crop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from unav_core.agents.ppo import PPOConfig
+from unav_core.agents.sac import SACConfig
+from unav_core.agents.train import TrainConfig, TrainingDivergedError, convergence_episode, load_checkpoint, train
+from unav_core.env import NavVectorEnv
+from unav_core.study.evaluate import run_episodes
+from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
+
+
+def _env(world, n=16, *, curriculum=False):
+    idx = world.tasks.indices(split="train")
+    sampler = CurriculumSampler(world.tasks, idx) if curriculum else UniformSampler(idx)
+    return NavVectorEnv(n, world=world, sampler=sampler)
+
+
+class RandomPolicy:
+    """Uniform over the valid actions: the baseline the learning tests must beat."""
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, num_envs: int) -> None:
+        pass
+
+    def act(self, obs, env=None) -> np.ndarray:
+        valid = obs["action_mask"] > 0.5
+        u = self.rng.random(valid.shape) * valid
+        return u.argmax(axis=1)
+
+
+def test_convergence_episode_definition():
+    # 50 failures then successes at rate 1: plateau 1, window 10 → first window with ≥ 9 successes
+    # ends at episode 59 (episodes 50..58 are 9 successes in episodes 49..58).
+    s = np.r_[np.zeros(50), np.ones(150)]
+    assert convergence_episode(s, window=10, fraction=0.9) == 59
+    assert np.isnan(convergence_episode(np.zeros(300), window=10))
+    assert np.isnan(convergence_episode(np.ones(5), window=10))
+    # plateau 0.5 (alternating at the end): 90% of it = 0.45 is first reached by a window of 5/10
+    alt = np.r_[np.zeros(100), np.tile([1.0, 0.0], 100)]
+    assert convergence_episode(alt, window=10, fraction=0.9) == 109
+
+
+@pytest.mark.parametrize(("learner", "every", "kill_at"), [
+    (PPOConfig(), 2, 5), (PPOConfig(use_lstm=False), 2, 5),
+    (SACConfig(learning_starts=256, gradient_steps=1), 40, 90)], ids=["lstm_ppo", "mlp_ppo", "sac"])
+def test_killed_run_resumes_to_the_same_result(nav_world, tmp_path, learner, every, kill_at):
+    cfg = TrainConfig(total_episodes=120, checkpoint_every=every, seed=3)
+    full = train(_env(nav_world, curriculum=True), learner, config=cfg, out_dir=tmp_path / "full")
+
+    def kill(update, metrics):
+        if update == kill_at:
+            raise KeyboardInterrupt  # killed one update after a checkpoint
+
+    with pytest.raises(KeyboardInterrupt):
+        train(_env(nav_world, curriculum=True), learner, config=cfg, out_dir=tmp_path / "cut", callback=kill)
+    resumed = train(_env(nav_world, curriculum=True), learner, config=cfg, out_dir=tmp_path / "cut", resume=True)
+    pd.testing.assert_frame_equal(resumed.log, full.log)
+    a, b = full.learner.state_dict(), resumed.learner.state_dict()
+    net = "net" if "net" in a else "actor"
+    for k in a[net]:
+        assert torch.equal(a[net][k], b[net][k]), k
+    assert resumed.env_steps == full.env_steps and resumed.updates == full.updates
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "cut" / "episodes.parquet"), full.log)
+    again = train(_env(nav_world, curriculum=True), learner, config=cfg, out_dir=tmp_path / "cut", resume=True)
+    assert again.updates == full.updates  # a finished run returns at once
+
+
+def test_same_seed_same_run_other_seed_other_run(nav_world):
+    cfg = TrainConfig(total_episodes=150, seed=5)
+    a = train(_env(nav_world), PPOConfig(), config=cfg)
+    b = train(_env(nav_world), PPOConfig(), config=cfg)
+    c = train(_env(nav_world), PPOConfig(), config=TrainConfig(total_episodes=150, seed=6))
+    pd.testing.assert_frame_equal(a.log, b.log)
+    assert not a.log["task_index"].equals(c.log["task_index"])
+    log = a.log
+    assert len(log) >= 150 and log["episode"].tolist() == list(range(len(log)))
+    assert {"success", "collision", "path_length_m", "steps", "return", "level", "curriculum_level",
+            "update", "env_step"} <= set(log.columns)
+    assert (log["curriculum_level"] == -1).all()  # uniform sampler has no level
+
+
+def test_non_finite_reward_stops_with_clear_error_and_keeps_last_checkpoint(nav_world, tmp_path):
+    env = _env(nav_world)
+    step, calls = env.step, [0]
+
+    def bad_step(actions):  # the env's data goes bad after 80 vector steps (update 3 of 32 steps)
+        obs, reward, term, trunc, info = step(actions)
+        calls[0] += 1
+        if calls[0] > 80:
+            reward = reward.copy()
+            reward[3] = np.nan
+        return obs, reward, term, trunc, info
+
+    env.step = bad_step
+    with pytest.raises(TrainingDivergedError, match=r"update 3: env 3 returned reward nan.*last good checkpoint"):
+        train(env, PPOConfig(), config=TrainConfig(total_episodes=10_000, checkpoint_every=1), out_dir=tmp_path)
+    state = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert state["updates"] == 2
+    assert all(torch.isfinite(v).all() for v in state["learner"]["net"].values())
+
+
+def test_bad_resume_and_config_are_clear_errors(nav_world, tmp_path):
+    train(_env(nav_world), PPOConfig(), config=TrainConfig(total_episodes=20), out_dir=tmp_path)
+    with pytest.raises(ValueError, match="checkpoint belongs to another run"):
+        train(_env(nav_world), PPOConfig(use_lstm=False), config=TrainConfig(total_episodes=20),
+              out_dir=tmp_path, resume=True)
+    with pytest.raises(ValueError, match="TrainConfig.total_episodes"):
+        TrainConfig(total_episodes=0)
+    with pytest.raises(TypeError, match="PPOConfig or SACConfig"):
+        train(_env(nav_world), object(), config=TrainConfig(total_episodes=20))
+
+
+# ---------------------------------------------------------------------------------------------
+# Learning: held-out tasks of the crop, each driven once, against a random policy on the same tasks.
+# ---------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def random_success(nav_world) -> float:
+    idx = nav_world.tasks.indices(split="eval")
+    return float(run_episodes(nav_world, RandomPolicy(0), idx, seed=11)["success"].mean())
+
+
+@pytest.mark.parametrize(("name", "learner", "curriculum", "episodes", "threshold"), [
+    ("curriculum_lstm_ppo", PPOConfig(), True, 2000, 0.35),
+    ("ppo", PPOConfig(use_lstm=False), False, 2000, 0.35),
+    ("sac", SACConfig(), False, 1500, 0.35),
+])
+def test_learners_beat_a_random_policy(nav_world, random_success, name, learner, curriculum, episodes, threshold):
+    result = train(_env(nav_world, 64, curriculum=curriculum), learner,
+                   config=TrainConfig(total_episodes=episodes, seed=0))
+    idx = nav_world.tasks.indices(split="eval")
+    evaluated = run_episodes(nav_world, result.learner.policy(seed=1), idx, seed=11)
+    success = float(evaluated["success"].mean())
+    print(f"{name}: held-out success {success:.3f} (random {random_success:.3f}), "
+          f"train wall {result.wall_s:.1f}s")
+    assert random_success < 0.1
+    assert success >= threshold

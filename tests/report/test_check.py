@@ -1,0 +1,141 @@
+import shutil
+
+import pandas as pd
+import pytest
+import yaml
+
+from unav_core.cli import main as cli_main
+from unav_core.report.check import DEFAULT_EXPECTED_DIR, CheckInputError, main_check, run_check
+from unav_core.report.tables import complete_cities, save_table
+from unav_core.study.grid import METHODS, method_label
+
+NO_ROADS = {c: f"no road file for {c}" for c in ("basra", "najaf", "diyala")}
+
+
+def _verdict(report, table, row, column):
+    hit = report.values.query("table == @table and row == @row and column == @column")
+    assert len(hit) == 1, (table, row, column)
+    return hit.iloc[0]
+
+
+def _claim(report, claim_id):
+    return report.claims.set_index("id").loc[claim_id]
+
+
+def _write_fixture(root):
+    """Generated tables with hand-picked values around the paper's (see the comments)."""
+    baselines = pd.DataFrame({
+        "method": ["astar", "ppo", "ppo_lstm", "sac", "proposed", "astar_replan", "oracle"],
+        # Table 6 success: 71 / 81 / 84 / 91 (band 5 pp): astar 70 inside, ppo 75 outside
+        "success_rate_pct": [70.0, 75.0, 80.0, 84.0, 92.0, 78.0, 99.0],
+        # Table 6 collision: 12.5 / 7.4 / 6.1 / 3.5 (band 2 pp): astar 15 outside; ppo 5 < sac 6 breaks the order
+        "collision_rate_pct": [15.0, 5.0, 5.5, 6.0, 3.0, 9.0, 0.0],
+        "convergence_episodes": [None, 900.0, 800.0, 700.0, 500.0, None, None],
+    })
+    save_table(baselines, "table6_baselines", root)
+    cities = pd.DataFrame({
+        "city": ["baghdad", "mosul", "erbil"],
+        # Erbil is not the best city here, so erbil_best_city must fail
+        "success_rate_pct": [88.0, 95.0, 90.0],
+        "collision_rate_pct": [3.0, 4.0, 3.0],
+        "path_length_m": [2500.0, 2600.0, 2400.0],
+        "convergence_episodes": [400.0, 600.0, 450.0],
+    })
+    save_table(complete_cities(cities, NO_ROADS), "table5_cities", root)
+
+
+def test_values_and_claims_get_the_right_verdicts(tmp_path):
+    _write_fixture(tmp_path)
+    tables = tmp_path / "paper_tables"
+    report = run_check(tables, DEFAULT_EXPECTED_DIR, echo=False)
+
+    inside = _verdict(report, "table6_baselines", "astar", "success_rate_pct")
+    assert (inside["verdict"], inside["difference"], inside["band"]) == ("reproduced", -1.0, "±5 pp")
+    outside = _verdict(report, "table6_baselines", "ppo", "success_rate_pct")
+    assert (outside["verdict"], outside["difference"]) == ("not reproduced", -6.0)
+    assert _verdict(report, "table6_baselines", "astar", "collision_rate_pct")["verdict"] == "not reproduced"
+    basra = _verdict(report, "table5_cities", "basra", "success_rate_pct")
+    assert (basra["verdict"], basra["note"]) == ("no data", "no road file for basra")
+    assert _verdict(report, "table5_cities", "erbil", "path_length_paper_units")["verdict"] == "not compared"
+    assert _verdict(report, "table8_ablation", "no_lstm", "success_rate_pct")["verdict"] == "no data"
+
+    assert _claim(report, "baselines_success_order")["verdict"] == "reproduced"  # 92 > 84 > 75 > 70
+    assert _claim(report, "astar_highest_collision")["verdict"] == "reproduced"
+    assert _claim(report, "baselines_collision_order")["verdict"] == "not reproduced"
+    assert _claim(report, "headline_success")["verdict"] == "reproduced"  # 92 vs 91.4
+    assert _claim(report, "table6_convergence_labels")["verdict"] == "reproduced"
+    erbil = _claim(report, "erbil_best_city")
+    assert erbil["verdict"] == "not reproduced" and "3 of 6 with data" in erbil["detail"]
+    assert _claim(report, "diyala_najaf_hardest")["verdict"] == "no data"
+    # "Fast" baghdad 400, erbil 450 (basra no data) < "Medium" mosul 600
+    assert _claim(report, "table5_convergence_labels")["verdict"] == "reproduced"
+    assert _claim(report, "no_shaping_worst")["verdict"] == "no data"  # table 8 not generated
+
+    text = (tables / "check_report.md").read_text(encoding="utf-8")
+    assert text == report.markdown
+    assert "| astar | success_rate_pct | 71 | 70 | -1.00 | ±5 pp | reproduced |" in text
+    assert "`table8_ablation.csv`" in text.split("## Claims")[0]  # listed as not generated
+    assert report.exit_code == 0
+    assert run_check(tables, DEFAULT_EXPECTED_DIR, strict=True, echo=False).exit_code == 1
+
+
+def test_missing_tables_give_no_data_not_a_crash(tmp_path, capsys):
+    report = run_check(tmp_path, DEFAULT_EXPECTED_DIR)
+    assert set(report.values["verdict"]) == {"no data", "not compared"}
+    assert set(report.claims["verdict"]) == {"no data"}
+    assert "table6_baselines.csv not generated" in capsys.readouterr().out
+    assert main_check(["--tables", str(tmp_path)]) == 0
+    assert main_check(["--tables", str(tmp_path), "--strict"]) == 1
+    assert cli_main(["check", "--tables", str(tmp_path), "--strict"]) == 1
+
+
+def test_the_papers_own_tables_satisfy_every_claim_they_can_check(tmp_path):
+    """Feeding the transcribed values back as generated tables must reproduce everything checkable.
+
+    This catches transcription errors and claims that contradict the paper's own tables.
+    """
+    spec = yaml.safe_load((DEFAULT_EXPECTED_DIR / "claims.yaml").read_text(encoding="utf-8"))
+    for name, table in spec["tables"].items():
+        paper = pd.read_csv(DEFAULT_EXPECTED_DIR / f"{name}.csv")
+        renamed = {col: m["generated"] for col, m in table["columns"].items() if "tolerance" in m}
+        save_table(paper[[*table["keys"], *renamed]].rename(columns=renamed), name, tmp_path)
+    report = run_check(tmp_path / "paper_tables", DEFAULT_EXPECTED_DIR, echo=False)
+    compared = report.values[report.values["verdict"] != "not compared"]
+    assert (compared["verdict"] == "reproduced").all() and (compared["difference"] == 0).all()
+    assert "not reproduced" not in set(report.claims["verdict"])
+    reproduced = set(report.claims.query("verdict == 'reproduced'")["id"])
+    assert {"headline_success", "headline_collision", "baselines_success_order", "astar_highest_collision",
+            "city_method_order", "erbil_best_city", "diyala_najaf_hardest", "ablations_lower_success",
+            "ablations_slower_convergence", "curriculum_converges_faster", "no_shaping_worst"} <= reproduced
+
+
+def test_expected_files_use_registry_keys_and_the_papers_labels():
+    for name, table in (("table6_baselines", "table6"), ("table8_ablation", "table8")):
+        paper = pd.read_csv(DEFAULT_EXPECTED_DIR / f"{name}.csv")
+        assert [method_label(m, table=table) for m in paper["method"]] == paper["paper_label"].tolist()
+    t7 = pd.read_csv(DEFAULT_EXPECTED_DIR / "table7_city_methods.csv")
+    assert all(f"{method_label(m, table='table7')} SR" == lab for m, lab in zip(t7["method"], t7["paper_label"]))
+    assert set(t7["method"]) <= set(METHODS)
+
+
+def test_malformed_generated_tables_raise_one_clear_error(tmp_path, capsys):
+    tables = tmp_path / "paper_tables"
+    save_table(pd.DataFrame({"name": ["astar"], "success_rate_pct": [70.0]}), "table6_baselines", tmp_path)
+    with pytest.raises(CheckInputError, match=r"table6_baselines.csv: key columns \['method'\] missing"):
+        run_check(tables, DEFAULT_EXPECTED_DIR, echo=False)
+    save_table(pd.DataFrame({"method": ["astar"], "success_rate_pct": [170.0]}), "table6_baselines", tmp_path)
+    with pytest.raises(CheckInputError, match="outside 0-100; write rates as percentages"):
+        run_check(tables, DEFAULT_EXPECTED_DIR, echo=False)
+    save_table(pd.DataFrame({"method": ["astar", "astar"]}), "table6_baselines", tmp_path)
+    assert main_check(["--tables", str(tables)]) == 2
+    assert "repeated rows" in capsys.readouterr().err
+
+
+def test_malformed_claims_file_names_the_claim_and_the_fix(tmp_path):
+    expected = tmp_path / "expected"
+    shutil.copytree(DEFAULT_EXPECTED_DIR, expected)
+    text = (expected / "claims.yaml").read_text(encoding="utf-8")
+    (expected / "claims.yaml").write_text(text.replace("order: [proposed, sac, ppo, astar]",
+                                                       "order: [proposed, sac, ppo, a_star]"), encoding="utf-8")
+    with pytest.raises(CheckInputError, match=r"claim 'baselines_success_order': unknown method keys \['a_star'\]"):
+        run_check(tmp_path, expected, echo=False)

@@ -1,0 +1,193 @@
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from unav_core.study import grid as experiments
+from unav_core.study.grid import (
+    METHODS,
+    PACKAGE_DIR,
+    GridError,
+    RunSpec,
+    code_version,
+    error_path,
+    load_results,
+    method_label,
+    result_path,
+    run_grid,
+    run_key,
+    source_digest,
+)
+
+
+def random_walk_run(spec: RunSpec) -> pd.DataFrame:
+    """A cheap real run: a seeded random walk on a ring of 10 nodes until it first returns home.
+
+    Every call leaves a marker file (so tests count calls across processes). If the spec names a
+    flag file that exists, the seed in ``fail_seed`` raises, or kills its own process with
+    ``die: true``.
+    """
+    calls = Path(spec.overrides["calls_dir"])
+    (calls / f"{spec.seed}-{uuid.uuid4().hex}").touch()
+    if spec.seed == spec.overrides.get("fail_seed") and Path(spec.overrides["flag"]).exists():
+        if spec.overrides.get("die"):
+            os.kill(os.getpid(), signal.SIGKILL)
+        raise RuntimeError(f"planned failure of seed {spec.seed}")
+    rng = np.random.default_rng(spec.seed)
+    node, steps = 0, 0
+    while True:
+        node = (node + rng.choice([-1, 1])) % 10
+        steps += 1
+        if node == 0:
+            return pd.DataFrame({"episode": [0], "return_steps": [steps]})
+
+
+def _specs(tmp_path, seeds, **extra):
+    calls = tmp_path / "calls"
+    calls.mkdir(exist_ok=True)
+    overrides = {"calls_dir": str(calls), "flag": str(tmp_path / "flag"), **extra}
+    return [RunSpec("train_eval", "proposed", "erbil", s, ("dense",), "smoke", overrides) for s in seeds]
+
+
+def _calls(tmp_path) -> dict[int, int]:
+    counts: dict[int, int] = {}
+    for p in (tmp_path / "calls").iterdir():
+        seed = int(p.name.split("-")[0])
+        counts[seed] = counts.get(seed, 0) + 1
+    return counts
+
+
+PINNED_CODE = "pinned-for-grid-tests"
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
+    # The resume tests compare keys across several grid calls; pin the code version so an edit to
+    # any unav_core file meanwhile cannot change them. Real code versions: the key test below.
+    monkeypatch.setattr(experiments, "code_version", lambda: PINNED_CODE)
+
+
+def test_failed_run_is_recorded_and_only_it_is_recomputed(tmp_path):
+    (tmp_path / "flag").touch()
+    specs = _specs(tmp_path, [0, 1, 2, 3], fail_seed=2)
+    first = run_grid(specs, random_walk_run, workers=2, progress=False)
+    key2 = run_key(specs[2])
+    assert sorted(first.computed) == sorted(run_key(s) for s in specs if s.seed != 2)
+    assert first.failed == {key2: "RuntimeError: planned failure of seed 2"}
+    assert json.loads(error_path(key2).read_text())["error"] == "RuntimeError: planned failure of seed 2"
+    with pytest.raises(GridError, match="failed: RuntimeError: planned failure of seed 2"):
+        load_results(specs)
+
+    (tmp_path / "flag").unlink()
+    second = run_grid(specs, random_walk_run, workers=2, progress=False)
+    assert second.computed == [key2] and len(second.cached) == 3 and second.ok
+    assert _calls(tmp_path) == {0: 1, 1: 1, 2: 2, 3: 1}
+    assert not error_path(key2).exists()
+
+    results = load_results(specs)
+    assert results["seed"].tolist() == [0, 1, 2, 3]
+    assert (results["method"] == "proposed").all() and (results["scenarios"] == "dense").all()
+    again = [random_walk_run(s)["return_steps"].item() for s in specs]  # same seed, same result
+    assert results["return_steps"].tolist() == again
+
+
+def test_grid_resumes_after_a_worker_process_is_killed(tmp_path):
+    (tmp_path / "flag").touch()
+    specs = _specs(tmp_path, range(6), fail_seed=1, die=True)
+    first = run_grid(specs, random_walk_run, workers=2, progress=False)
+    assert run_key(specs[1]) in first.failed and "worker process died" in first.failed[run_key(specs[1])]
+    assert set(first.computed) | set(first.failed) == {run_key(s) for s in specs}
+    assert all(result_path(k).exists() for k in first.computed)
+
+    (tmp_path / "flag").unlink()
+    second = run_grid(specs, random_walk_run, workers=2, progress=False)
+    assert second.ok and sorted(second.computed) == sorted(first.failed)
+    calls = _calls(tmp_path)
+    assert all(calls[s.seed] == 1 for s in specs if run_key(s) in first.computed)
+    assert len(load_results(specs)) == 6
+
+
+def test_grid_process_killed_midway_resumes_without_recomputing(tmp_path):
+    (tmp_path / "flag").touch()
+    specs = _specs(tmp_path, [0, 1, 2, 3], fail_seed=2, die=True)
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import test_grid as t; "
+        "from pathlib import Path; t.experiments.code_version = lambda: t.PINNED_CODE; "
+        "t.run_grid(t._specs(Path(sys.argv[2]), [0, 1, 2, 3], fail_seed=2, die=True), "
+        "t.random_walk_run, workers=1, progress=False)"
+    )
+    env = {**os.environ, "UNAV_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent), str(tmp_path)],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert [result_path(run_key(s)).exists() for s in specs] == [True, True, False, False]
+
+    (tmp_path / "flag").unlink()
+    report = run_grid(specs, random_walk_run, workers=1, progress=False)
+    assert sorted(report.cached) == sorted(run_key(s) for s in specs[:2])
+    assert sorted(report.computed) == sorted(run_key(s) for s in specs[2:])
+    assert _calls(tmp_path) == {0: 1, 1: 1, 2: 2, 3: 1}
+
+
+def test_run_key_covers_config_and_code_version(tmp_path):
+    base = RunSpec("train_eval", "ppo", "baghdad", 0, ("closures",), "quick", {"lr": 3e-4})
+    variants = [
+        RunSpec("train_eval", "ppo", "baghdad", 1, ("closures",), "quick", {"lr": 3e-4}),
+        RunSpec("train_eval", "ppo", "baghdad", 0, ("closures",), "quick", {"lr": 1e-3}),
+        RunSpec("train_eval", "sac", "baghdad", 0, ("closures",), "quick", {"lr": 3e-4}),
+        RunSpec("train_eval", "ppo", "baghdad", 0, ("closures",), "smoke", {"lr": 3e-4}),
+        RunSpec("train_eval", "ppo", "mosul", 0, ("closures",), "quick", {"lr": 3e-4}),
+        RunSpec("eval", "ppo", "baghdad", 0, ("closures",), "quick", {"lr": 3e-4}),
+        RunSpec("train_eval", "ppo", "baghdad", 0, (), "quick", {"lr": 3e-4}),
+    ]
+    keys = {run_key(base), *(run_key(v) for v in variants)}
+    assert len(keys) == 1 + len(variants)
+    same = RunSpec("train_eval", "ppo", "Baghdad", 0, ["closures"], "quick", {"lr": 3e-4})
+    assert run_key(same) == run_key(base) and same == base
+    assert run_key(base, code="aaaa") != run_key(base, code="bbbb")
+    assert run_key(base) == run_key(base, code=PINNED_CODE)
+    assert len(code_version()) == 16  # the real digest (the module attribute is pinned)
+
+    pkg = tmp_path / "pkg"
+    shutil.copytree(PACKAGE_DIR, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    before = source_digest(pkg)
+    assert len(before) == 16 and before == source_digest(pkg)
+    with open(pkg / "study" / "grid.py", "a") as fh:
+        fh.write("\n# edited\n")
+    assert source_digest(pkg) != before
+
+
+def test_run_spec_rejects_bad_fields_and_labels_cover_every_method():
+    with pytest.raises(ValueError, match="unknown method 'ppo2'"):
+        RunSpec("train_eval", "ppo2", "erbil", 0)
+    with pytest.raises(ValueError, match="unknown city 'london'"):
+        RunSpec("train_eval", "ppo", "london", 0)
+    with pytest.raises(ValueError, match="JSON-serialisable"):
+        RunSpec("train_eval", "ppo", "erbil", 0, overrides={"x": object()})
+    with pytest.raises(ValueError, match="sequence of names"):
+        RunSpec("train_eval", "ppo", "erbil", 0, scenarios="dense")
+    assert method_label("proposed", table="table8") == "Full proposed model"
+    assert method_label("ppo_lstm", table="table7") == "DRL-LSTM"
+    assert {m for m in METHODS if METHODS[m].ablation} == {"no_lstm", "no_curriculum", "distance_only",
+                                                          "no_shaping"}
+
+
+def test_run_function_must_be_picklable_and_return_a_table(tmp_path):
+    specs = _specs(tmp_path, [0, 1])
+    with pytest.raises(TypeError, match="define it at module level"):
+        run_grid(specs, lambda s: {"x": 1}, workers=1, progress=False)
+    report = run_grid(specs[:1], _bad_columns_run, workers=1, progress=False)
+    assert "reserved spec columns ['seed']" in report.failed[run_key(specs[0])]
+
+
+def _bad_columns_run(spec: RunSpec) -> dict:
+    return {"seed": spec.seed}

@@ -1,0 +1,356 @@
+"""Training loop: vectorised rollouts, per-episode log, atomic checkpoints, exact resume.
+
+``train(env, learner_config, config=TrainConfig(...), out_dir=...)`` trains a PPO (LSTM or
+MLP) or discrete-SAC learner on a batched env the caller built (world, task sampler —
+curriculum or uniform — and reward settings are the caller's choice, see
+:mod:`unav_core.agents.ppo` for the configurations of the paper). One *update* is one
+``learner.collect(env)`` (a rollout of ``rollout_steps`` vector steps) followed by one
+``learner.update()``. Training stops at the first update boundary at which at least
+``total_episodes`` episodes have finished (the paper: 10,000); the training progress that
+drives the env's sparse-to-dense shaping schedule is ``finished episodes / total_episodes``.
+
+Outputs in ``out_dir``
+----------------------
+``episodes.parquet``
+    One row per finished episode, in the order they finished (within one vector step, by
+    env index): ``episode`` (0-based), ``update``, ``env_step`` (vector steps × N so far),
+    the env's ``info["episode"]`` fields (``success``, ``collision``, ``truncated``,
+    ``return`` (env reward units), ``steps``, ``path_length_m``, ``shortest_length_m``,
+    ``travel_time_s``, ``task_index``, ``level`` (the task's difficulty level), ``scenario``,
+    ``episode_id``) and ``curriculum_level`` (the sampler's current level after the
+    episode was recorded; -1 for samplers without levels).
+``checkpoint.pt``
+    Written atomically every ``checkpoint_every`` updates and at the end: learner state
+    (networks, optimisers, RNG states, the rollout state and replay buffer), the env's
+    mutable state (vehicles, RNG, task sampler), the log and the counters.
+
+Determinism and resume
+----------------------
+All randomness flows from ``TrainConfig.seed`` through explicit generators (env RNG via
+``env.reset(seed)``, torch generators for action sampling, numpy generators for minibatch
+order and replay sampling). ``train`` runs with ``torch.use_deterministic_algorithms(True)``
+and ``torch.set_num_threads(torch_threads)`` (restored afterwards): CPU kernels reduce in a
+thread-count-dependent order, so results are bit-identical for the same seed *and* thread
+count. A run killed at any point resumes (``resume=True``) from its last checkpoint, an
+update boundary where everything above was saved, and reproduces the uninterrupted run
+bit for bit (tested).
+
+Non-finite values
+-----------------
+A NaN/inf reward from the env, loss or gradient norm raises :class:`TrainingDivergedError`
+naming the update; the parameters are not stepped and the last checkpoint on disk (the
+last good state) is kept.
+
+Convergence episodes (Table 8)
+------------------------------
+:func:`convergence_episode`: with ``r_i`` the success rate over the ``window`` episodes
+ending at episode ``i`` and the plateau ``P`` the success rate over the last
+``plateau_fraction`` of the run, the convergence episode is the first ``i`` (1-based count
+of episodes) with ``r_i >= fraction · P``; undefined (NaN) when ``P = 0``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from ..cache import atomic_path, config_key
+from .nets import NonFiniteError
+from .ppo import PPO, PPOConfig
+from .sac import SAC, SACConfig
+
+Learner = PPO | SAC
+LearnerConfig = PPOConfig | SACConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How long and how a run goes (the learner's own knobs are in its config).
+
+    Parameters
+    ----------
+    total_episodes
+        Training episodes (paper: 10,000); the run ends at the first update boundary past it.
+    seed
+        Seed of the env reset and the learner.
+    checkpoint_every
+        Updates between checkpoints (a checkpoint is also written at the end).
+    torch_threads
+        ``torch.set_num_threads`` during training. 1 by default: the networks are small,
+        a second thread speeds an update up by well under 2× on this 2-core machine, and
+        results are reproducible only for a fixed thread count.
+    progress
+        Show a tqdm progress bar (success rate over the last 100 episodes, env steps/s).
+    """
+
+    total_episodes: int = 10_000
+    seed: int = 0
+    checkpoint_every: int = 25
+    torch_threads: int = 1
+    progress: bool = False
+
+    def __post_init__(self):
+        for name in ("total_episodes", "checkpoint_every", "torch_threads"):
+            if not int(getattr(self, name)) >= 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+
+
+class TrainingDivergedError(RuntimeError):
+    """A loss or gradient became NaN/inf; the last good checkpoint is kept."""
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns."""
+
+    learner: Learner
+    log: pd.DataFrame
+    """The per-episode log (see the module docstring)."""
+    updates: int
+    env_steps: int
+    wall_s: float
+    """Seconds spent in this call (a resumed run counts only the resumed part)."""
+    log_path: Path | None
+    checkpoint_path: Path | None
+
+    @property
+    def episodes(self) -> int:
+        return len(self.log)
+
+    def convergence_episode(self, **kwargs) -> float:
+        """:func:`convergence_episode` of this run's success column."""
+        return convergence_episode(self.log["success"].to_numpy(), **kwargs)
+
+
+def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int) -> Learner:
+    """Build the learner a config describes for ``env``'s spaces and number of envs."""
+    if isinstance(config, PPOConfig):
+        return PPO(env.single_observation_space, env.num_envs, config=config, seed=seed)
+    if isinstance(config, SACConfig):
+        return SAC(env.single_observation_space, env.num_envs, config=config, seed=seed)
+    raise TypeError(f"learner config must be a PPOConfig or SACConfig, got {type(config).__name__}")
+
+
+def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: TrainConfig = TrainConfig(),
+          out_dir: str | Path | None = None, resume: bool = False,
+          callback: Callable[[int, dict[str, float]], None] | None = None) -> TrainResult:
+    """Train a learner on ``env`` until ``config.total_episodes`` episodes have finished.
+
+    Parameters
+    ----------
+    env
+        A batched navigation env (:class:`~unav_core.env.NavVectorEnv`), built by the caller
+        with its task sampler and reward settings; ``train`` resets it with ``config.seed``.
+    learner_config
+        :class:`~unav_core.agents.ppo.PPOConfig` or :class:`~unav_core.agents.sac.SACConfig`.
+    config
+        Run length, seed, checkpointing, threads, progress bar.
+    out_dir
+        Folder for ``episodes.parquet`` and ``checkpoint.pt``; ``None`` keeps everything in memory.
+    resume
+        Continue from ``out_dir/checkpoint.pt`` if it exists (a finished run returns at once).
+    callback
+        Called as ``callback(update, metrics)`` after every update (and checkpoint).
+
+    Raises
+    ------
+    TrainingDivergedError
+        On a NaN/inf loss or gradient.
+    ValueError
+        If the checkpoint to resume was written for another configuration or env size.
+    """
+    out = Path(out_dir) if out_dir is not None else None
+    ckpt = out / "checkpoint.pt" if out is not None else None
+    log_path = out / "episodes.parquet" if out is not None else None
+    prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(config.torch_threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        learner = make_learner(learner_config, env, seed=config.seed)
+        run_key = config_key(type(learner_config).__name__, asdict(learner_config), config.seed,
+                             config.total_episodes, env.num_envs)
+        log = _EpisodeLog()
+        updates = env_steps = 0
+        if resume and ckpt is not None and ckpt.exists():
+            state = load_checkpoint(ckpt)
+            if state["run_key"] != run_key:
+                raise ValueError(f"{ckpt}: checkpoint belongs to another run (learner config, seed, episodes or "
+                                 "number of envs differ); use another out_dir or resume=False")
+            learner.load_state_dict(state["learner"])
+            _load_env_state(env, state["env"])
+            log.load(state["log"])
+            updates, env_steps = state["updates"], state["env_steps"]
+        else:
+            obs, _ = env.reset(seed=config.seed)
+            learner.start(obs)
+        t0 = time.perf_counter()
+        steps0 = env_steps
+        bar = tqdm(total=config.total_episodes, initial=min(len(log), config.total_episodes), unit="ep",
+                   disable=not config.progress, desc=type(learner).__name__)
+        while len(log) < config.total_episodes:
+            if hasattr(env, "set_progress"):
+                env.set_progress(min(len(log) / config.total_episodes, 1.0))
+            before = len(log)
+            try:
+                for info in learner.collect(env):
+                    log.add(info, update=updates, env_step=env_steps, sampler=getattr(env, "sampler", None))
+                env_steps += learner.config.rollout_steps * env.num_envs
+                metrics = learner.update()
+            except NonFiniteError as err:
+                kept = f"the last good checkpoint is {ckpt}" if ckpt is not None and ckpt.exists() else \
+                    "no checkpoint was written yet"
+                raise TrainingDivergedError(f"update {updates + 1}: {err}; {kept}") from err
+            updates += 1
+            bar.update(min(len(log), config.total_episodes) - min(before, config.total_episodes))
+            bar.set_postfix(success=f"{log.recent_success():.2f}",
+                            steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
+            done = len(log) >= config.total_episodes
+            if ckpt is not None and (updates % config.checkpoint_every == 0 or done):
+                _save(ckpt, log_path, learner, env, log, updates, env_steps, run_key)
+            if callback is not None:
+                callback(updates, metrics)
+        bar.close()
+        return TrainResult(learner, log.frame(), updates, env_steps, time.perf_counter() - t0, log_path, ckpt)
+    finally:
+        torch.set_num_threads(prev_threads)
+        torch.use_deterministic_algorithms(prev_det)
+
+
+def convergence_episode(success: np.ndarray, *, window: int = 100, fraction: float = 0.9,
+                        plateau_fraction: float = 0.1) -> float:
+    """First episode (1-based count) whose rolling success rate reaches ``fraction`` of the plateau.
+
+    Parameters
+    ----------
+    success
+        0/1 success per training episode, in order.
+    window
+        Episodes in the rolling success rate.
+    fraction
+        Share of the plateau to reach (90 %).
+    plateau_fraction
+        The plateau is the success rate over this last share of the episodes (at least
+        ``window`` episodes).
+
+    Returns
+    -------
+    float
+        The episode count, or NaN if the plateau is 0 or the log is shorter than ``window``.
+    """
+    s = np.asarray(success, dtype=float)
+    if s.size < window:
+        return float("nan")
+    plateau = s[-max(window, int(np.ceil(plateau_fraction * s.size))):].mean()
+    if plateau <= 0:
+        return float("nan")
+    rolling = np.convolve(s, np.ones(window) / window, mode="valid")  # rolling[j] ends at episode j + window
+    hit = np.flatnonzero(rolling >= fraction * plateau - 1e-12)
+    return float(hit[0] + window)
+
+
+class _EpisodeLog:
+    """Columns of finished episodes, appended per vector step."""
+
+    def __init__(self):
+        self.cols: dict[str, list[np.ndarray]] = {}
+        self.n = 0
+        self._recent: list[float] = []
+
+    def add(self, info: dict[str, np.ndarray], *, update: int, env_step: int, sampler: Any) -> None:
+        done = np.asarray(info["done"], dtype=bool)
+        k = int(done.sum())
+        row = {"episode": np.arange(self.n, self.n + k), "update": np.full(k, update),
+               "env_step": np.full(k, env_step)}
+        row |= {key: np.asarray(v)[done] for key, v in info.items() if key != "done"}
+        row["curriculum_level"] = np.full(k, int(getattr(sampler, "level", -1)))
+        for key, v in row.items():
+            self.cols.setdefault(key, []).append(v)
+        self.n += k
+        self._recent = (self._recent + row["success"].astype(float).tolist())[-100:]
+
+    def recent_success(self) -> float:
+        return float(np.mean(self._recent)) if self._recent else 0.0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def frame(self) -> pd.DataFrame:
+        return pd.DataFrame({k: np.concatenate(v) for k, v in self.cols.items()})
+
+    def state(self) -> dict[str, Any]:
+        return {"cols": {k: np.concatenate(v) for k, v in self.cols.items()}, "recent": self._recent}
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.cols = {k: [v] for k, v in state["cols"].items()}
+        self.n = len(next(iter(state["cols"].values()))) if state["cols"] else 0
+        self._recent = list(state["recent"])
+
+
+def _checkpoint_globals() -> list:
+    """The only non-tensor types a checkpoint may hold: numpy arrays and RNG states, and the
+    task samplers (their state is part of the run); anything else refuses to load."""
+    import numpy.random._pickle as np_pickle
+    from numpy.random import PCG64, SeedSequence, bit_generator
+
+    from ..tasks.curriculum import CurriculumConfig, CurriculumSampler, FixedSampler, UniformSampler
+
+    dtypes = [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
+    return [np.ndarray, np.dtype, *dtypes, np._core.multiarray._reconstruct, np._core.multiarray.scalar, PCG64,
+            SeedSequence, np_pickle.__generator_ctor, np_pickle.__bit_generator_ctor,
+            bit_generator.__pyx_unpickle_SeedSequence, CurriculumSampler, CurriculumConfig,
+            UniformSampler, FixedSampler]
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`train` with ``weights_only=True`` (no arbitrary code)."""
+    with torch.serialization.safe_globals(_checkpoint_globals()):
+        return torch.load(path, weights_only=True)
+
+
+def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, updates: int, env_steps: int,
+          run_key: str) -> None:
+    state = {"run_key": run_key, "learner": learner.state_dict(), "env": _env_state(env), "log": log.state(),
+             "updates": updates, "env_steps": env_steps}
+    with atomic_path(log_path) as tmp:
+        log.frame().to_parquet(tmp, index=False)
+    with atomic_path(ckpt) as tmp:
+        torch.save(state, tmp)
+
+
+def _env_state(env) -> dict[str, Any]:
+    """The mutable state of a :class:`~unav_core.env.NavVectorEnv` core.
+
+    Per-run state is every writeable array with one row per env, every scalar, the RNG and
+    the task sampler; everything else on the core (read-only lookup tables, the observation
+    builder, views of the task set, world, graph and configs) is rebuilt with the env.
+    """
+    core = env.unwrapped._core
+    n = core.N
+
+    def is_state(key: str, value: Any) -> bool:
+        if key == "sampler":
+            return True
+        if isinstance(value, np.ndarray):
+            return value.flags.writeable and value.ndim >= 1 and value.shape[0] == n
+        return isinstance(value, (bool, int, float, np.generic, np.random.Generator))
+
+    state = {k: v for k, v in vars(core).items() if is_state(k, v)}
+    return {"core": state, "trace": list(getattr(env, "_trace", []))}
+
+
+def _load_env_state(env, state: dict[str, Any]) -> None:
+    core = env.unwrapped._core
+    if state["core"]["N"] != core.N:
+        raise ValueError(f"checkpoint has {state['core']['N']} envs, this env has {core.N}")
+    for k, v in state["core"].items():
+        setattr(core, k, v)
+    env._trace = list(state["trace"])

@@ -1,0 +1,1 @@
+"""Road maps: the city registry, road sources, the compiled RoadGraph and the dataset table."""

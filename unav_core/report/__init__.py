@@ -1,0 +1,1 @@
+"""Reports: paper tables, figures and the check against the paper."""

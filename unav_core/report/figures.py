@@ -1,0 +1,298 @@
+"""Figures: drawing road networks and saving figures atomically with the ODbL attribution.
+
+Notebooks call these; each figure that shows OSM-derived data carries the ODbL attribution.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+from ..cache import atomic_path  # noqa: E402
+from ..maps.graph import RoadGraph  # noqa: E402
+from .tables import ODBL_ATTRIBUTION  # noqa: E402
+
+CLASS_STYLE = {0: ("#c0392b", 1.6), 1: ("#e67e22", 1.0), 2: ("#7f8c8d", 0.35)}
+"""Colour and line width per road class (highway, major, minor)."""
+
+
+def _one_direction(graph: RoadGraph) -> np.ndarray:
+    """Edge ids drawing every road once (one direction of each two-way road)."""
+    rev = graph.reverse_edge
+    return np.flatnonzero((rev < 0) | (np.arange(graph.n_edges) < rev))
+
+
+def edge_segments(graph: RoadGraph, edges: np.ndarray | None = None) -> list[np.ndarray]:
+    """Polylines (``(k, 2)`` arrays, metres) of ``edges`` (default: one direction of every road)."""
+    if edges is None:
+        edges = _one_direction(graph)
+    off = graph.geom_offsets
+    return [np.column_stack((graph.geom_x[off[e]:off[e + 1]], graph.geom_y[off[e]:off[e + 1]])) for e in edges]
+
+
+def plot_network(ax: plt.Axes, graph: RoadGraph, *, edge_values: np.ndarray | None = None,
+                 cmap: str = "RdYlGn", vmin: float = 0.0, vmax: float = 1.0,
+                 title: str | None = None) -> LineCollection:
+    """Draw ``graph`` on ``ax``, coloured by road class or by ``edge_values`` (one per edge).
+
+    Returns the line collection (for a colour bar when ``edge_values`` is given).
+    """
+    edges = _one_direction(graph)
+    order = edges[np.argsort(-graph.edge_class[edges], kind="stable")]  # minor roads first, highways on top
+    segs = edge_segments(graph, order)
+    if edge_values is None:
+        colors = [CLASS_STYLE[int(c)][0] for c in graph.edge_class[order]]
+        widths = [CLASS_STYLE[int(c)][1] for c in graph.edge_class[order]]
+        lc = LineCollection(segs, colors=colors, linewidths=widths)
+    else:
+        widths = [CLASS_STYLE[int(c)][1] + 0.3 for c in graph.edge_class[order]]
+        lc = LineCollection(segs, array=np.asarray(edge_values)[order], cmap=cmap, linewidths=widths)
+        lc.set_clim(vmin, vmax)
+    ax.add_collection(lc)
+    ax.set_xlim(graph.x.min(), graph.x.max())
+    ax.set_ylim(graph.y.min(), graph.y.max())
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(title)
+    return lc
+
+
+def plot_no_data(ax: plt.Axes, name: str, reason: str) -> None:
+    """Fill ``ax`` with a "no data" panel for a city, with the reason wrapped."""
+    import textwrap
+
+    ax.text(0.5, 0.5, "no data\n\n" + textwrap.fill(reason, 38), ha="center", va="center",
+            fontsize=8, transform=ax.transAxes, color="#555555")
+    ax.set_title(name)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def save_figure(fig: plt.Figure, path: Path, *, credit: bool = True, dpi: int = 130) -> Path:
+    """Save ``fig`` to ``path`` atomically (PNG), with the ODbL credit line when ``credit``."""
+    path = Path(path)
+    if credit:
+        fig.text(0.99, 0.005, ODBL_ATTRIBUTION, ha="right", va="bottom", fontsize=7, color="#444444")
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
+    return path
+
+
+def city_networks_figure(data: list, *, ncols: int = 3) -> plt.Figure:
+    """One panel per city (:class:`~unav_core.maps.dataset.CityData`): its study network or a no-data panel."""
+    nrows = -(-len(data) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 4.2 * nrows), squeeze=False)
+    for ax, item in zip(axes.flat, data):
+        if item.graph is None:
+            plot_no_data(ax, item.city.name, item.reason)
+        else:
+            g = item.graph
+            plot_network(ax, g, title=f"{item.city.name} ({g.n_nodes:,} nodes)")
+    for ax in list(axes.flat)[len(data):]:
+        ax.set_visible(False)
+    handles = [plt.Line2D([], [], color=c, lw=w + 0.8) for c, w in CLASS_STYLE.values()]
+    fig.legend(handles, ["expressway", "arterial", "local street"], loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    return fig
+
+
+def difficulty_figure(entries: list) -> plt.Figure:
+    """Distribution of D and of each raw Eq. 7 term, one row per city.
+
+    ``entries`` holds ``(name, TaskSet or None, reason)``; D panels mark the level thresholds.
+    """
+    from ..tasks.difficulty import TERM_UNITS, TERMS
+
+    cols = ["D", *TERMS]
+    fig, axes = plt.subplots(len(entries), len(cols), figsize=(3.0 * len(cols), 2.3 * len(entries)),
+                             squeeze=False)
+    for row, (name, tasks, reason) in zip(axes, entries):
+        if tasks is None:
+            plot_no_data(row[0], name, reason)
+            for ax in row[1:]:
+                ax.set_visible(False)
+            continue
+        for ax, col in zip(row, cols):
+            x = tasks.D if col == "D" else getattr(tasks, f"raw_{col}")
+            ax.hist(x, bins=40, color="#34495e")
+            if col == "D":
+                for t in tasks.thresholds[1:-1]:
+                    ax.axvline(t, color="#e67e22", lw=1)
+            ax.set_title(f"{name}: {col}" if col == "D" else f"{col} ({TERM_UNITS[col]})", fontsize=9)
+            ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def level_examples_figure(graph: RoadGraph, tasks, *, per_level: int = 3, seed: int = 0) -> plt.Figure:
+    """One map per curriculum level with the shortest routes of ``per_level`` (<= 5) random
+    tasks (dot: start, star: goal)."""
+    from ..tasks.difficulty import route_edges
+
+    rng = np.random.default_rng(seed)
+    K = tasks.n_levels
+    fig, axes = plt.subplots(1, K, figsize=(3.4 * K, 3.6), squeeze=False)
+    colors = ["#1f4e9c", "#8e44ad", "#17a589", "#2c3e50", "#d4ac0d"]
+    for k, ax in enumerate(axes[0]):
+        plot_network(ax, graph, title=f"level {k + 1}")
+        members = np.flatnonzero(tasks.level == k)
+        pick = rng.choice(members, size=min(per_level, len(members)), replace=False)
+        routes = route_edges(graph, tasks.pool, tasks.start[pick], tasks.goal_index[pick])
+        for i, route in enumerate(routes):
+            ax.add_collection(LineCollection(edge_segments(graph, route[route >= 0]), colors=[colors[i]],
+                                             linewidths=2.2, zorder=3))
+            s, g = tasks.start[pick[i]], tasks.goal[pick[i]]
+            ax.scatter([graph.x[s]], [graph.y[s]], s=18, color=colors[i], edgecolors="black", zorder=4)
+            ax.scatter([graph.x[g]], [graph.y[g]], s=60, marker="*", color=colors[i], edgecolors="black", zorder=4)
+    fig.tight_layout()
+    return fig
+
+
+def learning_curves_figure(logs, *, labels: dict[str, str], window: int = 100) -> plt.Figure:
+    """Figure 3: rolling training success rate per method (mean over cities and seeds, band = min–max),
+    and the curriculum level over training for the methods with a curriculum.
+
+    ``logs`` is :func:`unav_core.study.runs.training_logs`'s frame.
+    """
+    fig, (ax, axl) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [2, 1]})
+    for method, grp in logs.groupby("method", sort=False):
+        curves = [g["success"].astype(float).rolling(window, min_periods=1).mean().to_numpy() * 100
+                  for _, g in grp.groupby(["city", "seed"])]
+        n = min(len(c) for c in curves)
+        stack = np.vstack([c[:n] for c in curves])
+        x = np.arange(1, n + 1)
+        (line,) = ax.plot(x, stack.mean(axis=0), lw=1.4, label=labels.get(method, method))
+        ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), color=line.get_color(), alpha=0.12)
+        if (grp["curriculum_level"] >= 0).any():
+            lv = np.vstack([g["curriculum_level"].to_numpy()[:n] for _, g in grp.groupby(["city", "seed"])])
+            axl.plot(x, lv.mean(axis=0) + 1, lw=1.2, color=line.get_color(), label=labels.get(method, method))
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(f"success rate, last {window} episodes (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8, ncol=2)
+    ax.set_title("Training success (mean over cities and seeds; band: min–max)")
+    axl.set_xlabel("training episode")
+    axl.set_ylabel("curriculum level (mean)")
+    axl.set_title("Curriculum level")
+    axl.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def scenario_bars_figure(table) -> plt.Figure:
+    """Figure 2: success rate per scenario type (groups) and method (bars), with 95 % CI whiskers.
+
+    ``table`` is :func:`unav_core.study.results.scenario_table`'s frame.
+    """
+    scen = list(dict.fromkeys(table["scenario"]))
+    methods = list(dict.fromkeys(table["method"]))
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    for j, m in enumerate(methods):
+        rows = table[table["method"] == m].set_index("scenario").reindex(scen)
+        err = np.vstack([rows["success_rate_pct"] - rows["success_rate_pct_lo"],
+                         rows["success_rate_pct_hi"] - rows["success_rate_pct"]])
+        ax.bar(np.arange(len(scen)) + (j - (len(methods) - 1) / 2) * width, rows["success_rate_pct"], width,
+               yerr=np.nan_to_num(err), capsize=2, label=rows["label"].dropna().iloc[0])
+    ax.set_xticks(np.arange(len(scen)), scen, rotation=15)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8, ncol=4)
+    ax.set_title("Success rate per urban scenario (held-out tasks, available cities pooled)")
+    fig.tight_layout()
+    return fig
+
+
+def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, start: int, goal: int,
+                           obstacle_edges: np.ndarray, closed_edges: np.ndarray, title: str) -> plt.Figure:
+    """Figure 4: routes (node sequences) of several methods on the same task, with events drawn."""
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    plot_network(ax, graph, title=title)
+    nodes = np.concatenate([np.asarray(r) for r in routes.values()] + [[start, goal]])
+    pad = 250.0
+    ax.set_xlim(graph.x[nodes].min() - pad, graph.x[nodes].max() + pad)
+    ax.set_ylim(graph.y[nodes].min() - pad, graph.y[nodes].max() + pad)
+    for label, route in routes.items():
+        route = np.asarray(route)
+        ax.plot(graph.x[route], graph.y[route], lw=3, alpha=0.8, label=label)
+    for edges, colour, name in ((obstacle_edges, "#8e44ad", "obstacle"), (closed_edges, "black", "closure")):
+        if len(edges):
+            mid = [seg[len(seg) // 2] for seg in edge_segments(graph, np.asarray(edges))]
+            ax.scatter(*np.array(mid).T, marker="x" if name == "closure" else "o", s=30, color=colour,
+                       zorder=5, label=f"{name} (at departure)")
+    ax.scatter(graph.x[start], graph.y[start], s=80, marker="s", color="tab:green", zorder=6, label="start")
+    ax.scatter(graph.x[goal], graph.y[goal], s=120, marker="*", color="tab:red", zorder=6, label="goal")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def closed_loop_trajectory_figure(graph: RoadGraph, episode: dict, *, goal: int,
+                                  graph_route: np.ndarray | None = None, title: str) -> plt.Figure:
+    """One closed-loop SUMO episode (a row of :func:`unav_core.sumo_eval.evaluate_closed_loop`) on the
+    map: the roads the policy chose (``graph_edges``), the vehicle's SUMO positions every 5 s
+    (``trace_lonlat``), the ``goal`` node and, if given, the route (node sequence) the same policy
+    drove on the same task in the graph env."""
+    import pyproj
+
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    plot_network(ax, graph, title=title)
+    edges = np.asarray(episode["graph_edges"], dtype=np.int64)
+    xs = [graph.x[graph.edge_u[edges]], graph.x[graph.edge_v[edges]]]
+    ys = [graph.y[graph.edge_u[edges]], graph.y[graph.edge_v[edges]]]
+    for seg in edge_segments(graph, edges):
+        ax.plot(seg[:, 0], seg[:, 1], color="tab:blue", lw=4, alpha=0.6)
+    ax.plot([], [], color="tab:blue", lw=4, alpha=0.6, label="roads chosen in SUMO")
+    trace = np.asarray(episode["trace_lonlat"], dtype=float).reshape(-1, 2)
+    if len(trace):
+        tx, ty = pyproj.Transformer.from_crs("EPSG:4326", graph.crs, always_xy=True).transform(trace[:, 0], trace[:, 1])
+        ax.scatter(tx, ty, s=9, color="black", zorder=5, label="SUMO vehicle every 5 s")
+        xs.append(np.asarray(tx))
+        ys.append(np.asarray(ty))
+    if graph_route is not None and len(graph_route):
+        route = np.asarray(graph_route)
+        ax.plot(graph.x[route], graph.y[route], color="tab:orange", lw=2, ls="--", label="same policy, graph env")
+        xs.append(graph.x[route])
+        ys.append(graph.y[route])
+    start = int(graph.edge_u[edges[0]])
+    ax.scatter(graph.x[start], graph.y[start], s=80, marker="s", color="tab:green", zorder=6, label="start")
+    ax.scatter(graph.x[goal], graph.y[goal], s=120, marker="*", color="tab:red", zorder=6, label="goal")
+    pad = 250.0
+    allx, ally = np.concatenate([*xs, [graph.x[goal]]]), np.concatenate([*ys, [graph.y[goal]]])
+    ax.set_xlim(allx.min() - pad, allx.max() + pad)
+    ax.set_ylim(ally.min() - pad, ally.max() + pad)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def traffic_figure(graph: RoadGraph, offpeak, peak, *, title: str | None = None) -> plt.Figure:
+    """Congestion map (peak-hour mean of recorded / free-flow speed per road) and the network's
+    vehicle-time-weighted speed over time, off-peak against peak."""
+    from ..traffic import network_speed
+
+    fig, (ax_map, ax_t) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.15, 1]})
+    ratio = peak.congestion(graph.edge_speed).mean(axis=0)
+    two_way = graph.reverse_edge >= 0  # a road shows its slower direction
+    ratio[two_way] = np.minimum(ratio[two_way], ratio[graph.reverse_edge[two_way]])
+    lc = plot_network(ax_map, graph, edge_values=ratio, cmap="RdYlGn", vmin=0.3, vmax=1.0,
+                      title=f"{title or graph.city}: peak-hour speed / free flow")
+    fig.colorbar(lc, ax=ax_map, shrink=0.7, label="mean recorded / free-flow speed")
+    for series, color in ((offpeak, "tab:green"), (peak, "tab:red")):
+        minutes = (np.arange(series.n_intervals) + 0.5) * series.interval_s / 60.0
+        ax_t.plot(minutes, network_speed(series, graph) * 3.6, color=color, label=series.level)
+    ax_t.set_xlabel("simulated minute (after warm-up)")
+    ax_t.set_ylabel("network speed, km/h (vehicle-time weighted)")
+    ax_t.set_ylim(bottom=0)
+    ax_t.grid(alpha=0.3)
+    ax_t.legend()
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,1 @@
+"""The paper's study: methods, worlds, the experiment grid, evaluation and results."""

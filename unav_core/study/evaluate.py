@@ -1,0 +1,153 @@
+"""Evaluation on held-out tasks: per-episode records, rates with confidence intervals, generalization.
+
+A policy is anything with ``reset(num_envs)``, ``act(obs, env) -> actions`` and, for
+policies with memory, ``observe(reward, terminated, truncated)`` (learned policies from
+:mod:`unav_core.agents` and the planners of :mod:`unav_core.agents.astar` alike). Each
+held-out task is driven exactly once (:class:`~unav_core.tasks.curriculum.FixedSampler`).
+
+Metrics (paper Table 4): success rate and collision rate (% of episodes), path length
+(metres driven in successful episodes, and relative to the shortest route), and the
+generalization score (success on a city left out of training ÷ success on it when seen).
+Confidence intervals are percentile-bootstrap 95 % intervals of the mean over seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..env import EPISODE_KEYS, EnvConfig, NavVectorEnv, NavWorld, RewardConfig
+from ..tasks.curriculum import FixedSampler
+from ..tasks.scenarios import SCENARIOS
+
+
+def run_episodes(world: NavWorld, policy, task_indices: np.ndarray, *, num_envs: int = 64, seed: int = 0,
+                 config: EnvConfig | None = None, reward: RewardConfig | None = None) -> pd.DataFrame:
+    """Drive ``policy`` once through each task of ``task_indices``; one row per episode.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`~unav_core.env.EPISODE_KEYS` (less ``done``), in task order.
+    """
+    task_indices = np.asarray(task_indices, dtype=np.int64)
+    n = len(task_indices)
+    if n == 0:
+        raise ValueError("run_episodes needs at least one task index")
+    env = NavVectorEnv(min(num_envs, n), world=world, sampler=FixedSampler(task_indices),
+                       config=config, reward=reward)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env.num_envs)
+    observe = getattr(policy, "observe", None)
+    rows: dict[int, dict] = {}
+    while len(rows) < n:
+        obs, rew, term, trunc, info = env.step(policy.act(obs, env))
+        if observe is not None:
+            observe(rew, term, trunc)
+        ep = info.get("episode")  # present only in steps where an episode ended
+        if ep is None:
+            continue
+        for i in np.flatnonzero(ep["done"] & (ep["episode_id"] < n)):
+            rows[int(ep["episode_id"][i])] = {k: ep[k][i].item() for k in EPISODE_KEYS if k != "done"}
+    return pd.DataFrame([rows[i] for i in range(n)])
+
+
+def evaluate_scenarios(world: NavWorld, policy, *, scenarios: Sequence[str] | None = None, max_tasks: int | None = None,
+                       num_envs: int = 64, seed: int = 0, config: EnvConfig | None = None,
+                       reward: RewardConfig | None = None) -> pd.DataFrame:
+    """Held-out episodes of every scenario (column ``scenario_key`` added), ``max_tasks`` per scenario."""
+    frames = []
+    for key in scenarios or [s.key for s in SCENARIOS]:
+        idx = world.tasks.indices(split="eval", scenario=key)
+        if max_tasks is not None:
+            idx = idx[:max_tasks]
+        if len(idx) == 0:
+            continue
+        df = run_episodes(world, policy, idx, num_envs=num_envs, seed=seed, config=config, reward=reward)
+        frames.append(df.assign(scenario_key=key))
+    if not frames:
+        raise ValueError(f"{world.graph.city}: no held-out tasks for scenarios {scenarios!r}")
+    return pd.concat(frames, ignore_index=True)
+
+
+def episode_metrics(episodes: pd.DataFrame) -> dict[str, float]:
+    """Success and collision rate (%), mean path length (m) and path ratio of successful episodes."""
+    ok = episodes["success"].astype(bool)
+    path = episodes.loc[ok, "path_length_m"]
+    ratio = path / episodes.loc[ok, "shortest_length_m"].clip(lower=1e-9)
+    return {
+        "episodes": int(len(episodes)),
+        "success_rate_pct": 100.0 * float(ok.mean()),
+        "collision_rate_pct": 100.0 * float(episodes["collision"].astype(bool).mean()),
+        "path_length_m": float(path.mean()) if len(path) else float("nan"),
+        "path_ratio": float(ratio.mean()) if len(ratio) else float("nan"),
+        "travel_time_s": float(episodes.loc[ok, "travel_time_s"].mean()) if ok.any() else float("nan"),
+    }
+
+
+def bootstrap_ci(values: Sequence[float], *, n_boot: int = 2000, level: float = 0.95,
+                 seed: int = 0) -> tuple[float, float]:
+    """Percentile-bootstrap confidence interval of the mean of ``values`` (NaNs dropped).
+
+    With a single value the interval is that value; with none it is ``(nan, nan)``.
+    """
+    x = np.asarray([v for v in values if np.isfinite(v)], dtype=float)
+    if len(x) == 0:
+        return float("nan"), float("nan")
+    if len(x) == 1:
+        return float(x[0]), float(x[0])
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), size=(n_boot, len(x)))].mean(axis=1)
+    alpha = (1.0 - level) / 2.0
+    return float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha))
+
+
+def summarize(per_seed: pd.DataFrame, by: Sequence[str], metrics: Sequence[str]) -> pd.DataFrame:
+    """Mean and bootstrap 95 % CI over seeds of each metric, per group ``by``.
+
+    ``per_seed`` holds one row per (group, seed) with the metric columns; the result has,
+    per metric, ``<metric>`` (mean), ``<metric>_lo`` and ``<metric>_hi``, plus ``n_seeds``.
+    """
+    rows = []
+    for key, grp in per_seed.groupby(list(by), sort=False, dropna=False):
+        row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
+        row["n_seeds"] = int(grp["seed"].nunique()) if "seed" in grp else len(grp)
+        for m in metrics:
+            vals = grp[m].to_numpy(dtype=float)
+            row[m] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+            row[f"{m}_lo"], row[f"{m}_hi"] = bootstrap_ci(vals)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def generalization_score(unseen_success: float, seen_success: float) -> float:
+    """Success on a city left out of training ÷ success on it when trained on it (1 = no loss)."""
+    if not np.isfinite(unseen_success) or not np.isfinite(seen_success) or seen_success <= 0:
+        return float("nan")
+    return float(unseen_success / seen_success)
+
+
+def trace_episode(world: NavWorld, policy, task_index: int, *, seed: int = 0,
+                  config: EnvConfig | None = None) -> dict:
+    """Drive one task and record the route: ``nodes`` visited in order, the episode's outcome
+    (``success``, ``collision``, ``path_length_m``, ``travel_time_s``) and the events on the map
+    at departure (``obstacle_edges``, ``closed_edges``) — for the path-comparison figure."""
+    env = NavVectorEnv(1, world=world, sampler=FixedSampler([task_index]), config=config)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(1)
+    observe = getattr(policy, "observe", None)
+    obstacle_edges, closed_edges = env.events_now(0)
+    nodes = [int(env.planner_state()["node"][0])]
+    while True:
+        obs, rew, term, trunc, info = env.step(policy.act(obs, env))
+        if observe is not None:
+            observe(rew, term, trunc)
+        ep = info.get("episode")  # present only in steps where an episode ended
+        if ep is not None and ep["done"][0]:
+            if ep["success"][0]:
+                nodes.append(int(world.tasks.goal[task_index]))
+            return {"nodes": np.asarray(nodes), "obstacle_edges": obstacle_edges, "closed_edges": closed_edges,
+                    **{k: ep[k][0].item() for k in ("success", "collision", "path_length_m", "travel_time_s")}}
+        nodes.append(int(env.planner_state()["node"][0]))

@@ -1,0 +1,447 @@
+"""The experiment grid: named methods, run specifications, a content-keyed result store, a resumable runner.
+
+A run is one :class:`RunSpec` (what to run: kind, method, city, seed, scenarios, profile, config
+overrides). Its key, :func:`run_key`, hashes the whole spec together with :func:`code_version`
+(a digest of every ``unav_core`` source file), so changing a config *or* the code gives a new key
+and stale results are never reused. A finished run is stored once, as
+``cache_dir("runs")/<key>.parquet`` written atomically by the process that computed it; a failed
+run leaves ``<key>.error.json`` with its error and traceback. :func:`run_grid` computes only the
+keys without a parquet file, so a grid that is killed midway resumes where it stopped.
+
+The run function ``fn(spec) -> pandas.DataFrame | dict`` is supplied by the caller (the training
+and evaluation loops); it must be a module-level function so spawned workers can import it, and
+it must seed everything from ``spec.seed``. Its frame must not use the spec column names in
+:data:`SPEC_COLUMNS`; :func:`load_results` adds those.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import pickle
+import sys
+import time
+import traceback
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm.auto import tqdm
+
+from ..cache import atomic_path, atomic_write_text, cache_dir, config_key
+from ..config import get_profile
+from ..maps.cities import get_city
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Method:
+    """One configuration of the comparison.
+
+    Parameters
+    ----------
+    key
+        Identifier used in run specs, cache keys and the ``method`` column of every table.
+    label
+        Row label in the paper (Tables 6 and 8), or ours for methods the paper does not have.
+    table7_label
+        Column label in the paper's Table 7 (``None`` where Table 7 has no column).
+    learned
+        Whether the method is trained (its convergence episodes are meaningful).
+    ablation
+        Whether the method is a Table 8 ablation of the proposed model.
+    in_paper
+        ``False`` for the reference rows this artifact adds (replanning A*, oracle).
+    """
+
+    key: str
+    label: str
+    table7_label: str | None
+    learned: bool
+    ablation: bool = False
+    in_paper: bool = True
+
+
+METHODS: dict[str, Method] = {m.key: m for m in (
+    Method("proposed", "Proposed Method", "Proposed", learned=True),
+    Method("ppo", "PPO", "DRL", learned=True),
+    Method("ppo_lstm", "PPO-LSTM", "DRL-LSTM", learned=True),
+    Method("sac", "SAC", None, learned=True),
+    Method("astar", "A*", "A*", learned=False),
+    Method("astar_replan", "Replanning A* (added)", None, learned=False, in_paper=False),
+    Method("oracle", "Oracle, full knowledge (added)", None, learned=False, in_paper=False),
+    Method("no_lstm", "Without LSTM", None, learned=True, ablation=True),
+    Method("no_curriculum", "Without curriculum", None, learned=True, ablation=True),
+    Method("distance_only", "Distance-only difficulty", None, learned=True, ablation=True),
+    Method("no_shaping", "No reward shaping", None, learned=True, ablation=True),
+)}
+"""Every method of the grid, by key; the paper's row labels live here and nowhere else."""
+
+FULL_MODEL_LABEL = "Full proposed model"
+"""Table 8's label of the proposed method."""
+
+BASELINES: tuple[str, ...] = ("astar", "ppo", "ppo_lstm", "sac", "proposed", "astar_replan", "oracle")
+"""Rows of Table 6, in the paper's order, then the added reference rows."""
+
+ABLATIONS: tuple[str, ...] = ("proposed", "no_lstm", "no_curriculum", "distance_only", "no_shaping")
+"""Rows of Table 8, in the paper's order (the full model first)."""
+
+SPEC_COLUMNS: tuple[str, ...] = ("run_key", "kind", "method", "city", "seed", "scenarios", "profile",
+                                 "overrides")
+"""Columns :func:`load_results` adds from the spec; a run function's frame must not use them."""
+
+
+def method_label(key: str, *, table: Literal["table6", "table7", "table8"] = "table6") -> str:
+    """Return the paper's label of method ``key`` as printed in ``table``.
+
+    Raises
+    ------
+    ValueError
+        If ``key`` is not in :data:`METHODS`.
+    """
+    method = _method(key)
+    if table == "table8" and key == "proposed":
+        return FULL_MODEL_LABEL
+    if table == "table7" and method.table7_label is not None:
+        return method.table7_label
+    return method.label
+
+
+def _method(key: str) -> Method:
+    if key not in METHODS:
+        raise ValueError(f"unknown method {key!r}: expected one of {', '.join(METHODS)}")
+    return METHODS[key]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that determines one run of the grid.
+
+    Parameters
+    ----------
+    kind
+        What the run does, e.g. ``"train_eval"``; the run function dispatches on it.
+    method
+        A key of :data:`METHODS`.
+    city
+        Registry key of the city the run uses (see :mod:`unav_core.maps.cities`).
+    seed
+        Seed of everything random in the run.
+    scenarios
+        Evaluation scenario set (names); a list is stored as a tuple.
+    profile
+        Name of the :class:`unav_core.config.Profile` that scales the run.
+    overrides
+        Config overrides (JSON-serialisable), e.g. ``{"train_cities": ["baghdad", "mosul"]}``.
+    """
+
+    kind: str
+    method: str
+    city: str
+    seed: int
+    scenarios: tuple[str, ...] = ()
+    profile: str = "quick"
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kind, str) or not self.kind:
+            raise ValueError(f"RunSpec.kind must be a non-empty string, got {self.kind!r}")
+        _method(self.method)
+        object.__setattr__(self, "city", get_city(self.city).key)
+        get_profile(self.profile)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"RunSpec.seed must be an int, got {self.seed!r}")
+        if isinstance(self.scenarios, str):
+            raise ValueError(f"RunSpec.scenarios must be a sequence of names, got {self.scenarios!r}")
+        object.__setattr__(self, "scenarios", tuple(str(s) for s in self.scenarios))
+        try:
+            json.dumps(dict(self.overrides), sort_keys=True)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"RunSpec.overrides must be JSON-serialisable ({exc}): "
+                             f"{self.overrides!r}") from None
+        object.__setattr__(self, "overrides", dict(self.overrides))
+
+    def __hash__(self) -> int:
+        return hash(config_key(asdict(self)))
+
+
+def source_digest(package_dir: Path) -> str:
+    """Return a sha256 digest of every ``*.py`` file under ``package_dir`` (paths and bytes)."""
+    h = hashlib.sha256()
+    for path in sorted(Path(package_dir).rglob("*.py")):
+        h.update(path.relative_to(package_dir).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
+def code_version() -> str:
+    """Return the digest of the ``unav_core`` sources as they are on disk now.
+
+    Spawned workers import the sources from disk, so the key follows the files, not the modules
+    this process imported; the digest is recomputed only when a file's size or mtime changes.
+    """
+    stats = tuple((p.as_posix(), p.stat().st_mtime_ns, p.stat().st_size)
+                  for p in sorted(PACKAGE_DIR.rglob("*.py")))
+    return _digest_for(stats)
+
+
+@lru_cache(maxsize=8)
+def _digest_for(stats: tuple) -> str:
+    return source_digest(PACKAGE_DIR)
+
+
+def run_key(spec: RunSpec, *, code: str | None = None) -> str:
+    """Return the key of ``spec``: a hash of all its fields and the code version.
+
+    Parameters
+    ----------
+    spec
+        The run.
+    code
+        Code version to key with; :func:`code_version` by default.
+    """
+    return config_key("run", asdict(spec), code if code is not None else code_version())
+
+
+def runs_dir() -> Path:
+    """Return the folder that holds one parquet file per finished run."""
+    return cache_dir("runs")
+
+
+def result_path(key: str, *, folder: Path | None = None) -> Path:
+    """Return where the result of run ``key`` is (or will be) stored."""
+    return (folder or runs_dir()) / f"{key}.parquet"
+
+
+def error_path(key: str, *, folder: Path | None = None) -> Path:
+    """Return where the error of a failed run ``key`` is recorded."""
+    return (folder or runs_dir()) / f"{key}.error.json"
+
+
+@dataclass
+class GridReport:
+    """What :func:`run_grid` did.
+
+    Parameters
+    ----------
+    cached
+        Keys whose results existed before the call (not recomputed).
+    computed
+        Keys computed and stored by this call.
+    failed
+        Key -> error message of every run that failed or whose worker died.
+    seconds
+        Wall time of the call.
+    """
+
+    cached: list[str] = field(default_factory=list)
+    computed: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """Whether every run of the grid has a stored result."""
+        return not self.failed
+
+    def raise_on_failure(self) -> None:
+        """Raise :class:`GridError` listing the failed runs, if any."""
+        if self.failed:
+            raise GridError(self.summary())
+
+    def summary(self) -> str:
+        """Return a one-paragraph account: counts, then one line per failed run."""
+        lines = [f"{len(self.cached)} cached, {len(self.computed)} computed, {len(self.failed)} failed "
+                 f"in {self.seconds:.1f} s"]
+        lines += [f"  failed {key}: {msg}" for key, msg in self.failed.items()]
+        return "\n".join(lines)
+
+
+class GridError(RuntimeError):
+    """Runs of the grid failed or have no stored result; the message lists them and their errors."""
+
+
+def run_grid(
+    specs: Iterable[RunSpec],
+    fn: Callable[[RunSpec], pd.DataFrame | Mapping[str, Any]],
+    *,
+    workers: int | None = None,
+    progress: bool = True,
+) -> GridReport:
+    """Compute every run of ``specs`` that has no stored result, in parallel worker processes.
+
+    Parameters
+    ----------
+    specs
+        The runs (duplicates are run once).
+    fn
+        Module-level run function ``fn(spec)`` returning a DataFrame (or a dict: one row).
+    workers
+        Worker processes (spawn context); default one per core. ``1`` runs in this process,
+        which is easier to debug; a crash then ends the grid, which resumes on the next call.
+    progress
+        Show a tqdm progress bar.
+
+    Returns
+    -------
+    GridReport
+        Cached, computed and failed keys. Failures are recorded in ``<key>.error.json``, printed
+        to stderr and retried by the next call; they are never dropped silently.
+    """
+    start = time.perf_counter()
+    folder = runs_dir()
+    todo: dict[str, RunSpec] = {}
+    report = GridReport()
+    for spec in specs:
+        key = run_key(spec)
+        if key in todo or key in report.cached:
+            continue
+        if result_path(key, folder=folder).exists():
+            report.cached.append(key)
+        else:
+            todo[key] = spec
+    workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
+    bar = tqdm(total=len(report.cached) + len(todo), initial=len(report.cached), desc="runs",
+               disable=not progress)
+    if todo:
+        _check_picklable(fn)
+    if workers == 1 or len(todo) <= 1:
+        for key, spec in todo.items():
+            _record(report, key, _execute(spec, key, fn, folder), bar)
+    elif todo:
+        _run_pool(todo, fn, folder, report, bar, workers=min(workers, len(todo)))
+    bar.close()
+    report.seconds = time.perf_counter() - start
+    if report.failed:
+        print(report.summary(), file=sys.stderr)
+    return report
+
+
+def _run_pool(todo: dict[str, RunSpec], fn: Callable, folder: Path, report: GridReport, bar,
+              *, workers: int) -> None:
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                             initargs=(threads,)) as pool:
+        futures = {pool.submit(_execute, spec, key, fn, folder): key for key, spec in todo.items()}
+        for future in as_completed(futures):
+            key = futures[future]
+            try:
+                error = future.result()
+            except BrokenProcessPool as exc:
+                error = (f"worker process died ({exc}) before this run was stored; "
+                         "run the grid again to resume")
+            _record(report, key, error, bar)
+
+
+def _record(report: GridReport, key: str, error: str | None, bar) -> None:
+    if error is None:
+        report.computed.append(key)
+    else:
+        report.failed[key] = error
+    bar.update(1)
+
+
+def _init_worker(threads: int) -> None:
+    """Limit each worker's math-library threads so workers do not oversubscribe the cores."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+
+
+def _check_picklable(fn: Callable) -> None:
+    try:
+        pickle.dumps(fn)
+    except Exception as exc:
+        raise TypeError(f"run function {fn!r} cannot be sent to worker processes ({exc}); "
+                        "define it at module level") from None
+
+
+def _execute(spec: RunSpec, key: str, fn: Callable, folder: Path) -> str | None:
+    """Run ``fn(spec)`` and store its result (or its error) under ``key``; return the error or None."""
+    t0 = time.perf_counter()
+    try:
+        frame = _as_frame(fn(spec))
+        clash = sorted(set(frame.columns) & set(SPEC_COLUMNS))
+        if clash:
+            raise ValueError(f"run function returned reserved spec columns {clash}; rename them "
+                             "(load_results adds the spec columns itself)")
+        table = pa.Table.from_pandas(frame, preserve_index=False)
+        meta = dict(table.schema.metadata or {})
+        meta[b"unav_spec"] = json.dumps({"key": key, "spec": asdict(spec), "code": code_version(),
+                                         "seconds": time.perf_counter() - t0}).encode()
+        with atomic_path(result_path(key, folder=folder)) as tmp:
+            pq.write_table(table.replace_schema_metadata(meta), tmp)
+        error_path(key, folder=folder).unlink(missing_ok=True)
+        return None
+    except Exception as exc:
+        message = f"{type(exc).__name__}: {exc}"
+        atomic_write_text(error_path(key, folder=folder), json.dumps(
+            {"key": key, "spec": asdict(spec), "error": message, "traceback": traceback.format_exc()},
+            indent=2))
+        return message
+
+
+def _as_frame(result: pd.DataFrame | Mapping[str, Any]) -> pd.DataFrame:
+    if isinstance(result, pd.DataFrame):
+        return result.reset_index(drop=True)
+    if isinstance(result, Mapping):
+        return pd.DataFrame([dict(result)])
+    raise TypeError(f"run function must return a pandas DataFrame or a dict, got {type(result).__name__}")
+
+
+def load_results(specs: Sequence[RunSpec], *, missing: Literal["raise", "warn"] = "raise") -> pd.DataFrame:
+    """Concatenate the stored results of ``specs``, each row tagged with its spec columns.
+
+    Parameters
+    ----------
+    specs
+        The runs to load (in this order).
+    missing
+        ``"raise"``: a run without a stored result raises :class:`GridError` naming it and its
+        recorded error; ``"warn"``: such runs are left out with a warning listing them.
+    """
+    folder = runs_dir()
+    frames, absent = [], []
+    for spec in dict.fromkeys(specs):
+        key = run_key(spec)
+        path = result_path(key, folder=folder)
+        if not path.exists():
+            absent.append(f"{key} ({_describe(spec)}): {_recorded_error(key, folder)}")
+            continue
+        frame = pd.read_parquet(path)
+        tags = {"run_key": key, "kind": spec.kind, "method": spec.method, "city": spec.city,
+                "seed": spec.seed, "scenarios": ",".join(spec.scenarios), "profile": spec.profile,
+                "overrides": json.dumps(spec.overrides, sort_keys=True)}
+        frames.append(frame.assign(**tags)[[*SPEC_COLUMNS, *frame.columns]])
+    if absent:
+        message = f"{len(absent)} run(s) have no stored result:\n  " + "\n  ".join(absent)
+        if missing == "raise":
+            raise GridError(message + "\nrun the grid (run_grid) first")
+        warnings.warn(message, stacklevel=2)
+    if not frames:
+        return pd.DataFrame(columns=list(SPEC_COLUMNS))
+    return pd.concat(frames, ignore_index=True)
+
+
+def _describe(spec: RunSpec) -> str:
+    return f"{spec.kind} {spec.method} {spec.city} seed={spec.seed}"
+
+
+def _recorded_error(key: str, folder: Path) -> str:
+    path = error_path(key, folder=folder)
+    if path.exists():
+        return "failed: " + json.loads(path.read_text(encoding="utf-8"))["error"]
+    return "not run yet"
