@@ -1,74 +1,138 @@
-"""Closed-loop SUMO evaluation speed: episodes per second per core and simulated-to-wall time.
+"""Closed-loop SUMO evaluation: one SUMO run per policy (before) against runs shared by all policies (after).
 
-Usage: ``python benchmarks/bench_sumo_eval.py [--city erbil] [--radius 1500] [--tasks 24]
-[--sim-seconds 1200] [--events model|none]``.
+Usage: ``python benchmarks/bench_sumo_eval.py [--city erbil] [--profile quick] [--per-scenario 5]
+[--workers 2] [--out benchmarks/results/bench_sumo_eval.json]``.
 
-Builds the city crop's off-peak SUMO traffic (cached), its task set and (``--events model``)
-the events model's timeline, then drives A* and replanning A* through ``--tasks`` held-out
-tasks in one SUMO run each (one process, one core). Printed per method: episodes, the batch's
-simulated seconds and wall seconds (inside the SUMO child, from the first step to the last),
-the share of that wall time spent inside ``simulationStep`` (the rest: reading the network,
-realising events, the egos' observations and decisions), episodes per second per core
-(episodes / batch wall seconds), the simulated-to-wall ratio (simulated seconds / batch wall
-seconds; every ego drives in the same simulation, so it is the whole city that runs that
-fast), ego-seconds per wall second (summed episode durations / batch wall), and the end-to-end
-wall seconds of the call (process start, loading, demand). Timings are noisy on a shared
-machine: compare rows of one run.
+Builds the city's closed-loop world of ``--profile`` (``unav_core.sumo_eval.compare.closed_loop_world``:
+the city within the profile's ``closed_loop_radius_m``, its SUMO traffic, events and tasks; cached)
+and its held-out closed-loop tasks (``--per-scenario`` per scenario within the profile's
+``closed_loop_window_s``), then drives five policies through them, as notebook 12 does with its
+five methods: A*, replanning A*, and PPO (MLP), PPO-LSTM and SAC policies from 4-episode training
+checkpoints (untrained weights: they cost what a trained network costs per decision, but wander,
+mostly to the step limit, so their episodes are longer than a trained policy's). Two designs,
+same tasks, same seed, ``--workers`` SUMO processes at a time, no progress cache:
+
+* ``separate``: one :func:`~unav_core.sumo_eval.evaluate_closed_loop` call per policy (each
+  policy's own SUMO runs: the design before the runs were shared);
+* ``shared``: one call with all five policies, every SUMO run carrying the egos of all of them.
+
+Printed and written to ``--out`` (JSON, with commit, date, CPU model and cores): per design the
+end-to-end wall seconds, SUMO runs, summed simulated and in-child wall seconds, episodes, and per
+policy its success rate and the share of episodes in which another ego led it (``ego_follow_pct``).
+Timings are noisy on a shared machine: compare the rows of one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import platform
+import subprocess
+import tempfile
 import time
+from datetime import UTC, datetime
+from pathlib import Path
 
-import numpy as np
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _policies(world, folder: Path) -> dict:
+    """The five policy factories (planners, and learners from 4-episode checkpoints in ``folder``)."""
+    from unav_core.agents.astar import AStarPlanner, ReplanningAStar
+    from unav_core.agents.ppo import PPOConfig
+    from unav_core.agents.sac import SACConfig
+    from unav_core.agents.train import TrainConfig, train
+    from unav_core.env import NavVectorEnv
+    from unav_core.sumo_eval.compare import CheckpointPolicy
+
+    policies = {"astar": AStarPlanner, "astar_replan": ReplanningAStar}
+    for name, cfg in (("ppo", PPOConfig()), ("ppo_lstm", PPOConfig(use_lstm=True)), ("sac", SACConfig())):
+        out = folder / name
+        train(NavVectorEnv(4, world=world), cfg, config=TrainConfig(total_episodes=4), out_dir=out)
+        policies[name] = CheckpointPolicy(out / "checkpoint.pt", cfg, seed=0)
+    return policies
+
+
+def _summary(frames: list, wall: float) -> dict:
+    import pandas as pd
+
+    df = pd.concat(frames, ignore_index=True)
+    batches = [b for f in frames for b in f.attrs["batches"]]
+    per_policy = {str(p): {"episodes": int(len(g)), "success_pct": 100.0 * float(g["success"].mean()),
+                           "ego_follow_pct": 100.0 * float((g["ego_follow_s"] > 0).mean())}
+                  for p, g in df.groupby("policy", sort=False)}
+    return {"wall_s": wall, "sumo_runs": len(batches), "episodes": int(len(df)),
+            "sim_s": float(sum(b["sim_s"] for b in batches)), "run_wall_s": float(sum(b["wall_s"] for b in batches)),
+            "policies": per_policy}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--city", default="erbil")
-    parser.add_argument("--radius", type=float, default=1500.0)
-    parser.add_argument("--tasks", type=int, default=24)
-    parser.add_argument("--sim-seconds", type=float, default=1200.0)
-    parser.add_argument("--events", choices=("model", "none"), default="model")
+    parser.add_argument("--profile", default="quick")
+    parser.add_argument("--per-scenario", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bench_sumo_eval.json"))
     args = parser.parse_args()
 
-    from unav_core.agents.astar import AStarPlanner, ReplanningAStar
-    from unav_core.env import NavWorld, no_events
-    from unav_core.maps.graph import load_city_graph
-    from unav_core.sumo_eval import evaluate_closed_loop
-    from unav_core.tasks.scenarios import load_task_set
-    from unav_core.traffic import load_traffic, sumo_network
+    from unav_core.cache import atomic_write_text
+    from unav_core.config import get_profile
+    from unav_core.sumo_eval import demand_routes, evaluate_closed_loop
+    from unav_core.sumo_eval.compare import closed_loop_tasks, closed_loop_world
+    from unav_core.traffic import TrafficConfig, sumo_network
 
+    prof = get_profile(args.profile)
     t0 = time.perf_counter()
-    graph, _ = load_city_graph(args.city, radius_m=args.radius)
-    net = sumo_network(graph)
-    traffic = load_traffic(graph, "offpeak", sim_seconds=args.sim_seconds, seed=0)
-    if args.events == "model":
-        from unav_core.traffic.events import sample_events
-
-        events = sample_events(graph, traffic, seed=0)
-    else:
-        events = no_events(traffic)
-    tasks = load_task_set(graph, n_tasks=max(60, 12 * args.tasks), n_eval=max(2, -(-args.tasks // 6)),
-                          horizon_s=traffic.horizon_s, seed=0)
-    world = NavWorld(graph, tasks, traffic=traffic, events=events)
-    idx = tasks.indices(split="eval")[:args.tasks]
-    print(f"{args.city} r={args.radius:g} m: {graph.n_nodes} nodes, {net.n_sumo_edges} SUMO edges, "
-          f"{net.lane_km:.0f} lane-km, {traffic.meta.get('routed_vehicles', 0)} background vehicles over "
-          f"{traffic.meta.get('warmup_s', 0) + args.sim_seconds:g} s; {len(idx)} tasks, events: {args.events} "
-          f"(setup {time.perf_counter() - t0:.1f} s)")
-    print(f"{'method':18s} {'episodes':>8s} {'success':>8s} {'sim s':>7s} {'wall s':>7s} {'in SUMO':>8s} "
-          f"{'ep/s/core':>10s} {'sim/wall':>9s} {'ego-s/s':>8s} {'call s':>7s}")
-    for name, factory in (("astar", AStarPlanner), ("replanning_astar", ReplanningAStar)):
-        t1 = time.perf_counter()
-        df = evaluate_closed_loop(world, factory, idx, seed=0)
-        call = time.perf_counter() - t1
-        (b,) = df.attrs["batches"]
-        ego_seconds = float(np.nansum(df["travel_time_s"]))
-        print(f"{name:18s} {len(df):8d} {df['success'].mean():8.2f} {b['sim_s']:7.0f} {b['wall_s']:7.2f} "
-              f"{b['sumo_s'] / b['wall_s']:8.0%} {len(df) / b['wall_s']:10.2f} {b['sim_s'] / b['wall_s']:9.0f} "
-              f"{ego_seconds / b['wall_s']:8.0f} {call:7.1f}")
+    world = closed_loop_world(args.city, args.profile)
+    idx = closed_loop_tasks(world.tasks, per_scenario=args.per_scenario, window_s=prof.closed_loop_window_s)
+    with tempfile.TemporaryDirectory() as tmp:
+        policies = _policies(world, Path(tmp))
+        net = sumo_network(world.graph)
+        for series in world.traffic:  # the background demand, regenerated once and cached
+            demand_routes(net, series, config=TrafficConfig())
+        setup = time.perf_counter() - t0
+        print(f"{args.city} ({args.profile}): {world.graph.n_nodes} nodes, {len(idx)} tasks x {len(policies)} "
+              f"policies, workers {args.workers} (setup {setup:.0f} s)")
+        results = {}
+        for design in ("separate", "shared"):
+            t1 = time.perf_counter()
+            if design == "separate":
+                frames = [evaluate_closed_loop(world, {name: f}, idx, seed=0, workers=args.workers)
+                          for name, f in policies.items()]
+            else:
+                frames = [evaluate_closed_loop(world, policies, idx, seed=0, workers=args.workers)]
+            results[design] = _summary(frames, time.perf_counter() - t1)
+    print(f"{'design':9s} {'wall s':>7s} {'runs':>5s} {'episodes':>8s} {'sim s':>8s} {'run wall s':>10s}  "
+          "success % / ego-follow % per policy")
+    for design, r in results.items():
+        pol = ", ".join(f"{p} {v['success_pct']:.0f}/{v['ego_follow_pct']:.0f}" for p, v in r["policies"].items())
+        print(f"{design:9s} {r['wall_s']:7.1f} {r['sumo_runs']:5d} {r['episodes']:8d} {r['sim_s']:8.0f} "
+              f"{r['run_wall_s']:10.1f}  {pol}")
+    speedup = results["separate"]["wall_s"] / results["shared"]["wall_s"]
+    print(f"shared runs: {speedup:.2f}x faster end to end")
+    report = {"benchmark": "bench_sumo_eval", "commit": _commit(),
+              "date": datetime.now(UTC).isoformat(timespec="seconds"), "cpu_model": _cpu_model(),
+              "cores": os.cpu_count(), "city": args.city, "profile": args.profile, "tasks": int(len(idx)),
+              "tasks_per_scenario": args.per_scenario, "workers": args.workers, "policies": list(policies),
+              "setup_s": setup, "designs": results, "speedup": speedup}
+    atomic_write_text(args.out, json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -3,14 +3,18 @@
 Prints end-to-end env-steps/s (rollout + update, as ``train`` runs them) for Curriculum
 LSTM-PPO (defaults: 8-step BPTT sequences, 64 per minibatch; and with 32-step sequences, the
 minibatch of 2,048 transitions RecurrentPPO gets below), PPO (MLP) and discrete SAC on one
-city world; the same env and network size under sb3-contrib's RecurrentPPO (a
-benchmark-only dependency, 4 epochs of 4 minibatches per 32-step rollout); the wall time of one
-10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the compiled arrays against
-networkx ``astar_path`` with identical costs and heuristic on the city's full graph.
+city world; beside each rate the achieved GFLOP/s (matrix-product FLOPs of one rollout and
+update, counted by ``torch.utils.flop_counter``), its fraction of a matmul probe measured in
+the same run, and the peak RSS of the process. Then the same env and network size under
+sb3-contrib's RecurrentPPO (a benchmark-only dependency, 4 epochs of 4 minibatches per 32-step
+rollout); two worker processes training side by side against one (aggregate env-steps/s);
+the wall time of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the
+compiled arrays against networkx ``astar_path`` with identical costs and heuristic.
 
-Targets (issue 5): LSTM-PPO >= 15k env-steps/s (aim 30k), >= 10x RecurrentPPO, A* >= 5x
-networkx, a 10,000-episode run <= 3 minutes. The machine is shared: compare the ratios
-measured within one run.
+Targets (issue 11): Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
+PPO (MLP) >= 60k, discrete SAC >= 20k, two workers >= 1.8x one. The machine is shared:
+compare the ratios measured within one run (the load average is recorded). All figures go
+to ``benchmarks/results/bench_train.json`` (commit, date, CPU model, cores).
 
 Usage::
 
@@ -20,16 +24,26 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
 import math
+import multiprocessing
+import os
+import platform
+import resource
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from unav_core.agents.astar import GraphSearch
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
-from unav_core.agents.train import TrainConfig, train
+from unav_core.agents.train import TrainConfig, make_learner, train
+from unav_core.cache import atomic_path
 from unav_core.env import NavVectorEnv, load_world
 from unav_core.maps.graph import load_city_graph
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
@@ -41,75 +55,97 @@ def _env(world, n, *, curriculum):
     return NavVectorEnv(n, world=world, sampler=sampler)
 
 
-def bench_learners(world, n_envs: int, episodes: int) -> dict[str, float]:
-    """End-to-end env-steps/s of each learner over ``episodes`` training episodes."""
-    rates = {}
-    for name, cfg, curriculum in (("Curriculum LSTM-PPO", PPOConfig(), True),
-                                  ("LSTM-PPO, 32-step seq", PPOConfig(bptt_steps=32), True),
-                                  ("PPO (MLP)", PPOConfig(use_lstm=False), False),
-                                  ("discrete SAC", SACConfig(), False)):
+RESULTS = Path(__file__).parent / "results" / "bench_train.json"
+LEARNERS = (("Curriculum LSTM-PPO", PPOConfig(), True), ("LSTM-PPO, 32-step seq", PPOConfig(bptt_steps=32), True),
+            ("PPO (MLP)", PPOConfig(use_lstm=False), False), ("discrete SAC", SACConfig(), False))
+
+
+def matmul_probe_gflops(repeats: int = 30) -> float:
+    """Best fp32 GFLOP/s of one thread on matrix products of the learners' sizes (512–4,096 rows)."""
+    best = 0.0
+    for rows, k, n in ((512, 256, 512), (4096, 128, 512), (4096, 256, 256)):
+        a, b = torch.randn(rows, k), torch.randn(k, n)
+        a @ b
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+        best = max(best, 2 * rows * k * n * repeats / (time.perf_counter() - t0) / 1e9)
+    return best
+
+
+def flops_per_env_step(world, n_envs: int, cfg, curriculum: bool) -> float:
+    """Matrix-product FLOPs (forward and backward) of one rollout + update, per env step.
+
+    SAC is counted once its replay buffer holds ``learning_starts`` transitions (its updates
+    do gradient steps from then on).
+    """
+    env = _env(world, n_envs, curriculum=curriculum)
+    learner = make_learner(cfg, env, seed=0)
+    learner.start(env.reset(seed=0)[0])
+    for _ in range(1 + math.ceil(getattr(cfg, "learning_starts", 0) / (cfg.rollout_steps * n_envs))):
+        learner.collect(env)
+    counter = FlopCounterMode(display=False)
+    with counter:
+        learner.collect(env)
+        learner.update()
+    return counter.get_total_flops() / (cfg.rollout_steps * n_envs)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far (MB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def bench_learners(world, n_envs: int, episodes: int, probe: float) -> dict[str, dict[str, float]]:
+    """End-to-end env-steps/s of each learner over ``episodes`` training episodes, with GFLOP/s."""
+    out = {}
+    for name, cfg, curriculum in LEARNERS:
         r = train(_env(world, n_envs, curriculum=curriculum), cfg, config=TrainConfig(total_episodes=episodes))
-        rates[name] = r.env_steps / r.wall_s
-        print(f"{name:22s} {rates[name]:9.0f} env-steps/s  ({r.env_steps} steps, {r.episodes} episodes, "
-              f"{r.wall_s:.1f} s, last-500 success {r.log['success'].tail(500).mean():.2f})", flush=True)
-    return rates
+        rate = r.env_steps / r.wall_s
+        gflops = rate * flops_per_env_step(world, n_envs, cfg, curriculum) / 1e9
+        out[name] = {"env_steps_per_s": rate, "gflops": gflops, "probe_fraction": gflops / probe,
+                     "env_steps": r.env_steps, "episodes": r.episodes, "wall_s": r.wall_s,
+                     "peak_rss_mb": peak_rss_mb()}
+        print(f"{name:22s} {rate:9.0f} env-steps/s  {gflops:5.1f} GFLOP/s = {gflops / probe:4.0%} of the probe  "
+              f"peak RSS {peak_rss_mb():5.0f} MB  ({r.env_steps} steps, {r.episodes} episodes, {r.wall_s:.1f} s, "
+              f"last-500 success {r.log['success'].tail(500).mean():.2f})", flush=True)
+    return out
 
 
-def _sb3_vec_env(env: NavVectorEnv, seed: int = 0):
-    """The batched env behind stable-baselines3's ``VecEnv`` interface (SB3 has no action masks:
-    a masked action is replaced by wait, which is always valid)."""
-    from stable_baselines3.common.vec_env import VecEnv
+_WORLD = None  # the parent's world, inherited by forked workers
 
-    class Adapter(VecEnv):
-        def __init__(self):
-            super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
 
-        def reset(self):
-            obs, info = env.reset(seed=seed)
-            self.mask = info["action_mask"]
-            return obs
+def _worker_rate(args: tuple[int, int]) -> float:
+    n_envs, episodes = args
+    torch.set_num_threads(1)
+    r = train(_env(_WORLD, n_envs, curriculum=True), PPOConfig(), config=TrainConfig(total_episodes=episodes))
+    return r.env_steps / r.wall_s
 
-        def step_async(self, actions):
-            self.actions = np.asarray(actions, dtype=np.int64)
 
-        def step_wait(self):
-            a = self.actions
-            a = np.where(self.mask[np.arange(len(a)), a], a, self.mask.shape[1] - 1)
-            obs, reward, term, trunc, info = env.step(a)
-            self.mask = info["action_mask"]
-            done = term | trunc
-            infos = [{} for _ in range(len(a))]
-            for i in np.flatnonzero(done):
-                infos[i]["terminal_observation"] = {k: v[i] for k, v in info["final_obs"].items()}
-                infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-            return obs, reward, done, infos
-
-        def close(self):
-            pass
-
-        def get_attr(self, name, indices=None):
-            return [getattr(env, name)] * self.num_envs
-
-        def set_attr(self, name, value, indices=None):
-            setattr(env, name, value)
-
-        def env_method(self, name, *args, indices=None, **kwargs):
-            return [getattr(env, name)(*args, **kwargs)]
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False] * self.num_envs
-
-    return Adapter()
+def bench_two_workers(world, n_envs: int, episodes: int) -> dict[str, float]:
+    """Curriculum LSTM-PPO in one worker process, then in two side by side (aggregate env-steps/s)."""
+    global _WORLD
+    _WORLD = world
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        one = pool.map(_worker_rate, [(n_envs, episodes)])[0]
+    with ctx.Pool(2) as pool:
+        two = sum(pool.map(_worker_rate, [(n_envs, episodes)] * 2))
+    print(f"workers: one {one:.0f} env-steps/s, two side by side {two:.0f} in aggregate = {two / one:.2f}x",
+          flush=True)
+    return {"one_worker": one, "two_workers_aggregate": two, "ratio": two / one}
 
 
 def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
     """env-steps/s of sb3-contrib RecurrentPPO on the same env, LSTM-128, T = 32, 4 epochs."""
     try:
         from sb3_contrib import RecurrentPPO
+
+        from unav_core.env.sb3 import SB3VecEnv
     except ImportError as err:
         print(f"RecurrentPPO: not measured ({err}); install sb3-contrib and stable-baselines3 from environment.lock")
         return None
-    vec = _sb3_vec_env(_env(world, n_envs, curriculum=False))
+    vec = SB3VecEnv(_env(world, n_envs, curriculum=False))
     model = RecurrentPPO("MultiInputLstmPolicy", vec, n_steps=32, batch_size=64 * 32, n_epochs=4,
                          learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.01,
                          policy_kwargs=dict(lstm_hidden_size=128, n_lstm_layers=1, shared_lstm=True,
@@ -118,7 +154,8 @@ def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     rate = model.num_timesteps / (time.perf_counter() - t0)
-    print(f"{'sb3 RecurrentPPO':22s} {rate:9.0f} env-steps/s  ({model.num_timesteps} steps)", flush=True)
+    print(f"{'sb3 RecurrentPPO':22s} {rate:9.0f} env-steps/s  peak RSS {peak_rss_mb():5.0f} MB  "
+          f"({model.num_timesteps} steps)", flush=True)
     return rate
 
 
@@ -150,6 +187,17 @@ def bench_astar(city: str, n_queries: int) -> tuple[float, float]:
     return n_queries / t_ours, n_queries / t_nx
 
 
+def machine() -> dict[str, object]:
+    """Commit, date, CPU model, cores and load of this run."""
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), platform.processor())
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip()
+    return {"commit": commit, "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "cpu": cpu, "cores": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
+            "torch": torch.__version__}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--city", default="erbil")
@@ -159,22 +207,43 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=3000, help="training episodes per learner measurement")
     ap.add_argument("--sb3-steps", type=int, default=16384)
     ap.add_argument("--queries", type=int, default=300)
+    ap.add_argument("--no-workers", action="store_true", help="skip the two-worker measurement")
     ap.add_argument("--full", action="store_true", help="also time one 10,000-episode LSTM-PPO run")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="JSON file for the figures")
     args = ap.parse_args()
     torch.set_num_threads(1)
     world = load_world(args.city, radius_m=args.radius_m, profile=args.profile)
+    info = machine()
     print(f"world: {args.city} r={args.radius_m:.0f} m, {world.graph.n_nodes} nodes, {len(world.tasks)} tasks; "
-          f"N = {args.num_envs} envs, 1 torch thread", flush=True)
-    rates = bench_learners(world, args.num_envs, args.episodes)
+          f"N = {args.num_envs} envs, 1 torch thread; {info['cpu']}, {info['cores']} cores, "
+          f"load average {info['load_average_1min']:.1f} at the start", flush=True)
+    probe = matmul_probe_gflops()
+    print(f"matmul probe: {probe:.1f} GFLOP/s (fp32, 1 thread)", flush=True)
+    results = {"machine": info, "args": {k: str(v) for k, v in vars(args).items()}, "matmul_probe_gflops": probe,
+               "learners": bench_learners(world, args.num_envs, args.episodes, probe)}
+    rates = {name: r["env_steps_per_s"] for name, r in results["learners"].items()}
     sb3 = bench_recurrent_ppo(world, args.num_envs, args.sb3_steps)
     if sb3:
+        results["sb3_recurrent_ppo"] = {"env_steps_per_s": sb3,
+                                        "ratio_defaults": rates["Curriculum LSTM-PPO"] / sb3,
+                                        "ratio_same_minibatch": rates["LSTM-PPO, 32-step seq"] / sb3}
         print(f"LSTM-PPO / RecurrentPPO: {rates['Curriculum LSTM-PPO'] / sb3:.1f}x (defaults), "
               f"{rates['LSTM-PPO, 32-step seq'] / sb3:.1f}x (same minibatch size)")
-    bench_astar(args.city, args.queries)
+    if not args.no_workers:
+        results["workers"] = bench_two_workers(world, args.num_envs, args.episodes)
+    ours, theirs = bench_astar(args.city, args.queries)
+    results["astar"] = {"queries_per_s": ours, "networkx_queries_per_s": theirs}
     if args.full:
         r = train(_env(world, args.num_envs, curriculum=True), PPOConfig(), config=TrainConfig(total_episodes=10_000))
+        results["full_run"] = {"wall_s": r.wall_s, "env_steps": r.env_steps}
         print(f"one 10,000-episode Curriculum LSTM-PPO run: {r.wall_s:.1f} s ({r.env_steps} env steps, "
               f"{r.env_steps / r.wall_s:.0f}/s, final curriculum level {r.log['curriculum_level'].iloc[-1]})")
+    results["peak_rss_mb"] = peak_rss_mb()
+    results["load_average_1min_end"] = os.getloadavg()[0]
+    with atomic_path(args.out) as tmp:
+        tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    print(f"peak RSS {results['peak_rss_mb']:.0f} MB; load average {results['load_average_1min_end']:.1f} at the end; "
+          f"figures in {args.out}")
 
 
 if __name__ == "__main__":

@@ -23,3 +23,15 @@ def nav_world():
 
     return load_world("erbil", radius_m=800.0, profile="smoke",
                       difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))
+
+
+@pytest.fixture(scope="session")
+def small_worlds():
+    """Navigation worlds on every city with shared road data, within 800 m of the centre
+    (``smoke`` profile settings: SUMO traffic, events, task sets with 200–700 m routes), cached."""
+    from unav_core.env import load_world
+    from unav_core.tasks.difficulty import DifficultyConfig
+
+    return {city: load_world(city, radius_m=800.0, profile="smoke",
+                             difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))
+            for city in ("baghdad", "mosul", "erbil")}

@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pandas as pd
+import psutil
 import pytest
 
 from unav_core.cli import main
 from unav_core.reproduce import NotebookError, notebooks, reproduce
+
+STUDY_TESTS = Path(__file__).resolve().parent / "study"
+sys.path.insert(0, str(STUDY_TESTS))
+from test_executors import wait_gone, worker_pids  # noqa: E402
 
 
 def test_every_notebook_has_a_parameters_cell():
@@ -82,3 +94,84 @@ def test_unknown_profile_is_a_clear_error(capsys):
         reproduce("fast")
     assert main(["data", "build", "atlantis"]) == 1
     assert "unknown city 'atlantis'" in capsys.readouterr().err
+
+
+GRID_CELL = """import sys
+sys.path.insert(0, {tests!r})
+from pathlib import Path
+import test_executors as t
+report = t.run_grid(t._specs(Path({tmp!r}), [0, 1, 2, 3], slow_seeds=[2, 3]), t.sleepy_run, workers=2,
+                    executor=executor, address=address, progress=False)
+report.raise_on_failure()"""
+
+CLI = """import sys
+from pathlib import Path
+import unav_core.reproduce as r
+r.NOTEBOOK_DIR, r.REPO_ROOT = Path(sys.argv[1]), Path(sys.argv[2])
+from unav_core.cli import main
+sys.exit(main(sys.argv[3:]))"""
+
+
+def _grid_notebook(folder: Path, tmp: Path) -> None:
+    """``01_grid.ipynb``: a real grid of four runs (two fast, two that wait for a flag file)."""
+    import nbformat
+
+    book = nbformat.v4.new_notebook()
+    book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    params = nbformat.v4.new_code_cell('profile = "smoke"\nout_dir = ".."\nexecutor = "local"\naddress = None')
+    params.metadata["tags"] = ["parameters"]
+    book.cells = [params, nbformat.v4.new_code_cell(GRID_CELL.format(tests=str(STUDY_TESTS), tmp=str(tmp)))]
+    folder.mkdir()
+    nbformat.write(book, folder / "01_grid.ipynb")
+
+
+@pytest.mark.parametrize(("executor", "sig"), [("local", signal.SIGINT), ("local", signal.SIGKILL),
+                                               ("ray", signal.SIGINT)])
+def test_stopping_reproduce_leaves_nothing_behind_and_a_rerun_resumes(tmp_path, monkeypatch, executor, sig):
+    """Ctrl-C (SIGINT to the process group) or SIGKILL of ``unav reproduce`` mid-grid: the kernel,
+    the grid workers (and a private Ray) are gone within seconds; the rerun computes only the
+    runs that had not finished (the finished ones come from the cache)."""
+    books, repo = tmp_path / "nbs", tmp_path / "repo"
+    _grid_notebook(books, tmp_path)
+    (tmp_path / "flag").touch()
+    monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("PYTHONPATH", str(STUDY_TESTS))  # Ray workers import the run function
+    cli = subprocess.Popen([sys.executable, "-c", CLI, str(books), str(repo), "reproduce", "--profile", "smoke",
+                            "--out-dir", str(tmp_path / "out"), "--executor", executor],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        workers = worker_pids(tmp_path, [2, 3], driver=cli, timeout_s=150)
+        family = [p.pid for p in psutil.Process(cli.pid).children(recursive=True)]
+        assert set(workers.values()) <= set(family)
+        t0 = time.monotonic()
+        if sig == signal.SIGINT:
+            os.killpg(cli.pid, signal.SIGINT)  # what Ctrl-C does: the terminal's foreground group
+        else:
+            cli.kill()
+        _, err = cli.communicate(timeout=30)
+        assert time.monotonic() - t0 < 10, "reproduce took too long to stop"
+        assert wait_gone(family, timeout_s=10) == []
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+    if sig == signal.SIGINT:
+        assert cli.returncode == 130, err
+        assert "interrupted: stopped during 01_grid.ipynb (notebook 1 of 1; 0 finished before it)" in err
+
+    (tmp_path / "flag").unlink()
+    monkeypatch.setattr("unav_core.reproduce.NOTEBOOK_DIR", books)
+    logs: list[str] = []
+    reproduce("smoke", out_dir=tmp_path / "out", runs_dir=repo / "runs" / "smoke", log=logs.append)
+    assert logs[-1].startswith("[1/1] 01_grid.ipynb done")
+    calls: dict[int, int] = {}
+    for marker in (tmp_path / "calls").iterdir():
+        seed = int(marker.name.split("-")[0])
+        calls[seed] = calls.get(seed, 0) + 1
+    assert calls == {0: 1, 1: 1, 2: 2, 3: 2}, sorted(p.name for p in (tmp_path / "calls").iterdir())
+
+
+def test_executor_choice_is_checked():
+    with pytest.raises(ValueError, match="unknown executor 'dask'"):
+        reproduce("smoke", executor="dask")
+    with pytest.raises(ValueError, match="needs executor 'ray'"):
+        reproduce("smoke", address="auto")

@@ -1,10 +1,12 @@
-"""The ``unav`` command: ``unav data {list,fetch,build}``, ``unav reproduce``, ``unav check``."""
+"""The ``unav`` command: ``unav data {list,fetch,build}``, ``unav reproduce``, ``unav train``, ``unav evaluate``,
+``unav check``, ``unav readme``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from .cli_train import add_subcommands as add_train_subcommands
 from .config import PROFILES
 from .maps.cities import CITIES, get_city
 
@@ -49,13 +51,17 @@ def _data_build(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from .reproduce import NotebookError, reproduce
+    from .reproduce import NotebookError, ReproductionInterruptedError, reproduce
 
     try:
-        reproduce(args.profile, out_dir=args.out_dir, only=args.only, force=args.force)
+        reproduce(args.profile, out_dir=args.out_dir, only=args.only, force=args.force,
+                  executor=args.executor, address=args.address)
     except NotebookError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except ReproductionInterruptedError as exc:
+        print(f"interrupted: {exc}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -63,6 +69,18 @@ def _check(args) -> int:
     from .report.check import main_check
 
     return main_check(args.rest)
+
+
+def _readme(args) -> int:
+    from .report.readme import DEFAULT_README, DEFAULT_TABLES_DIR, update_readme
+
+    readme = args.readme or DEFAULT_README
+    changed = update_readme(readme, args.tables or DEFAULT_TABLES_DIR, check=args.check)
+    if args.check:
+        print(f"{readme}: results block {'out of date; run `unav readme`' if changed else 'up to date'}")
+        return int(changed)
+    print(f"{readme}: results block {'rewritten' if changed else 'already up to date'}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,10 +102,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out-dir", default=None, help="where paper_tables/ and figures/ go (default: repo)")
     r.add_argument("--only", nargs="*", default=None, help="notebook name prefixes, e.g. 01 05")
     r.add_argument("--force", action="store_true", help="re-run notebooks whose inputs are unchanged")
+    r.add_argument("--executor", default="local", choices=("local", "ray"),
+                   help="where the experiment grid runs: local process pool (default) or Ray")
+    r.add_argument("--address", default=None,
+                   help="Ray cluster to join with --executor ray ('auto': the one `ray start` runs here; "
+                        "default: a private Ray on this machine)")
     r.set_defaults(fn=_reproduce)
+    add_train_subcommands(sub)
     c = sub.add_parser("check", help="compare generated tables with the paper's", add_help=False)
     c.add_argument("rest", nargs=argparse.REMAINDER)
     c.set_defaults(fn=_check)
+    rd = sub.add_parser("readme", help="rewrite README.md's results block from paper_tables/")
+    rd.add_argument("--readme", default=None, help="README file (default: the repository's README.md)")
+    rd.add_argument("--tables", default=None, help="generated tables folder (default: the repository's paper_tables)")
+    rd.add_argument("--check", action="store_true", help="exit 1 if the block is out of date; write nothing")
+    rd.set_defaults(fn=_readme)
     return p
 
 

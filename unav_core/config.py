@@ -43,6 +43,10 @@ class Profile:
         Held-out evaluation tasks per city and scenario.
     workers
         Parallel worker processes for the experiment grid (default: one per core).
+    budget_city, budget_seeds, budget_episodes, budget_checkpoints
+        The training-budget curve (notebook 13): on ``budget_city`` (or the first available city),
+        ``budget_seeds`` seeds of one long run of ``budget_episodes`` episodes per method, with
+        its held-out success evaluated at each of ``budget_checkpoints`` (episode counts).
     closed_loop_tasks, closed_loop_window_s, closed_loop_radius_m
         Closed-loop SUMO evaluation (notebook 12): held-out tasks per city and scenario, taken
         from those starting within the first ``closed_loop_window_s`` seconds of the traffic
@@ -50,19 +54,26 @@ class Profile:
         on the city's world within ``closed_loop_radius_m`` of the centre (``None``: the profile's
         radius). The trained policies (trained on the profile's world) drive there; a smaller
         area keeps SUMO fast (``benchmarks/bench_sumo_eval.py``: Erbil at 1.5 km runs some 600x
-        faster than real time, at 3 km about 25x on this machine).
+        faster than real time, at 3 km about 25x on this machine). All methods of a city drive in
+        the same SUMO runs (:attr:`~unav_core.sumo_eval.ClosedLoopConfig.ego_spacing_s`), so the
+        quick profile's 5 tasks per scenario (30 per city and method, enough for a Wilson 95 %
+        interval of ±17 points on a success rate of 50 %) cost SUMO time once per city.
     """
 
     name: str
     cities: tuple[str, ...] = tuple(c.key for c in CITIES)
     radius_m: float | None = None
-    seeds: tuple[int, ...] = (0, 1)
-    train_episodes: int = 3000
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    train_episodes: int = 10_000
     num_envs: int = 64
     sumo_seconds: float = 3600.0
     n_tasks: int = 10_000
     n_eval_tasks: int = 200
     workers: int = max(1, os.cpu_count() or 1)
+    budget_city: str = "baghdad"
+    budget_seeds: int = 3
+    budget_episodes: int = 30_000
+    budget_checkpoints: tuple[int, ...] = (1000, 3000, 10_000, 30_000)
     closed_loop_tasks: int = 2
     closed_loop_window_s: float = 600.0
     closed_loop_radius_m: float | None = 1500.0
@@ -71,9 +82,11 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", radius_m=1500.0, seeds=(0,), train_episodes=400, num_envs=32,
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
-                     closed_loop_window_s=300.0, closed_loop_radius_m=None),
-    "quick": Profile("quick", sumo_seconds=1800.0, closed_loop_tasks=1),
-    "paper": Profile("paper", seeds=(0, 1, 2, 3, 4), train_episodes=10_000, n_eval_tasks=500,
+                     closed_loop_window_s=300.0, closed_loop_radius_m=None, budget_seeds=1,
+                     budget_episodes=600, budget_checkpoints=(200, 600)),
+    "quick": Profile("quick", sumo_seconds=1800.0, closed_loop_tasks=5),
+    "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
+                     budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),
 }
 

@@ -1,4 +1,4 @@
-"""PPO math against hand-computed values, masking, and the recurrent replay's hidden-state resets."""
+"""PPO math against hand-computed values, masking, the recurrent replay against a per-step reference, Adam."""
 
 from __future__ import annotations
 
@@ -9,12 +9,13 @@ import torch
 
 from unav_core.agents.nets import (
     ActorCritic,
+    FlatAdam,
     NetConfig,
     NonFiniteError,
     ObsShapes,
-    episode_segments,
     masked_entropy,
     masked_logits,
+    masked_lstm,
     optimizer_step,
     sample_actions,
 )
@@ -81,65 +82,112 @@ def test_masked_softmax_entropy_and_sampling_never_pick_invalid_actions():
         masked_logits(torch.zeros(1, 3), torch.zeros(1, 3))
 
 
-def test_episode_segments_cut_at_episode_starts():
-    starts = np.zeros((4, 2), dtype=bool)
-    starts[0, 0] = starts[2, 0] = True  # env 0: episode starts at t=0 and t=2; env 1 continues
-    seg = episode_segments(starts, np.array([0, 1]))
-    np.testing.assert_array_equal(seg.index, [[0, 2, 4], [1, 3, 5], [-1, -1, 6], [-1, -1, 7]])
-    np.testing.assert_array_equal(seg.lengths, [2, 2, 4])
-    np.testing.assert_array_equal(seg.env, [0, 0, 1])
-    np.testing.assert_array_equal(seg.carries_state, [True, False, True])
-    sub = episode_segments(starts, np.array([1]))
-    np.testing.assert_array_equal(sub.index[:, 0], [4, 5, 6, 7])
+def _reference_minibatch(net, obs, prev_a, prev_r, keep, h0):
+    """Slow reference: ``nn.LSTMCell`` (the LSTM's weights) step by step over ``(L, B)``, the state
+    zeroed where ``keep`` is 0, then the heads; returns logits and values, ``(L, B, ...)``."""
+    L, B = keep.shape
+    cell = torch.nn.LSTMCell(net.lstm.input_size, net.lstm.hidden_size)
+    for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
+        setattr(cell, name, getattr(net.lstm, f"{name}_l0"))  # the same Parameter objects: gradients reach them
+    h, c = h0
+    logits, values = [], []
+    for t in range(L):
+        step_obs = {k: v[t] for k, v in obs.items()}
+        x = net.lstm_input(step_obs, prev_a[t], prev_r[t])
+        h, c = cell(x, (h * keep[t, :, None], c * keep[t, :, None]))
+        lg, v = net.heads(h, step_obs["action_mask"])
+        logits.append(lg)
+        values.append(v)
+    return torch.stack(logits), torch.stack(values)
 
 
-def _stepwise(net, obs, prev_a, prev_r, starts, h0):
-    """Reference: a Python loop over time steps, zeroing the state where an episode starts."""
-    T, N = starts.shape
-    state, out = h0, []
-    for t in range(T):
-        keep = torch.from_numpy(~starts[t]).float().view(1, -1, 1) if t > 0 else torch.ones(1, N, 1)
-        state = tuple(s * keep for s in state)
-        logits, value, state = net.step({k: v[t] for k, v in obs.items()}, prev_a[t], prev_r[t], state)
-        out.append((logits, value))
-    return torch.stack([o[0] for o in out]), torch.stack([o[1] for o in out])
+def _minibatch(L=7, B=5, seed=1):
+    gen = torch.Generator().manual_seed(seed)
+    obs = {k: v.view(L, B, *v.shape[1:]) for k, v in _obs(L * B, gen).items()}
+    prev_a = torch.randint(-1, SHAPES.n_actions, (L, B), generator=gen)
+    prev_r = torch.randn(L, B, generator=gen)
+    keep = torch.ones(L, B)
+    keep[3, 0] = keep[1, 2] = keep[5, 2] = keep[6, 4] = 0.0  # episode starts inside sequences
+    h0 = (torch.randn(B, SMALL.core_dim, generator=gen), torch.randn(B, SMALL.core_dim, generator=gen))
+    return obs, prev_a, prev_r, keep, h0
 
 
-def test_lstm_replay_resets_hidden_at_episode_starts_and_carries_it_otherwise():
-    gen = torch.Generator().manual_seed(1)
+def _loss(logits, values, action, gen):
+    n = action.numel()
+    old_logp = torch.log(torch.rand(n, generator=gen) * 0.5 + 0.2)
+    adv, ret = torch.randn(n, generator=gen), torch.randn(n, generator=gen)
+    new_logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
+    return ppo_loss(new_logp, old_logp, (adv - adv.mean()) / (adv.std() + 1e-8), values, ret,
+                    masked_entropy(logits), clip_coef=0.2, vf_coef=0.5, ent_coef=0.01).total
+
+
+def test_fast_replay_loss_and_gradients_equal_a_per_step_lstm_cell_loop():
     torch.manual_seed(1)
     net = ActorCritic(SHAPES, SMALL, use_lstm=True)
-    T, N = 7, 3
-    flat = _obs(T * N, gen)
-    obs = {k: v.view(T, N, *v.shape[1:]) for k, v in flat.items()}
-    prev_a = torch.randint(-1, SHAPES.n_actions, (T, N), generator=gen)
-    prev_r = torch.randn(T, N, generator=gen)
-    starts = np.zeros((T, N), dtype=bool)
-    starts[3, 0] = starts[1, 2] = starts[5, 2] = True
-    h0 = (torch.randn(1, N, SMALL.core_dim, generator=gen), torch.randn(1, N, SMALL.core_dim, generator=gen))
-    ref_logits, ref_values = _stepwise(net, obs, prev_a, prev_r, starts, h0)
+    with torch.no_grad():  # away from the zero-bias initialisation, so every gate matters
+        for p in net.parameters():
+            p.add_(torch.randn_like(p) * 0.3)
+    obs, prev_a, prev_r, keep, h0 = _minibatch()
+    L, B = keep.shape
+    valid = obs["action_mask"] > 0.5
+    action = torch.multinomial(valid.view(L * B, -1).float(), 1, generator=torch.Generator().manual_seed(2))[:, 0]
 
-    envs = np.array([0, 2])  # a minibatch of two whole env sequences
-    idx = (envs[:, None] * T + np.arange(T)).ravel()
+    ref_logits, ref_values = _reference_minibatch(net, obs, prev_a, prev_r, keep, h0)
+    ref_loss = _loss(ref_logits.view(L * B, -1), ref_values.view(-1), action, torch.Generator().manual_seed(3))
+    ref_grads = torch.autograd.grad(ref_loss, list(net.parameters()))
 
-    def env_major(x):
-        return x.transpose(0, 1).reshape(T * N, *x.shape[2:])[torch.from_numpy(idx)]
+    flat = {k: v.reshape(L * B, *v.shape[2:]) for k, v in obs.items()}  # time-major rows l·B + b
+    logits, values = net.replay(flat, prev_a.reshape(-1), prev_r.reshape(-1), keep, h0)
+    loss = _loss(logits, values, action, torch.Generator().manual_seed(3))
+    grads = torch.autograd.grad(loss, list(net.parameters()))
 
+    torch.testing.assert_close(values, ref_values.view(-1), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(loss, ref_loss, atol=1e-5, rtol=1e-5)
+    for (name, _), g, g_ref in zip(net.named_parameters(), grads, ref_grads):
+        torch.testing.assert_close(g, g_ref, atol=1e-5, rtol=1e-5, msg=f"gradient of {name}")
+    assert all(float(g.abs().max()) > 0 for g in grads)  # every parameter takes part
+
+
+def test_masked_lstm_resets_the_state_exactly_where_keep_is_zero():
+    torch.manual_seed(0)
+    lstm = torch.nn.LSTM(3, 4)
+    x = torch.randn(6, 2, 3)
+    keep = torch.ones(6, 2)
+    keep[2, 0] = 0.0  # sequence 0 starts an episode at step 2; sequence 1 never resets
+    h0 = (torch.randn(2, 4), torch.randn(2, 4))
     with torch.no_grad():
-        logits, values = net.replay({k: env_major(v) for k, v in obs.items()}, env_major(prev_a),
-                                    env_major(prev_r), episode_segments(starts, envs), idx, h0)
-    torch.testing.assert_close(values, env_major(ref_values), atol=1e-5, rtol=1e-5)
-    finite = env_major(ref_logits) > -1e30
-    torch.testing.assert_close(logits[finite], env_major(ref_logits)[finite], atol=1e-5, rtol=1e-5)
+        out = masked_lstm(lstm, x, h0, keep)
+        out_other = masked_lstm(lstm, x, (h0[0] + 1.0, h0[1] - 1.0), keep)
+        from_zero, _ = lstm(x[2:, :1], (torch.zeros(1, 1, 4), torch.zeros(1, 1, 4)))
+        carried, _ = lstm(x[:, 1:], (h0[0][None, 1:], h0[1][None, 1:]))
+    torch.testing.assert_close(out[2:, :1], from_zero, atol=1e-6, rtol=1e-6)  # as a fresh nn.LSTM run
+    torch.testing.assert_close(out[:, 1:], carried, atol=1e-6, rtol=1e-6)
+    changed = (out_other - out).abs().amax(-1) > 1e-6
+    np.testing.assert_array_equal(changed[:, 0].numpy(), [True, True, False, False, False, False])
+    assert bool(changed[:, 1].all())
 
-    # The stored state reaches exactly the steps before each env's first reset.
-    h0_other = (h0[0] + 1.0, h0[1] - 1.0)
-    with torch.no_grad():
-        _, values2 = net.replay({k: env_major(v) for k, v in obs.items()}, env_major(prev_a),
-                                env_major(prev_r), episode_segments(starts, envs), idx, h0_other)
-    changed = (values2 - values).abs().view(2, T) > 1e-6
-    np.testing.assert_array_equal(changed[0].numpy(), [True] * 3 + [False] * 4)  # env 0 resets at t=3
-    np.testing.assert_array_equal(changed[1].numpy(), [True] + [False] * 6)  # env 2 resets at t=1
+
+def test_flat_adam_matches_torch_adam_and_clips_like_clip_grad_norm():
+    torch.manual_seed(0)
+    nets = [torch.nn.Sequential(torch.nn.Linear(4, 3), torch.nn.Tanh(), torch.nn.Linear(3, 2)) for _ in range(2)]
+    nets[1].load_state_dict(nets[0].state_dict())
+    ours = FlatAdam(nets[0].parameters(), lr=0.01, eps=1e-5)
+    theirs = torch.optim.Adam(nets[1].parameters(), lr=0.01, eps=1e-5)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        x = torch.randn(8, 4, generator=gen) * 10
+        optimizer_step(nets[0](x).pow(2).mean(), ours, max_grad_norm=0.5, what="loss")
+        theirs.zero_grad()
+        nets[1](x).pow(2).mean().backward()
+        torch.nn.utils.clip_grad_norm_(nets[1].parameters(), 0.5)
+        theirs.step()
+    for p, q in zip(nets[0].parameters(), nets[1].parameters()):
+        torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
+    restored = FlatAdam(nets[1].parameters(), lr=0.01, eps=1e-5)
+    restored.load_state_dict(ours.state_dict())
+    assert restored.steps == 5 and torch.equal(restored.exp_avg_sq, ours.exp_avg_sq)
+    with pytest.raises(ValueError, match="another network size"):
+        FlatAdam([torch.nn.Parameter(torch.zeros(3))], lr=0.1).load_state_dict(ours.state_dict())
 
 
 def test_lstm_input_is_eq_11():
@@ -155,12 +203,12 @@ def test_lstm_input_is_eq_11():
 
 def test_optimizer_step_refuses_non_finite_loss_and_gradient():
     w = torch.nn.Parameter(torch.tensor([1.0]))
-    opt = torch.optim.Adam([w], lr=0.1)
+    opt = FlatAdam([w], lr=0.1)
     with pytest.raises(NonFiniteError, match="loss is nan"):
         optimizer_step(w.sum() * float("nan"), opt, max_grad_norm=0.5, what="loss")
     with pytest.raises(NonFiniteError, match="gradient norm"):
         optimizer_step(torch.sqrt(w - 1.0).sum(), opt, max_grad_norm=0.5, what="loss")  # d/dw sqrt(0) = inf
-    assert float(w) == 1.0
+    assert float(w.detach()) == 1.0
 
 
 def test_config_and_space_errors_are_clear():

@@ -54,3 +54,27 @@ def test_config_rejects_bad_values():
         SACConfig(target_entropy_scale=1.5)
     with pytest.raises(ValueError, match="batch_size"):
         SACConfig(batch_size=0)
+
+
+def test_twin_critic_ensemble_equals_two_separate_networks():
+    from unav_core.agents.nets import GoalConditionedMLP, NetConfig, ObsShapes
+
+    shapes, cfg = ObsShapes(n_slots=3, road_features=4, ego_features=2, goal_features=2), NetConfig(8, 10, 4, 12)
+    torch.manual_seed(0)
+    twin = GoalConditionedMLP(shapes, cfg, shapes.n_actions, out_std=1.0, members=2)
+    with torch.no_grad():
+        for p in twin.parameters():
+            p.add_(torch.randn_like(p) * 0.1)  # non-zero biases
+    gen = torch.Generator().manual_seed(1)
+    obs = {"roads": torch.randn(5, 3, 4, generator=gen), "ego": torch.randn(5, 2, generator=gen),
+           "goal": torch.randn(5, 2, generator=gen), "action_mask": torch.ones(5, 4)}
+    q = twin(obs)
+    assert q.shape == (2, 5, shapes.n_actions)
+    for j in range(2):
+        single = GoalConditionedMLP(shapes, cfg, shapes.n_actions, out_std=1.0)
+        with torch.no_grad():
+            for (name, p), (twin_name, tp) in zip(single.named_parameters(), twin.named_parameters()):
+                assert name == twin_name
+                p.copy_(tp[j].T if name.endswith("weight") else tp[j, 0])
+        torch.testing.assert_close(q[j], single(obs), atol=1e-6, rtol=1e-6)
+    assert not torch.allclose(q[0], q[1])  # independently initialised members

@@ -14,8 +14,9 @@ from unav_core.env import EnvConfig, NavEnv, NavVectorEnv, NavWorld, RewardConfi
 from unav_core.env.config import ROAD_FEATURES
 from unav_core.maps.graph import graph_from_networkx
 from unav_core.tasks.curriculum import FixedSampler
-from unav_core.tasks.difficulty import GoalPool, assemble_tasks
-from unav_core.tasks.scenarios import build_task_set, scenario_code
+from unav_core.tasks.scenario_types import scenario_code
+from unav_core.tasks.scenarios import build_task_set
+from unav_core.tasks.tasksets import GoalPool, assemble_tasks
 from unav_core.traffic import TrafficSeries
 from unav_core.traffic.events import OBSTACLE_TYPES, EventTimeline
 
@@ -323,7 +324,7 @@ def test_travel_times_and_congestion_come_from_recorded_sumo_speeds():
 
 def test_world_from_sumo_traffic_and_events():
     from unav_core.env import load_world
-    from unav_core.tasks.scenarios import SCENARIOS
+    from unav_core.tasks.scenario_types import SCENARIOS
 
     world = load_world("erbil", radius_m=800.0, profile="smoke")
     assert len(world.traffic) == 2 and {ts.level for ts in world.traffic} == {"offpeak", "peak"}
@@ -351,3 +352,25 @@ def test_unknown_city_is_a_clear_error():
 
     with pytest.raises(ValueError, match="atlantis"):
         load_world("atlantis")
+
+
+def test_action_masks_match_info_and_observation(crop_world):
+    env = gym.make("IraqiUNav-v0", world=crop_world)
+    vec = NavVectorEnv(5, world=crop_world)
+    obs, info = env.reset(seed=0)
+    vobs, vinfo = vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        mask = env.unwrapped.action_masks()
+        assert mask.dtype == bool and mask.shape == (9,) and mask[-1]
+        np.testing.assert_array_equal(mask, info["action_mask"])
+        np.testing.assert_array_equal(mask, obs["action_mask"].astype(bool))
+        vmask = vec.action_masks()
+        np.testing.assert_array_equal(vmask, vinfo["action_mask"])
+        np.testing.assert_array_equal(vmask, vobs["action_mask"].astype(bool))
+        mask[0] = not mask[0]  # a copy: editing it leaves the env's mask alone
+        assert env.unwrapped.action_masks()[0] != mask[0]
+        obs, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+        if term or trunc:
+            obs, info = env.reset()
+        vobs, _, _, _, vinfo = vec.step((rng.random(vmask.shape) * vmask).argmax(axis=1))

@@ -1,13 +1,16 @@
+import json
 import shutil
 
+import matplotlib.pyplot as plt
 import pandas as pd
 import pytest
 import yaml
 
 from unav_core.cli import main as cli_main
 from unav_core.report.check import DEFAULT_EXPECTED_DIR, CheckInputError, main_check, run_check
+from unav_core.report.figures import save_figure
 from unav_core.report.tables import complete_cities, save_table
-from unav_core.study.grid import METHODS, method_label
+from unav_core.study.methods import METHODS, method_label
 
 NO_ROADS = {c: f"no road file for {c}" for c in ("basra", "najaf", "diyala")}
 
@@ -89,16 +92,24 @@ def test_missing_tables_give_no_data_not_a_crash(tmp_path, capsys):
     assert cli_main(["check", "--tables", str(tmp_path), "--strict"]) == 1
 
 
+def _write_paper_tables(root):
+    """The paper's own values as generated tables, plus a generalization table that meets its claim."""
+    spec = yaml.safe_load((DEFAULT_EXPECTED_DIR / "claims.yaml").read_text(encoding="utf-8"))
+    for name, table in spec["tables"].items():
+        paper = pd.read_csv(DEFAULT_EXPECTED_DIR / f"{name}.csv")
+        renamed = {col: m["generated"] for col, m in table["columns"].items() if "tolerance" in m}
+        save_table(paper[[*table["keys"], *renamed]].rename(columns=renamed), name, root, profile="quick")
+    gen = pd.DataFrame({"city": ["baghdad", "mosul", "erbil"], "seen_success_rate_pct": [90.0, 90.0, 90.0],
+                        "success_rate_pct": [85.0, 88.0, 90.0], "generalization_score": [0.94, 0.98, 1.0]})
+    save_table(complete_cities(gen, NO_ROADS), "generalization", root, profile="quick")
+
+
 def test_the_papers_own_tables_satisfy_every_claim_they_can_check(tmp_path):
     """Feeding the transcribed values back as generated tables must reproduce everything checkable.
 
     This catches transcription errors and claims that contradict the paper's own tables.
     """
-    spec = yaml.safe_load((DEFAULT_EXPECTED_DIR / "claims.yaml").read_text(encoding="utf-8"))
-    for name, table in spec["tables"].items():
-        paper = pd.read_csv(DEFAULT_EXPECTED_DIR / f"{name}.csv")
-        renamed = {col: m["generated"] for col, m in table["columns"].items() if "tolerance" in m}
-        save_table(paper[[*table["keys"], *renamed]].rename(columns=renamed), name, tmp_path)
+    _write_paper_tables(tmp_path)
     report = run_check(tmp_path / "paper_tables", DEFAULT_EXPECTED_DIR, echo=False)
     compared = report.values[report.values["verdict"] != "not compared"]
     assert (compared["verdict"] == "reproduced").all() and (compared["difference"] == 0).all()
@@ -139,3 +150,38 @@ def test_malformed_claims_file_names_the_claim_and_the_fix(tmp_path):
                                                        "order: [proposed, sac, ppo, a_star]"), encoding="utf-8")
     with pytest.raises(CheckInputError, match=r"claim 'baselines_success_order': unknown method keys \['a_star'\]"):
         run_check(tmp_path, expected, echo=False)
+
+
+def test_outputs_written_by_other_code_are_stale_and_unrecorded_ones_unknown(tmp_path, capsys):
+    _write_paper_tables(tmp_path)
+    tables = tmp_path / "paper_tables"
+    fig, ax = plt.subplots()
+    save_figure(fig, tmp_path / "figures" / "fig_x.png", profile="quick")
+    plt.close(fig)
+    report = run_check(tables, DEFAULT_EXPECTED_DIR, strict=True, echo=False)
+    assert set(report.outputs["status"]) == {"current"}
+    assert "figures/fig_x.png" in set(report.outputs["output"])
+    assert report.exit_code == 0  # everything reproduced, nothing missing, all current
+
+    # table 6 as if written by another version of the library; a CSV written without provenance
+    provenance_file = tables / "PROVENANCE.json"
+    records = json.loads(provenance_file.read_text(encoding="utf-8"))
+    records["table6_baselines.csv"]["library"] = "0000000000000000"
+    provenance_file.write_text(json.dumps(records), encoding="utf-8")
+    pd.DataFrame({"a": [1]}).to_csv(tables / "extra.csv", index=False)
+
+    report = run_check(tables, DEFAULT_EXPECTED_DIR, strict=True, echo=False)
+    status = report.outputs.set_index("output")["status"]
+    assert status["paper_tables/table6_baselines.csv"] == "stale"
+    assert status["paper_tables/table6_baselines.md"] == "current"
+    assert status["paper_tables/extra.csv"] == "unknown provenance"
+    assert report.counts()["outputs"] == {"current": len(status) - 2, "stale": 1, "unknown provenance": 1}
+    assert "### Table 6 (`table6_baselines.csv`) -- stale" in report.markdown
+    assert "| paper_tables/extra.csv | unknown provenance |" in report.markdown
+    assert report.exit_code == 1  # a compared table is stale
+
+    assert main_check(["--tables", str(tables)]) == 0
+    err = capsys.readouterr().err
+    assert "stale: paper_tables/table6_baselines.csv" in err
+    assert "unknown provenance: paper_tables/extra.csv" in err
+    assert main_check(["--tables", str(tables), "--strict"]) == 1

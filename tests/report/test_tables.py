@@ -3,24 +3,29 @@ import math
 import pandas as pd
 import pytest
 
+from unav_core.report.provenance import provenance_line, read_provenance
 from unav_core.report.tables import ODBL_ATTRIBUTION, complete_cities, no_data_rows, save_table, to_markdown
 
 
 def test_save_table_round_trips_csv_and_writes_markdown_with_footer(tmp_path):
     df = pd.DataFrame({"city": ["baghdad", "erbil"], "n": [3, 4], "rate": [12.345, math.nan],
                        "note": ["a|b", "ok"]})
-    csv, md = save_table(df, "table_x", tmp_path, footer=ODBL_ATTRIBUTION, digits=1)
+    csv, md = save_table(df, "table_x", tmp_path, footer=ODBL_ATTRIBUTION, digits=1, profile="smoke")
     assert csv == tmp_path / "paper_tables" / "table_x.csv"
     pd.testing.assert_frame_equal(pd.read_csv(csv), df)
+    record = read_provenance(csv.parent)["table_x.md"]
     assert md.read_text(encoding="utf-8") == (
         "| city | n | rate | note |\n"
         "|---|---|---|---|\n"
         "| baghdad | 3 | 12.3 | a\\|b |\n"
         "| erbil | 4 |  | ok |\n"
         "\nRoad data © OpenStreetMap contributors, ODbL 1.0\n"
+        f"\n{provenance_line(record)}\n"
     )
+    assert "profile smoke" in provenance_line(record)
     assert ODBL_ATTRIBUTION not in csv.read_text(encoding="utf-8")
-    assert sorted(p.name for p in csv.parent.iterdir()) == ["table_x.csv", "table_x.md"]  # no temp files
+    # no temp files
+    assert sorted(p.name for p in csv.parent.iterdir()) == ["PROVENANCE.json", "table_x.csv", "table_x.md"]
 
 
 def test_save_table_rejects_bad_names_and_duplicate_columns(tmp_path):

@@ -13,19 +13,18 @@ import pytest
 
 from unav_core.study import grid as experiments
 from unav_core.study.grid import (
-    METHODS,
     PACKAGE_DIR,
     GridError,
     RunSpec,
     code_version,
     error_path,
     load_results,
-    method_label,
     result_path,
     run_grid,
     run_key,
     source_digest,
 )
+from unav_core.study.methods import method_label, methods_in
 
 
 def random_walk_run(spec: RunSpec) -> pd.DataFrame:
@@ -177,8 +176,8 @@ def test_run_spec_rejects_bad_fields_and_labels_cover_every_method():
         RunSpec("train_eval", "ppo", "erbil", 0, scenarios="dense")
     assert method_label("proposed", table="table8") == "Full proposed model"
     assert method_label("ppo_lstm", table="table7") == "DRL-LSTM"
-    assert {m for m in METHODS if METHODS[m].ablation} == {"no_lstm", "no_curriculum", "distance_only",
-                                                          "no_shaping"}
+    assert set(methods_in("table8")) - {"proposed"} == {"no_lstm", "no_curriculum", "distance_only",
+                                                       "no_shaping"}
 
 
 def test_run_function_must_be_picklable_and_return_a_table(tmp_path):

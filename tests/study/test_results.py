@@ -1,65 +1,129 @@
-"""Paper-table builders on hand-made evaluation episodes (no training needed)."""
+"""Paper-table builders on hand-made evaluation episodes (no training needed); expected values by hand."""
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pandas as pd
 import pytest
 
 from unav_core.study import results
+from unav_core.study.methods import methods_in
 
 REASONS = {"basra": "no road data for Basra", "najaf": "no road data for Najaf", "diyala": "no road data"}
+CITIES = ("baghdad", "mosul", "erbil")
 
 
-def _rows(method, city, seed, n_success, n=10, *, eval_city=None, collisions=0, conv=float("nan"),
-          scenario="congestion"):
-    return [{"method": method, "city": city, "seed": seed, "eval_city": eval_city or city, "scenario_key": scenario,
-             "success": i < n_success, "collision": n_success <= i < n_success + collisions,
-             "path_length_m": 1000.0, "shortest_length_m": 800.0, "travel_time_s": 120.0,
-             "convergence_episodes": conv} for i in range(n)]
+def _rows(method, city, seed, n_success, n=10, *, eval_city=None, eval_set="held_out", mode="greedy", collisions=0,
+          conv=float("nan"), collapsed=False, scenario="congestion"):
+    health = {"convergence_episodes": conv, "converged": bool(np.isfinite(conv)), "final_train_success": 0.5,
+              "wait_fraction": 0.1, "timeout_fraction": 0.2, "collapsed": collapsed}
+    if method.startswith("astar"):
+        health = {}
+    return [{"method": method, "city": city, "seed": seed, "eval_city": eval_city or city, "eval_set": eval_set,
+             "action_mode": mode, "scenario_key": scenario, "success": i < n_success,
+             "collision": n_success <= i < n_success + collisions, "path_length_m": 1000.0,
+             "shortest_length_m": 800.0, "travel_time_s": 120.0, **health} for i in range(n)]
 
 
 @pytest.fixture
 def episodes() -> pd.DataFrame:
+    conv = {"baghdad": (400.0, 600.0), "mosul": (1000.0, 1200.0), "erbil": (float("nan"), 2000.0)}
     rows = []
-    for city in ("baghdad", "mosul", "erbil"):
-        rows += _rows("proposed", city, 0, 9, conv=400.0) + _rows("proposed", city, 1, 7, collisions=1, conv=600.0)
+    for city in CITIES:
+        rows += _rows("proposed", city, 0, 9, conv=conv[city][0]) + _rows("proposed", city, 1, 7, collisions=1,
+                                                                          conv=conv[city][1])
+        rows += _rows("proposed", city, 0, 5, mode="stochastic") + _rows("proposed", city, 1, 5, mode="stochastic")
         rows += _rows("astar", city, 0, 5, collisions=3) + _rows("astar", city, 1, 5, collisions=3)
         rows += _rows("ppo", city, 0, 6, conv=800.0) + _rows("ppo_lstm", city, 0, 7, conv=700.0)
+    rows += _rows("ppo_lstm", "mosul", 1, 0, collapsed=True)
     rows += _rows("proposed", "baghdad", 0, 4, eval_city="erbil")  # transfer: trained on Baghdad
+    rows += _rows("proposed", "erbil", 0, 3, eval_set="unseen_city")  # one model trained on the others
+    rows += _rows("proposed", "erbil", 1, 5, eval_set="unseen_city")
     return pd.DataFrame(rows)
 
 
-def test_table5_lists_every_city_and_averages_seeds(episodes):
-    t5 = results.table5(episodes, REASONS)
+@pytest.fixture
+def runs(episodes) -> pd.DataFrame:
+    return results.per_run(episodes)
+
+
+def test_per_run_has_one_row_per_run_and_evaluation(runs):
+    own = runs[(runs.method == "proposed") & (runs.eval_set == "held_out") & (runs.eval_city == runs.city)]
+    assert len(own) == 12  # 3 cities × 2 seeds × 2 action modes
+    assert runs.groupby(list(results.RUN_KEYS)).size().max() == 1
+
+
+def test_table5_lists_every_city_with_the_iqm_over_seeds(runs):
+    t5 = results.table5(runs, REASONS)
     assert t5["city"].tolist() == ["baghdad", "mosul", "basra", "najaf", "diyala", "erbil"]
     erbil = t5.set_index("city").loc["erbil"]
-    assert erbil["success_rate_pct"] == pytest.approx(80.0)  # (90 + 70) / 2, own-city episodes only
+    assert erbil["success_rate_pct"] == pytest.approx(80.0)  # IQM of 2 runs = their mean: (90 + 70) / 2
     assert erbil["collision_rate_pct"] == pytest.approx(5.0)
-    assert erbil["convergence_episodes"] == pytest.approx(500.0)
+    assert erbil["n_runs"] == 2 and erbil["n_converged"] == 1
+    assert erbil["convergence_episodes"] == pytest.approx(2000.0)  # the one converged run; never its own plateau
     assert t5.set_index("city").loc["basra", "status"] == "no data"
 
 
-def test_table6_orders_methods_and_blanks_planner_convergence(episodes):
-    t6 = results.table6(episodes).set_index("method")
-    assert list(t6.index) == ["astar", "ppo", "ppo_lstm", "proposed"]
+def test_convergence_pools_every_city_and_counts_runs_that_never_converged(runs):
+    t6 = results.table6(runs).set_index("method")
+    # Converged runs 400, 600, 1000, 1200, 2000 (Erbil seed 0 never converged): the IQM trims one run
+    # from each end (25 % of 5) and averages 600, 1000, 1200.
+    assert t6.loc["proposed", "convergence_episodes"] == pytest.approx((600 + 1000 + 1200) / 3)
+    assert t6.loc["proposed", "n_converged"] == 5 and t6.loc["proposed", "n_runs"] == 6
+
+
+def test_table6_orders_methods_and_reports_n_collapses_and_the_stochastic_column(runs):
+    t6 = results.table6(runs).set_index("method")
+    assert list(t6.index) == [m for m in methods_in("table6") if m in {"astar", "ppo", "ppo_lstm", "proposed"}]
     assert t6.loc["astar", "label"] == "A*"
     assert t6.loc["astar", "success_rate_pct"] == pytest.approx(50.0)
     assert t6.loc["astar", "collision_rate_pct"] == pytest.approx(30.0)
-    assert pd.isna(t6.loc["astar", "convergence_episodes"])
+    assert math.isnan(t6.loc["astar", "convergence_episodes"]) and math.isnan(t6.loc["astar", "n_collapsed"])
+    assert t6.loc["ppo_lstm", "n_runs"] == 4 and t6.loc["ppo_lstm", "n_collapsed"] == 1
+    assert t6.loc["proposed", "success_rate_pct_stochastic"] == pytest.approx(50.0)
+    # Every proposed run (90 or 70 %) beats every PPO run (60 %) in each city: P(X > Y) = 1.
+    assert t6.loc["proposed", "success_rate_pct"] == pytest.approx(80.0)
+    assert t6.loc["ppo", "p_proposed_better"] == pytest.approx(1.0)
+    assert math.isnan(t6.loc["proposed", "p_proposed_better"])
 
 
-def test_table7_has_a_row_per_city_and_method(episodes):
-    t7 = results.table7(episodes, REASONS)
+def test_table7_has_a_row_per_city_and_method(runs):
+    t7 = results.table7(runs, REASONS)
     assert set(t7.loc[t7.city == "najaf", "status"]) == {"no data"}
-    assert len(t7[t7.city == "najaf"]) == len(results.TABLE7_METHODS)
+    assert len(t7[t7.city == "najaf"]) == len(methods_in("table7"))
     row = t7[(t7.city == "mosul") & (t7.method == "ppo")].iloc[0]
     assert row["success_rate_pct"] == pytest.approx(60.0) and row["label"] == "DRL"
 
 
-def test_generalization_uses_only_unseen_models(episodes):
-    gen = results.generalization_table(episodes, REASONS).set_index("city")
+def test_collapse_table_counts_collapsed_runs(runs):
+    c = results.collapse_table(runs).set_index("method")
+    assert c.loc["ppo_lstm", "n_runs"] == 4 and c.loc["ppo_lstm", "n_collapsed"] == 1
+    assert c.loc["proposed", "n_collapsed"] == 0
+
+
+def test_generalization_uses_the_leave_one_city_out_model(runs):
+    gen = results.generalization_table(runs, REASONS).set_index("city")
     assert gen.loc["erbil", "seen_success_rate_pct"] == pytest.approx(80.0)
-    assert gen.loc["erbil", "success_rate_pct"] == pytest.approx(40.0)
+    assert gen.loc["erbil", "success_rate_pct"] == pytest.approx(40.0)  # (30 + 50) / 2, the unseen-city runs only
     assert gen.loc["erbil", "generalization_score"] == pytest.approx(0.5)
-    assert gen.loc["erbil", "trained_on"] == "baghdad"
+    assert gen.loc["erbil", "n_runs"] == 2
     assert pd.isna(gen.loc["mosul", "success_rate_pct"])
+
+
+def test_transfer_matrix_uses_single_city_models(runs):
+    m = results.transfer_matrix(runs)
+    assert m.loc["baghdad", "erbil"] == pytest.approx(40.0) and m.loc["erbil", "erbil"] == pytest.approx(80.0)
+
+
+def test_budget_table_and_plateau_statement():
+    rows = []
+    for seed in (0, 1, 2):  # successes out of 10 per budget: 2, 5, 7, then 7 (+ 1 for seed 0 at 30k: +3.3 points)
+        for n, k in ((1000, 2), (3000, 5), (10_000, 7), (30_000, 7 + (seed == 0))):
+            rows += [dict(r, budget_episodes=n) for r in _rows("proposed", "baghdad", seed, k)]
+    b = results.budget_table(results.per_run(pd.DataFrame(rows)))
+    assert b["budget_episodes"].tolist() == [1000, 3000, 10_000, 30_000]
+    assert (b["n_runs"] == 3).all()
+    assert results.plateau_statement(b)["proposed"].startswith("still improving at 30,000")  # +3.3 > 2 points
+    assert "plateaus by 10,000" in results.plateau_statement(b, tolerance_pct=4.0)["proposed"]

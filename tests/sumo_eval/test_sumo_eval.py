@@ -16,7 +16,7 @@ from unav_core.agents.astar import AStarPlanner, GraphSearch
 from unav_core.env import EnvConfig, NavEnv, NavWorld, no_events
 from unav_core.env.config import ROAD_FEATURES
 from unav_core.maps.graph import load_city_graph
-from unav_core.sumo_eval import ClosedLoopError, evaluate_closed_loop
+from unav_core.sumo_eval import ClosedLoopConfig, ClosedLoopError, evaluate_closed_loop
 from unav_core.tasks.scenarios import load_task_set
 from unav_core.traffic import load_traffic, sumo_network
 from unav_core.traffic.events import EventTimeline
@@ -161,6 +161,28 @@ def test_astar_reaches_its_goal_in_sumo_and_the_route_is_the_graph_path(crop):
     assert again.drop(columns=["trace_lonlat"]).equals(df.drop(columns=["trace_lonlat"]))  # deterministic
 
 
+def test_policies_share_one_sumo_run_spread_in_time(crop):
+    """Two policies in one call drive in the same SUMO runs (one per batch, as one policy alone);
+    their copies of a task start ego_spacing_s apart, the later slot rotating from task to task."""
+    world = _world(crop)
+    tasks = world.tasks.indices(split="eval")[:2]
+    alone = evaluate_closed_loop(world, AStarPlanner, tasks, seed=0)
+    shared = evaluate_closed_loop(world, {"a": AStarPlanner, "b": AStarPlanner}, tasks, seed=0)
+    assert shared["policy"].tolist() == ["a", "a", "b", "b"] and (alone["policy"] == "").all()
+    assert shared["task_index"].tolist() == tasks.tolist() * 2
+    assert len(shared.attrs["batches"]) == len(alone.attrs["batches"])
+    assert sum(b["episodes"] for b in shared.attrs["batches"]) == 4
+    spacing = ClosedLoopConfig().ego_spacing_s
+    delay = shared["start_s"].to_numpy() - np.tile(alone["start_s"].to_numpy(), 2)
+    np.testing.assert_allclose(delay, [0.0, spacing, spacing, 0.0])
+    assert shared["success"].all(), shared[["policy", "task_index", "reason"]]
+    for name in ("a", "b"):  # A* plans on free-flow times: the same roads whenever it starts
+        assert shared.loc[shared["policy"] == name, "graph_edges"].tolist() == alone["graph_edges"].tolist()
+    assert (shared["ego_follow_s"] >= 0).all()
+    with pytest.raises(ValueError, match="empty mapping"):
+        evaluate_closed_loop(world, {}, tasks, seed=0)
+
+
 def test_live_observation_matches_the_env_and_actions_become_the_route(crop, tmp_path):
     """Events on the start node's out-roads: obstacle and closure seen live as in the env; every
     chosen road's SUMO edges end the vehicle's route at the next decision."""
@@ -298,11 +320,19 @@ def test_transfer_gap_table_puts_both_backends_side_by_side():
     base = {"city": "erbil", "method": "astar", "collision": False, "shortest_length_m": 100.0}
     graph = [dict(base, backend="graph", success=s, path_length_m=120.0, travel_time_s=60.0) for s in (1, 1, 1, 0)]
     sumo = [dict(base, backend="sumo", success=s, path_length_m=115.0, graph_path_m=130.0, travel_time_s=90.0,
-                 failed=not s, reason="" if s else "teleport", background_collision_pct=2.0) for s in (1, 0, 0, 0)]
+                 failed=not s, reason="" if s else "teleport", background_collision_pct=2.0, ego_follow_s=f)
+            for s, f in ((1, 0.0), (0, 4.0), (0, 0.0), (0, 0.0))]
     episodes = pd.DataFrame(graph + sumo)
     row = transfer_gap_table(episodes, {("erbil", "ppo"): "no checkpoint"}).set_index("method")
     assert row.loc["astar", "success_graph_pct"] == 75.0 and row.loc["astar", "success_sumo_pct"] == 25.0
     assert row.loc["astar", "success_gap_pp"] == -50.0
+    assert row.loc["astar", "n_graph"] == 4 and row.loc["astar", "n_sumo"] == 4
+    # Wilson 95 % intervals, by hand: 3/4 -> [30.06, 95.44] %, 1/4 -> [4.56, 69.94] %
+    assert row.loc["astar", "success_graph_low_pct"] == pytest.approx(30.06, abs=0.01)
+    assert row.loc["astar", "success_graph_high_pct"] == pytest.approx(95.44, abs=0.01)
+    assert row.loc["astar", "success_sumo_low_pct"] == pytest.approx(4.56, abs=0.01)
+    assert row.loc["astar", "success_sumo_high_pct"] == pytest.approx(69.94, abs=0.01)
+    assert row.loc["astar", "ego_follow_pct"] == 25.0
     assert row.loc["astar", "path_ratio_graph"] == pytest.approx(1.2)
     assert row.loc["astar", "path_ratio_sumo"] == pytest.approx(1.3)  # graph lengths of the roads taken
     assert row.loc["astar", "sumo_odometer_m"] == 115.0 and row.loc["astar", "sumo_failed_pct"] == 75.0

@@ -5,19 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from unav_core.tasks.difficulty import bridge_edges, route_edges
+from unav_core.maps.routes import bridge_edges, route_edges
+from unav_core.tasks.scenario_types import SCENARIO_KEYS, get_scenario, scenario_code
 from unav_core.tasks.scenarios import (
     CORE_FRAC,
     MIN_CLOSURE_HOPS,
     MINOR_SHARE,
     PERIPHERY_FRAC,
-    SCENARIO_KEYS,
     AreaFeatures,
     build_task_set,
-    get_scenario,
     minor_share,
     scenario_characteristics,
-    scenario_code,
 )
 
 
@@ -74,8 +72,17 @@ def test_characteristics_table(erbil_crop, built):
                                                                             "intersection_density"]
 
 
-def test_unknown_scenario():
-    with pytest.raises(ValueError, match="unknown scenario 'rush_hour'"):
-        get_scenario("rush_hour")
-    with pytest.raises(ValueError, match="unknown scenario"):
-        scenario_code("")
+def test_same_seed_same_tasks(erbil_crop, built):
+    tasks, _, _ = built
+    again = build_task_set(erbil_crop, n_tasks=1200, n_eval=40, horizon_s=600.0, seed=0)
+    np.testing.assert_array_equal(again.start, tasks.start)
+    np.testing.assert_array_equal(again.D, tasks.D)
+    other = build_task_set(erbil_crop, n_tasks=1200, n_eval=40, horizon_s=600.0, seed=1)
+    assert not np.array_equal(other.start, tasks.start)
+
+
+def test_bad_counts(erbil_crop):
+    with pytest.raises(ValueError, match="n_eval"):
+        build_task_set(erbil_crop, n_tasks=60, n_eval=10, horizon_s=600.0, seed=0)
+    with pytest.raises(ValueError, match="horizon_s"):
+        build_task_set(erbil_crop, n_tasks=600, n_eval=10, horizon_s=0.0, seed=0)

@@ -199,3 +199,17 @@ def test_microscopic_model_runs_on_the_crop(crop, offpeak):
     assert micro.meta["cache_file"] != offpeak.meta["cache_file"] and micro.meta["inserted"] > 0
     assert np.isfinite(micro.speed).all() and (micro.speed <= crop.edge_speed[None, :] + 1e-4).all()
     assert speed_ratio(micro, crop) < speed_ratio(offpeak, crop)
+
+
+def test_edge_pieces_add_travel_times_and_weight_densities_by_length():
+    """Graph edge 0 = two SUMO pieces (100 m at 10 m/s, 50 m at 5 m/s), edge 1 one piece, edge 2 none."""
+    from unav_core.traffic import EdgePieces
+
+    pieces = EdgePieces([["a", "b"], ["c"], []], {"a": 100.0, "b": 50.0, "c": 0.0})
+    assert pieces.ids == ["a", "b", "c"] and pieces.edge.tolist() == [0, 0, 1]
+    assert pieces.first.tolist() == [True, False, True] and pieces.covered.tolist() == [True, True, False]
+    free_flow = np.array([20.0, 20.0, 15.0])
+    speed = pieces.edge_speed(np.array([[10.0, 5.0, 4.0], [20.0, 20.0, 8.0]]), free_flow)
+    np.testing.assert_allclose(speed, [[150.0 / 20.0, 4.0, 15.0], [20.0, 8.0, 15.0]])  # 150 m in 10 s + 10 s
+    density = pieces.edge_density(np.array([30.0, 60.0, 7.0]))
+    np.testing.assert_allclose(density, [(30.0 * 100 + 60.0 * 50) / 150.0, 7.0, 0.0])

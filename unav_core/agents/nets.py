@@ -8,21 +8,28 @@ The networks are built from the environment's observation space only (``roads (K
   must tell the roads apart) together with their mean, plus the ego features, through one
   more layer. Empty slots are whatever the env puts there (its features say a slot is empty).
 * ψ(g) — :class:`GoalEncoder`: one layer over the goal features.
-* Core — LSTM (Eq. 12–17, ``torch.nn.LSTM``) over x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}]
+* Core — LSTM (Eq. 12–17, the weights of a ``torch.nn.LSTM``) over x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}]
   (Eq. 11), or for the memoryless ablation a tanh layer over [φ(s_t), ψ(g)].
 * Heads — actor logits W_π h_t + b_π, softmax over the *valid* actions only (Eq. 18);
   critic W_v h_t + b_v (Eq. 19).
 
-Recurrent training replays whole rollout sequences with a few ``nn.LSTM`` calls per
-minibatch, not a loop over time steps: each env's sequence is cut at episode starts into
-segments (:func:`episode_segments`); the first segment of each env starts from the hidden
-state stored at the rollout start and every later one from zeros — the same resets the
-rollout made (:meth:`ActorCritic.replay`).
+Recurrent training replays each minibatch of sequences with one call of
+:func:`masked_lstm`, a hand-written LSTM over ``(L, B)`` with its own backward pass: the
+input projection of all steps is one matrix product, the state is zeroed at episode starts
+inside a sequence (a multiply by the ``keep`` mask, the same resets the rollout made), and
+the weight gradients are one matrix product each over all steps. Its results equal a
+per-step ``nn.LSTMCell`` loop with resets (tested to 1e-5).
+
+Optimisation: :class:`FlatAdam` keeps a learner's parameters and gradients in one flat
+buffer each, so Adam and the gradient-norm clip are a handful of vector operations per step.
+SAC's twin critics are one :class:`GoalConditionedMLP` with two members (:class:`EnsembleLinear`
+layers, one batched matrix product per layer for both).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -104,9 +111,86 @@ def check_finite_reward(reward: np.ndarray) -> None:
         raise NonFiniteError(f"env {i} returned reward {float(reward[i])}; check the env's reward terms and data")
 
 
-def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, *, max_grad_norm: float | None,
-                   what: str) -> None:
+class FlatAdam:
+    """Adam (Kingma & Ba 2015; ``torch.optim.Adam``'s update, no weight decay) over one flat buffer.
+
+    The parameters become views into one contiguous tensor, their ``.grad`` views into a
+    second one, so a step is a few vector operations over all parameters at once instead
+    of a Python loop over tensors. Every parameter takes part in every step (the learners'
+    losses reach all of them); a parameter without gradient counts as gradient 0.
+
+    Parameters
+    ----------
+    params
+        The parameters to optimise (moved into the flat buffer in this order).
+    lr, betas, eps
+        Step size, moment decay rates and denominator offset, as in ``torch.optim.Adam``.
+    """
+
+    def __init__(self, params, *, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        self.params = list(params)
+        self.lr, self.betas, self.eps = float(lr), betas, float(eps)
+        self.flat = flatten_parameters(self.params)
+        self.grad = torch.zeros_like(self.flat)
+        offset = 0
+        for p in self.params:
+            p.grad = self.grad[offset:offset + p.numel()].view_as(p)  # backward accumulates in place
+            offset += p.numel()
+        self.exp_avg = torch.zeros_like(self.flat)
+        self.exp_avg_sq = torch.zeros_like(self.flat)
+        self.steps = 0
+
+    def zero_grad(self) -> None:
+        """Zero the flat gradient (the parameters' ``.grad`` views with it)."""
+        self.grad.zero_()
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """One Adam step: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·m̂ / (√v̂ + ε)."""
+        b1, b2 = self.betas
+        self.steps += 1
+        self.exp_avg.lerp_(self.grad, 1 - b1)
+        self.exp_avg_sq.mul_(b2).addcmul_(self.grad, self.grad, value=1 - b2)
+        bias_correction1 = 1 - b1 ** self.steps
+        bias_correction2_sqrt = (1 - b2 ** self.steps) ** 0.5
+        denom = (self.exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(self.eps)
+        self.flat.addcdiv_(self.exp_avg, denom, value=-self.lr / bias_correction1)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Moments and step count (the parameters are saved with their modules)."""
+        return {"steps": self.steps, "exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`.
+
+        Raises
+        ------
+        ValueError
+            If the saved moments belong to a different number of parameters.
+        """
+        if state["exp_avg"].shape != self.flat.shape:
+            raise ValueError(f"optimizer state holds {state['exp_avg'].numel()} values, these parameters have "
+                             f"{self.flat.numel()}: the checkpoint was written for another network size")
+        self.steps = int(state["steps"])
+        self.exp_avg.copy_(state["exp_avg"])
+        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+
+
+def flatten_parameters(params: list[nn.Parameter]) -> torch.Tensor:
+    """Move ``params`` into one contiguous tensor (each becomes a view of it, values kept); return it."""
+    flat = torch.cat([p.detach().reshape(-1) for p in params])
+    offset = 0
+    for p in params:
+        p.data = flat[offset:offset + p.numel()].view_as(p)
+        offset += p.numel()
+    return flat
+
+
+def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str) -> None:
     """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
+
+    With ``max_grad_norm`` the gradient is scaled by ``min(1, max_grad_norm / (‖g‖ + 1e-6))``
+    first (``torch.nn.utils.clip_grad_norm_``'s global-norm clip).
 
     Raises
     ------
@@ -115,20 +199,40 @@ def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, *, max_
     """
     if not torch.isfinite(loss):
         raise NonFiniteError(f"{what} is {loss.detach().item()}; the update was not applied")
-    optimizer.zero_grad(set_to_none=True)
+    optimizer.zero_grad()
     loss.backward()
-    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
-    if max_grad_norm is None:
-        norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in params]))
-    else:
-        norm = nn.utils.clip_grad_norm_(params, max_grad_norm)
-    if not torch.isfinite(norm):
-        raise NonFiniteError(f"gradient norm of {what} is {float(norm)}; the update was not applied")
+    norm = float(torch.linalg.vector_norm(optimizer.grad))
+    if not np.isfinite(norm):
+        raise NonFiniteError(f"gradient norm of {what} is {norm}; the update was not applied")
+    if max_grad_norm is not None:
+        optimizer.grad.mul_(min(1.0, max_grad_norm / (norm + 1e-6)))
     optimizer.step()
 
 
-def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2))) -> nn.Linear:
-    """Linear layer with orthogonal weights and zero bias (CleanRL's ``layer_init``)."""
+class EnsembleLinear(nn.Module):
+    """``members`` independent linear layers applied at once: input ``(E, ..., n_in)``, one batched matmul.
+
+    Each member is initialised as :func:`_layer` initialises an ``nn.Linear`` (orthogonal
+    weights, zero bias); its weight is stored transposed, ``(n_in, n_out)``.
+    """
+
+    def __init__(self, members: int, n_in: int, n_out: int, *, std: float):
+        super().__init__()
+        weights = [nn.init.orthogonal_(torch.empty(n_out, n_in), std).T for _ in range(members)]
+        self.weight = nn.Parameter(torch.stack(weights))
+        self.bias = nn.Parameter(torch.zeros(members, 1, n_out))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        e, n_out = self.weight.shape[0], self.weight.shape[-1]
+        y = torch.baddbmm(self.bias, x.reshape(e, -1, x.shape[-1]), self.weight)
+        return y.view(*x.shape[:-1], n_out)
+
+
+def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2)), members: int = 0) -> nn.Module:
+    """Linear layer with orthogonal weights and zero bias (CleanRL's ``layer_init``); with
+    ``members`` > 0 that many independent ones as one :class:`EnsembleLinear`."""
+    if members:
+        return EnsembleLinear(members, n_in, n_out, std=std)
     layer = nn.Linear(n_in, n_out)
     nn.init.orthogonal_(layer.weight, std)
     nn.init.zeros_(layer.bias)
@@ -138,11 +242,13 @@ def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2))) -> nn.Linea
 class StateEncoder(nn.Module):
     """φ(s_t): shared road MLP over the K slots, slot-ordered and mean-pooled, plus ego features."""
 
-    def __init__(self, shapes: ObsShapes, cfg: NetConfig):
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig, *, members: int = 0):
         super().__init__()
-        h = cfg.road_hidden
-        self.road = nn.Sequential(_layer(shapes.road_features, h), nn.Tanh(), _layer(h, h), nn.Tanh())
-        self.out = nn.Sequential(_layer(shapes.n_slots * h + h + shapes.ego_features, cfg.state_dim), nn.Tanh())
+        h, m = cfg.road_hidden, members
+        self.road = nn.Sequential(_layer(shapes.road_features, h, members=m), nn.Tanh(),
+                                  _layer(h, h, members=m), nn.Tanh())
+        self.out = nn.Sequential(_layer(shapes.n_slots * h + h + shapes.ego_features, cfg.state_dim, members=m),
+                                 nn.Tanh())
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         e = self.road(obs["roads"])  # (B, K, H): the same MLP on every slot
@@ -152,9 +258,9 @@ class StateEncoder(nn.Module):
 class GoalEncoder(nn.Module):
     """ψ(g): goal embedding."""
 
-    def __init__(self, shapes: ObsShapes, cfg: NetConfig):
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig, *, members: int = 0):
         super().__init__()
-        self.net = nn.Sequential(_layer(shapes.goal_features, cfg.goal_dim), nn.Tanh())
+        self.net = nn.Sequential(_layer(shapes.goal_features, cfg.goal_dim, members=members), nn.Tanh())
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.net(obs["goal"])
@@ -186,59 +292,111 @@ def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
     return -(p * logp.masked_fill(p == 0, 0.0)).sum(-1)
 
 
-@dataclass(frozen=True)
-class Segments:
-    """Rollout sequences cut at episode starts, as index arrays into the env-major flat rollout.
+class _MaskedLSTM(torch.autograd.Function):
+    """Eq. 12–17 over ``(L, B)`` steps with resets, forward and backward written out.
 
-    The flat index of step ``t`` of env ``n`` is ``n * T + t``.
+    Inputs: ``x (L, B, I)``, ``h0, c0 (B, H)``, ``keep (L, B, 1)`` (0 zeroes the state before
+    that step), ``w_ih (4H, I)``, ``w_hh (4H, H)``, ``bias (4H,)`` (= b_ih + b_hh); gate order
+    i, f, g, o as in ``nn.LSTM``. Returns the hidden states ``(L, B, H)``. No gradient flows
+    to ``h0``, ``c0`` (truncated BPTT: the stored state is a constant) or ``keep``.
     """
 
-    index: np.ndarray
-    """``(L, S)`` flat step index per position of each segment, ``-1`` past its end."""
-    lengths: np.ndarray
-    """``(S,)`` steps per segment."""
-    env: np.ndarray
-    """``(S,)`` env of each segment."""
-    carries_state: np.ndarray
-    """``(S,)`` True for a segment that begins at the rollout start (it continues the stored hidden state)."""
+    @staticmethod
+    def forward(ctx, x, h0, c0, keep, w_ih, w_hh, bias):
+        L, B, _ = x.shape
+        H = h0.shape[-1]
+        gates = torch.addmm(bias, x.reshape(L * B, -1), w_ih.T).view(L, B, 4 * H)  # x_t W_ih + b, all steps
+        h_in, c_in = torch.empty(L, B, H), torch.empty(L, B, H)  # state entering step t, after the reset
+        c_all, hs = torch.empty(L, B, H), torch.empty(L, B, H)
+        h, c = h0, c0
+        for t in range(L):
+            torch.mul(h, keep[t], out=h_in[t])
+            torch.mul(c, keep[t], out=c_in[t])
+            pre = gates[t].addmm_(h_in[t], w_hh.T)  # pre-activations of i, f, g, o
+            g_pre = pre[:, 2 * H:3 * H].clone()
+            pre.sigmoid_()  # Eq. 12–14: i_t, f_t, o_t (and g's slot, overwritten next)
+            i, f, g, o = pre.chunk(4, dim=-1)
+            g.copy_(g_pre.tanh_())  # Eq. 15: candidate memory C̃_t
+            c = torch.mul(f, c_in[t], out=c_all[t]).addcmul_(i, g)  # Eq. 16: C_t = f_t ⊙ C_{t−1} + i_t ⊙ C̃_t
+            h = torch.mul(o, c.tanh(), out=hs[t])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
+        ctx.save_for_backward(x, keep, w_ih, w_hh)
+        ctx.intermediates = gates, h_in, c_in, c_all
+        return hs
+
+    @staticmethod
+    def backward(ctx, grad_hs):
+        x, keep, w_ih, w_hh = ctx.saved_tensors
+        gates, h_in, c_in, c_all = ctx.intermediates
+        L, B, H = h_in.shape
+        i, f, g, o = gates.chunk(4, dim=-1)
+        tanh_c = c_all.tanh()
+        # Derivatives of the activations w.r.t. their pre-activations, all steps at once.
+        act_grad = gates * (1 - gates)  # σ' = σ(1 − σ) for i, f, o
+        act_grad[..., 2 * H:3 * H] = 1 - g * g  # tanh' = 1 − tanh² for g
+        dh_dc = o * (1 - tanh_c * tanh_c)  # ∂h_t/∂C_t
+        forget = f * keep  # ∂C_t/∂C_{t−1} through f_t, zero across a reset
+        d_pre = torch.empty_like(gates)
+        dh, dc = torch.zeros(B, H), torch.zeros(B, H)
+        for t in reversed(range(L)):
+            dh = dh + grad_hs[t]
+            di, df, dg, do = d_pre[t].chunk(4, dim=-1)
+            torch.mul(dh, tanh_c[t], out=do)
+            dc = dc.addcmul_(dh, dh_dc[t])
+            torch.mul(dc, g[t], out=di)
+            torch.mul(dc, c_in[t], out=df)
+            torch.mul(dc, i[t], out=dg)
+            d_pre[t].mul_(act_grad[t])
+            dh = (d_pre[t] @ w_hh).mul_(keep[t])
+            dc = dc * forget[t]
+        d_flat = d_pre.view(L * B, 4 * H)
+        grad_x = (d_flat @ w_ih).view_as(x) if ctx.needs_input_grad[0] else None
+        return (grad_x, None, None, None, d_flat.T @ x.reshape(L * B, -1), d_flat.T @ h_in.view(L * B, H),
+                d_flat.sum(0))
 
 
-def episode_segments(starts: np.ndarray, envs: np.ndarray) -> Segments:
-    """Cut the T-step sequences of ``envs`` at episode starts.
+def masked_lstm(lstm: nn.LSTM, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], keep: torch.Tensor
+                ) -> torch.Tensor:
+    """Run the one-layer ``lstm``'s cell over ``x (L, B, I)`` from ``state``, zeroing it where ``keep`` is 0.
 
     Parameters
     ----------
-    starts
-        ``(T, N)`` bool, True where a new episode begins at that step (the hidden state is reset).
-    envs
-        Envs to include (a minibatch of whole env sequences), in order.
+    lstm
+        Holds the weights (``weight_ih_l0``, ``weight_hh_l0``, ``bias_ih_l0``, ``bias_hh_l0``).
+    x
+        Inputs, time-major.
+    state
+        ``(h0, c0)``, each ``(B, H)``: the state before step 0.
+    keep
+        ``(L, B)`` float, 0 where the state is reset to zero before the step (an episode start).
+
+    Returns
+    -------
+    torch.Tensor
+        ``(L, B, H)`` hidden states h_t.
     """
-    T = starts.shape[0]
-    s = starts[:, envs].T.copy()  # (B, T) env-major
-    s[:, 0] = True  # every env sequence opens a segment
-    flat_start = s.ravel()
-    seg_id = np.cumsum(flat_start) - 1
-    first = np.flatnonzero(flat_start)
-    lengths = np.diff(np.append(first, flat_start.size))
-    pos = np.arange(flat_start.size) - first[seg_id]
-    b = np.repeat(np.arange(len(envs)), T)
-    flat = envs[b] * T + np.tile(np.arange(T), len(envs))
-    index = np.full((int(lengths.max()), first.size), -1, dtype=np.int64)
-    index[pos, seg_id] = flat
-    return Segments(index=index, lengths=lengths, env=envs[b[first]], carries_state=(first % T) == 0)
+    return _MaskedLSTM.apply(x, state[0].detach(), state[1].detach(), keep.unsqueeze(-1), lstm.weight_ih_l0,
+                             lstm.weight_hh_l0, lstm.bias_ih_l0 + lstm.bias_hh_l0)
 
 
 class GoalConditionedMLP(nn.Module):
-    """[φ(s), ψ(g)] → tanh layer → ``n_out`` outputs (SAC's actor logits or Q-value per action)."""
+    """[φ(s), ψ(g)] → tanh layer → ``n_out`` outputs (SAC's actor logits or Q-value per action).
 
-    def __init__(self, shapes: ObsShapes, cfg: NetConfig, n_out: int, *, out_std: float):
+    With ``members`` > 0 it holds that many independent networks of this shape (SAC's twin
+    critics) evaluated together, one batched matmul per layer; the output is then
+    ``(members, B, n_out)``.
+    """
+
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig, n_out: int, *, out_std: float, members: int = 0):
         super().__init__()
-        self.phi = StateEncoder(shapes, cfg)
-        self.psi = GoalEncoder(shapes, cfg)
-        self.core = nn.Sequential(_layer(cfg.state_dim + cfg.goal_dim, cfg.core_dim), nn.Tanh())
-        self.out = _layer(cfg.core_dim, n_out, std=out_std)
+        self.members = members
+        self.phi = StateEncoder(shapes, cfg, members=members)
+        self.psi = GoalEncoder(shapes, cfg, members=members)
+        self.core = nn.Sequential(_layer(cfg.state_dim + cfg.goal_dim, cfg.core_dim, members=members), nn.Tanh())
+        self.out = _layer(cfg.core_dim, n_out, std=out_std, members=members)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.members:  # every member sees the same observation
+            obs = {k: v.expand(self.members, *v.shape) for k, v in obs.items()}
         return self.out(self.core(torch.cat([self.phi(obs), self.psi(obs)], dim=-1)))
 
 
@@ -287,7 +445,7 @@ class ActorCritic(nn.Module):
         """One LSTM step written out (Eq. 12–17) with the weights of ``self.lstm``.
 
         Numerically the cell ``nn.LSTM`` runs (gate order i, f, g, o), at a third of its
-        per-call cost for one step of a small batch; training replays use ``nn.LSTM`` itself.
+        per-call cost for one step of a small batch; training replays use :func:`masked_lstm`.
         """
         h, c = state[0][0], state[1][0]
         lstm = self.lstm
@@ -312,48 +470,25 @@ class ActorCritic(nn.Module):
         return logits, value, state
 
     def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
-               segments: Segments, flat_index: np.ndarray, h0: tuple[torch.Tensor, torch.Tensor]):
-        """Logits and values for minibatch steps, the LSTM run over whole episode segments.
-
-        The segments are sorted by length and split into ``max(1, longest // 8)`` groups; each
-        group is padded to its longest segment and goes through one ``nn.LSTM`` call (padding
-        sits after a segment's end, so it never changes a valid output). Measured on this CPU
-        for 64 sequences of 32 steps: about 1.5× one call over the unsplit sequences, less than
-        packed sequences (2–3×) or a Python loop over time steps with per-step resets (2.5×);
-        for 8-step sequences a single padded call is fastest.
+               keep: torch.Tensor, h0: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits and values of a minibatch of B sequences of L steps, the LSTM in one :func:`masked_lstm` call.
 
         Parameters
         ----------
         obs, prev_action, prev_reward
-            Inputs of the minibatch steps, in the order of ``flat_index``.
-        segments
-            The minibatch's episode segments (:func:`episode_segments`).
-        flat_index
-            Env-major flat rollout index of each minibatch step (row order of ``obs``).
+            Inputs of the ``L·B`` minibatch steps, time-major: row ``l·B + b`` is step ``l`` of
+            sequence ``b``.
+        keep
+            ``(L, B)`` float: 0 where an episode starts inside a sequence (the state is reset
+            there, as in the rollout), else 1; row 0 is 1 (each sequence continues its stored state).
         h0
-            ``(1, N, H)`` hidden and cell states stored at the rollout start (truncated BPTT).
+            ``(B, H)`` hidden and cell states stored at each sequence's first step (truncated BPTT).
         """
         if not self.use_lstm:
             return self.step(obs, prev_action, prev_reward, h0)[:2]
+        L, B = keep.shape
         x = self.lstm_input(obs, prev_action, prev_reward)
-        row = np.zeros(int(flat_index.max()) + 1, dtype=np.int64)
-        row[flat_index] = np.arange(flat_index.size)
-        carry = torch.from_numpy(segments.carries_state).to(torch.float32).view(1, -1, 1)
-        env = torch.from_numpy(segments.env)
-        h, c = (s[:, env] * carry for s in h0)  # stored state for a first segment, zeros after a reset
-        outs, rows = [], []
-        order = np.argsort(-segments.lengths, kind="stable")
-        n_groups = min(max(1, int(segments.lengths.max()) // 8), order.size)
-        for group in np.array_split(order, n_groups):
-            length = int(segments.lengths[group[0]])
-            index = segments.index[:length, group]
-            valid = index >= 0
-            seq_rows = row[index.clip(0)]
-            g = torch.from_numpy(group)
-            out, _ = self.lstm(x[torch.from_numpy(seq_rows)], (h[:, g], c[:, g]))
-            outs.append(out[torch.from_numpy(valid)])
-            rows.append(seq_rows[valid])
-        core = torch.cat(outs)[torch.from_numpy(np.argsort(np.concatenate(rows)))]
+        core = masked_lstm(self.lstm, x.view(L, B, -1), h0, keep).view(L * B, -1)
         return self.heads(core, obs["action_mask"])
 
 

@@ -27,9 +27,10 @@ there would tell the critic that waiting out the clock leads on to more value.
 
 Update (truncated BPTT): each env's T steps are cut into sequences of ``bptt_steps`` steps;
 each sequence is replayed from the LSTM state stored at its first step during the rollout.
-Minibatches hold ``batch_size`` whole sequences; a sequence is cut at its episode starts into
-segments that run through a few ``nn.LSTM`` calls over whole segments (a segment after an
-episode start begins from zeros, as in the rollout), not a Python loop over time steps.
+Minibatches hold ``batch_size`` whole sequences, replayed time-major in one
+:func:`~unav_core.agents.nets.masked_lstm` call that zeroes the state at episode starts inside a
+sequence, as the rollout did (not a Python loop over sequences or padded segments). The rollout's
+inputs and targets sit in one float matrix, so a minibatch is one gather.
 """
 
 from __future__ import annotations
@@ -45,11 +46,11 @@ import torch
 from .nets import (
     OBS_KEYS,
     ActorCritic,
+    FlatAdam,
     NetConfig,
     ObsShapes,
     check_config_ranges,
     check_finite_reward,
-    episode_segments,
     masked_entropy,
     optimizer_step,
     sample_actions,
@@ -203,7 +204,7 @@ class PPO:
         self.shapes = ObsShapes.from_space(observation_space)
         torch.manual_seed(seed)
         self.net = ActorCritic(self.shapes, config.net, use_lstm=config.use_lstm)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.optimizer = FlatAdam(self.net.parameters(), lr=config.learning_rate, eps=1e-5)
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self._obs: dict[str, np.ndarray] | None = None
@@ -292,48 +293,49 @@ class PPO:
         """
         cfg = self.config
         T, N = cfg.rollout_steps, self.num_envs
-        with torch.no_grad():
-            advantages, returns = gae(self.buf_rewards, self.buf_values, self.buf_dones, self._next_value,
-                                      gamma=cfg.gamma, lam=cfg.gae_lambda)
+        advantages, returns = gae(self.buf_rewards, self.buf_values, self.buf_dones, self._next_value,
+                                  gamma=cfg.gamma, lam=cfg.gae_lambda)
         # Cut every env's T steps into C = T / L sequences of L = bptt_steps; sequence q = c·N + n
         # holds steps c·L .. c·L+L−1 of env n and starts from the LSTM state stored there.
         L = cfg.bptt_steps
         C, S = T // L, (T // L) * N
-
-        def seq_major(x: torch.Tensor) -> torch.Tensor:
-            """(T, N, ...) -> (S·L, ...), flat index q·L + l."""
-            x = x.reshape(C, L, N, *x.shape[2:]).transpose(1, 2)  # (C, N, L, ...)
-            return x.reshape(S * L, *x.shape[3:])
-
-        flat_obs = {k: seq_major(v) for k, v in self.buf_obs.items()}
-        flat = {name: seq_major(x) for name, x in (
-            ("prev_action", self.buf_prev_action), ("prev_reward", self.buf_prev_reward),
-            ("action", self.buf_actions), ("logp", self.buf_logp), ("adv", advantages), ("ret", returns))}
-        starts = self.buf_starts.reshape(C, L, N).transpose(1, 0, 2).reshape(L, S)  # (L, S), column q = c·N + n
-        h0 = tuple(s.reshape(1, S, -1) for s in self.buf_h)
-        sums: dict[str, float] = {}
+        keep = torch.from_numpy(~self.buf_starts).float()
+        keep.view(C, L, N)[:, 0] = 1.0  # a sequence's first step continues its stored state
+        columns = {"roads": self.buf_obs["roads"].flatten(2), **{k: self.buf_obs[k] for k in OBS_KEYS[1:]},
+                   "prev_action": self.buf_prev_action, "prev_reward": self.buf_prev_reward,
+                   "action": self.buf_actions, "logp": self.buf_logp, "adv": advantages, "ret": returns,
+                   "keep": keep}
+        # One float matrix, row q·L + l = step l of sequence q, so a minibatch is one gather.
+        data = torch.cat([v.reshape(T, N, -1).float() for v in columns.values()], -1)
+        data = data.view(C, L, N, -1).transpose(1, 2).reshape(S * L, -1)
+        bounds = np.cumsum([0] + [v.reshape(T, N, -1).shape[-1] for v in columns.values()])
+        cols = dict(zip(columns, zip(bounds[:-1], bounds[1:])))
+        h0 = tuple(s.reshape(S, -1) for s in self.buf_h)
+        k_slots, f_road = self.shapes.n_slots, self.shapes.road_features
+        sums = torch.zeros(6)
         n_mb = 0
         for _ in range(cfg.update_epochs):
             order = self.rng.permutation(S)
             for lo in range(0, S, cfg.batch_size):
-                seqs = np.sort(order[lo:lo + cfg.batch_size])
-                idx = (seqs[:, None] * L + np.arange(L)).ravel()
-                sel = torch.from_numpy(idx)
-                logits, values = self.net.replay({k: v[sel] for k, v in flat_obs.items()},
-                                                 flat["prev_action"][sel], flat["prev_reward"][sel],
-                                                 episode_segments(starts, seqs), idx, h0)
-                logp_all = torch.log_softmax(logits, -1)
-                new_logp = logp_all.gather(-1, flat["action"][sel].unsqueeze(-1)).squeeze(-1)
-                adv = flat["adv"][sel]
+                seqs = torch.from_numpy(np.sort(order[lo:lo + cfg.batch_size]))
+                B = seqs.numel()
+                mb = data[(seqs * L + torch.arange(L).unsqueeze(1)).view(-1)]  # (L·B, F), row l·B + b
+                col = {name: mb[:, a] if b == a + 1 else mb[:, a:b] for name, (a, b) in cols.items()}
+                obs = {"roads": col["roads"].view(L * B, k_slots, f_road), **{k: col[k] for k in OBS_KEYS[1:]}}
+                logits, values = self.net.replay(obs, col["prev_action"].long(), col["prev_reward"],
+                                                 col["keep"].view(L, B), (h0[0][seqs], h0[1][seqs]))
+                new_logp = torch.log_softmax(logits, -1).gather(-1, col["action"].long().unsqueeze(-1)).squeeze(-1)
+                adv = col["adv"]
                 if cfg.norm_adv:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                loss = ppo_loss(new_logp, flat["logp"][sel], adv, values, flat["ret"][sel], masked_entropy(logits),
+                loss = ppo_loss(new_logp, col["logp"], adv, values, col["ret"], masked_entropy(logits),
                                 clip_coef=cfg.clip_coef, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef)
                 optimizer_step(loss.total, self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss")
-                for name in ("total", "policy", "value", "entropy", "approx_kl", "clip_fraction"):
-                    sums[name] = sums.get(name, 0.0) + float(getattr(loss, name).detach())
+                sums += torch.stack([loss.total, loss.policy, loss.value, loss.entropy, loss.approx_kl,
+                                     loss.clip_fraction]).detach()
                 n_mb += 1
-        return {k: v / n_mb for k, v in sums.items()}
+        names = ("total", "policy", "value", "entropy", "approx_kl", "clip_fraction")
+        return dict(zip(names, (sums / n_mb).tolist()))
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:

@@ -30,11 +30,13 @@ import torch
 
 from .nets import (
     OBS_KEYS,
+    FlatAdam,
     GoalConditionedMLP,
     NetConfig,
     ObsShapes,
     check_config_ranges,
     check_finite_reward,
+    flatten_parameters,
     masked_entropy,
     masked_logits,
     optimizer_step,
@@ -136,48 +138,52 @@ def alpha_loss(log_alpha: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor
 
 
 class _Replay:
-    """Circular buffer of transitions (observation fields as float32 tensors)."""
+    """Circular buffer of transitions, one float32 row each: observation fields, next-observation
+    fields, action, reward, terminated (so a sampled batch is one gather)."""
 
     def __init__(self, shapes: ObsShapes, capacity: int):
-        dims = {"roads": (shapes.n_slots, shapes.road_features), "ego": (shapes.ego_features,),
-                "goal": (shapes.goal_features,), "action_mask": (shapes.n_actions,)}
-        self.capacity = capacity
-        self.obs = {k: torch.zeros((capacity, *dims[k])) for k in OBS_KEYS}
-        self.next_obs = {k: torch.zeros((capacity, *dims[k])) for k in OBS_KEYS}
-        self.action = torch.zeros(capacity, dtype=torch.int64)
-        self.reward = torch.zeros(capacity)
-        self.terminated = torch.zeros(capacity)
+        self.shapes, self.capacity = shapes, capacity
+        self.dims = {"roads": (shapes.n_slots, shapes.road_features), "ego": (shapes.ego_features,),
+                     "goal": (shapes.goal_features,), "action_mask": (shapes.n_actions,)}
+        self.obs_width = sum(int(np.prod(d)) for d in self.dims.values())
+        self.rows = torch.zeros((capacity, 2 * self.obs_width + 3))
         self.pos = 0
         self.size = 0
 
-    def add(self, obs, next_obs, action, reward, terminated) -> None:
+    def _flat(self, obs: dict[str, np.ndarray], n: int) -> list[np.ndarray]:
+        return [np.asarray(obs[k], dtype=np.float32).reshape(n, -1) for k in OBS_KEYS]
+
+    def add(self, obs: dict[str, np.ndarray], next_obs: dict[str, np.ndarray], action: np.ndarray,
+            reward: np.ndarray, terminated: np.ndarray) -> None:
         n = action.shape[0]
-        idx = torch.arange(self.pos, self.pos + n) % self.capacity
-        for k in OBS_KEYS:
-            self.obs[k][idx] = obs[k]
-            self.next_obs[k][idx] = next_obs[k]
-        self.action[idx], self.reward[idx], self.terminated[idx] = action, reward, terminated
+        block = np.concatenate([*self._flat(obs, n), *self._flat(next_obs, n), action.reshape(n, 1),
+                                reward.reshape(n, 1), terminated.reshape(n, 1)], axis=1, dtype=np.float32)
+        idx = (self.pos + np.arange(n)) % self.capacity
+        self.rows.numpy()[idx] = block
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
+    def _fields(self, block: torch.Tensor) -> dict[str, torch.Tensor]:
+        out, lo = {}, 0
+        for k, d in self.dims.items():
+            width = int(np.prod(d))
+            out[k] = block[:, lo:lo + width].view(-1, *d)
+            lo += width
+        return out
+
     def sample(self, rng: np.random.Generator, n: int):
-        idx = torch.from_numpy(rng.integers(0, self.size, size=n))
-        return ({k: v[idx] for k, v in self.obs.items()}, {k: v[idx] for k, v in self.next_obs.items()},
-                self.action[idx], self.reward[idx], self.terminated[idx])
+        batch = self.rows[torch.from_numpy(rng.integers(0, self.size, size=n))]
+        w = self.obs_width
+        return (self._fields(batch[:, :w]), self._fields(batch[:, w:2 * w]), batch[:, 2 * w].long(),
+                batch[:, 2 * w + 1], batch[:, 2 * w + 2])
 
     def state_dict(self) -> dict[str, Any]:
-        n = self.size
-        return {"pos": self.pos, "size": n, "action": self.action[:n].clone(), "reward": self.reward[:n].clone(),
-                "terminated": self.terminated[:n].clone(),
-                "obs": {k: v[:n].clone() for k, v in self.obs.items()},
-                "next_obs": {k: v[:n].clone() for k, v in self.next_obs.items()}}
+        return {"pos": self.pos, "size": self.size, "rows": self.rows[:self.size].clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = self.size = state["size"]
         self.pos = state["pos"]
-        self.action[:n], self.reward[:n], self.terminated[:n] = state["action"], state["reward"], state["terminated"]
-        for k in OBS_KEYS:
-            self.obs[k][:n], self.next_obs[k][:n] = state["obs"][k], state["next_obs"][k]
+        self.rows[:n] = state["rows"]
 
 
 class SAC:
@@ -202,14 +208,15 @@ class SAC:
         torch.manual_seed(seed)
         n_a = self.shapes.n_actions
         self.actor = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=0.01)
-        self.q1 = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0)
-        self.q2 = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0)
-        self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
+        self.q = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0, members=2)  # Q_1, Q_2 at once
+        self.q_target = copy.deepcopy(self.q)
         self.log_alpha = torch.tensor(float(np.log(config.initial_alpha)), requires_grad=True)
         lr = config.learning_rate
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
-        self.q_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=lr)
+        self.actor_opt = FlatAdam(self.actor.parameters(), lr=lr)
+        self.q_opt = FlatAdam(self.q.parameters(), lr=lr)
+        self.alpha_opt = FlatAdam([self.log_alpha], lr=lr)
+        # Target critics in one flat buffer laid out as q_opt's, so the soft update is one lerp.
+        self.target_flat = flatten_parameters(list(self.q_target.parameters()))
         self.replay = _Replay(self.shapes, config.buffer_size)
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
@@ -233,20 +240,18 @@ class SAC:
         for _ in range(self.config.rollout_steps):
             obs = to_tensors(self._obs)
             with torch.no_grad():
-                action = sample_actions(masked_logits(self.actor(obs), obs["action_mask"]), self.generator)
-            next_obs, reward, terminated, truncated, info = env.step(action.numpy())
+                action = sample_actions(masked_logits(self.actor(obs), obs["action_mask"]), self.generator).numpy()
+            next_obs, reward, terminated, truncated, info = env.step(action)
             check_finite_reward(reward)
             done = np.logical_or(terminated, truncated)
-            stored_next = to_tensors(next_obs)
+            stored_next = next_obs
             if done.any():  # the transition's next state is the finished episode's last observation
-                final = to_tensors(info["final_obs"])
-                sel = torch.from_numpy(done)
-                stored_next = {k: torch.where(sel.view(-1, *[1] * (v.dim() - 1)), final[k], v)
-                               for k, v in stored_next.items()}
+                final = info["final_obs"]
+                stored_next = {k: np.where(done.reshape(-1, *[1] * (next_obs[k].ndim - 1)), final[k], next_obs[k])
+                               for k in OBS_KEYS}
                 finished.append(info["episode"])
-            self.replay.add(obs, stored_next, action,
-                            torch.as_tensor(reward, dtype=torch.float32) * self.config.reward_scale,
-                            torch.from_numpy(done.astype(np.float32)))  # the step limit is terminal
+            scaled = reward.astype(np.float32) * np.float32(self.config.reward_scale)
+            self.replay.add(self._obs, stored_next, action, scaled, done)  # the step limit is terminal
             self._obs = next_obs
         return finished
 
@@ -267,17 +272,17 @@ class SAC:
             mask, next_mask = obs["action_mask"], next_obs["action_mask"]
             alpha = self.log_alpha.exp().detach()
             with torch.no_grad():
+                next_q = self.q_target(next_obs)
                 target = soft_target(reward, terminated, masked_logits(self.actor(next_obs), next_mask),
-                                     self.q1_target(next_obs), self.q2_target(next_obs), alpha=alpha,
-                                     gamma=cfg.gamma)
+                                     next_q[0], next_q[1], alpha=alpha, gamma=cfg.gamma)
             a = action.unsqueeze(-1)
-            q_loss = (((self.q1(obs).gather(-1, a).squeeze(-1) - target) ** 2).mean()
-                      + ((self.q2(obs).gather(-1, a).squeeze(-1) - target) ** 2).mean())
+            q_taken = self.q(obs).gather(-1, a.expand(2, -1, -1)).squeeze(-1)  # (2, B): Q_j(s, a)
+            q_loss = ((q_taken - target) ** 2).mean(-1).sum()  # Σ_j E[(Q_j(s, a) − y)²]
             optimizer_step(q_loss, self.q_opt, max_grad_norm=None, what="SAC critic loss")
 
             logits = masked_logits(self.actor(obs), mask)
             with torch.no_grad():
-                q1, q2 = self.q1(obs), self.q2(obs)
+                q1, q2 = self.q(obs)
             pi_loss = actor_loss(logits, q1, q2, alpha=alpha)
             optimizer_step(pi_loss, self.actor_opt, max_grad_norm=None, what="SAC actor loss")
 
@@ -285,22 +290,20 @@ class SAC:
             optimizer_step(a_loss, self.alpha_opt, max_grad_norm=None, what="SAC temperature loss")
 
             with torch.no_grad():
-                for net, targ in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
-                    for p, tp in zip(net.parameters(), targ.parameters()):
-                        tp.lerp_(p, cfg.tau)
+                self.target_flat.lerp_(self.q_opt.flat, cfg.tau)  # θ̄ ← θ̄ + τ(θ − θ̄), both critics
             for name, v in (("q", q_loss), ("actor", pi_loss), ("alpha_loss", a_loss), ("alpha", alpha)):
                 sums[name] = sums.get(name, 0.0) + float(v.detach())
         return {k: v / cfg.gradient_steps for k, v in sums.items()}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue training bit-for-bit (nets, optimisers, RNGs, replay, obs)."""
-        nets = ("actor", "q1", "q2", "q1_target", "q2_target", "actor_opt", "q_opt", "alpha_opt", "replay")
+        nets = ("actor", "q", "q_target", "actor_opt", "q_opt", "alpha_opt", "replay")
         return {**{k: getattr(self, k).state_dict() for k in nets}, "log_alpha": self.log_alpha.detach().clone(),
                 "generator": self.generator.get_state(), "rng": self.rng.bit_generator.state, "obs": self._obs}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`."""
-        for k in ("actor", "q1", "q2", "q1_target", "q2_target", "actor_opt", "q_opt", "alpha_opt", "replay"):
+        for k in ("actor", "q", "q_target", "actor_opt", "q_opt", "alpha_opt", "replay"):
             getattr(self, k).load_state_dict(state[k])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])

@@ -28,12 +28,12 @@ Determinism and resume
 ----------------------
 All randomness flows from ``TrainConfig.seed`` through explicit generators (env RNG via
 ``env.reset(seed)``, torch generators for action sampling, numpy generators for minibatch
-order and replay sampling). ``train`` runs with ``torch.use_deterministic_algorithms(True)``
-and ``torch.set_num_threads(torch_threads)`` (restored afterwards): CPU kernels reduce in a
-thread-count-dependent order, so results are bit-identical for the same seed *and* thread
-count. A run killed at any point resumes (``resume=True``) from its last checkpoint, an
-update boundary where everything above was saved, and reproduces the uninterrupted run
-bit for bit (tested).
+order and replay sampling). ``train`` runs with deterministic algorithms on (the eager flag
+of ``torch.use_deterministic_algorithms(True)``) and ``torch.set_num_threads(torch_threads)``
+(both restored afterwards): CPU kernels reduce in a thread-count-dependent order, so results
+are bit-identical for the same seed *and* thread count. A run killed at any point resumes
+(``resume=True``) from its last checkpoint, an update boundary where everything above was
+saved, and reproduces the uninterrupted run bit for bit (tested).
 
 Non-finite values
 -----------------
@@ -90,6 +90,10 @@ class TrainConfig:
         results are reproducible only for a fixed thread count.
     progress
         Show a tqdm progress bar (success rate over the last 100 episodes, env steps/s).
+    snapshot_episodes
+        Episode counts at which the learner's state is also kept as ``snapshot_<n>.pt`` (at the
+        first update boundary at or past ``n``): one long run gives checkpoints of every budget
+        (the training-budget curve), evaluated afterwards with :func:`load_snapshot`.
     """
 
     total_episodes: int = 10_000
@@ -97,6 +101,7 @@ class TrainConfig:
     checkpoint_every: int = 25
     torch_threads: int = 1
     progress: bool = False
+    snapshot_episodes: tuple[int, ...] = ()
 
     def __post_init__(self):
         for name in ("total_episodes", "checkpoint_every", "torch_threads"):
@@ -173,7 +178,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
     log_path = out / "episodes.parquet" if out is not None else None
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.torch_threads)
-    torch.use_deterministic_algorithms(True)
+    _set_deterministic_algorithms(True)
     try:
         learner = make_learner(learner_config, env, seed=config.seed)
         run_key = config_key(type(learner_config).__name__, asdict(learner_config), config.seed,
@@ -186,7 +191,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
                 raise ValueError(f"{ckpt}: checkpoint belongs to another run (learner config, seed, episodes or "
                                  "number of envs differ); use another out_dir or resume=False")
             learner.load_state_dict(state["learner"])
-            _load_env_state(env, state["env"])
+            env.load_state_dict(state["env"])
             log.load(state["log"])
             updates, env_steps = state["updates"], state["env_steps"]
         else:
@@ -214,6 +219,9 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
             bar.set_postfix(success=f"{log.recent_success():.2f}",
                             steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
             done = len(log) >= config.total_episodes
+            for n in config.snapshot_episodes:
+                if out is not None and before < n <= len(log):
+                    _save_snapshot(out / f"snapshot_{n}.pt", learner, n)
             if ckpt is not None and (updates % config.checkpoint_every == 0 or done):
                 _save(ckpt, log_path, learner, env, log, updates, env_steps, run_key)
             if callback is not None:
@@ -222,7 +230,14 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         return TrainResult(learner, log.frame(), updates, env_steps, time.perf_counter() - t0, log_path, ckpt)
     finally:
         torch.set_num_threads(prev_threads)
-        torch.use_deterministic_algorithms(prev_det)
+        _set_deterministic_algorithms(prev_det)
+
+
+def _set_deterministic_algorithms(mode: bool) -> None:
+    """The flag ``torch.use_deterministic_algorithms`` sets for eager kernels, without that
+    function's import of ``torch._inductor`` (about 1–2 s per process; its setting there
+    concerns ``torch.compile`` only, which training does not use)."""
+    torch._C._set_deterministic_algorithms(mode)
 
 
 def convergence_episode(success: np.ndarray, *, window: int = 100, fraction: float = 0.9,
@@ -316,41 +331,23 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         return torch.load(path, weights_only=True)
 
 
+def _save_snapshot(path: Path, learner: Learner, episodes: int) -> None:
+    with atomic_path(path) as tmp:
+        torch.save({"learner": learner.state_dict(), "episodes": episodes}, tmp)
+
+
+def load_snapshot(path: Path, learner_config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int = 0) -> Learner:
+    """The learner kept by ``TrainConfig.snapshot_episodes`` at ``path`` (loaded with ``weights_only``)."""
+    learner = make_learner(learner_config, env, seed=seed)
+    learner.load_state_dict(load_checkpoint(path)["learner"])
+    return learner
+
+
 def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, updates: int, env_steps: int,
           run_key: str) -> None:
-    state = {"run_key": run_key, "learner": learner.state_dict(), "env": _env_state(env), "log": log.state(),
+    state = {"run_key": run_key, "learner": learner.state_dict(), "env": env.state_dict(), "log": log.state(),
              "updates": updates, "env_steps": env_steps}
     with atomic_path(log_path) as tmp:
         log.frame().to_parquet(tmp, index=False)
     with atomic_path(ckpt) as tmp:
         torch.save(state, tmp)
-
-
-def _env_state(env) -> dict[str, Any]:
-    """The mutable state of a :class:`~unav_core.env.NavVectorEnv` core.
-
-    Per-run state is every writeable array with one row per env, every scalar, the RNG and
-    the task sampler; everything else on the core (read-only lookup tables, the observation
-    builder, views of the task set, world, graph and configs) is rebuilt with the env.
-    """
-    core = env.unwrapped._core
-    n = core.N
-
-    def is_state(key: str, value: Any) -> bool:
-        if key == "sampler":
-            return True
-        if isinstance(value, np.ndarray):
-            return value.flags.writeable and value.ndim >= 1 and value.shape[0] == n
-        return isinstance(value, (bool, int, float, np.generic, np.random.Generator))
-
-    state = {k: v for k, v in vars(core).items() if is_state(k, v)}
-    return {"core": state, "trace": list(getattr(env, "_trace", []))}
-
-
-def _load_env_state(env, state: dict[str, Any]) -> None:
-    core = env.unwrapped._core
-    if state["core"]["N"] != core.N:
-        raise ValueError(f"checkpoint has {state['core']['N']} envs, this env has {core.N}")
-    for k, v in state["core"].items():
-        setattr(core, k, v)
-    env._trace = list(state["trace"])

@@ -14,7 +14,7 @@ ROAD_FEATURES = ("rel_cos", "rel_sin", "length", *ROAD_CLASSES, "congestion",
                  "obstacle_seen", "closure_seen", "next_degree", "u_turn", "valid", "end_goal_dist")
 EGO_FEATURES = ("speed", "heading_cos", "heading_sin", "time_frac", "last_wait")
 GOAL_FEATURES = ("dx", "dy", "dist")
-EPISODE_KEYS = ("done", "success", "collision", "truncated", "return", "steps", "path_length_m",
+EPISODE_KEYS = ("done", "success", "collision", "truncated", "return", "steps", "waits", "path_length_m",
                 "shortest_length_m", "travel_time_s", "task_index", "level", "scenario", "episode_id")
 
 
@@ -103,6 +103,13 @@ class RewardConfig:
         ``R_goal`` on reaching the goal.
     step_cost
         ``r_step`` charged every step (moves and waits).
+    wait_cost
+        Extra cost of a wait, on top of ``step_cost``: a wait must cost at least as much as the
+        cheapest move, or waiting out the clock is the safest thing a policy that does not yet
+        know the way can do (measured: PPO-family runs collapsed into parking). The default
+        equals ``turn_weight``, the largest smoothness cost of a move that is not a U-turn
+        (``(1 − cos Δheading)/2 ≤ 1``). The paper has no such term; the wait action exists to
+        let a closure or a jam clear, not to park.
     collision_penalty
         ``r_collision`` on a collision.
     shaping_tau
@@ -112,7 +119,10 @@ class RewardConfig:
         ``"potential"`` (default, policy-invariant) or ``"paper"`` (literal Eq. 5); see the
         module docstring.
     gamma
-        Discount used by the potential (set it to the learner's γ; paper: 0.99).
+        Discount used by the potential (set it to the learner's γ; paper: 0.99). A wait earns
+        no shaping: it leaves d_geo unchanged, while the potential's ``d − γ·d`` would pay
+        ``(1 − γ)·τ·d`` per wait, more the farther the vehicle stands from its goal (a bonus
+        for parking; 0.025 per step at 2.5 km with the defaults).
     turn_weight, uturn_weight, stop_go_weight
         ``R_smooth``: times ``(1 − cos Δheading)/2`` between consecutive roads (0 straight,
         1/2 at a right angle), per U-turn, per switch between waiting and moving.
@@ -127,6 +137,7 @@ class RewardConfig:
 
     goal_bonus: float = 10.0
     step_cost: float = 0.05
+    wait_cost: float = 0.02
     collision_penalty: float = 10.0
     shaping_tau: float = 1e-3
     shaping_mode: str = "potential"
@@ -144,7 +155,7 @@ class RewardConfig:
         if self.schedule not in ("constant", "progress", "level"):
             raise ValueError(f"RewardConfig.schedule must be 'constant', 'progress' or 'level', "
                              f"got {self.schedule!r}")
-        for name in ("goal_bonus", "step_cost", "collision_penalty", "shaping_tau", "turn_weight",
+        for name in ("goal_bonus", "step_cost", "wait_cost", "collision_penalty", "shaping_tau", "turn_weight",
                      "uturn_weight", "stop_go_weight", "schedule_start"):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0:
@@ -154,22 +165,24 @@ class RewardConfig:
         if not 0.0 < self.schedule_ramp <= 1.0:
             raise ValueError(f"RewardConfig.schedule_ramp must be in (0, 1], got {self.schedule_ramp!r}")
 
-    def reward(self, *, success, collision, d_old, d_new, terminated, weight, cos_turn, uturn, stop_go):
+    def reward(self, *, success, collision, d_old, d_new, terminated, weight, cos_turn, uturn, stop_go, wait):
         """Eq. 5–6 reward of a step from its terms (numpy arrays or scalars, broadcast together).
 
         ``d_old``/``d_new``: d_geo before/after the step (m); ``weight``: the schedule's ``w``;
+        ``wait``: 0/1, the step was the wait action;
         ``cos_turn``: cos of the heading change between the previous and the new road (1 where
         no turn counts: no move, first road, U-turn); ``uturn``/``stop_go``: 0/1 flags.
         Shared by the graph env and the closed-loop SUMO evaluation.
         """
         w = weight * self.shaping_tau
-        if self.shaping_mode == "potential":
-            shaping = w * (d_old - self.gamma * np.where(terminated, 0.0, d_new))
+        if self.shaping_mode == "potential":  # a wait leaves d_geo unchanged and earns no shaping
+            shaping = np.where(wait, 0.0, w * (d_old - self.gamma * np.where(terminated, 0.0, d_new)))
         else:
             shaping = -w * d_new
         turn = 0.5 - 0.5 * cos_turn
         # Eq. 6: R_total = R (goal, step, collision) + R_shaping + R_smooth.
-        return (self.goal_bonus * success - self.collision_penalty * collision - self.step_cost + shaping
+        return (self.goal_bonus * success - self.collision_penalty * collision - self.step_cost
+                - self.wait_cost * wait + shaping
                 - self.turn_weight * turn - self.uturn_weight * uturn - self.stop_go_weight * stop_go)
 
     def shaping_weight(self, progress: float, level: np.ndarray, n_levels: int) -> np.ndarray | float:

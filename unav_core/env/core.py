@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..tasks.curriculum import TaskSampler, UniformSampler
-from ..tasks.scenarios import SCENARIOS
+from ..tasks.scenario_types import SCENARIOS
 from .config import EnvConfig, RewardConfig
 from .observation import ObservationBuilder
 from .world import NavWorld
@@ -96,6 +96,7 @@ class NavCore:
         N = self.N
         self.node, self.prev, self.goal, self.gidx, self.task = (np.zeros(N, np.int64) for _ in range(5))
         self.steps, self.limit, self.r, self.tl, self.el = (np.zeros(N, np.int64) for _ in range(5))
+        self.waits = np.zeros(N, np.int64)
         self.uid, self.level, self.scen = (np.zeros(N, np.int64) for _ in range(3))
         self.t, self.t0, self.ret, self.path, self.speed = (np.zeros(N) for _ in range(5))
         self.hc, self.hs = np.zeros(N, np.float32), np.zeros(N, np.float32)
@@ -150,7 +151,8 @@ class NavCore:
         self.el[envs] = self.world.scenario_events[sc]
         self.level[envs] = t.level[task_idx]
         self.limit[envs] = self.task_limit[task_idx]
-        for arr in (self.steps, self.ret, self.path, self.speed, self.hc, self.hs, self.has_h, self.last_wait):
+        for arr in (self.steps, self.waits, self.ret, self.path, self.speed, self.hc, self.hs, self.has_h,
+                    self.last_wait):
             arr[envs] = 0
         self.uid[envs] = self.next_uid + np.arange(k)
         self.next_uid += k
@@ -261,12 +263,13 @@ class NavCore:
         d_new = self.dist_flat.take(self.gidx * self.graph.n_nodes + new).astype(np.float64)
         w = rw.shaping_weight(self.progress, self.level, self.tasks.n_levels)
         reward = rw.reward(success=success, collision=collide, d_old=d_old, d_new=d_new, terminated=terminated,
-                           weight=w, cos_turn=cos_turn, uturn=uturn, stop_go=stop_go)
+                           weight=w, cos_turn=cos_turn, uturn=uturn, stop_go=stop_go, wait=~move)
         self.dcur = d_new
         self.prev = np.where(arrive, old, self.prev)
         self.node = new
         self.t = self.t + dt
         self.steps = self.steps + 1
+        self.waits = self.waits + ~move
         length = self.edge_len.take(e)
         self.path = self.path + np.where(arrive, length, 0.0)
         self.speed = np.where(arrive, length / np.maximum(dt, 1e-9), 0.0)
@@ -312,6 +315,7 @@ class NavCore:
         return {
             "done": done, "success": stats["success"] & done, "collision": stats["collision"] & done,
             "truncated": truncated & done, "return": self.ret.copy(), "steps": self.steps.copy(),
+            "waits": self.waits.copy(),
             "path_length_m": self.path.copy(), "shortest_length_m": self.tasks.shortest_m[self.task],
             "travel_time_s": self.t - self.t0, "task_index": self.task.copy(),
             "level": self.level.copy(), "scenario": self.scen.copy(), "episode_id": self.uid.copy(),

@@ -134,6 +134,40 @@ class NavVectorEnv(_CoreView, VectorEnv):
     def sampler(self) -> TaskSampler:
         return self._core.sampler
 
+    def action_masks(self) -> np.ndarray:
+        """``(N, K+1)`` bool: the actions each env allows now (the sb3-contrib convention; the
+        same as ``info["action_mask"]`` and ``obs["action_mask"]``)."""
+        return self._core.mask.copy()
+
+    def state_dict(self) -> dict[str, Any]:
+        """The env's mutable state, for checkpoints: every writeable per-env array of the core,
+        its scalars, RNG and task sampler, and the render trace. Read-only lookup tables, the
+        observation builder and views of the world are rebuilt with the env."""
+        core, n = self._core, self._core.N
+
+        def is_state(key: str, value: Any) -> bool:
+            if key == "sampler":
+                return True
+            if isinstance(value, np.ndarray):
+                return value.flags.writeable and value.ndim >= 1 and value.shape[0] == n
+            return isinstance(value, (bool, int, float, np.generic, np.random.Generator))
+
+        return {"core": {k: v for k, v in vars(core).items() if is_state(k, v)}, "trace": list(self._trace)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned.
+
+        Raises
+        ------
+        ValueError
+            If the state was saved from an env with another number of vehicles.
+        """
+        if state["core"]["N"] != self._core.N:
+            raise ValueError(f"checkpoint has {state['core']['N']} envs, this env has {self._core.N}")
+        for k, v in state["core"].items():
+            setattr(self._core, k, v)
+        self._trace = list(state["trace"])
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start new episodes in every env; ``options={"tasks": indices}`` fixes their tasks."""
         super().reset(seed=seed)
@@ -195,6 +229,11 @@ class NavEnv(_CoreView, gym.Env):
         self.render_mode = render_mode
         self._done = True
         self._trace: list[int] = []
+
+    def action_masks(self) -> np.ndarray:
+        """``(K+1,)`` bool: the actions allowed now (the sb3-contrib convention; the same as
+        ``info["action_mask"]`` and ``obs["action_mask"]``)."""
+        return self._core.mask[0].copy()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start a new episode; ``options={"task": index}`` fixes its task."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..maps.graph import RoadGraph
-from ..tasks.difficulty import edges_between
+from ..maps.routes import edges_between
 
 
 def route_edges_of_nodes(graph: RoadGraph, nodes) -> np.ndarray:

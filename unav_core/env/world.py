@@ -8,8 +8,9 @@ from dataclasses import replace
 import numpy as np
 
 from ..maps.graph import RoadGraph
-from ..tasks.difficulty import DifficultyConfig, TaskSet, event_occupancy
-from ..tasks.scenarios import SCENARIOS
+from ..tasks.difficulty import DifficultyConfig, event_occupancy
+from ..tasks.scenario_types import SCENARIOS
+from ..tasks.tasksets import TaskSet
 from ..traffic import TrafficSeries
 from ..traffic.events import OBSTACLE_TYPES, EventTimeline
 

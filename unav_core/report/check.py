@@ -18,14 +18,14 @@ verdicts. Further columns (confidence intervals, labels, ...) are allowed and ig
     ``city, status, reason, success_rate_pct, collision_rate_pct, path_length_m, convergence_episodes``
 ``table6_baselines.csv`` (Table 6, all cities pooled)
     ``method, label, success_rate_pct, collision_rate_pct, path_length_m, convergence_episodes``
-    -- ``method`` a key of :data:`unav_core.study.grid.METHODS`, one row per entry of
-    :data:`~unav_core.study.grid.BASELINES`; ``convergence_episodes`` empty for planners.
+    -- ``method`` a key of :data:`unav_core.study.methods.METHODS`, one row per method of
+    ``methods_in("table6")``; ``convergence_episodes`` empty for planners.
 ``table7_city_methods.csv`` (Table 7)
     ``city, method, label, status, reason, success_rate_pct, collision_rate_pct, path_length_m``
     -- one row per city and method (at least astar, ppo, ppo_lstm, proposed).
 ``table8_ablation.csv`` (Table 8)
     ``method, label, success_rate_pct, collision_rate_pct, convergence_episodes`` -- one row per
-    entry of :data:`~unav_core.study.grid.ABLATIONS` (``proposed`` is the full model).
+    method of ``methods_in("table8")`` (``proposed`` is the full model).
 ``generalization.csv`` (leave-one-city-out; no table in the paper, checked by a claim)
     ``city, status, reason, seen_success_rate_pct, success_rate_pct, generalization_score``
     -- ``city`` the held-out city, ``success_rate_pct`` its success rate when unseen,
@@ -38,6 +38,14 @@ Values: ``reproduced`` (inside the tolerance band of ``claims.yaml``), ``not rep
 paper gives a qualitative label or no unit; a claim checks it instead). Claims: ``reproduced``,
 ``not reproduced``, ``no data``. Claims over methods need every method they name; claims over
 cities are judged on the cities with data and say which those were.
+
+Provenance
+----------
+Every file in ``paper_tables/`` and ``figures/`` is listed with its status from the folder's
+``PROVENANCE.json`` (:mod:`unav_core.report.provenance`): ``current``, ``stale`` (written by
+code whose library digest differs from the current one), ``modified after writing`` (its bytes
+differ from the recorded ones) or ``unknown provenance`` (no record). With ``strict``, a compared
+table that is not current fails the check.
 """
 
 from __future__ import annotations
@@ -55,7 +63,9 @@ import yaml
 
 from ..cache import REPO_ROOT, atomic_write_text
 from ..maps.cities import CITIES
-from ..study.grid import METHODS
+from ..study.grid import code_version
+from ..study.methods import METHODS
+from .provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
 from .tables import STATUS_NO_DATA, to_markdown
 
 DEFAULT_TABLES_DIR = REPO_ROOT / "paper_tables"
@@ -73,6 +83,8 @@ GENERATED_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
 """Generated table name -> (what it reproduces, its key columns); schemas in the module docstring."""
 
 REPRODUCED, NOT_REPRODUCED, NO_DATA, NOT_COMPARED = "reproduced", "not reproduced", "no data", "not compared"
+VERDICTS = (REPRODUCED, NOT_REPRODUCED, NO_DATA, NOT_COMPARED)
+_NOT_OUTPUTS = {PROVENANCE_FILE, REPORT_NAME}
 _KEY_VALUES = {"city": {c.key for c in CITIES}, "method": set(METHODS)}
 _RULE_FIELDS = {
     "value": ("subject", "metric", "paper", "tolerance"),
@@ -105,6 +117,9 @@ class CheckReport:
         One row per claim: ``id, claim, source, verdict, detail``.
     missing_tables
         Generated tables that do not exist.
+    outputs
+        One row per file of ``paper_tables/`` and ``figures/``: ``output, status, commit, profile,
+        date, detail`` (status from :func:`unav_core.report.provenance.output_status`).
     strict
         Whether :attr:`exit_code` fails on anything not reproduced.
     markdown
@@ -116,30 +131,79 @@ class CheckReport:
     values: pd.DataFrame
     claims: pd.DataFrame
     missing_tables: list[str]
+    outputs: pd.DataFrame
     strict: bool
     markdown: str
     path: Path
 
     @property
     def exit_code(self) -> int:
-        """0, or 1 with ``strict`` when a value or claim is not reproduced or a table is missing."""
+        """0, or 1 with ``strict`` when a value or claim is not reproduced, or a compared table is
+        missing or not current."""
+        names = self.outputs["output"].str.rsplit("/", n=1).str[-1]
+        compared = names.isin([f"{t}.csv" for t in GENERATED_TABLES])
         failed = (self.values["verdict"] == NOT_REPRODUCED).any() or (
-            self.claims["verdict"] == NOT_REPRODUCED).any() or bool(self.missing_tables)
+            self.claims["verdict"] == NOT_REPRODUCED).any() or bool(self.missing_tables) or (
+            self.outputs.loc[compared, "status"] != CURRENT).any()
         return int(self.strict and failed)
 
     def counts(self) -> dict[str, dict[str, int]]:
-        """Return verdict counts for ``"values"`` and ``"claims"``."""
+        """Return verdict counts for ``"values"`` and ``"claims"`` and status counts for ``"outputs"``."""
         return {"values": self.values["verdict"].value_counts().to_dict(),
-                "claims": self.claims["verdict"].value_counts().to_dict()}
+                "claims": self.claims["verdict"].value_counts().to_dict(),
+                "outputs": self.outputs["status"].value_counts().to_dict()}
+
+    def provenance_summary(self) -> str:
+        """Output status counts, then one line per status other than current naming its outputs."""
+        counts = self.outputs["status"].value_counts()
+        text = "provenance: " + (", ".join(f"{n} {status}" for status, n in counts.items()) or "no outputs")
+        for status, frame in self.outputs[self.outputs["status"] != CURRENT].groupby("status", sort=False):
+            text += f"\n  {status}: " + ", ".join(frame["output"])
+        return text
 
     def _repr_markdown_(self) -> str:
         return self.markdown
 
 
+def compare_tables(generated_dir: str | Path = DEFAULT_TABLES_DIR, expected_dir: str | Path = DEFAULT_EXPECTED_DIR
+                   ) -> tuple[pd.DataFrame, pd.DataFrame, list[str], dict]:
+    """Compare the generated tables with the paper's without writing anything.
+
+    Returns
+    -------
+    tuple
+        ``(values, claims, missing_tables, spec)`` as in :class:`CheckReport`; ``spec`` is the
+        parsed ``claims.yaml``.
+
+    Raises
+    ------
+    CheckInputError
+        As :func:`run_check`.
+    """
+    generated_dir, expected_dir = Path(generated_dir), Path(expected_dir)
+    spec, expected = _load_expected(expected_dir)
+    generated = {name: _load_generated(generated_dir / f"{name}.csv") for name in GENERATED_TABLES}
+    values = _compare_values(spec, expected, generated)
+    claims = pd.DataFrame([_judge_claim(c, generated, spec["tolerances"]) for c in spec["claims"]],
+                          columns=["id", "claim", "source", "verdict", "detail"])
+    missing = [name for name, table in generated.items() if table is None]
+    return values, claims, missing, spec
+
+
+def verdict_summary(values: pd.DataFrame, claims: pd.DataFrame) -> str:
+    """E.g. ``"values: 9 reproduced, 20 not reproduced; claims: 5 reproduced, 12 not reproduced"``."""
+    parts = []
+    for what, frame in (("values", values), ("claims", claims)):
+        counts = frame["verdict"].value_counts()
+        parts.append(f"{what}: " + (", ".join(f"{counts[v]} {v}" for v in VERDICTS if v in counts) or "none"))
+    return "; ".join(parts)
+
+
 def run_check(generated_dir: str | Path = DEFAULT_TABLES_DIR,
               expected_dir: str | Path = DEFAULT_EXPECTED_DIR, *, strict: bool = False,
-              report_path: str | Path | None = None, echo: bool = True) -> CheckReport:
-    """Compare the generated tables with the paper's and write the report.
+              report_path: str | Path | None = None, echo: bool = True,
+              figures_dir: str | Path | None = None) -> CheckReport:
+    """Compare the generated tables with the paper's, list every output's provenance, write the report.
 
     Parameters
     ----------
@@ -153,27 +217,54 @@ def run_check(generated_dir: str | Path = DEFAULT_TABLES_DIR,
         Where to write the Markdown report; ``<generated_dir>/check_report.md`` by default.
     echo
         Print the report.
+    figures_dir
+        Folder of the generated figures, listed with their provenance; ``figures/`` beside
+        ``generated_dir`` by default (skipped when absent).
 
     Raises
     ------
     CheckInputError
-        If an expected file is malformed, or a generated table lacks a key column, repeats a
-        key or has a percentage outside 0-100. A missing generated table is not an error: its
-        values get "no data" verdicts.
+        If an expected file is malformed, a generated table lacks a key column, repeats a key or
+        has a percentage outside 0-100, or a provenance file is malformed. A missing generated
+        table is not an error: its values get "no data" verdicts.
     """
     generated_dir, expected_dir = Path(generated_dir), Path(expected_dir)
-    spec, expected = _load_expected(expected_dir)
-    generated = {name: _load_generated(generated_dir / f"{name}.csv") for name in GENERATED_TABLES}
-    values = _compare_values(spec, expected, generated)
-    claims = pd.DataFrame([_judge_claim(c, generated, spec["tolerances"]) for c in spec["claims"]],
-                          columns=["id", "claim", "source", "verdict", "detail"])
-    missing = [name for name, table in generated.items() if table is None]
+    values, claims, missing, spec = compare_tables(generated_dir, expected_dir)
+    figures_dir = Path(figures_dir) if figures_dir is not None else generated_dir.parent / "figures"
+    outputs = output_provenance([generated_dir, figures_dir])
     path = Path(report_path) if report_path is not None else generated_dir / REPORT_NAME
-    markdown = _render(values, claims, spec, missing, generated_dir, expected_dir)
+    markdown = _render(values, claims, spec, missing, outputs, generated_dir, expected_dir)
     atomic_write_text(path, markdown)
     if echo:
         print(markdown)
-    return CheckReport(values, claims, missing, strict, markdown, path)
+    return CheckReport(values, claims, missing, outputs, strict, markdown, path)
+
+
+def output_provenance(folders: Sequence[Path]) -> pd.DataFrame:
+    """One row per output file in ``folders`` (missing folders skipped) with its provenance status.
+
+    Raises
+    ------
+    CheckInputError
+        If a folder's provenance file is malformed.
+    """
+    library = code_version()
+    rows = []
+    for folder in (f for f in folders if f.is_dir()):
+        try:
+            records = read_provenance(folder)
+        except ValueError as exc:
+            raise CheckInputError(str(exc)) from None
+        for path in sorted(folder.iterdir()):
+            if not path.is_file() or path.name in _NOT_OUTPUTS or path.name.startswith("."):
+                continue
+            record = records.get(path.name)
+            status, detail = output_status(path, record, library)
+            record = record or {}
+            rows.append({"output": f"{folder.name}/{path.name}", "status": status,
+                         "commit": commit_text(record) if record else "", "profile": record.get("profile") or "",
+                         "date": record.get("date") or "", "detail": detail})
+    return pd.DataFrame(rows, columns=["output", "status", "commit", "profile", "date", "detail"])
 
 
 def main_check(argv: Sequence[str] | None = None) -> int:
@@ -182,16 +273,20 @@ def main_check(argv: Sequence[str] | None = None) -> int:
                                      "the paper's, value by value and claim by claim")
     parser.add_argument("--tables", type=Path, default=DEFAULT_TABLES_DIR, help="generated tables folder")
     parser.add_argument("--expected", type=Path, default=DEFAULT_EXPECTED_DIR, help="paper's tables folder")
+    parser.add_argument("--figures", type=Path, default=None, help="generated figures folder "
+                        "(default: figures/ beside TABLES)")
     parser.add_argument("--report", type=Path, default=None,
                         help="report path (default: TABLES/check_report.md)")
     parser.add_argument("--strict", action="store_true",
-                        help="exit 1 if anything is not reproduced or a table is missing")
+                        help="exit 1 if anything is not reproduced, or a table is missing or not current")
     args = parser.parse_args(argv)
     try:
-        report = run_check(args.tables, args.expected, strict=args.strict, report_path=args.report)
+        report = run_check(args.tables, args.expected, strict=args.strict, report_path=args.report,
+                           figures_dir=args.figures)
     except CheckInputError as exc:
         print(f"unav check: {exc}", file=sys.stderr)
         return 2
+    print(report.provenance_summary(), file=sys.stderr)
     print(f"report written to {report.path}", file=sys.stderr)
     return report.exit_code
 
@@ -499,18 +594,18 @@ _RULES = {"value": _rule_value, "order": _rule_order, "extreme": _rule_extreme, 
 
 # ---------------------------------------------------------------------------------------- report
 
-def _render(values: pd.DataFrame, claims: pd.DataFrame, spec: dict, missing: list[str],
+def _render(values: pd.DataFrame, claims: pd.DataFrame, spec: dict, missing: list[str], outputs: pd.DataFrame,
             generated_dir: Path, expected_dir: Path) -> str:
-    counts = {what: frame["verdict"].value_counts().to_dict() for what, frame in
-              (("values", values), ("claims", claims))}
-    summary = "; ".join(f"{what}: " + ", ".join(f"{n} {v}" for v, n in c.items())
-                        for what, c in counts.items())
+    status = dict(zip(outputs["output"], outputs["status"]))
+    provenance = ", ".join(f"{n} {s}" for s, n in outputs["status"].value_counts().items()) or "no outputs"
     parts = [
         "# Reproduction check against the paper\n",
         f"Generated tables: `{generated_dir}`. Paper values, tolerance bands and claims: `{expected_dir}`.",
         "Verdicts: reproduced (inside the band / the claim holds), not reproduced, no data "
         "(not generated, or no data for the city), not compared (the paper gives a label or no unit).\n",
-        f"**Summary** -- {summary}.\n",
+        f"**Summary** -- {verdict_summary(values, claims)}.\n",
+        f"**Provenance** -- {provenance} (stale: written by other code than the current one; details in the "
+        "last section).\n",
     ]
     if missing:
         parts.append("Tables not generated: " + ", ".join(f"`{m}.csv`" for m in missing) + ".\n")
@@ -518,10 +613,12 @@ def _render(values: pd.DataFrame, claims: pd.DataFrame, spec: dict, missing: lis
     shown = values.assign(paper=values["paper"].map(_show), generated=values["generated"].map(_show),
                           difference=values["difference"].map(_show_difference))
     for name, frame in shown.groupby("table", sort=False):
-        parts += [f"### {GENERATED_TABLES[name][0]} (`{name}.csv`)\n", to_markdown(frame.drop(columns="table"))]
+        table_status = status.get(f"{generated_dir.name}/{name}.csv", CURRENT)
+        flag = "" if table_status == CURRENT else f" -- {table_status}"
+        parts += [f"### {GENERATED_TABLES[name][0]} (`{name}.csv`){flag}\n", to_markdown(frame.drop(columns="table"))]
     bands = pd.DataFrame([{"metric": m, "band": _band_text(t), "why": " ".join(str(t.get("why", "")).split())}
                           for m, t in spec["tolerances"].items()])
-    parts += ["## Tolerance bands\n", to_markdown(bands)]
+    parts += ["## Tolerance bands\n", to_markdown(bands), "## Provenance of the outputs\n", to_markdown(outputs)]
     return "\n".join(parts)
 
 

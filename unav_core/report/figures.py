@@ -16,6 +16,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from ..cache import atomic_path  # noqa: E402
 from ..maps.graph import RoadGraph  # noqa: E402
+from .provenance import provenance, record_outputs  # noqa: E402
 from .tables import ODBL_ATTRIBUTION  # noqa: E402
 
 CLASS_STYLE = {0: ("#c0392b", 1.6), 1: ("#e67e22", 1.0), 2: ("#7f8c8d", 0.35)}
@@ -76,13 +77,19 @@ def plot_no_data(ax: plt.Axes, name: str, reason: str) -> None:
     ax.set_yticks([])
 
 
-def save_figure(fig: plt.Figure, path: Path, *, credit: bool = True, dpi: int = 130) -> Path:
-    """Save ``fig`` to ``path`` atomically (PNG), with the ODbL credit line when ``credit``."""
+def save_figure(fig: plt.Figure, path: Path, *, credit: bool = True, dpi: int = 130,
+                profile: str | None = None) -> Path:
+    """Save ``fig`` to ``path`` atomically (PNG), with the ODbL credit line when ``credit``.
+
+    The figure's provenance (code version, ``profile``, date) is recorded in the
+    ``PROVENANCE.json`` beside it (:mod:`unav_core.report.provenance`).
+    """
     path = Path(path)
-    if credit:
-        fig.text(0.99, 0.005, ODBL_ATTRIBUTION, ha="right", va="bottom", fontsize=7, color="#444444")
+    if credit:  # hung below the figure's content (the tight bounding box takes it in), never over a label
+        fig.text(0.99, 0.0, ODBL_ATTRIBUTION, ha="right", va="top", fontsize=7, color="#444444")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
+    record_outputs([path], provenance(profile))
     return path
 
 
@@ -105,21 +112,22 @@ def city_networks_figure(data: list, *, ncols: int = 3) -> plt.Figure:
 
 
 def difficulty_figure(entries: list) -> plt.Figure:
-    """Distribution of D and of each raw Eq. 7 term, one row per city.
+    """Distribution of D and of each raw Eq. 7 term, one row per city with data.
 
-    ``entries`` holds ``(name, TaskSet or None, reason)``; D panels mark the level thresholds.
+    ``entries`` holds ``(name, TaskSet or None, reason)``; D panels mark the level thresholds;
+    cities without data are named in one line below the panels.
     """
     from ..tasks.difficulty import TERM_UNITS, TERMS
 
     cols = ["D", *TERMS]
-    fig, axes = plt.subplots(len(entries), len(cols), figsize=(3.0 * len(cols), 2.3 * len(entries)),
-                             squeeze=False)
-    for row, (name, tasks, reason) in zip(axes, entries):
-        if tasks is None:
-            plot_no_data(row[0], name, reason)
-            for ax in row[1:]:
-                ax.set_visible(False)
-            continue
+    shown = [(name, tasks) for name, tasks, _ in entries if tasks is not None]
+    missing = [name for name, tasks, _ in entries if tasks is None]
+    if not shown:
+        fig, ax = plt.subplots(figsize=(6, 2))
+        plot_no_data(ax, "task difficulty", "no city has road data here: " + ", ".join(missing))
+        return fig
+    fig, axes = plt.subplots(len(shown), len(cols), figsize=(3.0 * len(cols), 2.3 * len(shown)), squeeze=False)
+    for row, (name, tasks) in zip(axes, shown):
         for ax, col in zip(row, cols):
             x = tasks.D if col == "D" else getattr(tasks, f"raw_{col}")
             ax.hist(x, bins=40, color="#34495e")
@@ -129,13 +137,16 @@ def difficulty_figure(entries: list) -> plt.Figure:
             ax.set_title(f"{name}: {col}" if col == "D" else f"{col} ({TERM_UNITS[col]})", fontsize=9)
             ax.tick_params(labelsize=7)
     fig.tight_layout()
+    if missing:  # a row of empty panels per city without data would be mostly blank canvas
+        fig.text(0.01, 0.0, f"no road data here (see `unav data list`): {', '.join(missing)}", ha="left",
+                 va="top", fontsize=8, color="#555555")
     return fig
 
 
 def level_examples_figure(graph: RoadGraph, tasks, *, per_level: int = 3, seed: int = 0) -> plt.Figure:
     """One map per curriculum level with the shortest routes of ``per_level`` (<= 5) random
     tasks (dot: start, star: goal)."""
-    from ..tasks.difficulty import route_edges
+    from ..maps.routes import route_edges
 
     rng = np.random.default_rng(seed)
     K = tasks.n_levels
@@ -205,21 +216,41 @@ def scenario_bars_figure(table) -> plt.Figure:
     ax.set_xticks(np.arange(len(scen)), scen, rotation=15)
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=8, ncol=4)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.005, 1.0), frameon=False)  # outside the bars
     ax.set_title("Success rate per urban scenario (held-out tasks, available cities pooled)")
     fig.tight_layout()
     return fig
 
 
+def _padded_extent(x: np.ndarray, y: np.ndarray, *, pad: float, min_aspect: float,
+                   max_aspect: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """x and y limits around the points, ``pad`` metres wider, the short side widened so that
+    height / width lies in ``[min_aspect, max_aspect]`` (a thin strip of map reads badly)."""
+    (x0, x1), (y0, y1) = (x.min() - pad, x.max() + pad), (y.min() - pad, y.max() + pad)
+    w, h = x1 - x0, y1 - y0
+    grow_h, grow_w = max(min_aspect * w - h, 0.0), max(h / max_aspect - w, 0.0)
+    return (x0 - grow_w / 2, x1 + grow_w / 2), (y0 - grow_h / 2, y1 + grow_h / 2)
+
+
 def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, start: int, goal: int,
-                           obstacle_edges: np.ndarray, closed_edges: np.ndarray, title: str) -> plt.Figure:
-    """Figure 4: routes (node sequences) of several methods on the same task, with events drawn."""
-    fig, ax = plt.subplots(figsize=(7.5, 7.5))
-    plot_network(ax, graph, title=title)
+                           obstacle_edges: np.ndarray, closed_edges: np.ndarray, title: str,
+                           width_in: float = 7.5) -> plt.Figure:
+    """Figure 4: routes (node sequences) of several methods on the same task, with events drawn.
+
+    The figure is sized to the map's extent (no blank canvas) and the legend sits below the
+    map, outside it.
+    """
     nodes = np.concatenate([np.asarray(r) for r in routes.values()] + [[start, goal]])
-    pad = 250.0
-    ax.set_xlim(graph.x[nodes].min() - pad, graph.x[nodes].max() + pad)
-    ax.set_ylim(graph.y[nodes].min() - pad, graph.y[nodes].max() + pad)
+    (x0, x1), (y0, y1) = _padded_extent(graph.x[nodes], graph.y[nodes], pad=250.0, min_aspect=0.45,
+                                        max_aspect=1.3)
+    title_in, legend_in = 0.4, 0.6
+    map_h = width_in * (y1 - y0) / (x1 - x0)
+    height_in = title_in + map_h + legend_in
+    fig = plt.figure(figsize=(width_in, height_in))
+    ax = fig.add_axes((0.0, legend_in / height_in, 1.0, map_h / height_in))
+    plot_network(ax, graph, title=title)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     for label, route in routes.items():
         route = np.asarray(route)
         ax.plot(graph.x[route], graph.y[route], lw=3, alpha=0.8, label=label)
@@ -228,10 +259,11 @@ def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, s
             mid = [seg[len(seg) // 2] for seg in edge_segments(graph, np.asarray(edges))]
             ax.scatter(*np.array(mid).T, marker="x" if name == "closure" else "o", s=30, color=colour,
                        zorder=5, label=f"{name} (at departure)")
-    ax.scatter(graph.x[start], graph.y[start], s=80, marker="s", color="tab:green", zorder=6, label="start")
-    ax.scatter(graph.x[goal], graph.y[goal], s=120, marker="*", color="tab:red", zorder=6, label="goal")
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
+    ax.scatter(graph.x[start], graph.y[start], s=80, marker="s", color="black", zorder=6, label="start")
+    ax.scatter(graph.x[goal], graph.y[goal], s=140, marker="*", color="black", zorder=6, label="goal")
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, legend_in / height_in),
+               ncol=3, fontsize=8, frameon=False)
     return fig
 
 

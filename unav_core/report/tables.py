@@ -2,8 +2,10 @@
 
 Every table is saved twice under ``<out_dir>/paper_tables/``: ``<name>.csv`` (the data, read back
 by ``unav check``) and ``<name>.md`` (the same rows as a Markdown table, with an optional footer
-line such as :data:`ODBL_ATTRIBUTION`). Tables over cities list all six registry cities in
-registry order; a city without data is a row with ``status = "no data"`` and its ``reason``.
+line such as :data:`ODBL_ATTRIBUTION`, then a provenance line); both files are recorded in
+``paper_tables/PROVENANCE.json`` (:mod:`unav_core.report.provenance`). Tables over cities list
+all six registry cities in registry order; a city without data is a row with
+``status = "no data"`` and its ``reason``.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import pandas as pd
 
 from ..cache import atomic_path, atomic_write_text
 from ..maps.cities import CITIES, get_city
+from .provenance import provenance, provenance_line, record_outputs
 
 ODBL_ATTRIBUTION = "Road data © OpenStreetMap contributors, ODbL 1.0"
 """Footer every table or figure derived from the road data must carry."""
@@ -27,8 +30,8 @@ STATUS_NO_DATA = "no data"
 
 
 def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str | None = None,
-               digits: int = 2) -> tuple[Path, Path]:
-    """Write ``df`` to ``<out_dir>/paper_tables/<name>.csv`` and ``.md`` atomically.
+               digits: int = 2, profile: str | None = None) -> tuple[Path, Path]:
+    """Write ``df`` to ``<out_dir>/paper_tables/<name>.csv`` and ``.md`` atomically, with provenance.
 
     Parameters
     ----------
@@ -42,6 +45,8 @@ def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str 
         Line written under the Markdown table (not into the CSV), e.g. :data:`ODBL_ATTRIBUTION`.
     digits
         Decimals shown for floats in the Markdown table (the CSV keeps full precision).
+    profile
+        Study profile the table was computed with, recorded in its provenance.
 
     Returns
     -------
@@ -62,10 +67,10 @@ def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str 
     csv_path, md_path = folder / f"{name}.csv", folder / f"{name}.md"
     with atomic_path(csv_path) as tmp:
         df.to_csv(tmp, index=False)
-    text = to_markdown(df, digits=digits)
-    if footer:
-        text += f"\n{footer}\n"
-    atomic_write_text(md_path, text)
+    record = provenance(profile)
+    notes = [line for line in (footer, provenance_line(record)) if line]
+    atomic_write_text(md_path, to_markdown(df, digits=digits) + "".join(f"\n{line}\n" for line in notes))
+    record_outputs([csv_path, md_path], record)
     return csv_path, md_path
 
 

@@ -20,7 +20,7 @@ import pandas as pd
 
 from ..env import EPISODE_KEYS, EnvConfig, NavVectorEnv, NavWorld, RewardConfig
 from ..tasks.curriculum import FixedSampler
-from ..tasks.scenarios import SCENARIOS
+from ..tasks.scenario_types import SCENARIOS
 
 
 def run_episodes(world: NavWorld, policy, task_indices: np.ndarray, *, num_envs: int = 64, seed: int = 0,

@@ -4,9 +4,11 @@ A run is one :class:`RunSpec` (what to run: kind, method, city, seed, scenarios,
 overrides). Its key, :func:`run_key`, hashes the whole spec together with :func:`code_version`
 (a digest of every ``unav_core`` source file), so changing a config *or* the code gives a new key
 and stale results are never reused. A finished run is stored once, as
-``cache_dir("runs")/<key>.parquet`` written atomically by the process that computed it; a failed
-run leaves ``<key>.error.json`` with its error and traceback. :func:`run_grid` computes only the
-keys without a parquet file, so a grid that is killed midway resumes where it stopped.
+``cache_dir("runs")/<key>.parquet``, written atomically by the driver (the process that calls
+:func:`run_grid`) when a worker sends the result back; a failed run leaves ``<key>.error.json``
+with its error and traceback. :func:`run_grid` computes only the keys without a parquet file, so
+a grid that is stopped midway resumes where it stopped. Workers run on a local process pool or
+on a Ray cluster (:mod:`unav_core.study.executors`); the store is the same for both.
 
 The run function ``fn(spec) -> pandas.DataFrame | dict`` is supplied by the caller (the training
 and evaluation loops); it must be a module-level function so spawned workers can import it, and
@@ -18,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
 import os
 import pickle
 import sys
@@ -26,8 +27,6 @@ import time
 import traceback
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -41,87 +40,15 @@ from tqdm.auto import tqdm
 from ..cache import atomic_path, atomic_write_text, cache_dir, config_key
 from ..config import get_profile
 from ..maps.cities import get_city
+from .executors import EXECUTORS, Outcome, Progress, compute, run_local, run_ray
+from .methods import get_method
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
 
-@dataclass(frozen=True)
-class Method:
-    """One configuration of the comparison.
-
-    Parameters
-    ----------
-    key
-        Identifier used in run specs, cache keys and the ``method`` column of every table.
-    label
-        Row label in the paper (Tables 6 and 8), or ours for methods the paper does not have.
-    table7_label
-        Column label in the paper's Table 7 (``None`` where Table 7 has no column).
-    learned
-        Whether the method is trained (its convergence episodes are meaningful).
-    ablation
-        Whether the method is a Table 8 ablation of the proposed model.
-    in_paper
-        ``False`` for the reference rows this artifact adds (replanning A*, oracle).
-    """
-
-    key: str
-    label: str
-    table7_label: str | None
-    learned: bool
-    ablation: bool = False
-    in_paper: bool = True
-
-
-METHODS: dict[str, Method] = {m.key: m for m in (
-    Method("proposed", "Proposed Method", "Proposed", learned=True),
-    Method("ppo", "PPO", "DRL", learned=True),
-    Method("ppo_lstm", "PPO-LSTM", "DRL-LSTM", learned=True),
-    Method("sac", "SAC", None, learned=True),
-    Method("astar", "A*", "A*", learned=False),
-    Method("astar_replan", "Replanning A* (added)", None, learned=False, in_paper=False),
-    Method("oracle", "Oracle, full knowledge (added)", None, learned=False, in_paper=False),
-    Method("no_lstm", "Without LSTM", None, learned=True, ablation=True),
-    Method("no_curriculum", "Without curriculum", None, learned=True, ablation=True),
-    Method("distance_only", "Distance-only difficulty", None, learned=True, ablation=True),
-    Method("no_shaping", "No reward shaping", None, learned=True, ablation=True),
-)}
-"""Every method of the grid, by key; the paper's row labels live here and nowhere else."""
-
-FULL_MODEL_LABEL = "Full proposed model"
-"""Table 8's label of the proposed method."""
-
-BASELINES: tuple[str, ...] = ("astar", "ppo", "ppo_lstm", "sac", "proposed", "astar_replan", "oracle")
-"""Rows of Table 6, in the paper's order, then the added reference rows."""
-
-ABLATIONS: tuple[str, ...] = ("proposed", "no_lstm", "no_curriculum", "distance_only", "no_shaping")
-"""Rows of Table 8, in the paper's order (the full model first)."""
-
 SPEC_COLUMNS: tuple[str, ...] = ("run_key", "kind", "method", "city", "seed", "scenarios", "profile",
                                  "overrides")
 """Columns :func:`load_results` adds from the spec; a run function's frame must not use them."""
-
-
-def method_label(key: str, *, table: Literal["table6", "table7", "table8"] = "table6") -> str:
-    """Return the paper's label of method ``key`` as printed in ``table``.
-
-    Raises
-    ------
-    ValueError
-        If ``key`` is not in :data:`METHODS`.
-    """
-    method = _method(key)
-    if table == "table8" and key == "proposed":
-        return FULL_MODEL_LABEL
-    if table == "table7" and method.table7_label is not None:
-        return method.table7_label
-    return method.label
-
-
-def _method(key: str) -> Method:
-    if key not in METHODS:
-        raise ValueError(f"unknown method {key!r}: expected one of {', '.join(METHODS)}")
-    return METHODS[key]
 
 
 @dataclass(frozen=True)
@@ -133,7 +60,7 @@ class RunSpec:
     kind
         What the run does, e.g. ``"train_eval"``; the run function dispatches on it.
     method
-        A key of :data:`METHODS`.
+        A key of :data:`unav_core.study.methods.METHODS`.
     city
         Registry key of the city the run uses (see :mod:`unav_core.maps.cities`).
     seed
@@ -143,7 +70,8 @@ class RunSpec:
     profile
         Name of the :class:`unav_core.config.Profile` that scales the run.
     overrides
-        Config overrides (JSON-serialisable), e.g. ``{"train_cities": ["baghdad", "mosul"]}``.
+        Config overrides (JSON-serialisable), ``{"section.field": value}`` as
+        :func:`unav_core.study.overrides.build_configs` reads them, e.g. ``{"ppo.learning_rate": 1e-4}``.
     """
 
     kind: str
@@ -157,7 +85,7 @@ class RunSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.kind, str) or not self.kind:
             raise ValueError(f"RunSpec.kind must be a non-empty string, got {self.kind!r}")
-        _method(self.method)
+        get_method(self.method)
         object.__setattr__(self, "city", get_city(self.city).key)
         get_profile(self.profile)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
@@ -280,8 +208,10 @@ def run_grid(
     *,
     workers: int | None = None,
     progress: bool = True,
+    executor: Literal["local", "ray"] = "local",
+    address: str | None = None,
 ) -> GridReport:
-    """Compute every run of ``specs`` that has no stored result, in parallel worker processes.
+    """Compute every run of ``specs`` that has no stored result, in parallel workers.
 
     Parameters
     ----------
@@ -290,10 +220,17 @@ def run_grid(
     fn
         Module-level run function ``fn(spec)`` returning a DataFrame (or a dict: one row).
     workers
-        Worker processes (spawn context); default one per core. ``1`` runs in this process,
-        which is easier to debug; a crash then ends the grid, which resumes on the next call.
+        Runs in flight at once. Local: worker processes (spawn context), default one per core;
+        ``1`` runs in this process, which is easier to debug (a crash then ends the grid, which
+        resumes on the next call). Ray: default as many as the cluster has CPUs.
     progress
-        Show a tqdm progress bar.
+        Show a tqdm progress bar (done, running, failed).
+    executor
+        ``"local"``: a process pool on this machine; ``"ray"``: one Ray task per run (see
+        :func:`unav_core.study.executors.run_ray`). Either way this process stores the results.
+    address
+        Ray only: the cluster to join (``"auto"``: the one ``ray start`` runs here); ``None``
+        starts a private Ray on this machine for the call.
 
     Returns
     -------
@@ -301,6 +238,10 @@ def run_grid(
         Cached, computed and failed keys. Failures are recorded in ``<key>.error.json``, printed
         to stderr and retried by the next call; they are never dropped silently.
     """
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    if address is not None and executor != "ray":
+        raise ValueError(f"address={address!r} is for executor='ray'; the local executor has none")
     start = time.perf_counter()
     folder = runs_dir()
     todo: dict[str, RunSpec] = {}
@@ -313,52 +254,38 @@ def run_grid(
             report.cached.append(key)
         else:
             todo[key] = spec
-    workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
     bar = tqdm(total=len(report.cached) + len(todo), initial=len(report.cached), desc="runs",
                disable=not progress)
+    tracker = Progress(bar)
+
+    def record(key: str, outcome: Outcome | str) -> None:
+        error = _store(key, todo[key], outcome, folder)
+        if error is None:
+            report.computed.append(key)
+        else:
+            report.failed[key] = error
+        tracker.finished(failed=error is not None)
+
     if todo:
         _check_picklable(fn)
-    if workers == 1 or len(todo) <= 1:
-        for key, spec in todo.items():
-            _record(report, key, _execute(spec, key, fn, folder), bar)
-    elif todo:
-        _run_pool(todo, fn, folder, report, bar, workers=min(workers, len(todo)))
-    bar.close()
+    try:
+        if executor == "ray" and todo:
+            run_ray(todo, fn, record, tracker, address=address, cache_root=str(cache_dir()),
+                    workers=workers)
+        elif todo:
+            workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
+            if workers == 1 or len(todo) == 1:
+                for key, spec in todo.items():
+                    tracker.started()
+                    record(key, compute(spec, fn))
+            else:
+                run_local(todo, fn, record, tracker, workers=min(workers, len(todo)))
+    finally:
+        bar.close()
     report.seconds = time.perf_counter() - start
     if report.failed:
         print(report.summary(), file=sys.stderr)
     return report
-
-
-def _run_pool(todo: dict[str, RunSpec], fn: Callable, folder: Path, report: GridReport, bar,
-              *, workers: int) -> None:
-    threads = max(1, (os.cpu_count() or 1) // workers)
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                             initargs=(threads,)) as pool:
-        futures = {pool.submit(_execute, spec, key, fn, folder): key for key, spec in todo.items()}
-        for future in as_completed(futures):
-            key = futures[future]
-            try:
-                error = future.result()
-            except BrokenProcessPool as exc:
-                error = (f"worker process died ({exc}) before this run was stored; "
-                         "run the grid again to resume")
-            _record(report, key, error, bar)
-
-
-def _record(report: GridReport, key: str, error: str | None, bar) -> None:
-    if error is None:
-        report.computed.append(key)
-    else:
-        report.failed[key] = error
-    bar.update(1)
-
-
-def _init_worker(threads: int) -> None:
-    """Limit each worker's math-library threads so workers do not oversubscribe the cores."""
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
 
 
 def _check_picklable(fn: Callable) -> None:
@@ -369,37 +296,38 @@ def _check_picklable(fn: Callable) -> None:
                         "define it at module level") from None
 
 
-def _execute(spec: RunSpec, key: str, fn: Callable, folder: Path) -> str | None:
-    """Run ``fn(spec)`` and store its result (or its error) under ``key``; return the error or None."""
-    t0 = time.perf_counter()
-    try:
-        frame = _as_frame(fn(spec))
-        clash = sorted(set(frame.columns) & set(SPEC_COLUMNS))
-        if clash:
-            raise ValueError(f"run function returned reserved spec columns {clash}; rename them "
-                             "(load_results adds the spec columns itself)")
-        table = pa.Table.from_pandas(frame, preserve_index=False)
-        meta = dict(table.schema.metadata or {})
-        meta[b"unav_spec"] = json.dumps({"key": key, "spec": asdict(spec), "code": code_version(),
-                                         "seconds": time.perf_counter() - t0}).encode()
-        with atomic_path(result_path(key, folder=folder)) as tmp:
-            pq.write_table(table.replace_schema_metadata(meta), tmp)
-        error_path(key, folder=folder).unlink(missing_ok=True)
-        return None
-    except Exception as exc:
-        message = f"{type(exc).__name__}: {exc}"
-        atomic_write_text(error_path(key, folder=folder), json.dumps(
-            {"key": key, "spec": asdict(spec), "error": message, "traceback": traceback.format_exc()},
-            indent=2))
-        return message
+def _store(key: str, spec: RunSpec, outcome: Outcome | str, folder: Path) -> str | None:
+    """Store a run's result under ``key`` (or record its error); return the error or None.
+
+    ``outcome`` is what the worker sent back, or the executor's reason it has none.
+    """
+    if isinstance(outcome, str):
+        error, trace = outcome, ""
+    else:
+        error, trace = outcome.error, outcome.traceback
+    if error is None:
+        try:
+            _write_result(key, spec, outcome, folder)
+            error_path(key, folder=folder).unlink(missing_ok=True)
+            return None
+        except Exception as exc:
+            error, trace = f"{type(exc).__name__}: {exc}", traceback.format_exc()
+    atomic_write_text(error_path(key, folder=folder), json.dumps(
+        {"key": key, "spec": asdict(spec), "error": error, "traceback": trace}, indent=2))
+    return error
 
 
-def _as_frame(result: pd.DataFrame | Mapping[str, Any]) -> pd.DataFrame:
-    if isinstance(result, pd.DataFrame):
-        return result.reset_index(drop=True)
-    if isinstance(result, Mapping):
-        return pd.DataFrame([dict(result)])
-    raise TypeError(f"run function must return a pandas DataFrame or a dict, got {type(result).__name__}")
+def _write_result(key: str, spec: RunSpec, outcome: Outcome, folder: Path) -> None:
+    clash = sorted(set(outcome.frame.columns) & set(SPEC_COLUMNS))
+    if clash:
+        raise ValueError(f"run function returned reserved spec columns {clash}; rename them "
+                         "(load_results adds the spec columns itself)")
+    table = pa.Table.from_pandas(outcome.frame, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[b"unav_spec"] = json.dumps({"key": key, "spec": asdict(spec), "code": outcome.code,
+                                     "seconds": outcome.seconds}).encode()
+    with atomic_path(result_path(key, folder=folder)) as tmp:
+        pq.write_table(table.replace_schema_metadata(meta), tmp)
 
 
 def load_results(specs: Sequence[RunSpec], *, missing: Literal["raise", "warn"] = "raise") -> pd.DataFrame:

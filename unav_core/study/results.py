@@ -1,69 +1,131 @@
-"""From the study's run results to the paper's tables (5, 6, 7, 8, Figure 2, generalization).
+"""From the study's runs to the paper's tables (5, 6, 7, 8, Figure 2, generalization, budget).
 
-:func:`load_study` runs whatever is missing of the grid (:func:`unav_core.study.runs.study_specs`)
-and returns one row per evaluation episode. The table builders reduce those episodes to
-metrics per seed (:func:`unav_core.study.evaluate.episode_metrics`), then to the mean and a
-bootstrap 95 % CI over seeds (:func:`unav_core.study.evaluate.summarize`). Every per-city table
-lists all six cities; those without data are "no data" rows with the reason. The column
-names follow :mod:`unav_core.report.check`'s schema.
+Statistics (Agarwal et al. 2021)
+--------------------------------
+The unit of every interval is a *run* — one (method, training city, seed) — never an episode:
+:func:`per_run` reduces a run's evaluation episodes to its metrics (one row per run in the
+long ``runs.csv``), and :func:`aggregate` reports, per group, the interquartile mean (IQM)
+over runs with a stratified-bootstrap 95 % CI (runs resampled within each city,
+:mod:`unav_core.study.stats`), with ``n_runs``, ``n_collapsed`` (training collapses,
+:mod:`unav_core.study.run_health`) and ``n_converged`` beside it. Collapsed runs are counted
+and kept. Convergence episodes are the IQM over the runs that converged, shown with
+``n_converged`` of ``n_runs``. Table 6 adds the probability that a proposed-method run beats a
+run of each baseline, and the stochastic-policy success as a sensitivity column.
+
+Every per-city table lists all six cities; those without data are "no data" rows with the
+reason. The column names follow :mod:`unav_core.report.check`'s schema.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from ..config import get_profile
-from ..maps.dataset import load_study_graphs
 from ..report.tables import complete_cities
-from ..tasks.scenarios import SCENARIOS
-from .evaluate import episode_metrics, generalization_score, summarize
-from .grid import ABLATIONS, BASELINES, METHODS, load_results, method_label, run_grid
-from .runs import estimate_seconds, prepare_worlds, run_spec, study_specs, with_aliases
+from ..tasks.scenario_types import SCENARIOS
+from .evaluate import episode_metrics, generalization_score
+from .grid import load_results, run_grid
+from .methods import get_method, method_label, methods_in
+from .runs import generalization_specs, run_spec, study_specs, with_aliases
+from .stats import iqm, performance_profile, probability_of_improvement, stratified_bootstrap_ci
+from .worlds import Study, get_study
 
-METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio", "convergence_episodes")
-TABLE7_METHODS = ("astar", "ppo", "ppo_lstm", "sac", "proposed", "astar_replan", "oracle")
+METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio")
+RUN_KEYS = ("method", "city", "seed", "eval_city", "eval_set", "action_mode")
+"""What identifies one run's evaluation (a run evaluated on several cities or modes has one row each)."""
+HEALTH = ("convergence_episodes", "converged", "final_train_success", "wait_fraction", "timeout_fraction",
+          "collapsed", "train_episodes", "budget_episodes")
 
 
-def load_study(profile: str, *, workers: int | None = None, progress: bool = True) -> pd.DataFrame:
-    """Run the missing runs of ``profile``'s study and return every evaluation episode.
+@dataclass
+class StudyResults:
+    """A study's evaluation episodes and their per-run reduction (:func:`per_run`)."""
+
+    study: Study
+    episodes: pd.DataFrame
+    runs: pd.DataFrame
+
+    @property
+    def reasons(self) -> dict[str, str]:
+        """City key → why it has no data."""
+        return self.study.no_data
+
+
+def study_results(profile: str, *, workers: int | None = None, executor: str = "local", address: str | None = None,
+                  overrides: Mapping[str, Any] | None = None, progress: bool = True) -> StudyResults:
+    """Run the missing runs of ``profile``'s study (main grid and generalization runs) and load them all.
 
     Raises
     ------
     unav_core.study.grid.GridError
         If a run failed (its error is recorded and printed; the next call retries it).
     """
-    prepare_worlds(profile)
-    specs = study_specs(profile)
-    workers = get_profile(profile).workers if workers is None else workers
-    if profile == "paper":
-        print(f"measured estimate for the paper profile's training: {estimate_seconds(profile) / 3600:.1f} h "
-              f"on {workers} worker(s) (finished runs are skipped)")
-    run_grid(specs, run_spec, workers=workers, progress=progress)
-    return with_aliases(load_results(specs))
+    study = get_study(profile)
+    study.prepare()
+    specs = study_specs(study, overrides=overrides) + generalization_specs(study, overrides=overrides)
+    workers = study.profile.workers if workers is None else workers
+    run_grid(specs, run_spec, workers=workers, progress=progress, executor=executor, address=address)
+    episodes = with_aliases(load_results(specs))
+    return StudyResults(study, episodes, per_run(episodes))
 
 
-def no_data_reasons(profile: str) -> dict[str, str]:
-    """City key → why it has no data, for the profile's cities without road data."""
-    prof = get_profile(profile)
-    return {c.city.key: c.reason for c in load_study_graphs(prof.cities, radius_m=prof.radius_m) if not c.available}
-
-
-def per_seed(episodes: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
-    """Metrics per group ``by`` and seed (convergence episodes carried from the training run)."""
+def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
+    """One row per run and evaluation (:data:`RUN_KEYS`): its metrics and training health."""
+    keys = [k for k in RUN_KEYS if k in episodes] + (["budget_episodes"] if "budget_episodes" in episodes else [])
     rows = []
-    for key, grp in episodes.groupby([*by, "seed"], sort=False):
-        row = dict(zip([*by, "seed"], key))
+    for key, grp in episodes.groupby(keys, sort=False, dropna=False):
+        row = dict(zip(keys, key))
         row.update(episode_metrics(grp))
-        conv = grp["convergence_episodes"] if "convergence_episodes" in grp else pd.Series(dtype=float)
-        row["convergence_episodes"] = float(conv.iloc[0]) if len(conv) and conv.notna().any() else float("nan")
+        for h in HEALTH:  # constant within a run
+            if h in grp and h not in row:
+                row[h] = grp[h].iloc[0]
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def _own_city(episodes: pd.DataFrame) -> pd.DataFrame:
-    return episodes[episodes["eval_city"] == episodes["city"]]
+def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = METRICS, *,
+              strata: str = "city") -> pd.DataFrame:
+    """IQM over runs with stratified-bootstrap 95 % CIs per group ``by``.
+
+    Per metric: ``<metric>`` (IQM), ``<metric>_lo``, ``<metric>_hi``; per group ``n_runs``,
+    ``n_collapsed`` and ``n_converged`` (learned methods; NaN for planners) and
+    ``convergence_episodes`` (IQM over converged runs, NaN if none converged).
+    """
+    rows = []
+    for key, grp in runs.groupby(list(by), sort=False, dropna=False):
+        row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
+        row["n_runs"] = len(grp)
+        for m in metrics:
+            ok = grp[np.isfinite(grp[m].to_numpy(dtype=float))]
+            if len(ok):
+                ci = stratified_bootstrap_ci({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)})
+                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = ci.point, ci.low, ci.high
+            else:
+                row[m] = row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
+        learned = "collapsed" in grp and grp["collapsed"].notna().all()
+        row["n_collapsed"] = int(grp["collapsed"].astype(bool).sum()) if learned else float("nan")
+        row["n_converged"] = int(grp["converged"].astype(bool).sum()) if learned else float("nan")
+        conv = grp["convergence_episodes"].to_numpy(dtype=float) if learned else np.array([])
+        conv = conv[np.isfinite(conv)]
+        row["convergence_episodes"] = float(iqm(conv)) if len(conv) else float("nan")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def own_city_runs(runs: pd.DataFrame, methods: Sequence[str], *, mode: str = "greedy") -> pd.DataFrame:
+    """Runs of ``methods`` evaluated on their own training city's held-out tasks, in ``mode``."""
+    sel = runs[runs["method"].isin(methods) & (runs["eval_city"] == runs["city"])
+               & (runs["eval_set"] == "held_out") & (runs["action_mode"] == mode)]
+    return sel
+
+
+def _order(df: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
+    present = set(df["method"])
+    return df.set_index("method").reindex([m for m in methods if m in present]).reset_index()
 
 
 def _labels(df: pd.DataFrame, table: str) -> pd.DataFrame:
@@ -71,90 +133,179 @@ def _labels(df: pd.DataFrame, table: str) -> pd.DataFrame:
     return df
 
 
-def table5(episodes: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+def table5(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
     """Table 5: the proposed method per city (SR, CR, path length, convergence episodes)."""
-    own = _own_city(episodes[episodes["method"] == "proposed"])
-    df = summarize(per_seed(own, ["city"]), ["city"], METRICS)
+    df = aggregate(own_city_runs(runs, ["proposed"]), ["city"])
     return complete_cities(df, reasons)
 
 
-def table6(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Table 6: every method pooled over the available cities (mean over seeds of the pooled rates)."""
-    own = _own_city(episodes[episodes["method"].isin(BASELINES)])
-    df = summarize(per_seed(own, ["method"]), ["method"], METRICS)
-    df = df.set_index("method").reindex([m for m in BASELINES if m in set(df["method"])]).reset_index()
-    df.loc[~df["method"].map(lambda m: METHODS[m].learned), "convergence_episodes"] = float("nan")
+def table6(runs: pd.DataFrame) -> pd.DataFrame:
+    """Table 6: every method pooled over the available cities (IQM over runs, strata = cities), the
+    stochastic-policy success (sensitivity) and P(proposed run > method run) with its CI."""
+    methods = methods_in("table6")
+    df = _order(aggregate(own_city_runs(runs, methods), ["method"]), methods)
+    stoch = aggregate(own_city_runs(runs, methods, mode="stochastic"), ["method"], ["success_rate_pct"])
+    df = df.merge(stoch[["method", "success_rate_pct", "n_runs"]].rename(
+        columns={"success_rate_pct": "success_rate_pct_stochastic", "n_runs": "n_runs_stochastic"}),
+        on="method", how="left")
+    main = own_city_runs(runs, methods)
+    prop = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == "proposed"].groupby("city")}
+    poi = []
+    for m in df["method"]:
+        other = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == m].groupby("city")}
+        common = sorted(set(prop) & set(other))
+        if m == "proposed" or not common:
+            poi.append((float("nan"),) * 3)
+            continue
+        ci = probability_of_improvement({c: prop[c] for c in common}, {c: other[c] for c in common})
+        poi.append((ci.point, ci.low, ci.high))
+    df["p_proposed_better"], df["p_proposed_better_lo"], df["p_proposed_better_hi"] = zip(*poi)
     return _labels(df, "table6")
 
 
-def table7(episodes: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+def table7(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
     """Table 7: per city and method, SR (and CR, path length)."""
-    own = _own_city(episodes[episodes["method"].isin(TABLE7_METHODS)])
-    df = summarize(per_seed(own, ["city", "method"]), ["city", "method"], METRICS[:4])
-    order = {m: i for i, m in enumerate(TABLE7_METHODS)}
+    methods = methods_in("table7")
+    df = aggregate(own_city_runs(runs, methods), ["city", "method"])
+    order = {m: i for i, m in enumerate(methods)}
     df = df.sort_values("method", key=lambda s: s.map(order), kind="stable")
-    df = complete_cities(df, reasons, per={"method": list(TABLE7_METHODS)})
+    df = complete_cities(df, reasons, per={"method": list(methods)})
     return _labels(df, "table7")
 
 
-def table8(episodes: pd.DataFrame) -> pd.DataFrame:
+def table8(runs: pd.DataFrame) -> pd.DataFrame:
     """Table 8: the full model and its ablations, pooled over the available cities."""
-    own = _own_city(episodes[episodes["method"].isin(ABLATIONS)])
-    df = summarize(per_seed(own, ["method"]), ["method"], METRICS)
-    df = df.set_index("method").reindex([m for m in ABLATIONS if m in set(df["method"])]).reset_index()
-    return _labels(df, "table8")
+    methods = methods_in("table8")
+    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"]), methods), "table8")
+
+
+def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per learned method: runs, collapsed runs (final training success < 5 %), converged runs,
+    and the median wait fraction and timeout fraction at the end of training."""
+    main = own_city_runs(runs, [m for m in methods_in("table6") + methods_in("table8") if get_method(m).learned])
+    rows = []
+    for m, g in main.groupby("method", sort=False):
+        rows.append({"method": m, "label": method_label(m), "n_runs": len(g),
+                     "n_collapsed": int(g["collapsed"].astype(bool).sum()),
+                     "n_converged": int(g["converged"].astype(bool).sum()),
+                     "median_final_train_success_pct": 100 * float(g["final_train_success"].median()),
+                     "median_wait_fraction_pct": 100 * float(g["wait_fraction"].median()),
+                     "median_timeout_fraction_pct": 100 * float(g["timeout_fraction"].median())})
+    return pd.DataFrame(rows)
+
+
+def convergence_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Convergence episodes (IQM over converged runs, ``n_converged`` of ``n_runs``) and held-out
+    success per learned method and city."""
+    learned = [m for m in dict.fromkeys(methods_in("table6") + methods_in("table8")) if get_method(m).learned]
+    df = aggregate(own_city_runs(runs, learned), ["method", "city"], ("success_rate_pct",))
+    return _labels(df, "table6")
 
 
 def scenario_table(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Figure 2's data: success rate per scenario type and method, pooled over cities."""
-    own = _own_city(episodes[episodes["method"].isin(BASELINES)])
-    df = summarize(per_seed(own, ["scenario_key", "method"]), ["scenario_key", "method"],
-                   ("success_rate_pct", "collision_rate_pct"))
+    """Figure 2's data: success and collision rate per scenario type and Table-6 method, pooled over cities
+    (one run's episodes of a scenario make that run's value for the scenario)."""
+    methods = methods_in("table6")
+    own = episodes[episodes["method"].isin(methods) & (episodes["eval_city"] == episodes["city"])
+                   & (episodes["eval_set"] == "held_out") & (episodes["action_mode"] == "greedy")]
+    runs = pd.concat([per_run(g).assign(scenario_key=k) for k, g in own.groupby("scenario_key", sort=False)],
+                     ignore_index=True)
+    df = aggregate(runs, ["scenario_key", "method"], ("success_rate_pct", "collision_rate_pct"))
     names = {s.key: s.name for s in SCENARIOS}
     df.insert(1, "scenario", df["scenario_key"].map(names))
     return _labels(df, "table6")
 
 
-def generalization_table(episodes: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
-    """Cross-city generalization of the proposed method, per held-out city.
+def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+    """Leave-one-city-out generalization of the proposed method, per held-out city.
 
-    ``seen_success_rate_pct``: the model trained on the city; ``success_rate_pct``: models
-    trained on each other available city, evaluated on this one (mean over those models
-    and seeds); ``generalization_score`` = unseen ÷ seen.
+    ``seen_success_rate_pct``: the runs trained on the city itself (IQM, CI); ``success_rate_pct``:
+    the runs of ONE model trained on all other available cities, evaluated on this one;
+    ``generalization_score`` = unseen ÷ seen (IQMs).
     """
-    prop = episodes[episodes["method"] == "proposed"]
-    cols = ("success_rate_pct", "collision_rate_pct")
-    seen = summarize(per_seed(_own_city(prop), ["eval_city"]), ["eval_city"], cols)
-    other = prop[prop["eval_city"] != prop["city"]]
+    prop = runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy")]
     rows = []
-    for city in seen["eval_city"]:
-        s = seen.loc[seen["eval_city"] == city].iloc[0]
+    for city in sorted(set(prop["city"]) | set(prop["eval_city"])):
+        seen = prop[(prop["city"] == city) & (prop["eval_city"] == city) & (prop["eval_set"] == "held_out")]
+        unseen = prop[(prop["eval_city"] == city) & (prop["eval_set"] == "unseen_city")]
+        if not len(seen):
+            continue
+        s = aggregate(seen, ["eval_city"], ("success_rate_pct", "collision_rate_pct")).iloc[0]
         row = {"city": city, "seen_success_rate_pct": s["success_rate_pct"],
-               "seen_collision_rate_pct": s["collision_rate_pct"]}
-        mine = other[other["eval_city"] == city]
-        if len(mine):
-            u = summarize(per_seed(mine, ["eval_city"]), ["eval_city"], cols).iloc[0]
-            row.update(trained_on=",".join(sorted(set(mine["city"]))), success_rate_pct=u["success_rate_pct"],
-                       success_rate_pct_lo=u["success_rate_pct_lo"], success_rate_pct_hi=u["success_rate_pct_hi"],
-                       collision_rate_pct=u["collision_rate_pct"],
+               "seen_success_rate_pct_lo": s["success_rate_pct_lo"],
+               "seen_success_rate_pct_hi": s["success_rate_pct_hi"], "n_runs_seen": s["n_runs"]}
+        if len(unseen):
+            u = aggregate(unseen, ["eval_city"], ("success_rate_pct", "collision_rate_pct"), strata="eval_city").iloc[0]
+            row.update(trained_on=",".join(sorted(c for c in set(prop["eval_city"]) if c != city)),
+                       success_rate_pct=u["success_rate_pct"], success_rate_pct_lo=u["success_rate_pct_lo"],
+                       success_rate_pct_hi=u["success_rate_pct_hi"], collision_rate_pct=u["collision_rate_pct"],
+                       n_runs=u["n_runs"], n_collapsed=u["n_collapsed"],
                        generalization_score=generalization_score(u["success_rate_pct"], s["success_rate_pct"]))
         rows.append(row)
     return complete_cities(pd.DataFrame(rows), reasons)
 
 
-def transfer_matrix(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Success rate (%) of the proposed method: rows = training city, columns = evaluation city."""
-    prop = episodes[episodes["method"] == "proposed"]
-    m = per_seed(prop, ["city", "eval_city"]).groupby(["city", "eval_city"])["success_rate_pct"].mean()
+def spatial_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+    """Spatial hold-out inside each city: success on held-out tasks in the training area (seen)
+    and in the held-out area (unseen), IQM over runs with CIs."""
+    sp = runs[(runs["method"] == "proposed") & runs["eval_set"].isin(["seen_area", "unseen_area"])]
+    if not len(sp):
+        return complete_cities(pd.DataFrame(columns=["city"]), reasons)
+    df = aggregate(sp, ["city", "eval_set"], ("success_rate_pct", "collision_rate_pct"))
+    wide = df.pivot(index="city", columns="eval_set")
+    out = pd.DataFrame({"city": wide.index})
+    for part in ("seen_area", "unseen_area"):
+        for col in ("success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi", "n_runs", "n_collapsed"):
+            out[f"{part}_{col}"] = wide[(col, part)].to_numpy() if (col, part) in wide else np.nan
+    return complete_cities(out.reset_index(drop=True), reasons)
+
+
+def transfer_matrix(runs: pd.DataFrame) -> pd.DataFrame:
+    """Success rate (%, IQM over seeds) of the proposed method: rows = training city, columns = evaluation city."""
+    prop = runs[(runs["method"] == "proposed") & (runs["eval_set"] == "held_out") & (runs["action_mode"] == "greedy")]
+    m = prop.groupby(["city", "eval_city"])["success_rate_pct"].agg(lambda x: float(iqm(x.to_numpy())))
     return m.unstack("eval_city")
 
 
+def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Held-out success against training episodes per method (IQM over seeds, CI, n), from the snapshots
+    of the budget runs, with ``gain_pct``: the change from the previous budget."""
+    b = runs[runs["eval_set"] == "held_out"].dropna(subset=["budget_episodes"])
+    df = aggregate(b, ["method", "budget_episodes"], ("success_rate_pct", "collision_rate_pct"))
+    df = df.sort_values(["method", "budget_episodes"], kind="stable").reset_index(drop=True)
+    df["gain_pct"] = df.groupby("method")["success_rate_pct"].diff()
+    return _labels(df, "table6")
+
+
+def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> dict[str, str]:
+    """Per method, where its held-out success stops improving: the first budget after which no later
+    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one."""
+    out = {}
+    for m, g in budget.groupby("method", sort=False):
+        eps, sr = g["budget_episodes"].to_numpy(), g["success_rate_pct"].to_numpy()
+        at = next((int(eps[i]) for i in range(len(sr)) if np.all(sr[i + 1:] - sr[i] <= tolerance_pct)), None)
+        out[m] = (f"plateaus by {at:,} episodes ({sr[list(eps).index(at)]:.1f} % held-out success)"
+                  if at is not None and at != int(eps[-1]) else
+                  f"still improving at {int(eps[-1]):,} episodes ({sr[-1]:.1f} %)")
+    return out
+
+
+def performance_profiles(runs: pd.DataFrame, methods: Sequence[str], thresholds: np.ndarray) -> pd.DataFrame:
+    """Fraction of runs (and its stratified-bootstrap CI) whose held-out success exceeds each threshold."""
+    main = own_city_runs(runs, methods)
+    rows = []
+    for m, g in main.groupby("method", sort=False):
+        band = performance_profile({c: x["success_rate_pct"].to_numpy() for c, x in g.groupby("city")}, thresholds)
+        rows += [{"method": m, "label": method_label(m), "threshold_pct": t, "fraction": p, "lo": lo, "hi": hi,
+                  "n_runs": band.n} for t, p, lo, hi in zip(band.thresholds, band.point, band.low, band.high)]
+    return pd.DataFrame(rows)
+
+
 def headline(table6_df: pd.DataFrame) -> str:
-    """One line per method: success and collision rate with their CIs."""
+    """One line per method: success and collision rate (IQM over runs) with the CI and n."""
     lines = []
     for _, r in table6_df.iterrows():
         lines.append(f"{r['label']:32s} success {r['success_rate_pct']:5.1f}% "
-                     f"[{r['success_rate_pct_lo']:.1f}, {r['success_rate_pct_hi']:.1f}]  "
+                     f"[{r['success_rate_pct_lo']:.1f}, {r['success_rate_pct_hi']:.1f}] (n={int(r['n_runs'])})  "
                      f"collision {r['collision_rate_pct']:5.1f}%")
     return "\n".join(lines)
-

@@ -1,221 +1,251 @@
-"""The paper's study as runs of the experiment grid: what each method is, how it is trained and evaluated.
+"""The study's runs: which runs a profile makes, and what one run does (train, then evaluate).
 
-Every method of :data:`unav_core.study.grid.METHODS` is one :class:`MethodSetup` here —
-one learner with switches, not copies:
+Run kinds (:attr:`RunSpec.kind`)
+--------------------------------
+``train_eval``
+    Train a learned method (:mod:`unav_core.study.methods`) on one city's training tasks, then
+    evaluate it on the held-out tasks of every scenario of that city; the proposed method is
+    also evaluated on every other available city (the transfer matrix).
+``plan_eval``
+    Evaluate a planner on the city's held-out tasks.
+``loco``
+    Leave one city out, as the paper means it: ONE model trained on all other available
+    cities at once (:class:`~unav_core.env.multi.MultiWorldVectorEnv`), evaluated on the
+    held-out city ``spec.city``.
+``spatial``
+    A spatial hold-out inside ``spec.city``: trained on tasks whose start and goal lie outside
+    a held-out area of the city, evaluated on held-out tasks inside it (``eval_set``
+    ``unseen_area``) and outside it (``seen_area``); :func:`unav_core.tasks.holdout.spatial_split`.
+``budget``
+    One long run (the profile's ``budget_episodes``) with snapshots at ``budget_checkpoints``
+    episodes, each evaluated on the held-out tasks: held-out success against training budget.
 
-=================  ========  ======  ==========  ==============  =======
-method             learner   memory  goals       difficulty      shaping
-=================  ========  ======  ==========  ==============  =======
-proposed           PPO       LSTM    curriculum  Eq. 7, 4 terms  yes
-ppo                PPO       MLP     uniform     —               yes
-ppo_lstm           PPO       LSTM    uniform     —               yes
-sac                SAC       MLP     uniform     —               yes
-no_lstm            PPO       MLP     curriculum  Eq. 7, 4 terms  yes
-no_curriculum      = ppo_lstm (the same configuration; trained once, reported under both names)
-distance_only      PPO       LSTM    curriculum  distance only   yes
-no_shaping         PPO       LSTM    curriculum  Eq. 7, 4 terms  no (τ = 0)
-astar              plan once on free-flow travel times, blind to events (paper's A*)
-astar_replan       replan at every node with what the vehicle senses (added reference)
-oracle             time-dependent shortest path with full knowledge (upper bound, added)
-=================  ========  ======  ==========  ==============  =======
+Evaluation
+----------
+Every method is evaluated with its own reward and env configs (the r_{t−1} input of a
+recurrent policy sees what it saw in training). The action mode is *greedy* — the most likely
+valid action, as SB3's deterministic evaluation — for every learner; ``train_eval`` runs also
+evaluate the stochastic policy (actions sampled, as in training) on their own city, reported as
+a sensitivity column (``action_mode``). Planners are deterministic (``greedy``).
 
-A run (:func:`run_spec`) trains on one city's training tasks with ``spec.seed`` and evaluates
-on the held-out tasks of every scenario; the proposed method is also evaluated on every
-other available city (cross-city generalization: models trained on one city, tested on
-cities they never saw). The world of a city (SUMO traffic, events, tasks) is built once
-with :data:`WORLD_SEED`; seeds vary the learner and the episodes, not the city.
-Evaluation drives the stochastic policy (actions sampled, as during training).
+The world of a city (SUMO traffic, events, tasks) is built once with
+:data:`~unav_core.study.worlds.WORLD_SEED`; seeds vary the learner and the episodes, not the city.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import lru_cache
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pandas as pd
 
+from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
+from ..agents.train import TrainConfig, TrainResult, load_snapshot, train
 from ..cache import cache_dir
-from ..config import get_profile
-from ..env import NavVectorEnv, NavWorld, RewardConfig, load_world
-from ..maps.dataset import load_study_graphs
+from ..env import NavVectorEnv, NavWorld
+from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
-from ..tasks.difficulty import DISTANCE_ONLY
-from ..tasks.scenarios import SCENARIOS
-from .evaluate import evaluate_scenarios
+from ..tasks.holdout import spatial_split
+from ..tasks.scenario_types import SCENARIOS
+from .evaluate import evaluate_scenarios, run_episodes
 from .grid import RunSpec, run_key
+from .methods import aliases, get_method, planner_methods, trained_methods
+from .overrides import RunConfigs, build_configs
+from .run_health import run_health
+from .worlds import Study, get_study
 
-WORLD_SEED = 0
-"""Seed of every city's SUMO demand, events and task set (shared by all runs)."""
-
-
-@dataclass(frozen=True)
-class MethodSetup:
-    """How a method is built (see the module table)."""
-
-    learner: str
-    use_lstm: bool = False
-    curriculum: bool = False
-    distance_only: bool = False
-    shaping: bool = True
+PLANNERS = {"astar": AStarPlanner, "astar_replan": ReplanningAStar, "oracle": OraclePlanner}
+"""Planner classes by builder kind."""
 
 
-SETUPS: dict[str, MethodSetup] = {
-    "proposed": MethodSetup("ppo", use_lstm=True, curriculum=True),
-    "ppo": MethodSetup("ppo"),
-    "ppo_lstm": MethodSetup("ppo", use_lstm=True),
-    "sac": MethodSetup("sac"),
-    "no_lstm": MethodSetup("ppo", curriculum=True),
-    "distance_only": MethodSetup("ppo", use_lstm=True, curriculum=True, distance_only=True),
-    "no_shaping": MethodSetup("ppo", use_lstm=True, curriculum=True, shaping=False),
-    "astar": MethodSetup("astar"),
-    "astar_replan": MethodSetup("astar_replan"),
-    "oracle": MethodSetup("oracle"),
-}
-ALIASES = {"no_curriculum": "ppo_lstm"}
-"""Methods that are the same configuration as another: trained once, reported under both names."""
-
-TRAINED = ("proposed", "ppo", "ppo_lstm", "sac", "no_lstm", "distance_only", "no_shaping")
-PLANNERS = ("astar", "astar_replan", "oracle")
-
-
-def available_cities(profile: str) -> list[str]:
-    """Keys of the profile's cities that have road data here (others are "no data" rows)."""
-    prof = get_profile(profile)
-    return [c.city.key for c in load_study_graphs(prof.cities, radius_m=prof.radius_m) if c.available]
-
-
-@lru_cache(maxsize=8)
-def world(city: str, profile: str) -> NavWorld:
-    """The city's world for ``profile`` (cached in memory per process and on disk)."""
-    return load_world(city, profile=profile, seed=WORLD_SEED)
-
-
-def prepare_worlds(profile: str) -> list[str]:
-    """Build (or load) every available city's world once, in this process, before workers start:
-    workers then only read the caches instead of racing to build the same SUMO network."""
-    cities = available_cities(profile)
-    for city in cities:
-        world(city, profile)
-    return cities
-
-
-def study_specs(profile: str, *, methods: tuple[str, ...] = TRAINED + PLANNERS) -> list[RunSpec]:
-    """All runs of the study for ``profile``: methods × available cities × seeds."""
-    prof = get_profile(profile)
-    scen = tuple(s.key for s in SCENARIOS)
+# ----------------------------------------------------------------------------- specs
+def study_specs(study: Study, *, methods: tuple[str, ...] | None = None,
+                overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
+    """The main grid: every trained method and planner × available city × seed (``overrides``
+    reach every run, e.g. ``{"ppo.learning_rate": 1e-4}``)."""
+    methods = methods if methods is not None else trained_methods() + planner_methods()
     specs = []
-    for city in available_cities(profile):
-        for method in methods:
-            method = ALIASES.get(method, method)
-            kind = "plan_eval" if method in PLANNERS else "train_eval"
-            seeds = prof.seeds if method not in ("oracle",) else prof.seeds[:1]
-            specs += [RunSpec(kind, method, city, int(s), scen, profile) for s in seeds]
+    for city in study.cities:
+        for key in methods:
+            method = get_method(get_method(key).trained_as)
+            kind = "train_eval" if method.learned else "plan_eval"
+            seeds = study.profile.seeds if method.seeds == "all" else study.profile.seeds[:1]
+            specs += [RunSpec(kind, method.key, city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
+                      for s in seeds]
     return list(dict.fromkeys(specs))
 
 
-def training_env(w: NavWorld, method: str, *, num_envs: int) -> NavVectorEnv:
-    """The batched env a method trains in: its task sampler and reward."""
-    setup = SETUPS[method]
-    if setup.distance_only:
-        w = w.with_tasks(w.tasks.reweighted(DISTANCE_ONLY))
-    tasks = w.tasks
-    train_idx = tasks.indices(split="train")
-    sampler = CurriculumSampler(tasks, train_idx) if setup.curriculum else UniformSampler(train_idx)
-    reward = RewardConfig() if setup.shaping else RewardConfig(shaping_tau=0.0)
-    return NavVectorEnv(num_envs, world=w, sampler=sampler, reward=reward)
+def generalization_specs(study: Study, *, overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
+    """Leave-one-city-out runs (needs two cities with data) and spatial hold-out runs of the proposed method."""
+    specs = []
+    for city in study.cities:
+        kinds = ("loco", "spatial") if len(study.cities) > 1 else ("spatial",)
+        specs += [RunSpec(kind, "proposed", city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
+                  for kind in kinds for s in study.profile.seeds]
+    return specs
 
 
-def learner_config(method: str):
-    """The learner config of a trained method (paper hyperparameters as defaults)."""
-    from ..agents.ppo import PPOConfig
-    from ..agents.sac import SACConfig
-
-    setup = SETUPS[method]
-    return SACConfig() if setup.learner == "sac" else PPOConfig(use_lstm=setup.use_lstm)
+def budget_specs(study: Study, methods: Sequence[str], *, overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
+    """The training-budget runs: ``methods`` × the first ``budget_seeds`` seeds on the budget city."""
+    city = study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0]
+    return [RunSpec("budget", m, city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
+            for m in methods for s in study.profile.seeds[:study.profile.budget_seeds]]
 
 
-def planner(method: str, w: NavWorld):
-    """The planner policy of ``method`` for ``w``'s graph."""
-    from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
+# ---------------------------------------------------------------------- building
+def run_configs(spec: RunSpec) -> RunConfigs:
+    """The configs of ``spec``: its method's settings and its overrides on the paper's defaults."""
+    configs = build_configs(get_method(spec.method), get_study(spec.profile).profile, seed=spec.seed,
+                            overrides=spec.overrides)
+    if spec.kind == "budget":
+        prof = get_study(spec.profile).profile
+        configs = _with_train(configs, total_episodes=prof.budget_episodes,
+                              snapshot_episodes=tuple(prof.budget_checkpoints))
+    return configs
 
-    cls = {"astar": AStarPlanner, "astar_replan": ReplanningAStar, "oracle": OraclePlanner}[method]
-    return cls(w.graph)
+
+def _with_train(configs: RunConfigs, **fields) -> RunConfigs:
+    return replace(configs, train=replace(configs.train, **fields))
+
+
+def task_env(world: NavWorld, configs: RunConfigs, *, num_envs: int, indices: np.ndarray | None = None) -> NavVectorEnv:
+    """A batched training env on ``world``: the configs' sampler over ``indices`` (default: the
+    training split), reward and env settings."""
+    if configs.sampler.difficulty_weights is not None:
+        world = world.with_tasks(world.tasks.reweighted(configs.sampler.difficulty_weights))
+    idx = world.tasks.indices(split="train") if indices is None else np.asarray(indices)
+    sampler = (CurriculumSampler(world.tasks, idx, config=configs.curriculum) if configs.sampler.kind == "curriculum"
+               else UniformSampler(idx))
+    return NavVectorEnv(num_envs, world=world, sampler=sampler, config=configs.env, reward=configs.reward)
+
+
+def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorldVectorEnv:
+    """The env a run trains in (see the module docstring for what each kind trains on)."""
+    study = get_study(spec.profile)
+    n = study.profile.num_envs
+    if spec.kind == "loco":
+        others = [c for c in study.cities if c != spec.city]
+        if not others:
+            raise ValueError(f"leave-one-city-out on {spec.city!r} needs another city with data; "
+                             f"the {study.name!r} study has only {', '.join(study.cities)}")
+        per = max(1, n // len(others))
+        return MultiWorldVectorEnv([task_env(study.world(c), configs, num_envs=per) for c in others])
+    world = study.world(spec.city)
+    if spec.kind == "spatial":
+        return task_env(world, configs, num_envs=n, indices=spatial_split(world.graph, world.tasks).train)
+    return task_env(world, configs, num_envs=n)
 
 
 def train_dir(spec: RunSpec) -> Path:
-    """Folder of a run's training log (``episodes.parquet``) and checkpoint (``checkpoint.pt``)."""
+    """Folder of a run's training log (``episodes.parquet``), checkpoint and snapshots."""
     return cache_dir("train", run_key(spec))
 
 
-def train_method(spec: RunSpec, *, progress: bool = False):
-    """Train ``spec.method`` on ``spec.city`` (resuming a killed run from its checkpoint)."""
-    from ..agents.train import TrainConfig, train
-
-    prof = get_profile(spec.profile)
-    w = world(spec.city, spec.profile)
-    env = training_env(w, spec.method, num_envs=prof.num_envs)
-    cfg = TrainConfig(total_episodes=prof.train_episodes, seed=spec.seed, progress=progress)
-    return train(env, learner_config(spec.method), config=cfg, out_dir=train_dir(spec), resume=True)
+def train_method(spec: RunSpec, *, progress: bool = False) -> TrainResult:
+    """Train ``spec`` (resuming a killed run from its checkpoint)."""
+    configs = run_configs(spec)
+    env = training_env(spec, configs)
+    return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
+                 resume=True)
 
 
+def planner(method: str, world: NavWorld):
+    """The planner policy of ``method`` for ``world``'s graph."""
+    return PLANNERS[get_method(method).builder](world.graph)
+
+
+# ------------------------------------------------------------------------ a run
 def run_spec(spec: RunSpec) -> pd.DataFrame:
-    """Run function of the grid: train (if learned) and evaluate; one row per evaluation episode."""
-    prof = get_profile(spec.profile)
-    n_eval = prof.n_eval_tasks
-    extra: dict[str, float] = {}
-    if spec.kind == "train_eval":
-        result = train_method(spec)
-        policy = result.learner.policy(seed=spec.seed)
-        extra = {"convergence_episodes": result.convergence_episode(), "train_episodes": result.episodes,
-                 "train_env_steps": result.env_steps, "train_wall_s": result.wall_s,
-                 "final_train_success": float(result.log["success"].tail(100).mean())}
-        eval_cities = [spec.city] + ([c for c in available_cities(spec.profile) if c != spec.city]
-                                     if spec.method == "proposed" else [])
-    elif spec.kind == "plan_eval":
-        eval_cities = [spec.city]
-    else:
-        raise ValueError(f"unknown run kind {spec.kind!r}: expected 'train_eval' or 'plan_eval'")
+    """Run function of the grid: train (if learned) and evaluate; one row per evaluation episode.
+
+    Columns: the env's episode fields, ``scenario_key``, ``eval_city``, ``eval_set``,
+    ``action_mode``, and for learned runs the run's health (:func:`run_health`) and training size.
+    """
+    study = get_study(spec.profile)
+    configs = run_configs(spec)
+    n_eval = study.profile.n_eval_tasks
+    scen = spec.scenarios or None
+
+    def evaluate(city: str, policy, *, mode: str, eval_set: str = "held_out", tasks=None) -> pd.DataFrame:
+        w = study.world(city)
+        if tasks is None:
+            df = evaluate_scenarios(w, policy, scenarios=scen, max_tasks=n_eval, seed=spec.seed,
+                                    config=configs.env, reward=configs.reward)
+        else:
+            df = run_episodes(w, policy, tasks, seed=spec.seed, config=configs.env, reward=configs.reward)
+            df["scenario_key"] = [SCENARIOS[int(c)].key for c in df["scenario"]]
+        return df.assign(eval_city=city, eval_set=eval_set, action_mode=mode)
+
+    if spec.kind == "plan_eval":
+        return evaluate(spec.city, planner(spec.method, study.world(spec.city)), mode="greedy")
+    if spec.kind not in ("train_eval", "loco", "spatial", "budget"):
+        raise ValueError(f"unknown run kind {spec.kind!r}: expected train_eval, plan_eval, loco, spatial or budget")
+    result = train_method(spec)
+    learner = result.learner
     frames = []
-    for city in eval_cities:
-        w = world(city, spec.profile)
-        pol = policy if spec.kind == "train_eval" else planner(spec.method, w)
-        df = evaluate_scenarios(w, pol, scenarios=spec.scenarios or None, max_tasks=n_eval, seed=spec.seed)
-        frames.append(df.assign(eval_city=city))
+    if spec.kind == "train_eval":
+        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy"))
+        frames.append(evaluate(spec.city, learner.policy(greedy=False, seed=spec.seed), mode="stochastic"))
+        if spec.method == "proposed":
+            frames += [evaluate(c, learner.policy(greedy=True, seed=spec.seed), mode="greedy")
+                       for c in study.cities if c != spec.city]
+    elif spec.kind == "loco":
+        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
+                               eval_set="unseen_city"))
+    elif spec.kind == "spatial":
+        w = study.world(spec.city)
+        split = spatial_split(w.graph, w.tasks)
+        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
+                               eval_set="unseen_area", tasks=split.test[: n_eval * 6]))
+        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
+                               eval_set="seen_area", tasks=split.seen[: n_eval * 6]))
+    else:  # budget: every snapshot of the long run
+        env = training_env(spec, configs)
+        for n in configs.train.snapshot_episodes:
+            path = train_dir(spec) / f"snapshot_{n}.pt"
+            if path.exists():
+                snap = load_snapshot(path, configs.learner, env, seed=spec.seed)
+                frames.append(evaluate(spec.city, snap.policy(greedy=True, seed=spec.seed), mode="greedy")
+                              .assign(budget_episodes=n))
     out = pd.concat(frames, ignore_index=True)
-    for k, v in extra.items():
+    health = run_health(result.log)
+    for k, v in {**health, "train_episodes": result.episodes, "train_env_steps": result.env_steps,
+                 "train_wall_s": result.wall_s}.items():
         out[k] = v
     return out
 
 
-def training_logs(profile: str, *, methods: tuple[str, ...] = TRAINED) -> pd.DataFrame:
-    """Per-episode training logs of the profile's finished training runs (``method``, ``city``,
-    ``seed`` columns added); runs not trained yet are left out."""
+# ------------------------------------------------------------------ reading runs
+def training_logs(study: Study, *, methods: tuple[str, ...] | None = None,
+                  overrides: Mapping[str, Any] | None = None) -> pd.DataFrame:
+    """Per-episode training logs of the study's finished ``train_eval`` runs (``method``, ``city``,
+    ``seed`` columns added, aliases repeated under their own names); runs not trained yet are left out."""
     frames = []
-    for spec in study_specs(profile, methods=methods):
+    for spec in study_specs(study, methods=methods or trained_methods(), overrides=overrides):
         path = train_dir(spec) / "episodes.parquet"
         if spec.kind == "train_eval" and path.exists():
             frames.append(pd.read_parquet(path).assign(method=spec.method, city=spec.city, seed=spec.seed))
     return with_aliases(pd.concat(frames, ignore_index=True)) if frames else pd.DataFrame()
 
 
-def estimate_seconds(profile: str, *, probe_episodes: int = 200) -> float:
+def estimate_seconds(study: Study, *, probe_episodes: int = 200) -> float:
     """Measured estimate of the grid's training time: a short probe run of the proposed method,
     scaled to the profile's episodes, runs and workers (planners and evaluation not counted)."""
-    from ..agents.train import TrainConfig, train
-
-    prof = get_profile(profile)
-    specs = [s for s in study_specs(profile) if s.kind == "train_eval"]
+    specs = [s for s in study_specs(study) if s.kind == "train_eval"]
     if not specs:
         return 0.0
-    w = world(specs[0].city, profile)
-    env = training_env(w, "proposed", num_envs=prof.num_envs)
-    probe = train(env, learner_config("proposed"), config=TrainConfig(total_episodes=probe_episodes))
+    configs = run_configs(specs[0])
+    env = training_env(specs[0], configs)
+    probe = train(env, configs.learner, config=TrainConfig(total_episodes=probe_episodes))
     per_episode = probe.wall_s / max(probe.episodes, 1)
+    prof = study.profile
     return per_episode * prof.train_episodes * len(specs) / max(1, min(prof.workers, len(specs)))
 
 
 def with_aliases(results: pd.DataFrame) -> pd.DataFrame:
     """Add the rows of aliased methods (e.g. ``no_curriculum`` = ``ppo_lstm``) to a results frame."""
-    extra = [results[results["method"] == src].assign(method=alias) for alias, src in ALIASES.items()]
+    extra = [results[results["method"] == src].assign(method=alias) for alias, src in aliases().items()]
     return pd.concat([results, *extra], ignore_index=True)

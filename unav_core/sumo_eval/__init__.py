@@ -17,14 +17,15 @@ car-following model keeps a safe gap by construction, so the env's stochastic co
 probability per obstacle type has no counterpart here: a SUMO vehicle meeting an obstacle stops
 behind it or changes lane. The transfer gap shows what that difference does to each method.
 
-Entry point: :func:`evaluate_closed_loop` (one row per task; notebook ``12_sumo_closed_loop``).
+Entry point: :func:`evaluate_closed_loop` (one row per policy and task; several policies share the
+SUMO runs; notebook ``12_sumo_closed_loop``).
 """
 
 from __future__ import annotations
 
-from .closed_loop import ClosedLoopError, PolicyFactory, demand_routes, evaluate_closed_loop
+from .closed_loop import ClosedLoopError, Policies, PolicyFactory, demand_routes, evaluate_closed_loop
 from .config import EPISODE_COLUMNS, REASONS, ClosedLoopConfig
 from .ego import EgoView
 
-__all__ = ["EPISODE_COLUMNS", "REASONS", "ClosedLoopConfig", "ClosedLoopError", "EgoView", "PolicyFactory",
+__all__ = ["EPISODE_COLUMNS", "REASONS", "ClosedLoopConfig", "ClosedLoopError", "EgoView", "Policies", "PolicyFactory",
            "demand_routes", "evaluate_closed_loop"]

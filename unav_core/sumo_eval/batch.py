@@ -1,10 +1,11 @@
 """One SUMO run of the closed loop: background traffic, events and a batch of ego episodes.
 
 Runs in its own process (``python -m unav_core.sumo_eval JOB OUT``; libsumo allows one
-simulation per process). Every ego episode of the batch drives in the same simulation, each
-starting at its own task's start time. Each finished episode is appended to the ``OUT`` JSON-lines
-file at once (flushed and fsynced), and the start of each episode is logged before it runs, so a
-crash loses nothing that finished and tells the parent which episodes were under way.
+simulation per process). Every ego episode of the batch, of every policy, drives in the same
+simulation, each starting at its own start time (see :attr:`ClosedLoopConfig.ego_spacing_s`).
+Each finished episode is appended to the ``OUT`` JSON-lines file at once (flushed and fsynced),
+and the start of each episode is logged before it runs, so a crash loses nothing that finished
+and tells the parent which episodes were under way.
 """
 
 from __future__ import annotations
@@ -60,8 +61,8 @@ def run_batch(job: dict, log: _Log) -> dict:
     world = World(ts=ts, graph=graph, live=live, events=events, builder=ObservationBuilder(graph, env_cfg),
                   goals=job["goals"], env=env_cfg, reward=job["reward"], config=cfg, interval_s=job["interval_s"],
                   t_offset_s=job["t_offset_s"], n_levels=job["n_levels"], seed=job["event_seed"])
-    factory = job["factory"]
-    pending: list[Task] = sorted(job["tasks"], key=lambda k: (k.start_s, k.index))
+    factories = job["factories"]
+    pending: list[Task] = sorted(job["tasks"], key=lambda k: (k.start_s, k.policy, k.index))
     active: list[Ego] = []
     steps = 0
     collisions: dict[str, int] = {}  # by 'collider type->victim type'
@@ -90,11 +91,11 @@ def run_batch(job: dict, log: _Log) -> dict:
         step = StepEvents(pending=set(ts.simulation.getPendingVehicles()) if waiting else set(), departed=departed,
                           arrived=set(ts.simulation.getArrivedIDList()),
                           teleported=set(ts.simulation.getStartingTeleportIDList()), collided=collided,
-                          newly_closed=events.update(t))
+                          newly_closed=events.update(t), egos=len(active))
         while pending and pending[0].start_s <= t + 1e-9:
             task = pending.pop(0)
-            log.write({"kind": "start", "task_index": task.index})
-            active.append(Ego(world, task, factory(graph), uid))
+            log.write({"kind": "start", "policy": task.policy, "task_index": task.index})
+            active.append(Ego(world, task, factories[task.policy](graph), uid))
             uid += 1
         for ego in active:
             try:

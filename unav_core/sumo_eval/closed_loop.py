@@ -2,7 +2,10 @@
 
 Tasks are grouped into batches by the traffic series and event timeline their scenario uses
 (one SUMO run each; every episode of a batch drives in the same simulation, from its own start
-time, under the same event realisation, drawn per batch from ``seed``). Each batch runs in a
+time, under the same event realisation, drawn per batch from ``seed``). Several policies passed
+together share the runs: each drives every task of the batch in the same simulation, the copies
+of one task spread in time by :attr:`ClosedLoopConfig.ego_spacing_s` (so a study of ``P``
+methods costs one SUMO run per batch, not ``P``). Each batch runs in a
 fresh ``python -m unav_core.sumo_eval`` process (libsumo allows one simulation per process);
 ``workers`` batches run at a time.
 
@@ -26,7 +29,7 @@ import pickle
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -37,15 +40,14 @@ import pandas as pd
 from ..cache import atomic_path, cache_dir, config_key
 from ..env import EnvConfig, NavWorld, RewardConfig
 from ..maps.graph import RoadGraph
-from ..tasks.difficulty import GoalPool
-from ..tasks.scenarios import SCENARIOS
+from ..tasks.scenario_types import SCENARIOS
+from ..tasks.tasksets import GoalPool
 from ..traffic import (
     LEVELS,
     SumoNetwork,
     TrafficConfig,
     TrafficSeries,
-    _tool_env,
-    sumo_home,
+    libsumo_env,
     sumo_network,
     write_demand,
 )
@@ -55,12 +57,15 @@ from .ego import Task
 PolicyFactory = Callable[[RoadGraph], Any]
 """Builds a fresh policy for one episode from the graph (called in the SUMO child process)."""
 
+Policies = PolicyFactory | Mapping[str, PolicyFactory]
+"""One policy factory, or several by name (they share the SUMO runs)."""
+
 
 class ClosedLoopError(RuntimeError):
     """The policy or the evaluator failed inside the SUMO child process (not a SUMO fault)."""
 
 
-def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, *, seed: int,
+def evaluate_closed_loop(world: NavWorld, policy_factory: Policies, tasks, *, seed: int,
                          config: ClosedLoopConfig | None = None, env_config: EnvConfig | None = None,
                          reward: RewardConfig | None = None, traffic_config: TrafficConfig | None = None,
                          workers: int = 1, progress_dir: Path | None = None) -> pd.DataFrame:
@@ -73,8 +78,10 @@ def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, 
         the background demand is regenerated with the seed and length its traffic series was
         recorded with, and the events are its timelines.
     policy_factory
-        ``policy_factory(graph) -> policy`` with ``act(obs, env)`` (and optionally ``reset(n)``,
-        ``observe(reward, terminated, truncated)``), called once per episode in the child
+        One factory, or ``{name: factory}`` for several policies sharing the SUMO runs (each
+        drives every task; see :attr:`ClosedLoopConfig.ego_spacing_s` for how their copies of a
+        task are spread). A factory is ``policy_factory(graph) -> policy`` with ``act(obs, env)``
+        (and optionally ``reset(n)``, ``observe(reward, terminated, truncated)``), called once per episode in the child
         process; it must pickle (a module-level function or class, or a ``functools.partial``).
         The policy sees a batch of one env: ``obs`` arrays of shape ``(1, ...)`` and a planner
         view with ``planner_state()``, ``sensed_edge_cost(0)``, ``free_flow_cost()``.
@@ -94,7 +101,8 @@ def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, 
     Returns
     -------
     pandas.DataFrame
-        One row per task, in the order of ``tasks``: :data:`~unav_core.sumo_eval.EPISODE_COLUMNS`,
+        One row per policy and task (policies in the given order, then tasks in the order of
+        ``tasks``): :data:`~unav_core.sumo_eval.EPISODE_COLUMNS`,
         ``graph_edges`` (roads entered), ``trace_lonlat`` (SUMO positions every 5 s) and
         ``background_collision_pct`` (share of the batch's background vehicles in a collision). Run
         statistics per batch (simulated and wall seconds, steps, obstacles placed, closures, all
@@ -103,34 +111,47 @@ def evaluate_closed_loop(world: NavWorld, policy_factory: PolicyFactory, tasks, 
     Raises
     ------
     ValueError
-        If a task index is invalid, or the traffic series do not match ``traffic_config``.
+        If a task index is invalid, no policy is given, or the traffic series do not match
+        ``traffic_config``.
     TypeError
-        If ``policy_factory`` does not pickle.
+        If a policy factory does not pickle.
     ClosedLoopError
         If the policy (or the evaluator) raises inside the simulation.
     """
     config, env_config = config or ClosedLoopConfig(), env_config or EnvConfig()
     reward, traffic_config = reward or RewardConfig(), traffic_config or TrafficConfig()
     idx = _task_indices(world, tasks)
-    try:
-        pickle.dumps(policy_factory)
-    except Exception as exc:
-        raise TypeError(f"policy_factory {policy_factory!r} cannot be pickled ({exc}); it runs in a SUMO child "
-                        "process: pass a module-level function or class, or a functools.partial of one") from None
+    factories = _factories(policy_factory)
     net = sumo_network(world.graph, config=traffic_config)
-    jobs = _batches(world, net, idx, policy_factory, seed=seed, config=config, env_config=env_config,
+    jobs = _batches(world, net, idx, factories, seed=seed, config=config, env_config=env_config,
                     reward=reward, traffic_config=traffic_config)
     with tempfile.TemporaryDirectory(dir=cache_dir("sumo_eval", "runs")) as tmp:
         folder = Path(progress_dir) if progress_dir is not None else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
             results = list(pool.map(lambda job: _run_job(job, folder, config.max_restarts), jobs))
-    rows = {r["task_index"]: {**r, "background_collision_pct": stats.get("background_collision_pct", float("nan"))}
+    rows = {(r["policy"], r["task_index"]): {**r, "background_collision_pct": stats.get("background_collision_pct",
+                                                                                         float("nan"))}
             for recs, stats in results for r in recs}
-    frame = pd.DataFrame([rows[int(i)] for i in idx])
+    frame = pd.DataFrame([rows[(name, int(i))] for name in factories for i in idx])
     frame.insert(0, "city", world.graph.city)
     frame.attrs["batches"] = [stats for _, stats in results]
     return frame
+
+
+def _factories(policies: Policies) -> dict[str, PolicyFactory]:
+    """``{name: factory}`` of ``policies`` (one factory: name ``""``), each checked to pickle."""
+    factories = dict(policies) if isinstance(policies, Mapping) else {"": policies}
+    if not factories:
+        raise ValueError("policy_factory: an empty mapping; pass a policy factory or {name: factory}")
+    for name, factory in factories.items():
+        try:
+            pickle.dumps(factory)
+        except Exception as exc:
+            raise TypeError(f"policy_factory {name + ': ' if name else ''}{factory!r} cannot be pickled ({exc}); it "
+                            "runs in a SUMO child process: pass a module-level function or class, or a "
+                            "functools.partial of one") from None
+    return factories
 
 
 def _task_indices(world: NavWorld, tasks) -> np.ndarray:
@@ -172,17 +193,21 @@ def demand_routes(net: SumoNetwork, series: TrafficSeries, *, config: TrafficCon
     return target
 
 
-def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factory: PolicyFactory, *, seed: int,
-             config: ClosedLoopConfig, env_config: EnvConfig, reward: RewardConfig,
+def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factories: dict[str, PolicyFactory], *,
+             seed: int, config: ClosedLoopConfig, env_config: EnvConfig, reward: RewardConfig,
              traffic_config: TrafficConfig) -> list[dict]:
     """One job per (traffic series, event timeline) used by the tasks, keyed by everything it runs
-    (network, demand, events, tasks, settings and the pickled policy factory)."""
+    (network, demand, events, tasks, settings and the pickled policy factories); every policy drives
+    every task of the job, policy ``p`` on the ``j``-th task of ``idx`` starting
+    ``((p + j) mod P) * ego_spacing_s`` after the task's start time."""
     t = world.tasks
     sc = t.scenario[idx].astype(np.int64)
     groups: dict[tuple[int, int], list[int]] = {}
     for i, s in zip(idx.tolist(), sc.tolist()):
         groups.setdefault((int(world.scenario_traffic[s]), int(world.scenario_events[s])), []).append(i)
     horizon = world.n_intervals * world.interval_s
+    position = {i: j for j, i in enumerate(idx.tolist())}
+    n_policies = len(factories)
     jobs = []
     for (tl, el), members in sorted(groups.items()):
         series, events = world.traffic[tl], world.events[el]
@@ -192,10 +217,11 @@ def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factory: Policy
         m = np.asarray(members, dtype=np.int64)
         rows, goal_row = np.unique(t.goal_index[m], return_inverse=True)
         goals = GoalPool(t.goal_pool[rows], np.asarray(t.dist_to_goal[rows]), np.asarray(t.next_edge[rows]))
-        tasks = [_task(world, int(i), int(g), offset=offset, horizon=horizon, realisation=r, env_config=env_config)
-                 for i, g in zip(m, goal_row)]
+        tasks = [_task(world, int(i), int(g), offset=offset, horizon=horizon, realisation=r, env_config=env_config,
+                       policy=name, delay_s=((p + position[int(i)]) % n_policies) * config.ego_spacing_s)
+                 for p, name in enumerate(factories) for i, g in zip(m, goal_row)]
         sumo_seed = int(series.meta.get("seed", seed))
-        content = hashlib.sha256(pickle.dumps(factory))
+        content = hashlib.sha256(pickle.dumps(sorted(factories.items())))
         for arr in (events.obstacle[r], events.closed[r], t.start[m], t.goal[m], t.traffic_time_s[m]):
             content.update(np.ascontiguousarray(arr).tobytes())
         key = config_key(net.key, str(routes), sumo_seed, r, seed, m, config, env_config, reward, content.hexdigest())
@@ -206,12 +232,12 @@ def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factory: Policy
             "begin_s": max(0.0, math.floor(min(k.start_s for k in tasks) - offset)), "t_offset_s": offset,
             "interval_s": world.interval_s, "obstacle": np.asarray(events.obstacle[r]),
             "closed": np.asarray(events.closed[r]), "tasks": tasks, "goals": goals, "config": config,
-            "env_config": env_config, "reward": reward, "n_levels": t.n_levels, "factory": factory})
+            "env_config": env_config, "reward": reward, "n_levels": t.n_levels, "factories": factories})
     return jobs
 
 
 def _task(world: NavWorld, i: int, goal_row: int, *, offset: float, horizon: float, realisation: int,
-          env_config: EnvConfig) -> Task:
+          env_config: EnvConfig, policy: str, delay_s: float) -> Task:
     t = world.tasks
     hops = int(t.hops[i])
     scen = int(t.scenario[i])
@@ -220,14 +246,15 @@ def _task(world: NavWorld, i: int, goal_row: int, *, offset: float, horizon: flo
         closures = tuple(max(1, math.ceil(f * hops)) for f in env_config.route_closure_at)
     return Task(index=i, start=int(t.start[i]), goal=int(t.goal[i]), goal_row=goal_row, hops=hops,
                 limit=env_config.step_limit(hops), level=int(t.level[i]), scenario=scen,
-                shortest_m=float(t.shortest_m[i]), start_s=offset + float(np.mod(t.traffic_time_s[i], horizon)),
-                closure_steps=closures, realisation=realisation)
+                shortest_m=float(t.shortest_m[i]),
+                start_s=offset + float(np.mod(t.traffic_time_s[i], horizon)) + delay_s,
+                closure_steps=closures, realisation=realisation, policy=policy)
 
 
 def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], dict]:
     """Run one batch (restarting after crashes); returns its episode rows and run statistics."""
     log = folder / f"batch-{job['key']}.jsonl"
-    tasks = {k.index: k for k in job["tasks"]}
+    tasks = {(k.policy, k.index): k for k in job["tasks"]}
     records = _read_lines(log)
     done, stats = _episodes(records, tasks), _last_stats(records)
     message, attempts = "", 0
@@ -245,7 +272,7 @@ def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], di
             break
         crash = next((r["message"] for r in new if r["kind"] == "crash"), None)
         message = crash or f"SUMO process exited with code {rc}" + (f": {stderr[-1500:]}" if stderr else "")
-        under_way = sorted({r["task_index"] for r in new if r["kind"] == "start"} - set(done))
+        under_way = sorted({(r["policy"], r["task_index"]) for r in new if r["kind"] == "start"} - set(done))
         lost = [{"kind": "episode", **_failed_row(tasks[i], f"simulation crashed: {message}")} for i in under_way]
         _append(log, lost)
         records += lost
@@ -261,8 +288,7 @@ def _run_child(job: dict, log: Path) -> tuple[int, str]:
     """Run ``job`` in a fresh spawned process appending to ``log``; returns its exit code."""
     from .batch import main
 
-    # libsumo's bundled PROJ reads PROJ_LIB (not PROJ_DATA) and wants SUMO's own proj.db
-    environ = {**_tool_env(), "PROJ_LIB": str(sumo_home() / "data" / "proj")}
+    environ = libsumo_env()
     _append(log, [])
     proc = multiprocessing.get_context("spawn").Process(target=_exit_with, args=(main, job, str(log), environ))
     proc.start()
@@ -300,9 +326,9 @@ def _read_lines(path: Path) -> list[dict]:
     return out
 
 
-def _episodes(records: list[dict], tasks: dict[int, Task]) -> dict[int, dict]:
-    return {r["task_index"]: {k: v for k, v in r.items() if k != "kind"}
-            for r in records if r["kind"] == "episode" and r["task_index"] in tasks}
+def _episodes(records: list[dict], tasks: dict[tuple[str, int], Task]) -> dict[tuple[str, int], dict]:
+    return {(r["policy"], r["task_index"]): {k: v for k, v in r.items() if k != "kind"}
+            for r in records if r["kind"] == "episode" and (r["policy"], r["task_index"]) in tasks}
 
 
 def _last_stats(records: list[dict]) -> dict:
@@ -312,10 +338,11 @@ def _last_stats(records: list[dict]) -> dict:
 
 def _failed_row(task: Task, reason: str) -> dict:
     row = {c: None for c in EPISODE_COLUMNS}
-    row.update(task_index=task.index, scenario=task.scenario, level=task.level, realisation=task.realisation,
-               success=False, collision=False, truncated=False, failed=True, reason=reason,
+    row.update(policy=task.policy, task_index=task.index, scenario=task.scenario, level=task.level,
+               realisation=task.realisation, success=False, collision=False, truncated=False, failed=True,
+               reason=reason,
                travel_time_s=float("nan"), path_length_m=float("nan"), graph_path_m=float("nan"),
-               shortest_length_m=task.shortest_m, steps=0, waits=0, turnbacks=0, bridged_edges=0,
+               shortest_length_m=task.shortest_m, steps=0, waits=0, turnbacks=0, bridged_edges=0, ego_follow_s=0.0,
                start_s=task.start_s, end_s=float("nan"), graph_edges=[], trace_lonlat=[])
     row["return"] = float("nan")
     return row

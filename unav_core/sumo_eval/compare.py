@@ -1,12 +1,17 @@
 """The transfer gap: each method on the same held-out tasks in the graph env and in closed-loop SUMO.
 
-For every available city of a profile and every method of :data:`CLOSED_LOOP_METHODS`, the
-method's policy (the study's trained checkpoint, :func:`unav_core.study.runs.train_dir`, or its
-planner) drives the same held-out tasks (:func:`closed_loop_tasks` of :func:`closed_loop_world`,
-the city within the profile's ``closed_loop_radius_m``) once in the graph env
-(:func:`unav_core.study.evaluate.run_episodes`) and once inside SUMO (:func:`evaluate_closed_loop`).
-:func:`transfer_gap_table` puts the two side by side. A trained method without a checkpoint is
-reported as missing (train it with the study first: ``unav reproduce``), not replaced.
+For every available city of a profile and every method of :data:`CLOSED_LOOP_METHODS` (the
+registry's ``closed_loop`` table), the method's policy (the study's trained checkpoint,
+:func:`unav_core.study.runs.train_dir`, or its planner) drives the same held-out tasks
+(:func:`closed_loop_tasks` of :func:`closed_loop_world`, the city within the profile's
+``closed_loop_radius_m``) once in the graph env (:func:`unav_core.study.evaluate.run_episodes`) and
+once inside SUMO (:func:`evaluate_closed_loop`), both with the method's own env and reward configs
+and, for learners, the study's greedy action mode. All methods of a city drive in the *same* SUMO
+runs (one per traffic series and event timeline; their copies of a task spread in time by
+:attr:`ClosedLoopConfig.ego_spacing_s`), so the larger task counts cost SUMO time once, not once per
+method. :func:`transfer_gap_table` puts the two backends side by side, with n and a Wilson 95 %
+interval per success rate. A trained method without a checkpoint is reported as missing (train
+it with the study first: ``unav reproduce``), not replaced.
 """
 
 from __future__ import annotations
@@ -20,13 +25,20 @@ import numpy as np
 import pandas as pd
 
 from ..cache import cache_dir, config_key
-from ..env import EnvConfig, NavWorld
+from ..env import EnvConfig, NavWorld, load_world
 from ..maps.graph import RoadGraph
-from ..tasks.difficulty import TaskSet
-from ..tasks.scenarios import SCENARIOS
-from .closed_loop import evaluate_closed_loop
+from ..study.evaluate import episode_metrics, run_episodes
+from ..study.grid import code_version
+from ..study.methods import aliases, get_method, method_label, methods_in
+from ..study.overrides import RunConfigs, build_configs
+from ..study.runs import planner, study_specs, train_dir
+from ..study.stats import proportion_ci
+from ..study.worlds import WORLD_SEED, get_study
+from ..tasks.scenario_types import SCENARIOS
+from ..tasks.tasksets import TaskSet
+from .closed_loop import PolicyFactory, evaluate_closed_loop
 
-CLOSED_LOOP_METHODS: tuple[str, ...] = ("proposed", "ppo", "sac", "astar", "astar_replan")
+CLOSED_LOOP_METHODS: tuple[str, ...] = methods_in("closed_loop")
 """Methods compared in closed loop (the oracle needs future travel times a live simulation lacks)."""
 
 
@@ -64,7 +76,8 @@ def closed_loop_tasks(tasks: TaskSet, *, per_scenario: int, window_s: float) -> 
 class CheckpointPolicy:
     """A policy factory for a trained checkpoint: each call (in the SUMO child process) loads the
     weights with ``weights_only=True`` (:func:`unav_core.agents.train.load_checkpoint`) and returns the
-    evaluation policy (sampling, as the study evaluates, unless ``greedy``).
+    evaluation policy: greedy over the valid actions, the study's action mode, unless ``greedy=False``
+    (actions sampled, as in training).
 
     Raises
     ------
@@ -72,7 +85,7 @@ class CheckpointPolicy:
         If ``checkpoint`` does not exist.
     """
 
-    def __init__(self, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = False) -> None:
+    def __init__(self, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = True) -> None:
         self.checkpoint = Path(checkpoint)
         if not self.checkpoint.exists():
             raise NotTrainedError(f"no checkpoint at {self.checkpoint}: train the method first (unav reproduce)")
@@ -91,7 +104,13 @@ class CheckpointPolicy:
         return learner.policy(greedy=self.greedy, seed=self.seed)
 
 
-def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed: int):
+def method_configs(method: str, profile: str, *, seed: int) -> RunConfigs:
+    """The configs the study runs ``method`` with (its registry settings on the defaults)."""
+    key = aliases().get(method, method)
+    return build_configs(get_method(key), get_study(profile).profile, seed=seed)
+
+
+def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed: int) -> PolicyFactory:
     """The study's policy factory of ``method`` on ``city``: its planner, or its trained checkpoint for ``seed``.
 
     Raises
@@ -99,34 +118,33 @@ def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed:
     NotTrainedError
         If the method is trained and the study has not trained it for this city, profile and seed.
     """
-    from ..study import runs as study
-
-    method = study.ALIASES.get(method, method)
-    if method in study.PLANNERS:
-        return PolicyTemplate(study.planner(method, world))
-    specs = [s for s in study.study_specs(profile, methods=(method,)) if s.city == city and s.seed == seed]
+    key = aliases().get(method, method)
+    if not get_method(key).learned:
+        return PolicyTemplate(planner(key, world))
+    specs = [s for s in study_specs(get_study(profile), methods=(key,)) if s.city == city and s.seed == seed]
     if not specs:
         raise NotTrainedError(f"{city}: the {profile!r} study has no {method} run with seed {seed}")
-    return CheckpointPolicy(study.train_dir(specs[0]) / "checkpoint.pt", study.learner_config(method), seed=seed)
+    return CheckpointPolicy(train_dir(specs[0]) / "checkpoint.pt", method_configs(key, profile, seed=seed).learner,
+                            seed=seed)
 
 
 def closed_loop_world(city: str, profile: str) -> NavWorld:
     """The world the closed loop runs in: the study's world of ``city``, or its world within the
     profile's ``closed_loop_radius_m`` (same seed, traffic length and task counts)."""
-    from ..config import get_profile
-    from ..env import load_world
-    from ..study import runs as study
-
-    radius = get_profile(profile).closed_loop_radius_m
+    study = get_study(profile)
+    radius = study.profile.closed_loop_radius_m
     if radius is None:
-        return study.world(city, profile)
-    return load_world(city, radius_m=radius, profile=profile, seed=study.WORLD_SEED)
+        return study.world(city)
+    return load_world(city, radius_m=radius, profile=profile, seed=WORLD_SEED)
 
 
 def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
                    methods: Sequence[str] = CLOSED_LOOP_METHODS, seed: int = 0,
                    workers: int | None = None) -> tuple[pd.DataFrame, dict[tuple[str, str], str]]:
     """Every method's graph-env and closed-loop episodes on each available city's closed-loop tasks.
+
+    The methods of a city that share env and reward configs drive in the same SUMO runs
+    (:func:`evaluate_closed_loop` with all their factories).
 
     Returns
     -------
@@ -137,56 +155,74 @@ def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
     missing
         ``(city, method) -> reason`` for methods that could not run (no trained checkpoint).
     """
-    from ..config import get_profile
-    from ..study import runs as study
-    from ..study.evaluate import run_episodes
-    from ..study.grid import code_version
-
-    prof = get_profile(profile)
+    study = get_study(profile)
+    prof = study.profile
     workers = prof.workers if workers is None else workers
     frames, missing = [], {}
-    for city in cities if cities is not None else study.available_cities(profile):
+    for city in cities if cities is not None else study.cities:
         world = closed_loop_world(city, profile)
         idx = closed_loop_tasks(world.tasks, per_scenario=prof.closed_loop_tasks, window_s=prof.closed_loop_window_s)
+        shared: dict[str, tuple[EnvConfig, Any, dict[str, PolicyFactory]]] = {}
         for method in methods:
             try:
                 factory = study_policy(method, world, city=city, profile=profile, seed=seed)
             except NotTrainedError as exc:
                 missing[(city, method)] = str(exc)
                 continue
-            graph = run_episodes(world, factory(world.graph), idx, seed=seed)
-            progress = cache_dir("sumo_eval", "progress", config_key(code_version(), profile, city, method, seed))
-            sumo = evaluate_closed_loop(world, factory, idx, seed=seed, workers=workers, progress_dir=progress)
+            configs = method_configs(method, profile, seed=seed)
+            graph = run_episodes(world, factory(world.graph), idx, seed=seed, config=configs.env,
+                                 reward=configs.reward)
             frames.append(graph.assign(backend="graph", city=city, method=method))
-            frames.append(sumo.assign(backend="sumo", method=method))
+            group = shared.setdefault(config_key(configs.env, configs.reward), (configs.env, configs.reward, {}))
+            group[2][method] = factory
+        for env_config, reward, factories in shared.values():
+            progress = cache_dir("sumo_eval", "progress", config_key(code_version(), profile, city, list(factories),
+                                                                     seed))
+            sumo = evaluate_closed_loop(world, factories, idx, seed=seed, env_config=env_config, reward=reward,
+                                        workers=workers, progress_dir=progress)
+            frames.append(sumo.rename(columns={"policy": "method"}).assign(backend="sumo"))
     episodes = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     return episodes, missing
 
 
-def transfer_gap_table(episodes: pd.DataFrame, missing: dict[tuple[str, str], str] | None = None) -> pd.DataFrame:
-    """Per city and method: success, collision, travel time and path ratio in the graph env and in
-    SUMO, the gaps (SUMO − graph), the share of SUMO episodes that SUMO itself ended (teleport,
-    vehicle lost, simulation error) and, as the reference for the SUMO collision rate, the share of
-    SUMO's own background vehicles that collided in the same runs. Path ratio: graph length of the
-    roads taken / shortest route, over successful episodes (SUMO's own odometer is ``sumo_odometer_m``)."""
-    from ..study.evaluate import episode_metrics
-    from ..study.grid import method_label
+def success_interval(success: pd.Series) -> dict[str, float]:
+    """n, success rate and its Wilson 95 % interval (in %) of a column of episode outcomes
+    (:func:`unav_core.study.stats.proportion_ci`); NaN rate and bounds without episodes."""
+    n = int(len(success))
+    if n == 0:
+        return {"n": 0, "pct": float("nan"), "low_pct": float("nan"), "high_pct": float("nan")}
+    ci = proportion_ci(int(success.astype(bool).sum()), n)
+    return {"n": n, "pct": 100.0 * ci.point, "low_pct": 100.0 * ci.low, "high_pct": 100.0 * ci.high}
 
+
+def transfer_gap_table(episodes: pd.DataFrame, missing: dict[tuple[str, str], str] | None = None) -> pd.DataFrame:
+    """Per city and method: success (with ``n`` and its Wilson 95 % interval per backend), collision,
+    travel time and path ratio in the graph env and in SUMO, the gaps (SUMO − graph), the share of
+    SUMO episodes that SUMO itself ended (teleport, vehicle lost, simulation error), the share in which
+    another ego of the shared run led the ego for a while (``ego_follow_pct``: how much the egos
+    interacted) and, as the reference for the SUMO collision rate, the share of SUMO's own background
+    vehicles that collided in the same runs. Path ratio: graph length of the roads taken / shortest
+    route, over successful episodes (SUMO's own odometer is ``sumo_odometer_m``)."""
     rows = []
     for (city, method), grp in episodes.groupby(["city", "method"], sort=False) if len(episodes) else ():
-        g = episode_metrics(grp[grp["backend"] == "graph"])
-        s_eps = grp[grp["backend"] == "sumo"]
+        g_eps, s_eps = grp[grp["backend"] == "graph"], grp[grp["backend"] == "sumo"]
+        g = episode_metrics(g_eps)
         s = episode_metrics(s_eps.assign(path_length_m=s_eps["graph_path_m"]))
+        g_ci, s_ci = success_interval(g_eps["success"]), success_interval(s_eps["success"])
         ok = s_eps["success"].astype(bool)
         rows.append({
-            "city": city, "method": method, "label": method_label(method), "episodes": g["episodes"],
-            "success_graph_pct": g["success_rate_pct"], "success_sumo_pct": s["success_rate_pct"],
-            "success_gap_pp": s["success_rate_pct"] - g["success_rate_pct"],
+            "city": city, "method": method, "label": method_label(method),
+            "n_graph": g_ci["n"], "success_graph_pct": g_ci["pct"],
+            "success_graph_low_pct": g_ci["low_pct"], "success_graph_high_pct": g_ci["high_pct"],
+            "n_sumo": s_ci["n"], "success_sumo_pct": s_ci["pct"],
+            "success_sumo_low_pct": s_ci["low_pct"], "success_sumo_high_pct": s_ci["high_pct"],
+            "success_gap_pp": s_ci["pct"] - g_ci["pct"],
             "collision_graph_pct": g["collision_rate_pct"], "collision_sumo_pct": s["collision_rate_pct"],
             "travel_time_graph_s": g["travel_time_s"], "travel_time_sumo_s": s["travel_time_s"],
             "path_ratio_graph": g["path_ratio"], "path_ratio_sumo": s["path_ratio"],
             "sumo_odometer_m": float(s_eps.loc[ok, "path_length_m"].mean()) if ok.any() else float("nan"),
             "sumo_failed_pct": 100.0 * float(s_eps["failed"].astype(bool).mean()),
+            "ego_follow_pct": 100.0 * float((s_eps["ego_follow_s"] > 0).mean()),
             "background_collision_pct": float(s_eps["background_collision_pct"].mean()),
             "status": "ok", "reason": ""})
     for (city, method), reason in (missing or {}).items():

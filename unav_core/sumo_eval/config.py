@@ -7,10 +7,12 @@ from dataclasses import dataclass
 
 from ..traffic.events import OBSTACLE_TYPES
 
-EPISODE_COLUMNS = ("task_index", "scenario", "level", "realisation", "success", "collision", "truncated",
+EPISODE_COLUMNS = ("policy", "task_index", "scenario", "level", "realisation", "success", "collision", "truncated",
                    "failed", "reason", "travel_time_s", "path_length_m", "graph_path_m", "shortest_length_m",
-                   "steps", "return", "waits", "turnbacks", "bridged_edges", "start_s", "end_s")
-"""Columns of :func:`~unav_core.sumo_eval.evaluate_closed_loop`'s frame (one row per task).
+                   "steps", "return", "waits", "turnbacks", "bridged_edges", "ego_follow_s", "start_s", "end_s")
+"""Columns of :func:`~unav_core.sumo_eval.evaluate_closed_loop`'s frame (one row per policy and task).
+
+``policy`` the name of the policy factory that drove (``""`` when one factory was passed);
 
 ``success``/``collision``/``truncated`` as in the graph env; ``failed``: SUMO ended the episode
 (teleport, removal, insertion, simulation error), with ``reason`` saying how (``""`` on success).
@@ -18,7 +20,10 @@ EPISODE_COLUMNS = ("task_index", "scenario", "level", "realisation", "success", 
 distance the SUMO vehicle drove (odometer); ``graph_path_m`` the summed graph lengths of the roads
 the policy chose and entered; ``steps`` decisions (moves, waits, turn-backs); ``return`` the
 env's reward summed over the decisions; ``bridged_edges`` SUMO edges inserted between chosen
-roads that SUMO does not connect directly; ``start_s``/``end_s`` SUMO clock times.
+roads that SUMO does not connect directly; ``ego_follow_s`` simulated seconds in which another
+ego vehicle was the ego's leader within :attr:`ClosedLoopConfig.ego_follow_m` (the egos sharing a
+run interacting; 0 when the ego drove among background traffic only); ``start_s``/``end_s`` SUMO
+clock times.
 """
 
 REASONS = ("", "collision with", "step limit", "time limit", "teleport", "ego removed", "insertion failed",
@@ -76,6 +81,16 @@ class ClosedLoopConfig:
         10 × 2.5 m.
     max_restarts
         Fresh SUMO processes started for the tasks left over when a batch's simulation crashes.
+    ego_spacing_s
+        Several policies share one SUMO run (same background demand and event realisation, the
+        egos of every policy and task among the same traffic). The ``P`` copies of one task start
+        ``0, s, ..., (P - 1) s`` seconds after the task's start time, so they do not queue behind each
+        other at the start; which policy gets which slot rotates from task to task (policy ``p`` on
+        the ``j``-th task: slot ``(p + j) mod P``), so no policy always drives in later traffic.
+        30 s: a car at 10 m/s is 300 m down the road by then. The egos remain ordinary SUMO
+        vehicles to each other; ``ego_follow_s`` measures how long each one followed another.
+    ego_follow_m
+        Look-ahead of ``vehicle.getLeader`` for ``ego_follow_s``.
     """
 
     collision_action: str = "warn"
@@ -92,13 +107,16 @@ class ClosedLoopConfig:
     obstacle_length_m: tuple[float, ...] = (0.0, 5.0, 2.2, 0.5, 10.0)
     obstacle_width_m: tuple[float, ...] = (0.0, 1.8, 0.9, 0.5, 2.5)
     max_restarts: int = 2
+    ego_spacing_s: float = 30.0
+    ego_follow_m: float = 50.0
 
     def __post_init__(self) -> None:
         if self.collision_action not in ("none", "warn", "teleport", "remove"):
             raise ValueError(f"ClosedLoopConfig.collision_action must be one of none, warn, teleport, remove "
                              f"(SUMO --collision.action), got {self.collision_action!r}")
         for name in ("time_to_teleport_s", "step_length_s", "decision_min_m", "decision_time_s",
-                     "max_depart_delay_s", "max_episode_s", "collision_mingap_factor"):
+                     "max_depart_delay_s", "max_episode_s", "collision_mingap_factor", "ego_spacing_s",
+                     "ego_follow_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0) or (v == 0 and name in ("step_length_s", "max_episode_s")):
                 raise ValueError(f"ClosedLoopConfig.{name} must be a finite number >= 0 (> 0 for step length and "

@@ -52,7 +52,8 @@ import numpy as np
 from ..env import EnvConfig, RewardConfig
 from ..env.observation import ObservationBuilder
 from ..maps.graph import RoadGraph
-from ..tasks.difficulty import GoalPool, route_edges
+from ..maps.routes import route_edges
+from ..tasks.tasksets import GoalPool
 from .config import ClosedLoopConfig
 from .live import EGO_PREFIX, EventRealiser, LiveNetwork
 
@@ -95,6 +96,7 @@ class Task:
     start_s: float
     closure_steps: tuple[int, ...] = ()
     realisation: int = 0
+    policy: str = ""
 
 
 @dataclass
@@ -129,6 +131,7 @@ class StepEvents:
     teleported: set[str]
     collided: dict[str, str]  # vehicle id -> "<type of the other vehicle> (<SUMO collision type>)"
     newly_closed: set[int]
+    egos: int = 1  # ego episodes under way
 
 
 @dataclass
@@ -169,6 +172,7 @@ class Ego:
         self.decided_at, self.decided_odo = task.start_s, 0.0
         self.odo, self.remaining, self.route_pos = 0.0, 0.0, 0
         self.waits = self.turnbacks = self.bridged = 0
+        self.follow_s = 0.0  # seconds another ego was this one's leader
         self.trace: list[tuple[float, float]] = []
         self.outcome: Outcome | None = None
         self.end_s = task.start_s
@@ -179,10 +183,11 @@ class Ego:
 
     # ------------------------------------------------------------------ sensing
     def _missed(self, k: int) -> np.ndarray:
-        """``(m,)`` sensor misses of interval ``k`` (fixed within the interval, seeded per episode)."""
+        """``(m,)`` sensor misses of interval ``k`` (fixed within the interval, seeded per task: every
+        policy driving the task in a shared run misses the same roads, common random numbers)."""
         if k != self._miss_k:
             rate = self.w.env.sensor_miss_rate
-            rng = np.random.default_rng((self.w.seed, self.uid, k))
+            rng = np.random.default_rng((self.w.seed, self.task.index, k))
             self._miss_k, self._miss = k, rng.random(self.w.graph.n_edges) < rate
         return self._miss
 
@@ -254,6 +259,10 @@ class Ego:
             self.finish(t, Outcome(failed=True, reason="ego removed"))
             return
         self.route_pos = self.route_base + ts.vehicle.getRouteIndex(vid)
+        if step.egos > 1:
+            leader = ts.vehicle.getLeader(vid, self.w.config.ego_follow_m)
+            if leader and leader[0].startswith(EGO_PREFIX):
+                self.follow_s += self.w.config.step_length_s
         self.remaining = self._remaining()
         if int(t) % 5 == 0:
             x, y = ts.vehicle.getPosition(vid)
@@ -512,7 +521,8 @@ class Ego:
             cos_turn = math.cos(h) * hc + math.sin(h) * hs
         return float(rw.reward(success=False, collision=False, d_old=float(d[old]), d_new=float(d[new]),
                                terminated=moved and new == self.task.goal, weight=weight, cos_turn=cos_turn,
-                               uturn=float(uturn), stop_go=float(self.steps > 0 and self.last_wait != wait)))
+                               uturn=float(uturn), stop_go=float(self.steps > 0 and self.last_wait != wait),
+                               wait=float(wait)))
 
     def _close_route_ahead(self, t: float) -> None:
         """``road_closures`` scenario: close the road ``route_closure_ahead`` hops ahead on the
@@ -529,13 +539,14 @@ class Ego:
     # ------------------------------------------------------------------- results
     def record(self) -> dict:
         o = self.outcome
-        return {"task_index": self.task.index, "scenario": self.task.scenario, "level": self.task.level,
-                "realisation": self.task.realisation, "success": o.success, "collision": o.collision,
-                "truncated": o.truncated, "failed": o.failed, "reason": o.reason,
+        return {"policy": self.task.policy, "task_index": self.task.index, "scenario": self.task.scenario,
+                "level": self.task.level, "realisation": self.task.realisation, "success": o.success,
+                "collision": o.collision, "truncated": o.truncated, "failed": o.failed, "reason": o.reason,
                 "travel_time_s": self.end_s - self.task.start_s, "path_length_m": self.odo,
                 "graph_path_m": float(sum(self.w.graph.edge_length[e] for e in self.entered)),
                 "shortest_length_m": self.task.shortest_m, "steps": self.steps, "return": self.ret,
                 "waits": self.waits, "turnbacks": self.turnbacks, "bridged_edges": self.bridged,
+                "ego_follow_s": self.follow_s,
                 "start_s": self.task.start_s, "end_s": self.end_s,
                 "graph_edges": [int(e) for e in self.entered], "trace_lonlat": [list(p) for p in self.trace]}
 

@@ -1,8 +1,8 @@
 """What the ego vehicles read from, and the events model does to, a running libsumo network.
 
-:class:`LiveNetwork` turns SUMO edge mean speeds into graph-edge speeds (the same aggregation
-as the recorded series: travel times of a graph edge's SUMO pieces add up), knows which SUMO
-edges follow which, and joins route pieces that SUMO does not connect directly.
+:class:`LiveNetwork` turns SUMO edge mean speeds into graph-edge speeds (the recorded series'
+aggregation, :class:`~unav_core.traffic.EdgePieces`: travel times of a graph edge's SUMO pieces
+add up), knows which SUMO edges follow which, and joins route pieces that SUMO does not connect directly.
 
 :class:`EventRealiser` plays one realisation of an :class:`~unav_core.traffic.events.EventTimeline`
 in SUMO: an obstacle of type ``k`` on graph edge ``e`` during interval ``t`` is a stopped
@@ -21,6 +21,7 @@ import contextlib
 import numpy as np
 
 from ..maps.graph import RoadGraph
+from ..traffic import EdgePieces
 from ..traffic.events import OBSTACLE_TYPES
 from .config import ClosedLoopConfig
 
@@ -49,11 +50,8 @@ class LiveNetwork:
         self.ts, self.graph = traci, graph
         self.graph_to_sumo, self.sumo_length = graph_to_sumo, sumo_length
         self.min_speed = float(min_speed_mps)
-        self.piece_ids = [s for e in range(graph.n_edges) for s in graph_to_sumo[e]]
-        self.piece_edge = np.array([e for e in range(graph.n_edges) for _ in graph_to_sumo[e]], dtype=np.int64)
-        self.piece_len = np.array([max(sumo_length[s], 0.1) for s in self.piece_ids])
-        self.covered = np.array([bool(p) for p in graph_to_sumo])
-        self.covered_length = np.bincount(self.piece_edge, weights=self.piece_len, minlength=graph.n_edges)
+        self.pieces = EdgePieces(graph_to_sumo, sumo_length)
+        self.covered = self.pieces.covered
         self._succ: dict[str, frozenset[str]] = {}
         self._all: np.ndarray | None = None
 
@@ -79,14 +77,10 @@ class LiveNetwork:
     def all_speeds(self) -> np.ndarray:
         """``(m,)`` :meth:`speeds` of every graph edge (read once per simulation step)."""
         if self._all is None:
-            get = self.ts.edge.getLastStepMeanSpeed
-            vf = self.graph.edge_speed[self.piece_edge]
-            v = np.clip(np.fromiter((get(s) for s in self.piece_ids), float, len(self.piece_ids)),
-                        self.min_speed, vf)
-            tt = np.bincount(self.piece_edge, weights=self.piece_len / v, minlength=self.graph.n_edges)
-            speed = self.graph.edge_speed.astype(np.float64)
-            speed[self.covered] = self.covered_length[self.covered] / tt[self.covered]
-            self._all = speed
+            get, pieces = self.ts.edge.getLastStepMeanSpeed, self.pieces
+            v = np.clip(np.fromiter((get(s) for s in pieces.ids), float, len(pieces.ids)),
+                        self.min_speed, self.graph.edge_speed[pieces.edge])
+            self._all = pieces.edge_speed(v, self.graph.edge_speed)
         return self._all
 
     def successors(self, sid: str) -> frozenset[str]:

@@ -1,1 +1,2 @@
-"""Navigation tasks: difficulty D(g) (Eq. 7–9), task sets, scenarios and the curriculum (Eq. 10, 27–28)."""
+"""Navigation tasks, in import order: difficulty D(g) (Eq. 7–9), scenario types, task sets and goal
+pools, scenario sampling (the task dataset), the curriculum (Eq. 10, 27–28) and the spatial hold-out."""

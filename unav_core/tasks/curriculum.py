@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .difficulty import TaskSet
+from .tasksets import TaskSet
 
 
 class TaskSampler(Protocol):
@@ -119,7 +119,7 @@ class CurriculumSampler:
     Parameters
     ----------
     tasks
-        The task set (levels and D from :mod:`unav_core.tasks.difficulty`).
+        The task set (levels and D of :mod:`unav_core.tasks.difficulty`).
     indices
         Tasks the curriculum may use (default: the training split).
     config

@@ -1,9 +1,8 @@
-"""The six navigation scenario types of the paper, each a task sampler plus event settings.
+"""Drawing the tasks of the six scenario types and building a city's task dataset.
 
-A :class:`Scenario` fixes the conditions an episode runs under (traffic level, obstacle and
-closure rate multipliers of the events model, closures placed on the route by the env) and
-a sampler (:func:`sample_scenario_pairs`) that draws (start, goal) pairs meeting the
-scenario's measurable definition (:func:`meets_definition`, on the shortest route by length):
+Each scenario (:mod:`unav_core.tasks.scenario_types`) has a sampler
+(:func:`sample_scenario_pairs`) that draws (start, goal) pairs meeting the scenario's
+measurable definition (:func:`meets_definition`, on the shortest route by length):
 
 =========================  ==================================================================
 dense_intersections        start and goal in the top quartile of intersection density
@@ -28,106 +27,19 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
 
 from ..cache import cache_dir, config_key
 from ..maps.graph import RoadGraph
+from ..maps.routes import bottleneck_scores, bridge_edges, route_edges
 from ..maps.sources import ROAD_CLASSES
-from .difficulty import (
-    DifficultyConfig,
-    GoalPool,
-    TaskSet,
-    assemble_tasks,
-    bottleneck_scores,
-    bridge_edges,
-    route_edges,
-)
-
-if TYPE_CHECKING:
-    import pandas as pd
-
-    from ..traffic import TrafficSeries
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """One scenario type.
-
-    Parameters
-    ----------
-    key
-        Identifier used in task sets and tables.
-    name
-        Name as in the paper.
-    definition
-        The measurable definition every task of this scenario meets.
-    traffic_level
-        SUMO demand level the episodes run under (``"offpeak"`` or ``"peak"``).
-    obstacle_rate_scale, closure_rate_scale, minor_rate_scale
-        Multipliers of the events model's obstacle rates (all roads), closure rates, and
-        obstacle rates on minor roads (:class:`~unav_core.traffic.events.EventsConfig`).
-    route_closures
-        The env closes roads on the vehicle's current shortest route during the episode.
-    """
-
-    key: str
-    name: str
-    definition: str
-    traffic_level: str = "offpeak"
-    obstacle_rate_scale: float = 1.0
-    closure_rate_scale: float = 1.0
-    minor_rate_scale: float = 1.0
-    route_closures: bool = False
-
-    @property
-    def condition(self) -> tuple[str, float, float, float]:
-        """``(traffic_level, obstacle, closure, minor-road rate scales)``: what the events need."""
-        return (self.traffic_level, self.obstacle_rate_scale, self.closure_rate_scale, self.minor_rate_scale)
-
-
-SCENARIOS: tuple[Scenario, ...] = (
-    Scenario("dense_intersections", "Dense intersections",
-             "start and goal both in the top quartile of intersection density "
-             "(intersections within 300 m)"),
-    Scenario("narrow_roads", "Narrow roads",
-             "at least 80% of the shortest route's length on minor roads; obstacle rates on minor "
-             "roads x1.5", minor_rate_scale=1.5),
-    Scenario("road_closures", "Temporary road closures",
-             "roads on the vehicle's current shortest route close during the episode "
-             "(placed by the env); route at least 6 roads long", route_closures=True),
-    Scenario("congestion", "Dynamic traffic congestion",
-             "peak-hour SUMO traffic; the start time is drawn from the peak series", traffic_level="peak"),
-    Scenario("sparse_connectivity", "Sparse connectivity regions",
-             "goal in the bottom quartile of local mean node degree (within 300 m) and the route "
-             "crosses at least one bridge edge (cut edge of the street graph)"),
-    Scenario("mixed_urban_village", "Mixed urban-village",
-             "core to periphery: one end within 40% of the study radius from the centre, the "
-             "other beyond 70%"),
-)
-"""The six scenarios, in the paper's order."""
-
-SCENARIO_KEYS: tuple[str, ...] = tuple(s.key for s in SCENARIOS)
-
-
-def get_scenario(key: str) -> Scenario:
-    """Return the scenario named ``key``.
-
-    Raises
-    ------
-    ValueError
-        If ``key`` is not one of :data:`SCENARIO_KEYS`.
-    """
-    if key not in SCENARIO_KEYS:
-        raise ValueError(f"unknown scenario {key!r}: expected one of {', '.join(SCENARIO_KEYS)}")
-    return SCENARIOS[SCENARIO_KEYS.index(key)]
-
-
-def scenario_code(key: str) -> int:
-    """Index of ``key`` in :data:`SCENARIO_KEYS` (the code stored in task sets)."""
-    return SCENARIO_KEYS.index(get_scenario(key).key)
-
+from ..traffic import TrafficSeries, graph_digest
+from .difficulty import DifficultyConfig
+from .scenario_types import SCENARIOS, get_scenario
+from .tasksets import GoalPool, TaskSet, assemble_tasks
 
 # --------------------------------------------------------------------------------------------
 # Measurable node and route properties the definitions use
@@ -170,8 +82,6 @@ class AreaFeatures:
 
     @classmethod
     def compute(cls, graph: RoadGraph, bridges: np.ndarray) -> AreaFeatures:
-        from scipy.spatial import cKDTree
-
         xy = np.column_stack([graph.x, graph.y])
         tree = cKDTree(xy)
         hood = tree.query_ball_point(xy, LOCAL_RADIUS_M)
@@ -212,7 +122,8 @@ def meets_definition(key: str, graph: RoadGraph, area: AreaFeatures, start: np.n
     """Whether each task (start, goal node, shortest route) meets scenario ``key``'s definition.
 
     The definition of a scenario's *conditions* (peak traffic, obstacle rates, closures on
-    the route) is carried by the :class:`Scenario` fields; this checks the task geometry.
+    the route) is carried by the :class:`~unav_core.tasks.scenario_types.Scenario` fields;
+    this checks the task geometry.
     """
     get_scenario(key)
     hops = (route >= 0).sum(axis=1)
@@ -386,8 +297,6 @@ def load_task_set(graph: RoadGraph, *, n_tasks: int, n_eval: int, horizon_s: flo
                   config: DifficultyConfig | None = None) -> TaskSet:
     """:func:`build_task_set`, cached as parquet (+ goal-pool ``.npz``) under ``cache/tasks``,
     keyed by the graph's content, the occupancy, all arguments and :data:`TASKS_VERSION`."""
-    from ..traffic import graph_digest
-
     config = config or DifficultyConfig()
     occ_key = None if occupancy is None else {k: np.asarray(v, dtype=np.float64).round(9)
                                               for k, v in sorted(occupancy.items())}
@@ -412,8 +321,6 @@ def scenario_characteristics(graph: RoadGraph, tasks: TaskSet, *,
     when ``traffic`` is given — the mean recorded/free-flow speed ratio along the routes at
     the tasks' start times under the scenario's traffic level.
     """
-    import pandas as pd
-
     area = AreaFeatures.compute(graph, bridge_edges(graph))
     route = route_edges(graph, tasks.pool, tasks.start, tasks.goal_index)
     valid, e = route >= 0, np.maximum(route, 0)

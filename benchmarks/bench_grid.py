@@ -1,0 +1,121 @@
+"""The grid's executors on the same 8 short runs: the local pool and Ray, at 1 and 2 workers.
+
+Each run trains a small torch MLP (one thread, fixed number of steps, seeded by the run), so a
+run's work does not depend on the executor. Every configuration starts from an empty result
+store. For each it prints the wall time, the speed-up over the same executor with one worker,
+and the overhead per run: (wall time x workers - the runs' own seconds, as measured inside the
+workers) / runs, i.e. worker start-up, imports, shipping specs and results, storing them and
+idle slots. Ray's start-up (``ray.init``) is timed apart: a cluster pays it once, not per grid.
+
+Targets (issue 13): Ray with 2 workers >= 1.8x Ray with 1; overhead per run <= 1 s. The
+machine may be shared: the load average at the start is recorded with the results.
+
+Writes ``benchmarks/results/bench_grid.json`` (commit, date, CPU model, cores, load, rows).
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_grid.py [--runs 8] [--steps 400]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from unav_core.cache import atomic_write_text
+from unav_core.study.grid import RunSpec, result_path, run_grid, run_key
+
+RESULTS = Path(__file__).resolve().parent / "results" / "bench_grid.json"
+
+
+def short_run(spec: RunSpec) -> dict:
+    """Train a 64-256-256-8 MLP with Adam for ``spec.overrides["steps"]`` steps on seeded data."""
+    import torch
+
+    torch.manual_seed(spec.seed)
+    net = torch.nn.Sequential(torch.nn.Linear(64, 256), torch.nn.Tanh(), torch.nn.Linear(256, 256),
+                              torch.nn.Tanh(), torch.nn.Linear(256, 8))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    x, y = torch.randn(256, 64), torch.randn(256, 8)
+    for _ in range(int(spec.overrides["steps"])):
+        loss = torch.nn.functional.mse_loss(net(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return {"final_loss": float(loss)}
+
+
+def measure(specs: list[RunSpec], executor: str, workers: int) -> dict:
+    """Run ``specs`` into an empty result store; wall time and the runs' own seconds."""
+    with tempfile.TemporaryDirectory(prefix="bench_grid_") as cache:
+        os.environ["UNAV_CACHE_DIR"] = cache
+        t0 = time.perf_counter()
+        report = run_grid(specs, short_run, workers=workers, executor=executor, progress=False)
+        wall = time.perf_counter() - t0
+        report.raise_on_failure()
+        run_s = sum(json.loads(pq.read_schema(result_path(run_key(s))).metadata[b"unav_spec"])["seconds"]
+                    for s in specs)
+    overhead = (wall * workers - run_s) / len(specs)
+    print(f"{executor:5s} {workers} worker(s): {wall:6.2f} s wall, runs {run_s / len(specs):5.2f} s each, "
+          f"overhead {overhead:5.2f} s per run", flush=True)
+    return {"executor": executor, "workers": workers, "wall_s": round(wall, 3),
+            "mean_run_s": round(run_s / len(specs), 3), "overhead_per_run_s": round(overhead, 3)}
+
+
+def machine() -> dict:
+    """Commit, date, CPU model, cores and load average of this measurement."""
+    cpu = platform.processor()
+    if Path("/proc/cpuinfo").exists():
+        models = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")]
+        cpu = models[0] if models else cpu
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip()
+    return {"commit": commit, "date": datetime.now(UTC).isoformat(timespec="seconds"), "cpu": cpu,
+            "cores": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=8)
+    parser.add_argument("--steps", type=int, default=400, help="training steps of each run")
+    args = parser.parse_args()
+    import ray
+    import torch
+
+    torch.set_num_threads(1)  # the in-process baseline (local, 1 worker) gets one thread like the workers
+
+    info = machine()
+    specs = [RunSpec("bench", "astar", "erbil", seed, (), "smoke", {"steps": args.steps})
+             for seed in range(args.runs)]
+    rows = [measure(specs, "local", 1), measure(specs, "local", 2)]
+    t0 = time.perf_counter()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(Path(__file__).resolve().parent)}})
+    ray_start_s = time.perf_counter() - t0
+    print(f"ray.init: {ray_start_s:.1f} s", flush=True)
+    rows += [measure(specs, "ray", 1), measure(specs, "ray", 2)]
+    ray.shutdown()
+    wall = {(r["executor"], r["workers"]): r["wall_s"] for r in rows}
+    speedup = {ex: round(wall[ex, 1] / wall[ex, 2], 2) for ex in ("local", "ray")}
+    worst = max(r["overhead_per_run_s"] for r in rows)
+    print(f"speed-up 2 vs 1 worker: local {speedup['local']:.2f}x, ray {speedup['ray']:.2f}x (target >= 1.8x); "
+          f"worst overhead per run {worst:.2f} s (target <= 1 s)")
+    result = {**info, "runs": args.runs, "steps": args.steps, "ray_init_s": round(ray_start_s, 2),
+              "rows": rows, "speedup_2_vs_1": speedup, "worst_overhead_per_run_s": worst}
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(RESULTS, json.dumps(result, indent=2) + "\n")
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+import pandas as pd
+import pytest
+
+from unav_core.cli import main as cli_main
+from unav_core.report.check import DEFAULT_EXPECTED_DIR, DEFAULT_TABLES_DIR, compare_tables, verdict_summary
+from unav_core.report.provenance import provenance_line, read_provenance
+from unav_core.report.readme import DEFAULT_README, END, START, current_block, results_block, update_readme
+from unav_core.report.tables import ODBL_ATTRIBUTION, save_table
+
+INTRO = "# IraqiUNav\n\nSome text a person wrote.\n\n"
+OUTRO = "\n\n## Later section\n\nMore text.\n"
+
+
+def _tables(root, proposed_success=80.0):
+    baselines = pd.DataFrame({"method": ["astar", "proposed"], "success_rate_pct": [70.0, proposed_success],
+                              "collision_rate_pct": [12.0, 4.0]})
+    save_table(baselines, "table6_baselines", root, footer=ODBL_ATTRIBUTION, profile="quick")
+    ablation = pd.DataFrame({"method": ["proposed", "no_lstm"], "success_rate_pct": [proposed_success, 60.0]})
+    save_table(ablation, "table8_ablation", root, footer=ODBL_ATTRIBUTION, profile="quick")
+    return root / "paper_tables"
+
+
+def _readme(tmp_path, block="typed-in numbers"):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"{INTRO}{START}\n{block}\n{END}{OUTRO}", encoding="utf-8")
+    return readme
+
+
+def test_block_holds_both_tables_the_check_counts_and_the_provenance(tmp_path):
+    tables = _tables(tmp_path)
+    block = results_block(tables, DEFAULT_EXPECTED_DIR)
+    for name in ("table6_baselines", "table8_ablation"):
+        assert (tables / f"{name}.md").read_text(encoding="utf-8").rstrip("\n") in block
+    values, claims, _, _ = compare_tables(tables, DEFAULT_EXPECTED_DIR)
+    assert f"**Reproduction check** (`unav check`): {verdict_summary(values, claims)}." in block
+    assert "Not generated: `table2_dataset.csv`" in block
+    record = read_provenance(tables)["table6_baselines.csv"]
+    assert f"{provenance_line(record)} (4 of 4 files in `paper_tables/PROVENANCE.json`)" in block
+    assert "profile quick" in block
+
+
+def test_update_rewrites_only_the_block_and_is_idempotent(tmp_path):
+    tables = _tables(tmp_path)
+    readme = _readme(tmp_path)
+    assert update_readme(readme, tables, expected_dir=DEFAULT_EXPECTED_DIR) is True
+    text = readme.read_text(encoding="utf-8")
+    assert text.startswith(INTRO + START + "\n") and text.endswith("\n" + END + OUTRO)
+    assert "typed-in numbers" not in text
+    assert current_block(text) == results_block(tables, DEFAULT_EXPECTED_DIR)
+    assert update_readme(readme, tables, expected_dir=DEFAULT_EXPECTED_DIR) is False
+    assert readme.read_text(encoding="utf-8") == text
+
+
+def test_check_mode_reports_an_out_of_date_block_without_writing(tmp_path):
+    tables = _tables(tmp_path)
+    readme = _readme(tmp_path)
+    update_readme(readme, tables, expected_dir=DEFAULT_EXPECTED_DIR)
+    before = readme.read_text(encoding="utf-8")
+    _tables(tmp_path, proposed_success=90.0)  # the tables are regenerated with other numbers
+    assert update_readme(readme, tables, expected_dir=DEFAULT_EXPECTED_DIR, check=True) is True
+    assert readme.read_text(encoding="utf-8") == before
+
+
+def test_cli_readme_writes_and_checks(tmp_path, capsys):
+    # the CLI reads the claims from <tables>/expected, as in the repository
+    tables = _tables(tmp_path)
+    (tables / "expected").symlink_to(DEFAULT_EXPECTED_DIR, target_is_directory=True)
+    readme = _readme(tmp_path)
+    args = ["readme", "--readme", str(readme), "--tables", str(tables)]
+    assert cli_main([*args, "--check"]) == 1
+    assert "out of date; run `unav readme`" in capsys.readouterr().out
+    assert cli_main(args) == 0
+    assert cli_main([*args, "--check"]) == 0
+    assert "up to date" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("text, match", [
+    ("no markers here\n", "needs exactly one"),
+    (f"{START}\n{START}\n{END}\n", r"found 2 and 1"),
+    (f"{END}\nx\n{START}\n", "comes before"),
+])
+def test_bad_markers_name_the_file_and_the_fix(tmp_path, text, match):
+    readme = tmp_path / "README.md"
+    readme.write_text(text, encoding="utf-8")
+    with pytest.raises(ValueError, match=match):
+        update_readme(readme, _tables(tmp_path), expected_dir=DEFAULT_EXPECTED_DIR)
+    assert cli_main(["readme", "--readme", str(readme), "--tables", str(tmp_path / "paper_tables")]) == 1
+
+
+def test_the_repository_readme_block_equals_the_committed_tables():
+    block = current_block(DEFAULT_README.read_text(encoding="utf-8"))
+    if block is None:
+        pytest.skip(f"{DEFAULT_README.name} has no {START} / {END} markers yet")
+    assert block == results_block(DEFAULT_TABLES_DIR), "README's results block is out of date: run `unav readme`"

@@ -1,0 +1,73 @@
+"""Spatial hold-out on a real crop: disjoint areas, the right share of nodes, deterministic, non-empty."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from unav_core.tasks.holdout import spatial_split
+from unav_core.tasks.scenarios import build_task_set
+
+
+@pytest.fixture(scope="module")
+def tasks(erbil_crop):
+    return build_task_set(erbil_crop, n_tasks=1200, n_eval=40, horizon_s=600.0, seed=0)
+
+
+def test_areas_are_disjoint_and_hold_the_asked_share(erbil_crop, tasks):
+    s = spatial_split(erbil_crop, tasks, seed=0)
+    held = s.held_out_nodes
+    assert held.shape == (erbil_crop.n_nodes,) and held.dtype == bool
+    assert abs(held.mean() - 0.25) <= 1.0 / erbil_crop.n_nodes
+    # train and seen tasks lie wholly outside, test tasks wholly inside the held-out area
+    for idx in (s.train, s.seen):
+        assert not held[tasks.start[idx]].any() and not held[tasks.goal[idx]].any()
+    assert held[tasks.start[s.test]].all() and held[tasks.goal[s.test]].all()
+    assert not set(np.concatenate([tasks.start[s.train], tasks.goal[s.train]])) & set(np.flatnonzero(held))
+    # splits: training tasks from the train split, test and seen from the eval split
+    assert (tasks.split[s.train] == "train").all()
+    assert (tasks.split[s.test] == "eval").all() and (tasks.split[s.seen] == "eval").all()
+    assert not set(s.test) & set(s.seen)
+    # exactly the tasks with one end on each side are dropped
+    ends = held[tasks.start].astype(int) + held[tasks.goal]
+    ev = tasks.split == "eval"
+    assert len(s.test) + len(s.seen) == (ev & (ends != 1)).sum()
+    assert len(s.train) == (~ev & (ends == 0)).sum()
+    assert s.counts() == {"train_area_nodes": int((~held).sum()), "held_out_nodes": int(held.sum()),
+                          "train_tasks": len(s.train), "test_tasks": len(s.test), "seen_tasks": len(s.seen)}
+    assert min(len(s.train), len(s.test), len(s.seen)) > 0
+
+
+def test_the_area_is_the_cap_beyond_a_line(erbil_crop, tasks):
+    east = spatial_split(erbil_crop, tasks, direction_deg=0.0)
+    assert east.direction_deg == 0.0
+    held = east.held_out_nodes
+    assert erbil_crop.x[held].min() >= erbil_crop.x[~held].max()  # the easternmost quarter
+    north = spatial_split(erbil_crop, tasks, direction_deg=90.0, held_out_fraction=0.4)
+    assert erbil_crop.y[north.held_out_nodes].min() >= erbil_crop.y[~north.held_out_nodes].max()
+    assert abs(north.held_out_nodes.mean() - 0.4) <= 1.0 / erbil_crop.n_nodes
+
+
+def test_deterministic_per_seed(erbil_crop, tasks):
+    a, b = spatial_split(erbil_crop, tasks, seed=3), spatial_split(erbil_crop, tasks, seed=3)
+    assert a.direction_deg == b.direction_deg and a.cut_m == b.cut_m
+    for name in ("held_out_nodes", "train", "test", "seen"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    other = spatial_split(erbil_crop, tasks, seed=4)
+    assert other.direction_deg != a.direction_deg
+    assert not np.array_equal(other.held_out_nodes, a.held_out_nodes)
+
+
+def test_bad_inputs_and_too_few_tasks(erbil_crop, tasks):
+    for f in (0.0, 1.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="held_out_fraction"):
+            spatial_split(erbil_crop, tasks, held_out_fraction=f)
+    with pytest.raises(ValueError, match="tasks are of city 'mosul'"):
+        spatial_split(erbil_crop, replace(tasks, city="mosul"))
+    with pytest.raises(ValueError, match="direction_deg must be finite"):
+        spatial_split(erbil_crop, tasks, direction_deg=float("inf"))
+    n_test = len(spatial_split(erbil_crop, tasks, seed=0).test)
+    with pytest.raises(ValueError, match=rf"leaves {n_test} test tasks .* fewer than min_tasks={n_test + 1}"):
+        spatial_split(erbil_crop, tasks, seed=0, min_tasks=n_test + 1)

@@ -1,0 +1,220 @@
+"""Imports flow one way: no cycle between modules, and no stage imports a later stage.
+
+The stages and their order come from ``../shared/DESIGN.md``::
+
+    maps < traffic < tasks < env < agents < study < {report, sumo_eval} < reproduce < cli
+
+``config`` and ``cache`` may be imported from anywhere. Every import of a ``unav_core`` module
+counts, wherever it is written (module level, inside a function, or under ``TYPE_CHECKING``),
+so a function-local import cannot hide a cycle or a backward dependency. Importing
+``a.b.c`` also runs the package ``a.b``'s ``__init__``, so an import from outside a package
+depends on that package's ``__init__`` as well.
+
+Existing violations outside the tasks room are listed in :data:`KNOWN_VIOLATIONS` with their
+reason; each is an ``xfail(strict=True)`` case, so fixing one makes its case pass and fail
+loudly until the entry is removed.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import networkx as nx
+import pytest
+
+PACKAGE = "unav_core"
+ROOT = Path(__file__).resolve().parents[1] / PACKAGE
+
+STAGE_RANK = {"maps": 0, "traffic": 1, "tasks": 2, "env": 3, "agents": 4, "study": 5,
+              "report": 6, "sumo_eval": 6, "reproduce": 7, "cli": 8}
+"""Position of each stage in the pipeline; a module may import only stages of lower rank or its own.
+The command line (``cli`` and its ``cli_*`` helper modules) sits above ``reproduce``, which it runs."""
+
+ANYWHERE = {"config", "cache", "__init__"}
+"""Top-level modules every stage may import (``unav_core/__init__`` holds no imports)."""
+
+
+@dataclass(frozen=True)
+class Edge:
+    """``importer`` imports ``imported`` (dotted module names) at ``line``."""
+
+    importer: str
+    imported: str
+    line: int
+    kind: str
+    """``"module"`` (top level), ``"local"`` (inside a function or class) or ``"type"`` (``TYPE_CHECKING``)."""
+
+    def __str__(self) -> str:
+        return f"{self.importer}:{self.line} -> {self.imported} ({self.kind})"
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _is_package(name: str) -> bool:
+    return (ROOT.parent / Path(*name.split(".")) / "__init__.py").exists()
+
+
+def _resolve(importer: str, is_pkg: bool, node: ast.ImportFrom | ast.Import) -> list[str]:
+    """The ``unav_core`` modules an import statement loads (names that are modules count as modules)."""
+    if isinstance(node, ast.Import):
+        bases = [a.name for a in node.names]
+        return [b for b in bases if b.split(".")[0] == PACKAGE]
+    if node.level:
+        here = importer.split(".") if is_pkg else importer.split(".")[:-1]
+        anchor = here[: len(here) - (node.level - 1)]
+        base = ".".join([*anchor, *([node.module] if node.module else [])])
+    else:
+        base = node.module or ""
+    if base.split(".")[0] != PACKAGE:
+        return []
+    out = [base]
+    for alias in node.names:
+        sub = f"{base}.{alias.name}"
+        if _is_package(sub) or (ROOT.parent / Path(*sub.split("."))).with_suffix(".py").exists():
+            out.append(sub)
+    return out
+
+
+def _kinds(tree: ast.Module) -> dict[int, str]:
+    """Line of each import statement -> where it sits."""
+    kinds: dict[int, str] = {}
+
+    def visit(node: ast.AST, kind: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            child_kind = kind
+            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                child_kind = "type"
+            elif isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef | ast.Lambda):
+                child_kind = "local" if kind == "module" else kind
+            if isinstance(child, ast.Import | ast.ImportFrom):
+                kinds[child.lineno] = child_kind
+            visit(child, child_kind)
+
+    visit(tree, "module")
+    return kinds
+
+
+@cache
+def import_edges() -> tuple[Edge, ...]:
+    """Every import of a ``unav_core`` module by a ``unav_core`` module, with the packages it runs
+    (read once per test session)."""
+    edges: set[Edge] = set()
+    for path in sorted(ROOT.rglob("*.py")):
+        importer = _module_name(path)
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        kinds = _kinds(tree)
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Import | ast.ImportFrom):
+                continue
+            for target in _resolve(importer, path.name == "__init__.py", node):
+                parts = target.split(".")
+                # the packages above the target run first, unless the importer lives inside them
+                chain = [".".join(parts[:i]) for i in range(2, len(parts))]
+                for mod in [*chain, target]:
+                    if mod != importer and not (importer + ".").startswith(mod + "."):
+                        edges.add(Edge(importer, mod, node.lineno, kinds[node.lineno]))
+    return tuple(sorted(edges, key=str))
+
+
+def _stage(module: str) -> str:
+    parts = module.split(".")
+    top = parts[1] if len(parts) > 1 else "__init__"
+    return "cli" if top.startswith("cli_") else top
+
+
+def stage_violations(edges: tuple[Edge, ...] | list[Edge]) -> list[Edge]:
+    """Edges from a stage to a later one (or to a peer stage of equal rank)."""
+    bad = []
+    for e in edges:
+        src, dst = _stage(e.importer), _stage(e.imported)
+        if dst in ANYWHERE or src == dst or src in ANYWHERE:
+            continue
+        if STAGE_RANK[dst] >= STAGE_RANK[src]:
+            bad.append(e)
+    return bad
+
+
+def cycles(edges: tuple[Edge, ...] | list[Edge]) -> list[tuple[str, ...]]:
+    """Groups of modules that import each other (strongly connected components of size > 1)."""
+    graph = nx.DiGraph((e.importer, e.imported) for e in edges)
+    return sorted(tuple(sorted(c)) for c in nx.strongly_connected_components(graph) if len(c) > 1)
+
+
+def _violation_keys(edges: tuple[Edge, ...]) -> set[tuple[str, str]]:
+    """``(importing module, stage it must not import)`` of each violation."""
+    return {(e.importer, _stage(e.imported)) for e in stage_violations(edges)}
+
+
+KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
+    ("unav_core.env.render", "report"):
+        "env/render.py draw_episode imports report.figures (edge_segments, plot_network) inside the "
+        "function: env (stage 3) reaches up to report (stage 6); env room",
+    ("unav_core.study.results", "report"):
+        "study/results.py imports report.tables.complete_cities at module level: study (stage 5) "
+        "reaches up to report (stage 6); study room",
+}
+"""Stage-order violations outside the tasks room, each with its reason (issue #10 item 6)."""
+
+KNOWN_CYCLES: dict[tuple[str, ...], str] = {
+    ("unav_core.study.executors", "unav_core.study.grid"):
+        "study/executors.py imports study.grid under TYPE_CHECKING while study/grid.py imports "
+        "study.executors: a type-only cycle; study room",
+}
+"""Import cycles outside the tasks room, each with its reason."""
+
+
+def test_every_module_is_on_a_stage():
+    unplaced = {_stage(_module_name(p)) for p in ROOT.rglob("*.py")} - set(STAGE_RANK) - ANYWHERE
+    assert not unplaced, f"modules on no stage (add them to STAGE_RANK or ANYWHERE): {sorted(unplaced)}"
+
+
+def test_the_scanner_sees_module_local_and_type_checking_imports():
+    edges = {(e.importer, e.imported, e.kind) for e in import_edges()}
+    # `from .tasksets import TaskSet` at the top of tasks/curriculum.py
+    assert ("unav_core.tasks.curriculum", "unav_core.tasks.tasksets", "module") in edges
+    # `from ..maps.graph import ...` also runs the maps package
+    assert ("unav_core.tasks.tasksets", "unav_core.maps", "module") in edges
+    # a package's own modules do not depend on its __init__
+    assert not any(a.startswith("unav_core.tasks.") and b == "unav_core.tasks" for a, b, _ in edges)
+    assert {"module", "local", "type"} <= {kind for _, _, kind in edges}
+
+
+def test_the_rules_catch_a_backward_import_and_a_cycle():
+    backward = [Edge("unav_core.maps.graph", "unav_core.env.core", 1, "local")]
+    assert stage_violations(backward) == backward
+    loop = [Edge("unav_core.tasks.a", "unav_core.tasks.b", 1, "module"),
+            Edge("unav_core.tasks.b", "unav_core.tasks.a", 9, "local")]
+    assert cycles(loop) == [("unav_core.tasks.a", "unav_core.tasks.b")]
+    forward = [Edge("unav_core.env.core", "unav_core.tasks.curriculum", 1, "module"),
+               Edge("unav_core.env.core", "unav_core.config", 2, "module"),
+               Edge("unav_core.maps.graph", "unav_core.cache", 3, "module")]
+    assert stage_violations(forward) == [] and cycles(forward) == []
+
+
+def test_no_stage_imports_a_later_stage():
+    edges = import_edges()
+    new = [str(e) for e in stage_violations(edges) if (e.importer, _stage(e.imported)) not in KNOWN_VIOLATIONS]
+    assert not new, "imports of a later stage:\n" + "\n".join(new)
+
+
+def test_no_import_cycle():
+    new = [c for c in cycles(import_edges()) if c not in KNOWN_CYCLES]
+    assert not new, f"import cycles: {new}"
+
+
+@pytest.mark.parametrize("pair", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=r), id="->".join(k))
+                                  for k, r in KNOWN_VIOLATIONS.items()])
+def test_known_violation_is_fixed(pair):
+    assert pair not in _violation_keys(import_edges())
+
+
+@pytest.mark.parametrize("group", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=r), id="+".join(k))
+                                   for k, r in KNOWN_CYCLES.items()])
+def test_known_cycle_is_fixed(group):
+    assert group not in cycles(import_edges())

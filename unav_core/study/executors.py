@@ -1,0 +1,333 @@
+"""Where the runs of the grid execute: a local process pool or a Ray cluster.
+
+Both executors do the same thing with a run: a worker calls :func:`compute` (the run function,
+its error caught) and sends the :class:`Outcome` back to the driver, which stores it
+(:func:`unav_core.study.grid.run_grid` writes the content-keyed result store). Only the driver
+writes results, so resume, failure records and the skip-what-is-done logic do not depend on the
+executor, and a cluster needs no shared result folder.
+
+Stopping: a local worker exits when the process that started it dies (:func:`exit_with_parent`);
+an interrupted driver (Ctrl-C) kills its workers (local) or cancels its tasks (Ray) before the
+interrupt propagates. A cluster kills the tasks of a driver that died. A private Ray (no address)
+is watched by a guardian process (:func:`guard`) that kills whatever of it outlives the driver:
+Ray's own fate sharing leaves its dashboard and runtime-env agents behind when the driver is
+killed outright.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
+import psutil
+
+if TYPE_CHECKING:
+    from .grid import RunSpec
+
+EXECUTORS: tuple[str, ...] = ("local", "ray")
+"""Names accepted by ``run_grid(executor=...)`` and ``unav reproduce --executor``."""
+
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option (Linux ``<sys/prctl.h>``): signal this process gets when its parent dies."""
+
+RAY_MAX_RETRIES = 2
+"""Times Ray resubmits a run whose worker process died (a run that raises is never resubmitted)."""
+
+
+@dataclass
+class Outcome:
+    """What a worker sends back for one run.
+
+    Parameters
+    ----------
+    frame
+        The run's result (``None`` if it failed).
+    error
+        ``"Type: message"`` of the exception the run raised (``None`` if it succeeded).
+    traceback
+        Formatted traceback of that exception (empty on success).
+    seconds
+        Wall time of the run function in the worker.
+    code
+        :func:`unav_core.study.grid.code_version` as the worker sees it on its own disk.
+    """
+
+    frame: pd.DataFrame | None
+    error: str | None
+    traceback: str
+    seconds: float
+    code: str
+
+
+class Progress:
+    """The driver's progress bar: done / running / failed runs.
+
+    Parameters
+    ----------
+    bar
+        A tqdm bar whose total is the whole grid (cached runs counted as done).
+    """
+
+    def __init__(self, bar) -> None:
+        self.bar = bar
+        self.running = 0
+        self.failed = 0
+
+    def started(self) -> None:
+        """A run was handed to a worker."""
+        self.running += 1
+        self._show()
+
+    def finished(self, *, failed: bool) -> None:
+        """A run came back (stored or failed)."""
+        self.running -= 1
+        self.failed += int(failed)
+        self.bar.update(1)
+        self._show()
+
+    def _show(self) -> None:
+        self.bar.set_postfix(running=self.running, failed=self.failed, refresh=False)
+
+
+Record = Callable[[str, "Outcome | str"], None]
+"""``record(key, outcome)``: the driver's callback for a finished run; a string instead of an
+:class:`Outcome` is an error of the executor itself (worker died, node lost)."""
+
+
+def compute(spec: RunSpec, fn: Callable[[RunSpec], Any]) -> Outcome:
+    """Call ``fn(spec)`` and return its result as a frame, or the error it raised.
+
+    A dict result becomes a one-row frame; any other type is an error of the run.
+    """
+    from .grid import code_version
+
+    t0 = time.perf_counter()
+    try:
+        frame = as_frame(fn(spec))
+        return Outcome(frame, None, "", time.perf_counter() - t0, code_version())
+    except Exception as exc:
+        return Outcome(None, f"{type(exc).__name__}: {exc}", traceback.format_exc(),
+                       time.perf_counter() - t0, code_version())
+
+
+def as_frame(result: pd.DataFrame | Mapping[str, Any]) -> pd.DataFrame:
+    """Return a run function's result as a frame with a fresh index."""
+    if isinstance(result, pd.DataFrame):
+        return result.reset_index(drop=True)
+    if isinstance(result, Mapping):
+        return pd.DataFrame([dict(result)])
+    raise TypeError(f"run function must return a pandas DataFrame or a dict, got {type(result).__name__}")
+
+
+def limit_threads(threads: int) -> None:
+    """Limit this process's math-library and torch threads so workers do not oversubscribe cores."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(threads)
+
+
+def exit_with_parent(parent_pid: int, *, poll_s: float = 0.5) -> None:
+    """Make this process die as soon as ``parent_pid`` is no longer its parent.
+
+    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``);
+    elsewhere a daemon thread polls :func:`os.getppid` every ``poll_s`` seconds. A parent that
+    died before this call is caught by the same check.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent_pid, poll_s), daemon=True,
+                         name="exit-with-parent").start()
+
+
+def _watch_parent(parent_pid: int, poll_s: float) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(poll_s)
+    os._exit(1)
+
+
+def _init_local_worker(threads: int, parent_pid: int) -> None:
+    exit_with_parent(parent_pid)
+    limit_threads(threads)
+
+
+def run_local(todo: Mapping[str, RunSpec], fn: Callable, record: Record, progress: Progress, *,
+              workers: int) -> None:
+    """Run ``todo`` (key -> spec) in ``workers`` spawned processes, calling ``record`` per run.
+
+    At most ``workers`` runs are in flight, so the bar's running count is exact. A worker that
+    dies fails the runs in flight (the pool cannot tell whose run killed it) and the rest go to
+    a fresh pool. Ctrl-C (or any exception in the driver) kills the workers before it propagates.
+    """
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    context = multiprocessing.get_context("spawn")
+
+    def new_pool() -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_local_worker,
+                                   initargs=(threads, os.getpid()))
+
+    pool, broken = new_pool(), False
+    pending = iter(todo.items())
+    in_flight: dict[Future, str] = {}
+    try:
+        while True:
+            while not broken and len(in_flight) < workers and (item := next(pending, None)) is not None:
+                in_flight[pool.submit(compute, item[1], fn)] = item[0]
+                progress.started()
+            if not in_flight:
+                break
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in done:
+                key = in_flight.pop(future)
+                try:
+                    outcome: Outcome | str = future.result()
+                except BrokenProcessPool as exc:
+                    broken = True
+                    outcome = (f"worker process died ({exc}) before this run was stored; "
+                               "run the grid again to resume")
+                record(key, outcome)
+            if broken and not in_flight:
+                pool.shutdown(wait=True)
+                pool, broken = new_pool(), False
+    except BaseException:
+        _kill_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _kill_pool(pool: ProcessPoolExecutor) -> None:
+    """Kill a pool's workers now (a plain shutdown would wait for the running runs)."""
+    workers = list((pool._processes or {}).values())  # noqa: SLF001 - the pool has no public kill
+    for process in workers:
+        process.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in workers:
+        process.join(timeout=5)
+
+
+def _ray_task(spec: RunSpec, fn: Callable, cache_root: str) -> Outcome:
+    """One run in a Ray worker: the driver's cache folder, one torch thread, :func:`compute`."""
+    os.environ["UNAV_CACHE_DIR"] = cache_root
+    limit_threads(1)
+    return compute(spec, fn)
+
+
+def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
+            progress: Progress, *, address: str | None, cache_root: str, workers: int | None,
+            max_retries: int = RAY_MAX_RETRIES) -> None:
+    """Run ``todo`` (key -> spec) as Ray tasks (one CPU each), calling ``record`` per run.
+
+    Parameters
+    ----------
+    address
+        Ray cluster to join (``"auto"``: the one ``ray start`` runs on this node); ``None``
+        starts a private local Ray with every core, stopped again at the end. An already
+        initialised Ray (``ray.init`` by the caller) is used as it is.
+    cache_root
+        Cache folder every task uses (worlds, training checkpoints): the same path on every
+        node, which must be shared storage for a retried run to resume its checkpoint elsewhere.
+    workers
+        At most this many runs in flight; ``None``: as many as the cluster has CPUs (re-read as
+        nodes join).
+    max_retries
+        Times a run whose worker died is resubmitted; a run that raises is recorded, not retried.
+    """
+    import ray
+
+    started = not ray.is_initialized()
+    guardian = None
+    if started:
+        before = {p.pid for p in psutil.Process().children(recursive=True)}
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+        if address is None:
+            guardian = guard([p for p in psutil.Process().children(recursive=True) if p.pid not in before])
+    task = ray.remote(num_cpus=1, max_retries=max_retries)(_ray_task)
+    pending = iter(todo.items())
+    in_flight: dict[Any, str] = {}
+    try:
+        while True:
+            capacity = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+            while len(in_flight) < capacity and (item := next(pending, None)) is not None:
+                in_flight[task.remote(item[1], fn, cache_root)] = item[0]
+                progress.started()
+            if not in_flight:
+                break
+            done, _ = ray.wait(list(in_flight), num_returns=1)
+            for ref in done:
+                key = in_flight.pop(ref)
+                record(key, _ray_outcome(ray, ref, max_retries))
+    except BaseException:
+        for ref in in_flight:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+        if guardian is not None:
+            guardian.communicate(timeout=30)
+
+
+def guard(processes: list[psutil.Process]) -> subprocess.Popen:
+    """Start a guardian that kills ``processes`` as soon as this process dies or is done.
+
+    The guardian (its own session, so Ctrl-C does not reach it) waits for end-of-file on its
+    stdin, a pipe from this process: the pipe closes when this process exits, however it exits,
+    or when the caller closes it (``communicate()``). It then SIGKILLs those of ``processes``
+    that still run (matched by pid and start time, so a reused pid is left alone) and exits.
+    """
+    ids = [f"{p.pid}:{p.create_time()!r}" for p in processes]
+    return subprocess.Popen([sys.executable, "-c", "from unav_core.study.executors import _guardian; _guardian()",
+                             *ids], stdin=subprocess.PIPE, start_new_session=True)
+
+
+def _guardian() -> None:
+    sys.stdin.buffer.read()
+    for item in sys.argv[1:]:
+        pid, created = item.split(":")
+        try:
+            process = psutil.Process(int(pid))
+            if process.create_time() == float(created):
+                process.kill()
+        except psutil.NoSuchProcess:
+            pass
+
+
+def _ray_outcome(ray, ref, max_retries: int) -> Outcome | str:
+    """The outcome of a finished task, or why it has none: Ray could not start the run function
+    (e.g. it is not importable there), its worker died on every try, or the worker runs other code
+    than the driver."""
+    from . import grid
+
+    try:
+        outcome: Outcome = ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:  # raised outside the run function: not retried
+        lines = [line for line in str(exc).splitlines() if line.strip()]
+        return f"Ray could not run the task on its worker: {lines[-1] if lines else type(exc).__name__}"
+    except ray.exceptions.RayError as exc:  # the worker or its node died on every try
+        lines = str(exc).splitlines()
+        return (f"Ray task lost after {max_retries} retries ({type(exc).__name__}: "
+                f"{lines[0] if lines else ''}); run the grid again to resume")
+    if outcome.code != grid.code_version():
+        return (f"the worker runs unav_core code version {outcome.code}, the driver "
+                f"{grid.code_version()}: install the same code on every node of the cluster")
+    return outcome

@@ -1,0 +1,82 @@
+"""What a training run's log says about the run: convergence, final success, collapse.
+
+Both rules are fixed in advance and absolute, so they mean the same for every method and
+city, and a run that never learns is counted as such — never dropped, never "converged at
+its own plateau".
+
+Convergence episodes (Tables 5, 6, 8)
+    The first episode (1-based count) at which the success rate over the last
+    :data:`CONVERGENCE_WINDOW` training episodes reaches :data:`CONVERGENCE_TARGET`; a run
+    that never reaches it has no convergence episode (NaN) and is reported in ``n_converged``
+    of ``n`` runs.
+Collapse
+    A run is *collapsed* when its final training success — the success rate over the last
+    :data:`FINAL_FRACTION` of its episodes (at least :data:`CONVERGENCE_WINDOW`) — is below
+    :data:`COLLAPSE_SUCCESS`: it ends unable to reach goals. ``wait_fraction`` (share of wait
+    actions in those episodes) and ``timeout_fraction`` say whether it parks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+CONVERGENCE_TARGET = 0.5
+"""Rolling training success that counts as converged (half the training goals reached)."""
+CONVERGENCE_WINDOW = 100
+"""Episodes in the rolling success rate."""
+FINAL_FRACTION = 0.1
+"""Share of the last training episodes that make a run's final training success."""
+COLLAPSE_SUCCESS = 0.05
+"""Final training success below which a run counts as collapsed."""
+
+
+def convergence_episode(success: np.ndarray, *, target: float = CONVERGENCE_TARGET,
+                        window: int = CONVERGENCE_WINDOW) -> float:
+    """First episode (1-based) whose rolling ``window``-episode success rate reaches ``target``.
+
+    Returns NaN when the run never reaches it (or has fewer than ``window`` episodes).
+    """
+    s = np.asarray(success, dtype=float)
+    if len(s) < window:
+        return float("nan")
+    rolling = np.convolve(s, np.ones(window) / window, mode="valid")  # rolling[j]: episodes j .. j+window-1
+    hit = np.flatnonzero(rolling >= target - 1e-12)
+    return float(hit[0] + window) if len(hit) else float("nan")
+
+
+def final_window(log: pd.DataFrame) -> pd.DataFrame:
+    """The last :data:`FINAL_FRACTION` of a training log's episodes (at least the window)."""
+    n = max(CONVERGENCE_WINDOW, int(np.ceil(FINAL_FRACTION * len(log))))
+    return log.tail(n)
+
+
+def run_health(log: pd.DataFrame) -> dict[str, float | bool]:
+    """Convergence, final success, action mix and the collapse flag of one training log.
+
+    Parameters
+    ----------
+    log
+        The per-episode training log (columns ``success``, ``truncated``, ``steps``, ``waits``).
+
+    Returns
+    -------
+    dict
+        ``convergence_episodes`` (NaN: not converged), ``converged``, ``final_train_success``,
+        ``wait_fraction``, ``timeout_fraction``, ``collapsed``.
+
+    Raises
+    ------
+    ValueError
+        If the log is empty or lacks a column.
+    """
+    missing = {"success", "truncated", "steps", "waits"} - set(log.columns)
+    if len(log) == 0 or missing:
+        raise ValueError(f"run_health needs a non-empty training log with columns success, truncated, steps, "
+                         f"waits; missing: {sorted(missing) or 'rows'}")
+    conv = convergence_episode(log["success"].to_numpy())
+    tail = final_window(log)
+    final = float(tail["success"].mean())
+    return {"convergence_episodes": conv, "converged": bool(np.isfinite(conv)), "final_train_success": final,
+            "wait_fraction": float(tail["waits"].sum() / max(tail["steps"].sum(), 1)),
+            "timeout_fraction": float(tail["truncated"].mean()), "collapsed": bool(final < COLLAPSE_SUCCESS)}

@@ -1,0 +1,257 @@
+"""Aggregate statistics over training runs (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice").
+
+Every estimator takes runs grouped by *stratum* (a task, e.g. the city a run trained and was
+evaluated on): a mapping ``stratum -> 1-D array of per-run scores``. A plain array is one stratum.
+Confidence intervals come from the stratified percentile bootstrap: each bootstrap sample
+resamples runs with replacement *within* every stratum (keeping each stratum's run count), so a
+stratum's share of the pooled sample never changes. Each result carries its ``n`` (the number of
+runs) so that no interval is reported without it (:func:`format_interval`).
+
+With a single run in every stratum each resample equals the data, so the interval collapses to
+the point: that is no evidence of precision, only of n = 1, which the caller must show.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable, Mapping
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import stats as sps
+
+#: Runs grouped by stratum, or one flat array of runs (a single stratum).
+Scores = Mapping[Hashable, ArrayLike] | ArrayLike
+
+#: A statistic that reduces the runs along ``axis`` (like ``np.mean``, ``np.median``, :func:`iqm`).
+Statistic = Callable[..., np.ndarray | float]
+
+
+class Interval(NamedTuple):
+    """A point estimate, its confidence interval and the number of runs it rests on."""
+
+    point: float
+    low: float
+    high: float
+    n: int
+
+
+class ProfileBand(NamedTuple):
+    """A performance profile: fraction of runs above each threshold, with pointwise CIs."""
+
+    thresholds: np.ndarray
+    point: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    n: int
+
+
+def iqm(scores: ArrayLike, axis: int | None = None) -> np.ndarray | float:
+    """Interquartile mean: the mean of the middle 50 % of the scores.
+
+    Same convention as ``scipy.stats.trim_mean(scores, 0.25)``: ``floor(n / 4)`` values are cut
+    from each end of the sorted scores and the rest are averaged. For n < 4 nothing is cut (the
+    IQM is the mean); n = 4..7 cuts one value per end, n = 8..11 two, and so on.
+
+    Parameters
+    ----------
+    scores
+        Scores; flattened when ``axis`` is None.
+    axis
+        Axis to reduce along (the bootstrap passes ``axis=-1``).
+    """
+    values = np.asarray(scores, dtype=float)
+    if values.size == 0:
+        raise ValueError("iqm: no scores given (need at least one run)")
+    return sps.trim_mean(values, 0.25, axis=axis)
+
+
+def _strata(scores: Scores, name: str) -> dict[Hashable, np.ndarray]:
+    """Validate ``scores`` and return stratum -> 1-D float array."""
+    raw = scores if isinstance(scores, Mapping) else {"all": scores}
+    if not raw:
+        raise ValueError(f"{name}: no strata given (expected a mapping stratum -> per-run scores)")
+    strata = {}
+    for key, values in raw.items():
+        arr = np.asarray(values, dtype=float).ravel()
+        if arr.size == 0:
+            raise ValueError(f"{name}: stratum {key!r} has no runs; drop it or give it at least one score")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: stratum {key!r} holds non-finite scores {arr[~np.isfinite(arr)].tolist()}; "
+                             "decide what a missing run counts as before aggregating")
+        strata[key] = arr
+    return strata
+
+
+def _check_bootstrap_args(n_boot: int, confidence: float, name: str) -> None:
+    if n_boot < 1:
+        raise ValueError(f"{name}: n_boot={n_boot} must be at least 1")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"{name}: confidence={confidence} must lie strictly between 0 and 1")
+
+
+def _resample(strata: Mapping[Hashable, np.ndarray], n_boot: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """One (n_boot, n_k) matrix per stratum: runs drawn with replacement within the stratum."""
+    return [arr[rng.integers(0, arr.size, size=(n_boot, arr.size))] for arr in strata.values()]
+
+
+def _percentile_bounds(boot: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
+    alpha = 1.0 - confidence
+    return np.quantile(boot, alpha / 2, axis=0), np.quantile(boot, 1 - alpha / 2, axis=0)
+
+
+def stratified_bootstrap_ci(scores_by_task: Scores, statistic: Statistic = iqm, *, n_boot: int = 2000,
+                            confidence: float = 0.95, seed: int = 0) -> Interval:
+    """Statistic of the pooled runs with a stratified percentile-bootstrap CI.
+
+    Parameters
+    ----------
+    scores_by_task
+        Stratum -> per-run scores (or one flat array: a single stratum).
+    statistic
+        Reduces pooled runs along ``axis=-1`` (vectorised over bootstrap samples), e.g. :func:`iqm`,
+        ``np.mean``, ``np.median``.
+    n_boot
+        Number of bootstrap samples.
+    confidence
+        Coverage of the interval (0.95: the 2.5 and 97.5 percentiles of the bootstrap statistics).
+    seed
+        Seed of the resampling; the same inputs and seed give the same interval.
+
+    Returns
+    -------
+    Interval
+        ``point`` = statistic of the pooled runs, ``low``/``high`` = percentile bounds,
+        ``n`` = number of runs over all strata.
+    """
+    _check_bootstrap_args(n_boot, confidence, "stratified_bootstrap_ci")
+    strata = _strata(scores_by_task, "stratified_bootstrap_ci")
+    pooled = np.concatenate(list(strata.values()))
+    resamples = np.concatenate(_resample(strata, n_boot, np.random.default_rng(seed)), axis=1)
+    boot = np.asarray(statistic(resamples, axis=-1), dtype=float)
+    low, high = _percentile_bounds(boot, confidence)
+    return Interval(float(statistic(pooled, axis=-1)), float(low), float(high), int(pooled.size))
+
+
+def _pairwise_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) along the last axis of ``x`` and ``y``: wins count 1, ties 1/2 (= U / (n m))."""
+    diff = x[..., :, None] - y[..., None, :]
+    return (diff > 0).mean(axis=(-2, -1)) + 0.5 * (diff == 0).mean(axis=(-2, -1))
+
+
+def probability_of_improvement(x_runs_by_task: Scores, y_runs_by_task: Scores, *, n_boot: int = 2000,
+                               confidence: float = 0.95, seed: int = 0) -> Interval:
+    """Probability that a run of X scores higher than a run of Y, averaged over tasks.
+
+    Per task, P(X > Y) = U / (n m), the Mann-Whitney U statistic of X's n runs against Y's m runs
+    (each pair with x > y counts 1, a tie 1/2); the tasks' values are averaged with equal weight.
+    The CI resamples X's and Y's runs independently within each task.
+
+    Parameters
+    ----------
+    x_runs_by_task, y_runs_by_task
+        Task -> per-run scores; both must have the same tasks.
+    n_boot, confidence, seed
+        As in :func:`stratified_bootstrap_ci`.
+
+    Returns
+    -------
+    Interval
+        ``n`` is the smaller of X's and Y's total run counts (the coarser of the two samples).
+    """
+    _check_bootstrap_args(n_boot, confidence, "probability_of_improvement")
+    xs = _strata(x_runs_by_task, "probability_of_improvement (x)")
+    ys = _strata(y_runs_by_task, "probability_of_improvement (y)")
+    if set(xs) != set(ys):
+        raise ValueError(f"probability_of_improvement: X and Y cover different tasks (only X: "
+                         f"{sorted(map(str, set(xs) - set(ys)))}, only Y: {sorted(map(str, set(ys) - set(xs)))}); "
+                         "compare them on the tasks both have")
+    tasks = list(xs)
+    point = np.mean([_pairwise_improvement(xs[t], ys[t]) for t in tasks])
+    rng = np.random.default_rng(seed)
+    boot_x = _resample({t: xs[t] for t in tasks}, n_boot, rng)
+    boot_y = _resample({t: ys[t] for t in tasks}, n_boot, rng)
+    boot = np.mean([_pairwise_improvement(bx, by) for bx, by in zip(boot_x, boot_y)], axis=0)
+    low, high = _percentile_bounds(boot, confidence)
+    n = min(sum(a.size for a in xs.values()), sum(a.size for a in ys.values()))
+    return Interval(float(point), float(low), float(high), int(n))
+
+
+def performance_profile(scores: Scores, thresholds: ArrayLike, *, n_boot: int = 2000, confidence: float = 0.95,
+                        seed: int = 0) -> ProfileBand:
+    """Fraction of runs whose score exceeds each threshold tau, with stratified-bootstrap CIs.
+
+    Runs of all strata are pooled with equal weight per run; the pointwise CI at each tau comes
+    from the same bootstrap samples (resampled within strata).
+
+    Parameters
+    ----------
+    scores
+        Stratum -> per-run scores (or one flat array).
+    thresholds
+        The taus, in the scores' units.
+    n_boot, confidence, seed
+        As in :func:`stratified_bootstrap_ci`.
+    """
+    _check_bootstrap_args(n_boot, confidence, "performance_profile")
+    taus = np.asarray(thresholds, dtype=float).ravel()
+    if taus.size == 0:
+        raise ValueError("performance_profile: no thresholds given")
+    strata = _strata(scores, "performance_profile")
+    pooled = np.concatenate(list(strata.values()))
+    resamples = np.concatenate(_resample(strata, n_boot, np.random.default_rng(seed)), axis=1)
+    point = (pooled[:, None] > taus).mean(axis=0)
+    boot = (resamples[:, :, None] > taus).mean(axis=1)
+    low, high = _percentile_bounds(boot, confidence)
+    return ProfileBand(taus, point, low, high, int(pooled.size))
+
+
+def proportion_ci(successes: int, n: int, confidence: float = 0.95) -> Interval:
+    """Wilson score interval of a binomial proportion (e.g. episodes that reached the goal).
+
+    Unlike the normal approximation it stays inside [0, 1] and does not collapse at 0 or n
+    successes.
+
+    Parameters
+    ----------
+    successes
+        Number of successes, 0 <= successes <= n.
+    n
+        Number of trials, at least 1.
+    confidence
+        Coverage of the interval.
+    """
+    if n < 1:
+        raise ValueError(f"proportion_ci: n={n} trials; a proportion needs at least one")
+    if not 0 <= successes <= n:
+        raise ValueError(f"proportion_ci: successes={successes} must lie in [0, n={n}]")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"proportion_ci: confidence={confidence} must lie strictly between 0 and 1")
+    z = sps.norm.ppf(0.5 + confidence / 2)
+    p = successes / n
+    denom = 1 + z**2 / n
+    centre = (p + z**2 / (2 * n)) / denom
+    half = z / denom * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+    return Interval(float(p), float(max(0.0, centre - half)), float(min(1.0, centre + half)), int(n))
+
+
+def format_interval(point: float, low: float, high: float, n: int, *, scale: float = 100, digits: int = 1) -> str:
+    """Format an estimate as ``"57.5 [48.4, 66.6] (n=10)"``; every interval states its n.
+
+    Parameters
+    ----------
+    point, low, high, n
+        The estimate, its bounds and its number of runs (an :class:`Interval` unpacks into these).
+    scale
+        Factor applied before printing (100: fractions as percentages; 1 for values already in units).
+    digits
+        Decimal places.
+
+    Returns
+    -------
+    str
+        ``"n/a (n=...)"`` when the point is not finite (e.g. no runs).
+    """
+    if not np.isfinite(point):
+        return f"n/a (n={n})"
+    return f"{point * scale:.{digits}f} [{low * scale:.{digits}f}, {high * scale:.{digits}f}] (n={n})"

@@ -1,0 +1,90 @@
+"""The study of one profile: its profile resolved once, the cities that have data, their worlds.
+
+A :class:`Study` is what the rest of :mod:`unav_core.study` passes around instead of a profile
+name: the :class:`~unav_core.config.Profile`, the available cities (computed once), the
+reasons of the cities without data, and every city's :class:`~unav_core.env.NavWorld` (SUMO
+traffic, events, task set), built on first use and kept in memory; all of it is cached on
+disk by content. :func:`get_study` keeps one study per profile and process, so a grid worker
+resolves its profile once however many runs it does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+from ..config import Profile, get_profile
+from ..env import NavWorld, load_world
+from ..maps.dataset import load_study_graphs
+from ..tasks.scenario_types import SCENARIOS
+
+WORLD_SEED = 0
+"""Seed of every city's SUMO demand, events and task set (shared by all runs of all methods):
+seeds vary the learner and the episodes, not the city."""
+
+
+@dataclass
+class Study:
+    """A profile's study: its cities with data and their worlds.
+
+    Parameters
+    ----------
+    profile
+        The resolved profile.
+    cities
+        Keys of the profile's cities that have road data here, in registry order.
+    no_data
+        City key → why it has no data (the "no data" rows of every per-city table).
+    """
+
+    profile: Profile
+    cities: tuple[str, ...]
+    no_data: dict[str, str]
+    _worlds: dict[str, NavWorld] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_profile(cls, profile: Profile) -> Study:
+        """Resolve which of ``profile``'s cities have data (compiles or loads their graphs)."""
+        data = load_study_graphs(profile.cities, radius_m=profile.radius_m)
+        return cls(profile, tuple(c.city.key for c in data if c.available),
+                   {c.city.key: c.reason for c in data if not c.available})
+
+    @property
+    def name(self) -> str:
+        """The profile's name (what run specs carry)."""
+        return self.profile.name
+
+    @property
+    def scenario_keys(self) -> tuple[str, ...]:
+        """Keys of the six evaluation scenarios."""
+        return tuple(s.key for s in SCENARIOS)
+
+    def world(self, city: str) -> NavWorld:
+        """The world of ``city`` (built on first use; cached in memory and on disk).
+
+        Raises
+        ------
+        ValueError
+            If ``city`` has no road data in this study.
+        """
+        if city not in self.cities:
+            reason = self.no_data.get(city, "not one of the profile's cities")
+            raise ValueError(f"{city!r} has no world in the {self.name!r} study ({reason}); "
+                             f"available: {', '.join(self.cities) or 'none'}")
+        if city not in self._worlds:
+            self._worlds[city] = load_world(city, profile=self.name, radius_m=self.profile.radius_m,
+                                            seed=WORLD_SEED)
+        return self._worlds[city]
+
+    def prepare(self) -> tuple[str, ...]:
+        """Build (or load) every available city's world once, in this process, before grid workers
+        start: workers then only read the caches instead of racing to build the same SUMO network."""
+        for city in self.cities:
+            self.world(city)
+        return self.cities
+
+
+@lru_cache(maxsize=8)
+def get_study(profile: str) -> Study:
+    """The study of the named profile, resolved once per process."""
+    return Study.from_profile(get_profile(profile))
