@@ -32,7 +32,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from unav_core.cache import atomic_write_text
-from unav_core.study.grid import RunSpec, result_path, run_grid, run_key
+from unav_core.study.grid import RunSpec, result_path, run_grid
 
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_grid.json"
 
@@ -51,7 +51,7 @@ def short_run(spec: RunSpec) -> dict:
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return {"final_loss": float(loss)}
+    return {"final_loss": loss.item()}
 
 
 def measure(specs: list[RunSpec], executor: str, workers: int) -> dict:
@@ -62,8 +62,8 @@ def measure(specs: list[RunSpec], executor: str, workers: int) -> dict:
         report = run_grid(specs, short_run, workers=workers, executor=executor, progress=False)
         wall = time.perf_counter() - t0
         report.raise_on_failure()
-        run_s = sum(json.loads(pq.read_schema(result_path(run_key(s))).metadata[b"unav_spec"])["seconds"]
-                    for s in specs)
+        run_s = sum(json.loads(pq.read_schema(result_path(key)).metadata[b"unav_spec"])["seconds"]
+                    for key in report.computed)
     overhead = (wall * workers - run_s) / len(specs)
     print(f"{executor:5s} {workers} worker(s): {wall:6.2f} s wall, runs {run_s / len(specs):5.2f} s each, "
           f"overhead {overhead:5.2f} s per run", flush=True)

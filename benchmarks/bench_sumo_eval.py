@@ -118,6 +118,7 @@ def main() -> None:
             else:
                 frames = [evaluate_closed_loop(world, policies, idx, seed=0, workers=args.workers)]
             results[design] = _summary(frames, time.perf_counter() - t1)
+            print(f"{design}: {results[design]['wall_s']:.1f} s", flush=True)
     print(f"{'design':9s} {'wall s':>7s} {'runs':>5s} {'episodes':>8s} {'sim s':>8s} {'run wall s':>10s}  "
           "success % / ego-follow % per policy")
     for design, r in results.items():

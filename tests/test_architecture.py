@@ -152,12 +152,6 @@ def _violation_keys(edges: tuple[Edge, ...]) -> set[tuple[str, str]]:
 
 
 KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
-    ("unav_core.env.render", "report"):
-        "env/render.py draw_episode imports report.figures (edge_segments, plot_network) inside the "
-        "function: env (stage 3) reaches up to report (stage 6); env room",
-    ("unav_core.study.results", "report"):
-        "study/results.py imports report.tables.complete_cities at module level: study (stage 5) "
-        "reaches up to report (stage 6); study room",
 }
 """Stage-order violations outside the tasks room, each with its reason (issue #10 item 6)."""
 

@@ -131,6 +131,9 @@ def test_stopping_reproduce_leaves_nothing_behind_and_a_rerun_resumes(tmp_path, 
     """Ctrl-C (SIGINT to the process group) or SIGKILL of ``unav reproduce`` mid-grid: the kernel,
     the grid workers (and a private Ray) are gone within seconds; the rerun computes only the
     runs that had not finished (the finished ones come from the cache)."""
+    from unav_core.study.grid import code_version
+
+    code = code_version()
     books, repo = tmp_path / "nbs", tmp_path / "repo"
     _grid_notebook(books, tmp_path)
     (tmp_path / "flag").touch()
@@ -163,6 +166,8 @@ def test_stopping_reproduce_leaves_nothing_behind_and_a_rerun_resumes(tmp_path, 
     logs: list[str] = []
     reproduce("smoke", out_dir=tmp_path / "out", runs_dir=repo / "runs" / "smoke", log=logs.append)
     assert logs[-1].startswith("[1/1] 01_grid.ipynb done")
+    if code_version() != code:  # run keys include the code version (the kernel cannot pin it)
+        pytest.skip("unav_core was edited during the test, so the rerun's keys are new: resume not checkable")
     calls: dict[int, int] = {}
     for marker in (tmp_path / "calls").iterdir():
         seed = int(marker.name.split("-")[0])

@@ -83,9 +83,9 @@ def test_reward_terms_match_hand_computed_values(plus):
     # 0 -> 1: Φ-shaping τ(d(s) - γ d(s')) = 1e-3 (200 - 0.99*100); first move: no turn, no stop-go
     _, r, term, trunc, _ = env.step(_slot(g, 0, 1))
     assert r == pytest.approx(TAU * (200 - GAMMA * 100) - STEP) and not term and not trunc
-    # wait at 1: shaping τ(100 - 0.99*100), stop-go switch 0.02
+    # wait at 1: no shaping (d_geo unchanged), the wait cost 0.02 and a stop-go switch 0.02
     _, r, *_ = env.step(8)
-    assert r == pytest.approx(TAU * (100 - GAMMA * 100) - STEP - 0.02)
+    assert r == pytest.approx(-STEP - 0.02 - 0.02)
     # 1 -> 3: 90° turn (0.02 * 0.5) and moving away (d 100 -> 200), and a wait->move switch
     _, r, *_ = env.step(_slot(g, 1, 3))
     assert r == pytest.approx(TAU * (100 - GAMMA * 200) - STEP - 0.02 * 0.5 - 0.02)

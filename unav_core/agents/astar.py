@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..env.protocols import PlannerView
 from ..maps.graph import RoadGraph
 
 
@@ -194,7 +195,7 @@ class _Planner:
         for i in np.flatnonzero(np.logical_or(terminated, truncated)):
             self._plans[i] = []
 
-    def act(self, obs: dict[str, np.ndarray], env) -> np.ndarray:
+    def act(self, obs: dict[str, np.ndarray], env: PlannerView) -> np.ndarray:
         """One action per env: the slot of the next planned road, or wait (the last action)."""
         mask = np.asarray(obs["action_mask"]) > 0.5
         n, wait = mask.shape[0], mask.shape[1] - 1

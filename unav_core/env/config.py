@@ -3,12 +3,12 @@ and the names of the observation features."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..maps.sources import ROAD_CLASSES
+from ..validation import check_fields
 
 ROAD_FEATURES = ("rel_cos", "rel_sin", "length", *ROAD_CLASSES, "congestion",
                  "obstacle_seen", "closure_seen", "next_degree", "u_turn", "valid", "end_goal_dist")
@@ -68,21 +68,10 @@ class EnvConfig:
     start_time: str = "task"
 
     def __post_init__(self) -> None:
-        if int(self.max_actions_roads) < 1:
-            raise ValueError(f"EnvConfig.max_actions_roads (K) must be >= 1, got {self.max_actions_roads!r}")
-        for name in ("min_speed_mps", "step_limit_factor", "length_scale_m", "dist_scale_m",
-                     "speed_scale_mps", "obs_clip", "route_closure_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"EnvConfig.{name} must be a finite number > 0, got {v!r}")
-        for name in ("sensor_range_m", "closure_turnback_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"EnvConfig.{name} must be a finite number >= 0, got {v!r}")
-        if not 0.0 <= self.sensor_miss_rate <= 1.0:
-            raise ValueError(f"EnvConfig.sensor_miss_rate must be in [0, 1], got {self.sensor_miss_rate!r}")
-        if self.start_time not in ("task", "random"):
-            raise ValueError(f"EnvConfig.start_time must be 'task' or 'random', got {self.start_time!r}")
+        check_fields(self, positive=("min_speed_mps", "step_limit_factor", "length_scale_m", "dist_scale_m",
+                                     "speed_scale_mps", "obs_clip", "route_closure_s"),
+                     non_negative=("sensor_range_m", "closure_turnback_s"), unit=("sensor_miss_rate",),
+                     at_least={"max_actions_roads": 1, "min_step_limit": 1}, choices={"start_time": ("task", "random")})
         if any(not 0.0 <= f <= 1.0 for f in self.route_closure_at):
             raise ValueError(f"EnvConfig.route_closure_at must be fractions in [0, 1], got {self.route_closure_at!r}")
 
@@ -150,16 +139,9 @@ class RewardConfig:
     schedule_ramp: float = 0.3
 
     def __post_init__(self) -> None:
-        if self.shaping_mode not in ("potential", "paper"):
-            raise ValueError(f"RewardConfig.shaping_mode must be 'potential' or 'paper', got {self.shaping_mode!r}")
-        if self.schedule not in ("constant", "progress", "level"):
-            raise ValueError(f"RewardConfig.schedule must be 'constant', 'progress' or 'level', "
-                             f"got {self.schedule!r}")
-        for name in ("goal_bonus", "step_cost", "wait_cost", "collision_penalty", "shaping_tau", "turn_weight",
-                     "uturn_weight", "stop_go_weight", "schedule_start"):
-            v = getattr(self, name)
-            if not math.isfinite(v) or v < 0:
-                raise ValueError(f"RewardConfig.{name} must be finite and >= 0, got {v!r}")
+        check_fields(self, non_negative=("goal_bonus", "step_cost", "wait_cost", "collision_penalty", "shaping_tau",
+                                         "turn_weight", "uturn_weight", "stop_go_weight", "schedule_start"),
+                     choices={"shaping_mode": ("potential", "paper"), "schedule": ("constant", "progress", "level")})
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"RewardConfig.gamma must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.schedule_ramp <= 1.0:

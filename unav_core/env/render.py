@@ -22,9 +22,10 @@ def draw_episode(ax, graph: RoadGraph, *, route_nodes=(), goal: int | None = Non
                  route_label: str = "route", network: bool = True) -> None:
     """Draw the network (by road class), a route, obstacles (purple x), closures (black) and
     start/goal on ``ax``; call again with ``network=False`` to overlay another route."""
+    # lazy: matplotlib is imported only when something is drawn
     from matplotlib.collections import LineCollection
 
-    from ..report.figures import edge_segments, plot_network
+    from ..maps.drawing import edge_segments, plot_network
 
     if network:
         plot_network(ax, graph)

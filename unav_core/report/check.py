@@ -63,10 +63,11 @@ import yaml
 
 from ..cache import REPO_ROOT, atomic_write_text
 from ..maps.cities import CITIES
+from ..maps.city_rows import STATUS_NO_DATA
 from ..study.grid import code_version
 from ..study.methods import METHODS
 from .provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
-from .tables import STATUS_NO_DATA, to_markdown
+from .tables import to_markdown
 
 DEFAULT_TABLES_DIR = REPO_ROOT / "paper_tables"
 DEFAULT_EXPECTED_DIR = DEFAULT_TABLES_DIR / "expected"

@@ -1,8 +1,8 @@
 """Evaluation on held-out tasks: per-episode records, rates with confidence intervals, generalization.
 
-A policy is anything with ``reset(num_envs)``, ``act(obs, env) -> actions`` and, for
-policies with memory, ``observe(reward, terminated, truncated)`` (learned policies from
-:mod:`unav_core.agents` and the planners of :mod:`unav_core.agents.astar` alike). Each
+A policy is a :class:`~unav_core.agents.policy.Policy`: ``reset(num_envs)``,
+``act(obs, env) -> actions`` and ``observe(reward, terminated, truncated)`` (learned policies
+from :mod:`unav_core.agents` and the planners of :mod:`unav_core.agents.astar` alike). Each
 held-out task is driven exactly once (:class:`~unav_core.tasks.curriculum.FixedSampler`).
 
 Metrics (paper Table 4): success rate and collision rate (% of episodes), path length
@@ -18,12 +18,13 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from ..agents.policy import Policy
 from ..env import EPISODE_KEYS, EnvConfig, NavVectorEnv, NavWorld, RewardConfig
 from ..tasks.curriculum import FixedSampler
 from ..tasks.scenario_types import SCENARIOS
 
 
-def run_episodes(world: NavWorld, policy, task_indices: np.ndarray, *, num_envs: int = 64, seed: int = 0,
+def run_episodes(world: NavWorld, policy: Policy, task_indices: np.ndarray, *, num_envs: int = 64, seed: int = 0,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None) -> pd.DataFrame:
     """Drive ``policy`` once through each task of ``task_indices``; one row per episode.
 
@@ -54,8 +55,8 @@ def run_episodes(world: NavWorld, policy, task_indices: np.ndarray, *, num_envs:
     return pd.DataFrame([rows[i] for i in range(n)])
 
 
-def evaluate_scenarios(world: NavWorld, policy, *, scenarios: Sequence[str] | None = None, max_tasks: int | None = None,
-                       num_envs: int = 64, seed: int = 0, config: EnvConfig | None = None,
+def evaluate_scenarios(world: NavWorld, policy: Policy, *, scenarios: Sequence[str] | None = None,
+                       max_tasks: int | None = None, num_envs: int = 64, seed: int = 0, config: EnvConfig | None = None,
                        reward: RewardConfig | None = None) -> pd.DataFrame:
     """Held-out episodes of every scenario (column ``scenario_key`` added), ``max_tasks`` per scenario."""
     frames = []
@@ -129,7 +130,7 @@ def generalization_score(unseen_success: float, seen_success: float) -> float:
     return float(unseen_success / seen_success)
 
 
-def trace_episode(world: NavWorld, policy, task_index: int, *, seed: int = 0,
+def trace_episode(world: NavWorld, policy: Policy, task_index: int, *, seed: int = 0,
                   config: EnvConfig | None = None) -> dict:
     """Drive one task and record the route: ``nodes`` visited in order, the episode's outcome
     (``success``, ``collision``, ``path_length_m``, ``travel_time_s``) and the events on the map

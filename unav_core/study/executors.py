@@ -35,6 +35,8 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 import psutil
 
+from ..cache import cache_dir
+
 if TYPE_CHECKING:
     from .grid import RunSpec
 
@@ -225,17 +227,28 @@ def _kill_pool(pool: ProcessPoolExecutor) -> None:
         process.join(timeout=5)
 
 
-def _ray_task(spec: RunSpec, fn: Callable, cache_root: str) -> Outcome:
-    """One run in a Ray worker: the driver's cache folder, one torch thread, :func:`compute`."""
-    os.environ["UNAV_CACHE_DIR"] = cache_root
+def driver_environment() -> dict[str, str]:
+    """The driver's ``UNAV_*`` settings, its cache folder resolved, for the tasks it sends out:
+    a task reads the road data and the cache at the driver's paths on whichever node it runs."""
+    settings = {name: value for name, value in os.environ.items() if name.startswith("UNAV_")}
+    return {**settings, "UNAV_CACHE_DIR": str(cache_dir())}
+
+
+def _ray_task(spec: RunSpec, fn: Callable, environment: Mapping[str, str]) -> Outcome:
+    """One run in a Ray worker: the driver's ``UNAV_*`` settings, one torch thread, :func:`compute`."""
+    os.environ.update(environment)
     limit_threads(1)
     return compute(spec, fn)
 
 
 def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
-            progress: Progress, *, address: str | None, cache_root: str, workers: int | None,
+            progress: Progress, *, address: str | None, workers: int | None,
             max_retries: int = RAY_MAX_RETRIES) -> None:
     """Run ``todo`` (key -> spec) as Ray tasks (one CPU each), calling ``record`` per run.
+
+    Every task gets :func:`driver_environment`: it opens the road data and the cache (worlds,
+    training checkpoints) at the driver's paths, which must exist on every node, as shared
+    storage for a retried run to resume its checkpoint on another node.
 
     Parameters
     ----------
@@ -243,9 +256,6 @@ def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
         Ray cluster to join (``"auto"``: the one ``ray start`` runs on this node); ``None``
         starts a private local Ray with every core, stopped again at the end. An already
         initialised Ray (``ray.init`` by the caller) is used as it is.
-    cache_root
-        Cache folder every task uses (worlds, training checkpoints): the same path on every
-        node, which must be shared storage for a retried run to resume its checkpoint elsewhere.
     workers
         At most this many runs in flight; ``None``: as many as the cluster has CPUs (re-read as
         nodes join).
@@ -262,13 +272,14 @@ def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
         if address is None:
             guardian = guard([p for p in psutil.Process().children(recursive=True) if p.pid not in before])
     task = ray.remote(num_cpus=1, max_retries=max_retries)(_ray_task)
+    environment = driver_environment()
     pending = iter(todo.items())
     in_flight: dict[Any, str] = {}
     try:
         while True:
             capacity = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
             while len(in_flight) < capacity and (item := next(pending, None)) is not None:
-                in_flight[task.remote(item[1], fn, cache_root)] = item[0]
+                in_flight[task.remote(item[1], fn, environment)] = item[0]
                 progress.started()
             if not in_flight:
                 break

@@ -270,8 +270,7 @@ def run_grid(
         _check_picklable(fn)
     try:
         if executor == "ray" and todo:
-            run_ray(todo, fn, record, tracker, address=address, cache_root=str(cache_dir()),
-                    workers=workers)
+            run_ray(todo, fn, record, tracker, address=address, workers=workers)
         elif todo:
             workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
             if workers == 1 or len(todo) == 1:

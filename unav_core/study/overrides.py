@@ -35,6 +35,7 @@ from ..agents.train import TrainConfig
 from ..config import Profile
 from ..env import EnvConfig, RewardConfig
 from ..tasks.curriculum import CurriculumConfig
+from ..validation import check_fields
 from .methods import PLANNER_KINDS, Method
 
 
@@ -56,8 +57,7 @@ class SamplerConfig:
     difficulty_weights: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in ("curriculum", "uniform"):
-            raise ValueError(f"SamplerConfig.kind must be 'curriculum' or 'uniform', got {self.kind!r}")
+        check_fields(self, choices={"kind": ("curriculum", "uniform")})
         w = self.difficulty_weights
         if w is not None:
             if len(w) != 4 or any(not float(x) >= 0 for x in w) or sum(w) <= 0:

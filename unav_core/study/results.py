@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..report.tables import complete_cities
+from ..maps.city_rows import complete_cities
 from ..tasks.scenario_types import SCENARIOS
 from .evaluate import episode_metrics, generalization_score
 from .grid import load_results, run_grid

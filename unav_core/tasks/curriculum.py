@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ..validation import check_fields
 from .tasksets import TaskSet
 
 
@@ -95,12 +96,8 @@ class CurriculumConfig:
     start_level: int = 0
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.sample_tau) or self.sample_tau < 0:
-            raise ValueError(f"CurriculumConfig.sample_tau must be finite and >= 0, got {self.sample_tau!r}")
-        if int(self.window) < 1:
-            raise ValueError(f"CurriculumConfig.window must be >= 1, got {self.window!r}")
-        if not 0.0 <= self.threshold <= 1.0:
-            raise ValueError(f"CurriculumConfig.threshold must be in [0, 1], got {self.threshold!r}")
+        check_fields(self, non_negative=("sample_tau",), unit=("threshold",),
+                     at_least={"window": 1, "start_level": 0})
 
 
 def level_probabilities(D: np.ndarray, tau: float) -> np.ndarray:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..maps.graph import RoadGraph
+from ..validation import check_fields
 
 TERMS = ("d", "c", "o", "m")
 """The four difficulty terms of Eq. 7, in weight order (α, β, η, δ)."""
@@ -89,14 +90,7 @@ class DifficultyConfig:
         if np.any(w < 0) or w.sum() == 0:
             raise ValueError(
                 f"DifficultyConfig.weights {self.weights!r}: weights must be >= 0 and not all zero")
-        if int(self.n_levels) < 1:
-            raise ValueError(f"DifficultyConfig.n_levels must be >= 1, got {self.n_levels!r}")
-        if int(self.max_goals) < 1:
-            raise ValueError(f"DifficultyConfig.max_goals must be >= 1, got {self.max_goals!r}")
-        for name in ("min_distance_m", "turn_deg"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"DifficultyConfig.{name} must be finite and >= 0, got {v!r}")
+        check_fields(self, non_negative=("min_distance_m", "turn_deg"), at_least={"n_levels": 1, "max_goals": 1})
 
 
 DISTANCE_ONLY = (1.0, 0.0, 0.0, 0.0)
