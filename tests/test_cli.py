@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 
 import pytest
 
@@ -53,6 +54,17 @@ def test_train_resumes_and_evaluate_prints_held_out_cis(capsys):
     table = capsys.readouterr().out
     assert re.search(r"road_closures\s+\d+\.\d \[\d+\.\d, \d+\.\d\] \(n=6\)", table), table
     assert "collision %" in table and "path ratio" in table
+
+
+def test_evaluate_reads_the_run_folder_it_is_given(tmp_path, capsys):
+    # the grid's folder of a spec moves on when the library's code changes; a run keeps its own
+    assert main(TRAIN) == 0
+    moved = tmp_path / "run"
+    shutil.copytree(re.search(r"run folder: (\S+)", capsys.readouterr().out).group(1), moved)
+    before = (moved / "checkpoint.pt").stat().st_mtime_ns
+    assert main(["evaluate", str(moved), "--scenario", "congestion", "--tasks", "3"]) == 0
+    assert "(n=3)" in capsys.readouterr().out
+    assert (moved / "checkpoint.pt").stat().st_mtime_ns == before
 
 
 @pytest.mark.parametrize(("argv", "message"), [

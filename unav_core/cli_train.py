@@ -116,7 +116,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """``unav evaluate``: held-out metrics of a trained run, per scenario, with 95% CIs."""
-    from .study.runs import run_configs, train_method
+    from .agents.train import train
+    from .study.runs import run_configs, training_env
     from .study.worlds import get_study
 
     folder, spec = find_run(args.run)
@@ -126,9 +127,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if done < configs.train.total_episodes:
         raise ValueError(f"run {folder} has {done} of {configs.train.total_episodes} training episodes: finish it "
                          f"with `unav train` and the same arguments first")
-    scenarios = _check_scenarios(args.scenario or list(spec.scenarios), spec)
+    scenarios = _check_scenarios(args.scenario or list(spec.scenarios))
     study = get_study(spec.profile)
-    learner = train_method(spec).learner  # a finished run loads at once
+    # the run in `folder` itself (train_dir(spec) moves on when the library's code changes); finished: loads at once
+    learner = train(training_env(spec, configs), configs.learner, config=configs.train, out_dir=folder,
+                    resume=True).learner
     print(f"{spec.method} on {spec.city}, seed {spec.seed} ({folder.name}); greedy policy, held-out tasks")
     print(evaluation_table(study.world(args.city or spec.city), learner.policy(greedy=True, seed=spec.seed),
                            scenarios, max_tasks=args.tasks or study.profile.n_eval_tasks, seed=spec.seed,
@@ -142,7 +145,7 @@ def _episodes_logged(log: Path) -> int:
     return len(pd.read_parquet(log, columns=["episode"])) if log.is_file() else 0
 
 
-def _check_scenarios(names: list[str], spec: RunSpec) -> list[str]:
+def _check_scenarios(names: list[str]) -> list[str]:
     from .tasks.scenario_types import SCENARIOS
 
     known = [s.key for s in SCENARIOS]

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
-from test_grid import _calls, _specs, random_walk_run
+from test_grid import PINNED_CODE, _calls, _specs, random_walk_run
 
 from unav_core.study import grid
 from unav_core.study.grid import error_path, load_results, run_grid, run_key
@@ -60,18 +60,26 @@ def wait_gone(pids, *, timeout_s: float) -> list[int]:
     return alive
 
 
+def pin_code_version() -> None:
+    """Pin the code version (as test_grid does) so edits to unav_core during a test keep its keys."""
+    grid.code_version = lambda: PINNED_CODE
+
+
 @pytest.fixture(autouse=True)
 def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(grid, "code_version", lambda: PINNED_CODE)
 
 
 @pytest.fixture(scope="module")
 def local_ray():
-    """A real local Ray with two CPUs; its workers import this folder's run functions."""
+    """A real local Ray with two CPUs; its workers import this folder's run functions and pin the
+    code version like the driver."""
     import ray
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(HERE)}})
+             runtime_env={"env_vars": {"PYTHONPATH": str(HERE)},
+                          "worker_process_setup_hook": "test_executors.pin_code_version"})
     yield ray
     ray.shutdown()
 

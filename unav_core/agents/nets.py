@@ -305,53 +305,54 @@ class _MaskedLSTM(torch.autograd.Function):
     def forward(ctx, x, h0, c0, keep, w_ih, w_hh, bias):
         L, B, _ = x.shape
         H = h0.shape[-1]
-        gates = torch.addmm(bias, x.reshape(L * B, -1), w_ih.T).view(L, B, 4 * H)  # x_t W_ih + b, all steps
-        h_in, c_in = torch.empty(L, B, H), torch.empty(L, B, H)  # state entering step t, after the reset
-        c_all, hs = torch.empty(L, B, H), torch.empty(L, B, H)
-        h, c = h0, c0
+        x_proj = torch.addmm(bias, x.reshape(L * B, -1), w_ih.T).view(L, B, 4 * H)  # x_t W_ih + b, all steps
+        gates = torch.empty(L, B, 4 * H)  # activated i, f, g, o per step
+        state_in = torch.empty(L, B, 2, H)  # (h_{t−1}, C_{t−1}) entering step t, after the reset
+        state_out = torch.empty(L, B, 2, H)  # (h_t, C_t)
+        tanh_c = torch.empty(L, B, H)
+        pre = torch.empty(B, 4 * H)
+        state = torch.stack([h0, c0], dim=1)
         for t in range(L):
-            torch.mul(h, keep[t], out=h_in[t])
-            torch.mul(c, keep[t], out=c_in[t])
-            pre = gates[t].addmm_(h_in[t], w_hh.T)  # pre-activations of i, f, g, o
-            g_pre = pre[:, 2 * H:3 * H].clone()
-            pre.sigmoid_()  # Eq. 12–14: i_t, f_t, o_t (and g's slot, overwritten next)
-            i, f, g, o = pre.chunk(4, dim=-1)
-            g.copy_(g_pre.tanh_())  # Eq. 15: candidate memory C̃_t
-            c = torch.mul(f, c_in[t], out=c_all[t]).addcmul_(i, g)  # Eq. 16: C_t = f_t ⊙ C_{t−1} + i_t ⊙ C̃_t
-            h = torch.mul(o, c.tanh(), out=hs[t])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
+            s_in = torch.mul(state, keep[t].unsqueeze(-1), out=state_in[t])
+            torch.addmm(x_proj[t], s_in[:, 0], w_hh.T, out=pre)  # pre-activations of i, f, g, o
+            act = torch.sigmoid(pre, out=gates[t])  # Eq. 12–14: i_t, f_t, o_t (g's slot overwritten next)
+            i, f, g, o = act.chunk(4, dim=-1)
+            torch.tanh(pre[:, 2 * H:3 * H], out=g)  # Eq. 15: candidate memory C̃_t
+            state = state_out[t]
+            c = torch.mul(f, s_in[:, 1], out=state[:, 1]).addcmul_(i, g)  # Eq. 16: C_t = f_t ⊙ C_{t−1} + i_t ⊙ C̃_t
+            torch.mul(o, torch.tanh(c, out=tanh_c[t]), out=state[:, 0])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
         ctx.save_for_backward(x, keep, w_ih, w_hh)
-        ctx.intermediates = gates, h_in, c_in, c_all
-        return hs
+        ctx.intermediates = gates, state_in, tanh_c
+        return state_out[:, :, 0].contiguous()
 
     @staticmethod
     def backward(ctx, grad_hs):
         x, keep, w_ih, w_hh = ctx.saved_tensors
-        gates, h_in, c_in, c_all = ctx.intermediates
-        L, B, H = h_in.shape
+        gates, state_in, tanh_c = ctx.intermediates
+        L, B, H = tanh_c.shape
         i, f, g, o = gates.chunk(4, dim=-1)
-        tanh_c = c_all.tanh()
-        # Derivatives of the activations w.r.t. their pre-activations, all steps at once.
-        act_grad = gates * (1 - gates)  # σ' = σ(1 − σ) for i, f, o
-        act_grad[..., 2 * H:3 * H] = 1 - g * g  # tanh' = 1 − tanh² for g
+        # σ' = σ(1 − σ) for i, f, o; tanh' = 1 − tanh² for g; all steps at once.
+        act_grad = gates * (1 - gates)
+        act_grad[..., 2 * H:3 * H] = 1 - g * g
+        act_grad = act_grad.view(L, B, 4, H)
+        # ∂C_t/∂(i, f, g)_t = (C̃_t, C_{t−1}, i_t), times the activation derivative: d pre = dC ⊙ this.
+        via_c = torch.stack([g, state_in[:, :, 1], i], dim=2).mul_(act_grad[:, :, :3])
+        via_h = tanh_c * act_grad[:, :, 3]  # ∂h_t/∂o_t ⊙ σ'
         dh_dc = o * (1 - tanh_c * tanh_c)  # ∂h_t/∂C_t
         forget = f * keep  # ∂C_t/∂C_{t−1} through f_t, zero across a reset
-        d_pre = torch.empty_like(gates)
+        d_pre = torch.empty(L, B, 4, H)
         dh, dc = torch.zeros(B, H), torch.zeros(B, H)
         for t in reversed(range(L)):
             dh = dh + grad_hs[t]
-            di, df, dg, do = d_pre[t].chunk(4, dim=-1)
-            torch.mul(dh, tanh_c[t], out=do)
             dc = dc.addcmul_(dh, dh_dc[t])
-            torch.mul(dc, g[t], out=di)
-            torch.mul(dc, c_in[t], out=df)
-            torch.mul(dc, i[t], out=dg)
-            d_pre[t].mul_(act_grad[t])
-            dh = (d_pre[t] @ w_hh).mul_(keep[t])
+            torch.mul(dc.unsqueeze(1), via_c[t], out=d_pre[t, :, :3])
+            torch.mul(dh, via_h[t], out=d_pre[t, :, 3])
+            dh = (d_pre[t].view(B, 4 * H) @ w_hh).mul_(keep[t])
             dc = dc * forget[t]
         d_flat = d_pre.view(L * B, 4 * H)
         grad_x = (d_flat @ w_ih).view_as(x) if ctx.needs_input_grad[0] else None
-        return (grad_x, None, None, None, d_flat.T @ x.reshape(L * B, -1), d_flat.T @ h_in.view(L * B, H),
-                d_flat.sum(0))
+        h_in = state_in[:, :, 0].reshape(L * B, H)
+        return grad_x, None, None, None, d_flat.T @ x.reshape(L * B, -1), d_flat.T @ h_in, d_flat.sum(0)
 
 
 def masked_lstm(lstm: nn.LSTM, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], keep: torch.Tensor

@@ -30,7 +30,10 @@ step limit), 4 ``last_wait`` (the last action was wait).
 ``"goal"`` ``(F_goal,)`` (:data:`GOAL_FEATURES`): 0 ``dx``, 1 ``dy`` (goal − vehicle in
 metres / ``dist_scale_m``, east/north), 2 ``dist`` (straight-line distance / ``dist_scale_m``).
 
-``"action_mask"`` ``(K+1,)``: 1 where the action is allowed (same as ``info["action_mask"]``).
+``"action_mask"`` ``(K+1,)``: 1 where the action is allowed (same as ``info["action_mask"]`` and
+``env.action_masks()``, the sb3-contrib convention, so ``MaskablePPO`` trains on
+``gymnasium.make("IraqiUNav-v0", ...)`` without a wrapper; :mod:`unav_core.env.sb3` puts the
+batched env behind SB3's ``VecEnv``).
 
 There is no visited-node map and no remaining-shortest-path feature: memory is the
 policy's job (paper: LSTM).
