@@ -59,7 +59,7 @@ def _policies(world, folder: Path) -> dict:
     from unav_core.agents.sac import SACConfig
     from unav_core.agents.train import TrainConfig, train
     from unav_core.env import NavVectorEnv
-    from unav_core.sumo_eval.compare import CheckpointPolicy
+    from unav_core.sumo_eval.policies import CheckpointPolicy
 
     policies = {"astar": AStarPlanner, "astar_replan": ReplanningAStar}
     for name, cfg in (("ppo", PPOConfig()), ("ppo_lstm", PPOConfig(use_lstm=True)), ("sac", SACConfig())):

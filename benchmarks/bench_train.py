@@ -44,8 +44,9 @@ from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import TrainConfig, make_learner, train
 from unav_core.cache import atomic_path
-from unav_core.env import NavVectorEnv, load_world
+from unav_core.env import NavVectorEnv
 from unav_core.maps.graph import load_city_graph
+from unav_core.study.worlds import load_world
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
 
 

@@ -18,7 +18,7 @@ def erbil_crop() -> RoadGraph:
 def nav_world():
     """Navigation world on the real Erbil crop within 800 m of the centre: SUMO traffic, sampled
     events and a task set with short routes (200–700 m), built once (``smoke`` profile, cached)."""
-    from unav_core.env import load_world
+    from unav_core.study.worlds import load_world
     from unav_core.tasks.difficulty import DifficultyConfig
 
     return load_world("erbil", radius_m=800.0, profile="smoke",
@@ -29,7 +29,7 @@ def nav_world():
 def small_worlds():
     """Navigation worlds on every city with shared road data, within 800 m of the centre
     (``smoke`` profile settings: SUMO traffic, events, task sets with 200–700 m routes), cached."""
-    from unav_core.env import load_world
+    from unav_core.study.worlds import load_world
     from unav_core.tasks.difficulty import DifficultyConfig
 
     return {city: load_world(city, radius_m=800.0, profile="smoke",

@@ -33,7 +33,7 @@ STAGE_RANK = {"maps": 0, "traffic": 1, "tasks": 2, "env": 3, "agents": 4, "study
 """Position of each stage in the pipeline; a module may import only stages of lower rank or its own.
 The command line (``cli`` and its ``cli_*`` helper modules) sits above ``reproduce``, which it runs."""
 
-ANYWHERE = {"config", "cache", "__init__"}
+ANYWHERE = {"config", "cache", "validation", "__init__"}
 """Top-level modules every stage may import (``unav_core/__init__`` holds no imports)."""
 
 

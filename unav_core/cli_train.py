@@ -6,6 +6,8 @@ and the notebooks pick the run up; a killed run resumes from its checkpoint. ``-
 other than the profile's and every ``--set section.field=value`` become
 :attr:`RunSpec.overrides` (and so a run folder of their own). ``spec.json`` in the run folder
 records the spec, which is how ``unav evaluate RUN`` finds the run again.
+
+The library is imported inside the commands (lazy), so ``unav --help`` starts without torch or SUMO.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from .cache import atomic_write_text, cache_dir
 from .study.grid import RunSpec
+from .study.stats import format_interval, proportion_ci, stratified_bootstrap_ci
 
 SPEC_FILE = "spec.json"
 """Name of the file in a run folder that records its :class:`RunSpec`."""
@@ -161,7 +164,6 @@ def evaluation_table(world, policy, scenarios: list[str], *, max_tasks: int, see
     import pandas as pd
 
     from .study.evaluate import evaluate_scenarios
-    from .study.stats import format_interval, proportion_ci
 
     episodes = evaluate_scenarios(world, policy, scenarios=scenarios, max_tasks=max_tasks, seed=seed,
                                   config=configs.env, reward=configs.reward)
@@ -182,12 +184,9 @@ def evaluation_table(world, policy, scenarios: list[str], *, max_tasks: int, see
 
 def _mean_ci(values: np.ndarray, *, digits: int) -> str:
     """``"mean [low, high] (n=...)"`` with a bootstrap 95% CI of the mean."""
-    from .study.evaluate import bootstrap_ci
-    from .study.stats import format_interval
-
     if len(values) == 0:
         return "n/a (no success)"
-    return format_interval(float(values.mean()), *bootstrap_ci(values), len(values), scale=1, digits=digits)
+    return format_interval(*stratified_bootstrap_ci(values, np.mean), scale=1, digits=digits)
 
 
 def add_subcommands(sub: argparse._SubParsersAction) -> None:

@@ -323,7 +323,7 @@ def test_travel_times_and_congestion_come_from_recorded_sumo_speeds():
 
 
 def test_world_from_sumo_traffic_and_events():
-    from unav_core.env import load_world
+    from unav_core.study.worlds import load_world
     from unav_core.tasks.scenario_types import SCENARIOS
 
     world = load_world("erbil", radius_m=800.0, profile="smoke")
@@ -348,7 +348,7 @@ def test_world_from_sumo_traffic_and_events():
 
 
 def test_unknown_city_is_a_clear_error():
-    from unav_core.env import load_world
+    from unav_core.study.worlds import load_world
 
     with pytest.raises(ValueError, match="atlantis"):
         load_world("atlantis")

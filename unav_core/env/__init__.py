@@ -97,12 +97,14 @@ import gymnasium as gym
 
 from .config import EGO_FEATURES, EPISODE_KEYS, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
 from .gym_api import MaskedDiscrete, NavEnv, NavVectorEnv, observation_space
-from .world import NavWorld, load_world, no_events
+from .world import NavWorld, no_events
 
 __all__ = ["EGO_FEATURES", "EPISODE_KEYS", "GOAL_FEATURES", "ROAD_FEATURES", "EnvConfig", "MaskedDiscrete",
-           "NavEnv", "NavVectorEnv", "NavWorld", "RewardConfig", "load_world", "no_events",
+           "NavEnv", "NavVectorEnv", "NavWorld", "RewardConfig", "no_events",
            "observation_space"]
 
+# The entry points build the world first (SUMO traffic, events, tasks: the study's job), then the
+# env; gymnasium resolves the strings only when make() is called, so env/ imports nothing later.
 if "IraqiUNav-v0" not in gym.registry:
-    gym.register(id="IraqiUNav-v0", entry_point="unav_core.env:NavEnv",
-                 vector_entry_point="unav_core.env:NavVectorEnv")
+    gym.register(id="IraqiUNav-v0", entry_point="unav_core.study.worlds:make_env",
+                 vector_entry_point="unav_core.study.worlds:make_vector_env")

@@ -14,7 +14,7 @@ from ..tasks.curriculum import TaskSampler
 from .config import EGO_FEATURES, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
 from .core import NavCore
 from .render import render_env
-from .world import NavWorld, load_world
+from .world import NavWorld
 
 
 class MaskedDiscrete(spaces.Discrete):
@@ -40,15 +40,6 @@ def observation_space(K: int) -> spaces.Dict:
         "goal": spaces.Box(-clip, clip, (len(GOAL_FEATURES),), np.float32),
         "action_mask": spaces.Box(0.0, 1.0, (K + 1,), np.float32),
     })
-
-
-def _resolve_world(world: NavWorld | None, world_kwargs: dict[str, Any]) -> NavWorld:
-    """The given world, or one built by :func:`load_world` from the keyword arguments (not both)."""
-    if world is None:
-        return load_world(**world_kwargs)
-    if world_kwargs:
-        raise TypeError(f"unexpected arguments {sorted(world_kwargs)} together with world=")
-    return world
 
 
 class _CoreView:
@@ -104,8 +95,8 @@ class NavVectorEnv(_CoreView, VectorEnv):
     num_envs
         Number of vehicles.
     world
-        The :class:`NavWorld`; if omitted it is built by :func:`load_world` from
-        ``world_kwargs`` (``city=...``, ``radius_m=...``, ...) — the ``gymnasium.make_vec`` path.
+        The :class:`NavWorld` (built by :func:`unav_core.study.worlds.load_world`; the
+        ``gymnasium.make_vec("IraqiUNav-v0", city=...)`` path builds it for you).
     sampler
         Task sampler (default: uniform over the training split).
     config, reward
@@ -116,10 +107,9 @@ class NavVectorEnv(_CoreView, VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, num_envs: int = 1, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
+    def __init__(self, num_envs: int = 1, *, world: NavWorld, sampler: TaskSampler | None = None,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
-                 render_mode: str | None = None, **world_kwargs: Any) -> None:
-        world = _resolve_world(world, world_kwargs)
+                 render_mode: str | None = None) -> None:
         self._core = NavCore(world, num_envs, sampler, config or EnvConfig(), reward or RewardConfig())
         self.num_envs = self._core.N
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
@@ -218,10 +208,9 @@ class NavEnv(_CoreView, gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, *, world: NavWorld | None = None, sampler: TaskSampler | None = None,
+    def __init__(self, *, world: NavWorld, sampler: TaskSampler | None = None,
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
-                 render_mode: str | None = None, **world_kwargs: Any) -> None:
-        world = _resolve_world(world, world_kwargs)
+                 render_mode: str | None = None) -> None:
         self._core = NavCore(world, 1, sampler, config or EnvConfig(), reward or RewardConfig())
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
         self.observation_space = observation_space(self._core.K)

@@ -14,7 +14,7 @@ Usage::
     from unav_core.env import NavVectorEnv
     from unav_core.env.sb3 import SB3VecEnv
 
-    vec = SB3VecEnv(NavVectorEnv(64, city="erbil", radius_m=800.0, profile="smoke"), seed=0)
+    vec = SB3VecEnv(make_vector_env(64, city="erbil", radius_m=800.0, profile="smoke"), seed=0)
     MaskablePPO("MultiInputPolicy", vec, n_steps=32).learn(20_000)
 """
 

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import replace
 
 import numpy as np
 
 from ..maps.graph import RoadGraph
-from ..tasks.difficulty import DifficultyConfig, event_occupancy
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.tasksets import TaskSet
 from ..traffic import TrafficSeries
@@ -102,35 +100,3 @@ def _index_of(items: list, obj) -> int:
             return i
     items.append(obj)
     return len(items) - 1
-
-
-def load_world(city: str, *, radius_m: float | None = None, profile: str = "quick", seed: int = 0,
-               difficulty: DifficultyConfig | None = None) -> NavWorld:
-    """Build the world of ``city``: graph, SUMO traffic per level, events per scenario, tasks.
-
-    Uses :func:`unav_core.traffic.load_traffic` (both levels, ``profile.sumo_seconds``),
-    :func:`unav_core.traffic.events.sample_events` (per scenario, with its rate multipliers) and
-    :func:`unav_core.tasks.scenarios.load_task_set` (``profile.n_tasks``, ``profile.n_eval_tasks``);
-    all cached on disk. ``radius_m`` defaults to the profile's.
-    """
-    from ..config import get_profile
-    from ..maps.graph import load_city_graph
-    from ..tasks.scenarios import load_task_set
-    from ..traffic import load_traffic
-    from ..traffic.events import EventsConfig, sample_events
-
-    prof = get_profile(profile)
-    graph, _ = load_city_graph(city, radius_m=radius_m if radius_m is not None else prof.radius_m)
-    traffic = {lv: load_traffic(graph, lv, sim_seconds=prof.sumo_seconds, seed=seed)
-               for lv in sorted({s.traffic_level for s in SCENARIOS})}
-    by_condition: dict[tuple, EventTimeline] = {}
-    for sc in SCENARIOS:
-        if sc.condition not in by_condition:
-            cfg = replace(EventsConfig(), obstacle_rate_scale=sc.obstacle_rate_scale,
-                          closure_rate_scale=sc.closure_rate_scale, minor_rate_scale=sc.minor_rate_scale)
-            by_condition[sc.condition] = sample_events(graph, traffic[sc.traffic_level], config=cfg, seed=seed)
-    events = {sc.key: by_condition[sc.condition] for sc in SCENARIOS}
-    tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks,
-                          horizon_s=traffic["offpeak"].horizon_s, seed=seed,
-                          occupancy={k: event_occupancy(ev) for k, ev in events.items()}, config=difficulty)
-    return NavWorld(graph, tasks, traffic=traffic, events=events)

@@ -8,7 +8,7 @@ held-out task is driven exactly once (:class:`~unav_core.tasks.curriculum.FixedS
 Metrics (paper Table 4): success rate and collision rate (% of episodes), path length
 (metres driven in successful episodes, and relative to the shortest route), and the
 generalization score (success on a city left out of training ÷ success on it when seen).
-Confidence intervals are percentile-bootstrap 95 % intervals of the mean over seeds.
+Aggregation over runs (IQM, stratified bootstrap) is :mod:`unav_core.study.results`' job.
 """
 
 from __future__ import annotations
@@ -86,41 +86,6 @@ def episode_metrics(episodes: pd.DataFrame) -> dict[str, float]:
         "path_ratio": float(ratio.mean()) if len(ratio) else float("nan"),
         "travel_time_s": float(episodes.loc[ok, "travel_time_s"].mean()) if ok.any() else float("nan"),
     }
-
-
-def bootstrap_ci(values: Sequence[float], *, n_boot: int = 2000, level: float = 0.95,
-                 seed: int = 0) -> tuple[float, float]:
-    """Percentile-bootstrap confidence interval of the mean of ``values`` (NaNs dropped).
-
-    With a single value the interval is that value; with none it is ``(nan, nan)``.
-    """
-    x = np.asarray([v for v in values if np.isfinite(v)], dtype=float)
-    if len(x) == 0:
-        return float("nan"), float("nan")
-    if len(x) == 1:
-        return float(x[0]), float(x[0])
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), size=(n_boot, len(x)))].mean(axis=1)
-    alpha = (1.0 - level) / 2.0
-    return float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha))
-
-
-def summarize(per_seed: pd.DataFrame, by: Sequence[str], metrics: Sequence[str]) -> pd.DataFrame:
-    """Mean and bootstrap 95 % CI over seeds of each metric, per group ``by``.
-
-    ``per_seed`` holds one row per (group, seed) with the metric columns; the result has,
-    per metric, ``<metric>`` (mean), ``<metric>_lo`` and ``<metric>_hi``, plus ``n_seeds``.
-    """
-    rows = []
-    for key, grp in per_seed.groupby(list(by), sort=False, dropna=False):
-        row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
-        row["n_seeds"] = int(grp["seed"].nunique()) if "seed" in grp else len(grp)
-        for m in metrics:
-            vals = grp[m].to_numpy(dtype=float)
-            row[m] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
-            row[f"{m}_lo"], row[f"{m}_hi"] = bootstrap_ci(vals)
-        rows.append(row)
-    return pd.DataFrame(rows)
 
 
 def generalization_score(unseen_success: float, seen_success: float) -> float:

@@ -16,51 +16,28 @@ it with the study first: ``unav reproduce``), not replaced.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from ..cache import cache_dir, config_key
-from ..env import EnvConfig, NavWorld, load_world
-from ..maps.graph import RoadGraph
+from ..env import EnvConfig, NavWorld
 from ..study.evaluate import episode_metrics, run_episodes
 from ..study.grid import code_version
 from ..study.methods import aliases, get_method, method_label, methods_in
 from ..study.overrides import RunConfigs, build_configs
 from ..study.runs import planner, study_specs, train_dir
 from ..study.stats import proportion_ci
-from ..study.worlds import WORLD_SEED, get_study
+from ..study.worlds import WORLD_SEED, get_study, load_world
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.tasksets import TaskSet
 from .closed_loop import PolicyFactory, evaluate_closed_loop
+from .policies import CheckpointPolicy, NotTrainedError, PolicyTemplate
 
 CLOSED_LOOP_METHODS: tuple[str, ...] = methods_in("closed_loop")
 """Methods compared in closed loop (the oracle needs future travel times a live simulation lacks)."""
-
-
-class NotTrainedError(LookupError):
-    """A trained method has no checkpoint yet."""
-
-
-class PolicyTemplate:
-    """A policy factory that gives every closed-loop episode a fresh copy of one policy.
-
-    Parameters
-    ----------
-    policy
-        A policy (trained or planner); copied once here, so later use of the original (e.g. in
-        the graph env) does not change what the closed loop drives.
-    """
-
-    def __init__(self, policy: Any) -> None:
-        self.policy = copy.deepcopy(policy)
-
-    def __call__(self, graph: RoadGraph) -> Any:
-        return copy.deepcopy(self.policy)
 
 
 def closed_loop_tasks(tasks: TaskSet, *, per_scenario: int, window_s: float) -> np.ndarray:
@@ -71,37 +48,6 @@ def closed_loop_tasks(tasks: TaskSet, *, per_scenario: int, window_s: float) -> 
         idx = tasks.indices(split="eval", scenario=sc.key)
         out.append(idx[tasks.traffic_time_s[idx] < window_s][:per_scenario])
     return np.concatenate(out).astype(np.int64)
-
-
-class CheckpointPolicy:
-    """A policy factory for a trained checkpoint: each call (in the SUMO child process) loads the
-    weights with ``weights_only=True`` (:func:`unav_core.agents.train.load_checkpoint`) and returns the
-    evaluation policy: greedy over the valid actions, the study's action mode, unless ``greedy=False``
-    (actions sampled, as in training).
-
-    Raises
-    ------
-    NotTrainedError
-        If ``checkpoint`` does not exist.
-    """
-
-    def __init__(self, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = True) -> None:
-        self.checkpoint = Path(checkpoint)
-        if not self.checkpoint.exists():
-            raise NotTrainedError(f"no checkpoint at {self.checkpoint}: train the method first (unav reproduce)")
-        self.learner_config, self.seed, self.greedy = learner_config, seed, greedy
-
-    def __call__(self, graph: RoadGraph | None = None) -> Any:
-        from types import SimpleNamespace
-
-        from ..agents.train import load_checkpoint, make_learner
-        from ..env import observation_space
-
-        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig().max_actions_roads),
-                                 num_envs=1)
-        learner = make_learner(self.learner_config, spaces, seed=self.seed)
-        learner.load_state_dict(load_checkpoint(self.checkpoint)["learner"])
-        return learner.policy(greedy=self.greedy, seed=self.seed)
 
 
 def method_configs(method: str, profile: str, *, seed: int) -> RunConfigs:

@@ -1,0 +1,63 @@
+"""Policy factories the closed loop pickles into its SUMO child processes.
+
+Kept apart from :mod:`unav_core.sumo_eval.compare` so that a child unpickling them imports only
+the agents and the env, not the whole study.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from ..agents.train import load_checkpoint, make_learner
+from ..env import EnvConfig, observation_space
+from ..maps.graph import RoadGraph
+
+
+class NotTrainedError(LookupError):
+    """A trained method has no checkpoint yet."""
+
+
+class PolicyTemplate:
+    """A policy factory that gives every closed-loop episode a fresh copy of one policy.
+
+    Parameters
+    ----------
+    policy
+        A policy (trained or planner); copied once here, so later use of the original (e.g. in
+        the graph env) does not change what the closed loop drives.
+    """
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = copy.deepcopy(policy)
+
+    def __call__(self, graph: RoadGraph) -> Any:
+        return copy.deepcopy(self.policy)
+
+
+class CheckpointPolicy:
+    """A policy factory for a trained checkpoint: each call (in the SUMO child process) loads the
+    weights with ``weights_only=True`` (:func:`unav_core.agents.train.load_checkpoint`) and returns the
+    evaluation policy: greedy over the valid actions, the study's action mode, unless ``greedy=False``
+    (actions sampled, as in training).
+
+    Raises
+    ------
+    NotTrainedError
+        If ``checkpoint`` does not exist.
+    """
+
+    def __init__(self, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = True) -> None:
+        self.checkpoint = Path(checkpoint)
+        if not self.checkpoint.exists():
+            raise NotTrainedError(f"no checkpoint at {self.checkpoint}: train the method first (unav reproduce)")
+        self.learner_config, self.seed, self.greedy = learner_config, seed, greedy
+
+    def __call__(self, graph: RoadGraph | None = None) -> Any:
+        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig().max_actions_roads),
+                                 num_envs=1)
+        learner = make_learner(self.learner_config, spaces, seed=self.seed)
+        learner.load_state_dict(load_checkpoint(self.checkpoint)["learner"])
+        return learner.policy(greedy=self.greedy, seed=self.seed)
