@@ -106,10 +106,10 @@ def bench_learners(world, n_envs: int, episodes: int, probe: float) -> dict[str,
         gflops = rate * flops_per_env_step(world, n_envs, cfg, curriculum) / 1e9
         out[name] = {"env_steps_per_s": rate, "gflops": gflops, "probe_fraction": gflops / probe,
                      "env_steps": r.env_steps, "episodes": r.episodes, "wall_s": r.wall_s,
-                     "peak_rss_mb": peak_rss_mb()}
+                     "peak_rss_mb": peak_rss_mb(), "load_average_1min_after": os.getloadavg()[0]}
         print(f"{name:22s} {rate:9.0f} env-steps/s  {gflops:5.1f} GFLOP/s = {gflops / probe:4.0%} of the probe  "
               f"peak RSS {peak_rss_mb():5.0f} MB  ({r.env_steps} steps, {r.episodes} episodes, {r.wall_s:.1f} s, "
-              f"last-500 success {r.log['success'].tail(500).mean():.2f})", flush=True)
+              f"last-500 success {r.log['success'].tail(500).mean():.2f}, load {os.getloadavg()[0]:.1f})", flush=True)
     return out
 
 
@@ -155,8 +155,9 @@ def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     rate = model.num_timesteps / (time.perf_counter() - t0)
-    print(f"{'sb3 RecurrentPPO':22s} {rate:9.0f} env-steps/s  peak RSS {peak_rss_mb():5.0f} MB  "
-          f"({model.num_timesteps} steps)", flush=True)
+    print(f"{'sb3 RecurrentPPO':22s} {rate:9.0f} env-steps/s  GFLOP/s not counted (torch's FLOP counter sees "
+          f"none in nn.LSTM's oneDNN kernel)  peak RSS {peak_rss_mb():5.0f} MB  ({model.num_timesteps} steps)",
+          flush=True)
     return rate
 
 
@@ -189,12 +190,14 @@ def bench_astar(city: str, n_queries: int) -> tuple[float, float]:
 
 
 def machine() -> dict[str, object]:
-    """Commit, date, CPU model, cores and load of this run."""
+    """Commit (and whether the code differs from it), date, CPU model, cores and load of this run."""
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor())
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
-    return {"commit": commit, "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    repo = Path(__file__).resolve().parent.parent
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=repo).stdout.strip()
+    modified = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "unav_core", "benchmarks"], cwd=repo).returncode
+    return {"commit": commit, "code_modified_since_commit": modified != 0,
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "cpu": cpu, "cores": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
             "torch": torch.__version__}
 

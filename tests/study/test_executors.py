@@ -148,9 +148,12 @@ t.run_grid(t._specs(Path(sys.argv[2]), [0, 1], slow_seeds=[0, 1]), t.sleepy_run,
 """
 
 
-@pytest.mark.parametrize("executor", ["local", "ray"])
-def test_workers_die_with_their_driver(tmp_path, executor):
-    """SIGKILL the grid's driver mid-run: its workers (and a private Ray) leave no process behind."""
+@pytest.mark.parametrize(("executor", "sig"), [("local", signal.SIGKILL), ("local", signal.SIGINT),
+                                               ("ray", signal.SIGKILL), ("ray", signal.SIGINT)])
+def test_workers_die_with_their_driver(tmp_path, executor, sig):
+    """SIGKILL or SIGINT of the grid's driver mid-run: its workers (and a private Ray) leave no
+    process behind. The SIGINT goes to the driver alone, so the driver itself must stop workers
+    that never saw it (a plain pool shutdown would wait for the running runs)."""
     (tmp_path / "flag").touch()
     env = {**os.environ, "UNAV_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(HERE)}
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, str(HERE), str(tmp_path), executor], env=env,
@@ -159,9 +162,11 @@ def test_workers_die_with_their_driver(tmp_path, executor):
         workers = worker_pids(tmp_path, [0, 1], driver=driver)
         family = [p.pid for p in psutil.Process(driver.pid).children(recursive=True)]
         assert set(workers.values()) <= set(family)
-        driver.kill()
-        driver.wait(10)
+        os.kill(driver.pid, sig)
+        _, err = driver.communicate(timeout=15)
         assert wait_gone(family, timeout_s=15) == []
+        if sig == signal.SIGINT:
+            assert driver.returncode != 0 and b"KeyboardInterrupt" in err
     finally:
         if driver.poll() is None:
             driver.kill()

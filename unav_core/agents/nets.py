@@ -312,15 +312,17 @@ class _MaskedLSTM(torch.autograd.Function):
         tanh_c = torch.empty(L, B, H)
         pre = torch.empty(B, 4 * H)
         state = torch.stack([h0, c0], dim=1)
-        for t in range(L):
-            s_in = torch.mul(state, keep[t].unsqueeze(-1), out=state_in[t])
-            torch.addmm(x_proj[t], s_in[:, 0], w_hh.T, out=pre)  # pre-activations of i, f, g, o
-            act = torch.sigmoid(pre, out=gates[t])  # Eq. 12–14: i_t, f_t, o_t (g's slot overwritten next)
+        steps = zip(keep.unsqueeze(-1).unbind(0), x_proj.unbind(0), state_in.unbind(0), gates.unbind(0),
+                    state_out.unbind(0), tanh_c.unbind(0))  # per-step views, made once
+        for keep_t, x_t, s_in, act, s_out, tanh_c_t in steps:
+            torch.mul(state, keep_t, out=s_in)
+            torch.addmm(x_t, s_in[:, 0], w_hh.T, out=pre)  # pre-activations of i, f, g, o
+            torch.sigmoid(pre, out=act)  # Eq. 12–14: i_t, f_t, o_t (g's slot overwritten next)
             i, f, g, o = act.chunk(4, dim=-1)
             torch.tanh(pre[:, 2 * H:3 * H], out=g)  # Eq. 15: candidate memory C̃_t
-            state = state_out[t]
-            c = torch.mul(f, s_in[:, 1], out=state[:, 1]).addcmul_(i, g)  # Eq. 16: C_t = f_t ⊙ C_{t−1} + i_t ⊙ C̃_t
-            torch.mul(o, torch.tanh(c, out=tanh_c[t]), out=state[:, 0])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
+            c = torch.mul(f, s_in[:, 1], out=s_out[:, 1]).addcmul_(i, g)  # Eq. 16: C_t = f_t ⊙ C_{t−1} + i_t ⊙ C̃_t
+            torch.mul(o, torch.tanh(c, out=tanh_c_t), out=s_out[:, 0])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
+            state = s_out
         ctx.save_for_backward(x, keep, w_ih, w_hh)
         ctx.intermediates = gates, state_in, tanh_c
         return state_out[:, :, 0].contiguous()
@@ -342,13 +344,15 @@ class _MaskedLSTM(torch.autograd.Function):
         forget = f * keep  # ∂C_t/∂C_{t−1} through f_t, zero across a reset
         d_pre = torch.empty(L, B, 4, H)
         dh, dc = torch.zeros(B, H), torch.zeros(B, H)
-        for t in reversed(range(L)):
-            dh = dh + grad_hs[t]
-            dc = dc.addcmul_(dh, dh_dc[t])
-            torch.mul(dc.unsqueeze(1), via_c[t], out=d_pre[t, :, :3])
-            torch.mul(dh, via_h[t], out=d_pre[t, :, 3])
-            dh = (d_pre[t].view(B, 4 * H) @ w_hh).mul_(keep[t])
-            dc = dc * forget[t]
+        steps = zip(grad_hs.unbind(0), dh_dc.unbind(0), via_c.unbind(0), via_h.unbind(0), d_pre.unbind(0),
+                    keep.unbind(0), forget.unbind(0))  # per-step views, made once
+        for grad_h, dh_dc_t, via_c_t, via_h_t, d_pre_t, keep_t, forget_t in reversed(list(steps)):
+            dh = dh + grad_h
+            dc = dc.addcmul_(dh, dh_dc_t)
+            torch.mul(dc.unsqueeze(1), via_c_t, out=d_pre_t[:, :3])
+            torch.mul(dh, via_h_t, out=d_pre_t[:, 3])
+            dh = (d_pre_t.view(B, 4 * H) @ w_hh).mul_(keep_t)
+            dc = dc * forget_t
         d_flat = d_pre.view(L * B, 4 * H)
         grad_x = (d_flat @ w_ih).view_as(x) if ctx.needs_input_grad[0] else None
         h_in = state_in[:, :, 0].reshape(L * B, H)

@@ -219,7 +219,7 @@ def run_local(todo: Mapping[str, RunSpec], fn: Callable, record: Record, progres
 
 def _kill_pool(pool: ProcessPoolExecutor) -> None:
     """Kill a pool's workers now (a plain shutdown would wait for the running runs)."""
-    workers = list((pool._processes or {}).values())  # noqa: SLF001 - the pool has no public kill
+    workers = list((pool._processes or {}).values())  # the pool has no public way to kill them
     for process in workers:
         process.kill()
     pool.shutdown(wait=False, cancel_futures=True)

@@ -88,7 +88,15 @@ class ClosedLoopConfig:
         other at the start; which policy gets which slot rotates from task to task (policy ``p`` on
         the ``j``-th task: slot ``(p + j) mod P``), so no policy always drives in later traffic.
         30 s: a car at 10 m/s is 300 m down the road by then. The egos remain ordinary SUMO
-        vehicles to each other; ``ego_follow_s`` measures how long each one followed another.
+        vehicles to each other (SUMO has no per-pair "ignore"; egos that drove through each other
+        would register as collisions); ``ego_follow_s`` measures how long each one followed
+        another. Measured (``benchmarks/bench_sumo_eval.py``: Erbil within 1.5 km, quick profile,
+        30 tasks x 5 policies, three of them untrained learners that wander near their starts to
+        the step limit, the worst case): the share of A* / replanning A* episodes with another ego
+        as leader at some point was 0 % / 10 % when each policy had its own runs (egos of other
+        tasks only) and 13 % / 20 % in the shared runs; their success 93 % / 97 % vs 90 % / 90 %
+        (1 and 2 of 30 tasks, well inside the Wilson intervals; the time shift changes the traffic
+        met as well).
     ego_follow_m
         Look-ahead of ``vehicle.getLeader`` for ``ego_follow_s``.
     """

@@ -38,6 +38,10 @@ over the road's SUMO pieces), obstacle seen = an obstacle vehicle of the events 
 the road now, closure seen = the road's lanes are closed now (or it turned the ego back), each
 missed by the sensor with the env's ``sensor_miss_rate`` per (road, interval). Ego speed = mean
 speed since the previous decision (decisions are one road apart), 0 after a hold and at the start.
+
+(Over 450 lines on purpose: :class:`Ego` is one state machine — graph state, SUMO route, holds,
+take-backs — whose transitions read and write the same fields; split across modules they would
+have to share that state through a wider interface.)
 """
 
 from __future__ import annotations

@@ -18,14 +18,14 @@ Pipeline, one direction, every step cached by the content of its inputs:
 samples obstacles and closures on top of a series.
 """
 
-from .config import LEVELS, TRAFFIC_SEED, TRAFFIC_VERSION, TrafficConfig
+from .config import LEVELS, TRAFFIC_VERSION, TrafficConfig
 from .demand import write_demand
 from .metrics import network_speed, speed_ratio, traffic_summary, travel_time_index
 from .network import EdgePieces, SumoNetwork, graph_digest, run_netconvert, sumo_network, write_osm_xml
 from .series import TrafficSeries, load_traffic, load_traffic_many
 from .tools import SumoError, libsumo_env, sumo_home, sumo_tool, sumo_version, tool_env
 
-__all__ = ["LEVELS", "TRAFFIC_SEED", "TRAFFIC_VERSION", "EdgePieces", "SumoError", "SumoNetwork", "TrafficConfig",
+__all__ = ["LEVELS", "TRAFFIC_VERSION", "EdgePieces", "SumoError", "SumoNetwork", "TrafficConfig",
            "TrafficSeries", "graph_digest", "libsumo_env", "load_traffic", "load_traffic_many", "network_speed",
            "run_netconvert", "speed_ratio", "sumo_home", "sumo_network", "sumo_tool", "sumo_version",
            "tool_env", "traffic_summary", "travel_time_index", "write_demand", "write_osm_xml"]

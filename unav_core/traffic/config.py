@@ -10,9 +10,6 @@ TRAFFIC_VERSION = 2
 LEVELS = ("offpeak", "peak")
 """Demand levels, lightest first."""
 
-TRAFFIC_SEED = 0
-"""Seed of the one traffic dataset per city and level that a profile's runs share."""
-
 
 @dataclass(frozen=True)
 class TrafficConfig:
