@@ -3,9 +3,11 @@
 Each run trains a small torch MLP (one thread, fixed number of steps, seeded by the run), so a
 run's work does not depend on the executor. Every configuration starts from an empty result
 store. For each it prints the wall time, the speed-up over the same executor with one worker,
-and the overhead per run: (wall time x workers - the runs' own seconds, as measured inside the
+the overhead per run: (wall time x workers - the runs' own seconds, as measured inside the
 workers) / runs, i.e. worker start-up, imports, shipping specs and results, storing them and
-idle slots. Ray's start-up (``ray.init``) is timed apart: a cluster pays it once, not per grid.
+idle slots; and the CPU seconds each run got, which fall below its wall seconds when the cores
+are busy with other work. Ray's start-up (``ray.init``) is timed apart: a cluster pays it
+once, not per grid.
 
 Targets (issue 13): Ray with 2 workers >= 1.8x Ray with 1; overhead per run <= 1 s. The
 machine may be shared: the load average at the start is recorded with the results.
@@ -29,6 +31,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+import pandas as pd
 import pyarrow.parquet as pq
 
 from unav_core.cache import atomic_write_text
@@ -38,9 +41,11 @@ RESULTS = Path(__file__).resolve().parent / "results" / "bench_grid.json"
 
 
 def short_run(spec: RunSpec) -> dict:
-    """Train a 64-256-256-8 MLP with Adam for ``spec.overrides["steps"]`` steps on seeded data."""
+    """Train a 64-256-256-8 MLP with Adam for ``spec.overrides["steps"]`` steps on seeded data;
+    returns the final loss and the CPU seconds the run got (below its wall time on busy cores)."""
     import torch
 
+    cpu0 = time.process_time()
     torch.manual_seed(spec.seed)
     net = torch.nn.Sequential(torch.nn.Linear(64, 256), torch.nn.Tanh(), torch.nn.Linear(256, 256),
                               torch.nn.Tanh(), torch.nn.Linear(256, 8))
@@ -51,7 +56,7 @@ def short_run(spec: RunSpec) -> dict:
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return {"final_loss": loss.item()}
+    return {"final_loss": loss.item(), "cpu_s": time.process_time() - cpu0}
 
 
 def measure(specs: list[RunSpec], executor: str, workers: int) -> dict:
@@ -64,11 +69,13 @@ def measure(specs: list[RunSpec], executor: str, workers: int) -> dict:
         report.raise_on_failure()
         run_s = sum(json.loads(pq.read_schema(result_path(key)).metadata[b"unav_spec"])["seconds"]
                     for key in report.computed)
-    overhead = (wall * workers - run_s) / len(specs)
-    print(f"{executor:5s} {workers} worker(s): {wall:6.2f} s wall, runs {run_s / len(specs):5.2f} s each, "
-          f"overhead {overhead:5.2f} s per run", flush=True)
-    return {"executor": executor, "workers": workers, "wall_s": round(wall, 3),
-            "mean_run_s": round(run_s / len(specs), 3), "overhead_per_run_s": round(overhead, 3)}
+        cpu_s = sum(pd.read_parquet(result_path(key))["cpu_s"].item() for key in report.computed)
+    n = len(specs)
+    overhead = (wall * workers - run_s) / n
+    print(f"{executor:5s} {workers} worker(s): {wall:6.2f} s wall, runs {run_s / n:5.2f} s each "
+          f"({cpu_s / n:4.2f} s of CPU), overhead {overhead:5.2f} s per run", flush=True)
+    return {"executor": executor, "workers": workers, "wall_s": round(wall, 3), "mean_run_s": round(run_s / n, 3),
+            "mean_run_cpu_s": round(cpu_s / n, 3), "overhead_per_run_s": round(overhead, 3)}
 
 
 def machine() -> dict:
