@@ -33,11 +33,15 @@ def test_every_notebook_has_a_parameters_cell():
         assert len(tagged) == 1, f"{book.name} needs exactly one cell tagged 'parameters'"
         names = {p.name for p in PythonTranslator.inspect(tagged[0])}
         assert {"profile", "out_dir"} <= names, f"{book.name}: papermill cannot parse its parameters"
+        if "results.study_results(" in "".join(c.source for c in nb.cells):  # notebooks that run the grid
+            assert {"workers", "executor", "address", "overrides"} <= names, book.name
 
 
 TABLES = ("table2_dataset", "scenarios", "dataset_states", "table5_cities", "table6_baselines",
-          "table7_city_methods", "table8_ablation", "fig2_scenarios", "generalization", "convergence_episodes")
-FIGURES = ("fig_city_networks", "fig2_scenarios", "fig3_learning_curves", "fig4_paths")
+          "table7_city_methods", "table8_ablation", "fig2_scenarios", "generalization", "convergence_episodes",
+          "runs", "collapse", "performance_profiles", "spatial_holdout", "budget_curve")
+FIGURES = ("fig_city_networks", "fig2_scenarios", "fig3_learning_curves", "fig4_paths", "fig_performance_profiles",
+           "fig_budget_curve")
 
 
 def test_smoke_profile_end_to_end(tmp_path):
@@ -62,6 +66,9 @@ def test_smoke_profile_end_to_end(tmp_path):
     t6 = pd.read_csv(out / "paper_tables" / "table6_baselines.csv")
     assert {"astar", "astar_replan", "oracle", "ppo", "ppo_lstm", "sac", "proposed"} <= set(t6["method"])
     assert t6["success_rate_pct"].between(0, 100).all()
+    assert (t6["n_runs"] >= 1).all() and {"n_collapsed", "p_proposed_better"} <= set(t6.columns)
+    runs_csv = pd.read_csv(out / "paper_tables" / "runs.csv")
+    assert {"unseen_city", "seen_area", "unseen_area", "held_out"} <= set(runs_csv["eval_set"])
     t5 = pd.read_csv(out / "paper_tables" / "table5_cities.csv")
     assert (t5.loc[t5.city.isin(["basra", "najaf", "diyala"]), "status"] == "no data").all()
     logs.clear()

@@ -9,7 +9,7 @@ import torch
 
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
-from unav_core.agents.train import TrainConfig, TrainingDivergedError, convergence_episode, load_checkpoint, train
+from unav_core.agents.train import TrainConfig, TrainingDivergedError, load_checkpoint, train
 from unav_core.env import NavVectorEnv
 from unav_core.study.evaluate import run_episodes
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
@@ -34,18 +34,6 @@ class RandomPolicy:
         valid = obs["action_mask"] > 0.5
         u = self.rng.random(valid.shape) * valid
         return u.argmax(axis=1)
-
-
-def test_convergence_episode_definition():
-    # 50 failures then successes at rate 1: plateau 1, window 10 → first window with ≥ 9 successes
-    # ends at episode 59 (episodes 50..58 are 9 successes in episodes 49..58).
-    s = np.r_[np.zeros(50), np.ones(150)]
-    assert convergence_episode(s, window=10, fraction=0.9) == 59
-    assert np.isnan(convergence_episode(np.zeros(300), window=10))
-    assert np.isnan(convergence_episode(np.ones(5), window=10))
-    # plateau 0.5 (alternating at the end): 90% of it = 0.45 is first reached by a window of 5/10
-    alt = np.r_[np.zeros(100), np.tile([1.0, 0.0], 100)]
-    assert convergence_episode(alt, window=10, fraction=0.9) == 109
 
 
 @pytest.mark.parametrize(("learner", "every", "kill_at"), [

@@ -41,12 +41,9 @@ A NaN/inf reward from the env, loss or gradient norm raises :class:`TrainingDive
 naming the update; the parameters are not stepped and the last checkpoint on disk (the
 last good state) is kept.
 
-Convergence episodes (Table 8)
-------------------------------
-:func:`convergence_episode`: with ``r_i`` the success rate over the ``window`` episodes
-ending at episode ``i`` and the plateau ``P`` the success rate over the last
-``plateau_fraction`` of the run, the convergence episode is the first ``i`` (1-based count
-of episodes) with ``r_i >= fraction · P``; undefined (NaN) when ``P = 0``.
+Convergence episodes and collapse
+---------------------------------
+Read off the log by :mod:`unav_core.study.run_health` (one fixed, absolute definition for every run).
 """
 
 from __future__ import annotations
@@ -130,10 +127,6 @@ class TrainResult:
     @property
     def episodes(self) -> int:
         return len(self.log)
-
-    def convergence_episode(self, **kwargs) -> float:
-        """:func:`convergence_episode` of this run's success column."""
-        return convergence_episode(self.log["success"].to_numpy(), **kwargs)
 
 
 def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int) -> Learner:
@@ -240,38 +233,6 @@ def _set_deterministic_algorithms(mode: bool) -> None:
     torch._C._set_deterministic_algorithms(mode)
 
 
-def convergence_episode(success: np.ndarray, *, window: int = 100, fraction: float = 0.9,
-                        plateau_fraction: float = 0.1) -> float:
-    """First episode (1-based count) whose rolling success rate reaches ``fraction`` of the plateau.
-
-    Parameters
-    ----------
-    success
-        0/1 success per training episode, in order.
-    window
-        Episodes in the rolling success rate.
-    fraction
-        Share of the plateau to reach (90 %).
-    plateau_fraction
-        The plateau is the success rate over this last share of the episodes (at least
-        ``window`` episodes).
-
-    Returns
-    -------
-    float
-        The episode count, or NaN if the plateau is 0 or the log is shorter than ``window``.
-    """
-    s = np.asarray(success, dtype=float)
-    if s.size < window:
-        return float("nan")
-    plateau = s[-max(window, int(np.ceil(plateau_fraction * s.size))):].mean()
-    if plateau <= 0:
-        return float("nan")
-    rolling = np.convolve(s, np.ones(window) / window, mode="valid")  # rolling[j] ends at episode j + window
-    hit = np.flatnonzero(rolling >= fraction * plateau - 1e-12)
-    return float(hit[0] + window)
-
-
 class _EpisodeLog:
     """Columns of finished episodes, appended per vector step."""
 
@@ -308,6 +269,7 @@ class _EpisodeLog:
         self.cols = {k: [v] for k, v in state["cols"].items()}
         self.n = len(next(iter(state["cols"].values()))) if state["cols"] else 0
         self._recent = list(state["recent"])
+
 
 
 def _checkpoint_globals() -> list:

@@ -67,7 +67,8 @@ def study_results(profile: str, *, workers: int | None = None, executor: str = "
     study = get_study(profile)
     study.prepare()
     specs = study_specs(study, overrides=overrides) + generalization_specs(study, overrides=overrides)
-    workers = study.profile.workers if workers is None else workers
+    if workers is None and executor == "local":  # Ray: every CPU of the cluster
+        workers = study.profile.workers
     run_grid(specs, run_spec, workers=workers, progress=progress, executor=executor, address=address)
     episodes = with_aliases(load_results(specs))
     return StudyResults(study, episodes, per_run(episodes))
