@@ -15,6 +15,7 @@ finished notebooks are skipped and finished grid runs are read from the cache.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import signal
@@ -121,18 +122,55 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
     placement = {"executor": executor, "address": address}
     books = notebooks(only)
     done: list[Path] = []
-    with _stop_signals_interrupt():
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    with _stop_signals_interrupt(), _PeakMemory() as memory:
         for i, book in enumerate(books, 1):
+            t0 = time.perf_counter()
             try:
                 done.append(_run_notebook(pm, book, i, len(books), parameters, placement, runs_dir,
                                           force=force, log=log))
+                timings[book.name] = round(time.perf_counter() - t0, 1)
             except KeyboardInterrupt:
                 (runs_dir / f".{book.stem}.stamp").unlink(missing_ok=True)
                 raise ReproductionInterruptedError(
                     f"stopped during {book.name} (notebook {i} of {len(books)}; {len(done)} finished before "
                     f"it): its kernel and grid workers are stopped. Run the same command again to resume "
                     f"(finished notebooks are skipped, finished grid runs come from the cache)") from None
+    total = time.perf_counter() - start
+    log(f"all {len(books)} notebooks in {total / 60:.1f} min; peak memory of the process tree "
+        f"{memory.peak_bytes / 2**30:.2f} GiB")
+    atomic_write_text(runs_dir / "timings.json", json.dumps(
+        {"profile": profile, "notebooks_s": timings, "total_s": round(total, 1),
+         "peak_memory_gib": round(memory.peak_bytes / 2**30, 2), "code_version": code_version()}, indent=2) + "\n")
     return done
+
+
+class _PeakMemory:
+    """Largest total RSS of this process and all its descendants (kernels, grid workers, SUMO),
+    sampled every second in a background thread while the reproduction runs."""
+
+    def __enter__(self) -> _PeakMemory:
+        import psutil
+
+        self.peak_bytes, self._stop = 0, threading.Event()
+        me = psutil.Process()
+
+        def sample() -> None:
+            while not self._stop.wait(1.0):
+                total = 0
+                for proc in [me, *me.children(recursive=True)]:
+                    with contextlib.suppress(psutil.Error):  # a child that just ended
+                        total += proc.memory_info().rss
+                self.peak_bytes = max(self.peak_bytes, total)
+
+        self._thread = threading.Thread(target=sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 def _run_notebook(pm, book: Path, i: int, n: int, parameters: dict, placement: dict, runs_dir: Path, *,
