@@ -9,16 +9,15 @@ import torch
 
 from unav_core.agents.nets import (
     ActorCritic,
-    FlatAdam,
     NetConfig,
     NonFiniteError,
     ObsShapes,
     masked_entropy,
     masked_logits,
     masked_lstm,
-    optimizer_step,
     sample_actions,
 )
+from unav_core.agents.optim import FlatAdam, optimizer_step
 from unav_core.agents.ppo import PPOConfig, gae, ppo_loss
 
 SHAPES = ObsShapes(n_slots=4, road_features=5, ego_features=3, goal_features=2)

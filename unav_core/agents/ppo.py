@@ -43,19 +43,18 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ..validation import check_fields
 from .nets import (
     OBS_KEYS,
     ActorCritic,
-    FlatAdam,
     NetConfig,
     ObsShapes,
-    check_config_ranges,
     check_finite_reward,
     masked_entropy,
-    optimizer_step,
     sample_actions,
     to_tensors,
 )
+from .optim import FlatAdam, optimizer_step
 
 
 @dataclass(frozen=True)
@@ -125,9 +124,8 @@ class PPOConfig:
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
-        check_config_ranges(self, positive=("learning_rate", "batch_size", "rollout_steps", "bptt_steps",
-                                            "update_epochs", "max_grad_norm", "reward_scale"),
-                            unit=("gamma", "gae_lambda"))
+        check_fields(self, positive=("learning_rate", "batch_size", "rollout_steps", "bptt_steps", "update_epochs",
+                                     "max_grad_norm", "reward_scale"), unit=("gamma", "gae_lambda"))
         if self.rollout_steps % self.bptt_steps:
             raise ValueError(f"PPOConfig.rollout_steps ({self.rollout_steps}) must be a multiple of "
                              f"bptt_steps ({self.bptt_steps})")

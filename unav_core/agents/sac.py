@@ -28,21 +28,19 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ..validation import check_fields
 from .nets import (
     OBS_KEYS,
-    FlatAdam,
     GoalConditionedMLP,
     NetConfig,
     ObsShapes,
-    check_config_ranges,
     check_finite_reward,
-    flatten_parameters,
     masked_entropy,
     masked_logits,
-    optimizer_step,
     sample_actions,
     to_tensors,
 )
+from .optim import FlatAdam, flatten_parameters, optimizer_step
 
 
 @dataclass(frozen=True)
@@ -97,9 +95,8 @@ class SACConfig:
     net: NetConfig = field(default_factory=NetConfig)
 
     def __post_init__(self):
-        check_config_ranges(self, positive=("learning_rate", "batch_size", "buffer_size", "rollout_steps",
-                                            "gradient_steps", "initial_alpha", "reward_scale"),
-                            unit=("gamma", "tau", "target_entropy_scale"))
+        check_fields(self, positive=("learning_rate", "batch_size", "buffer_size", "rollout_steps", "gradient_steps",
+                                     "initial_alpha", "reward_scale"), unit=("gamma", "tau", "target_entropy_scale"))
 
 
 def target_entropy(mask: torch.Tensor, scale: float) -> torch.Tensor:

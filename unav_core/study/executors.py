@@ -30,15 +30,13 @@ from collections.abc import Callable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pandas as pd
 import psutil
 
 from ..cache import cache_dir
-
-if TYPE_CHECKING:
-    from .grid import RunSpec
+from .spec import RunSpec
 
 EXECUTORS: tuple[str, ...] = ("local", "ray")
 """Names accepted by ``run_grid(executor=...)`` and ``unav reproduce --executor``."""

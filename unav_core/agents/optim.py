@@ -1,0 +1,114 @@
+"""Adam over one flat parameter buffer, and the guarded optimiser step the learners share.
+
+All of a network's parameters and gradients live in one contiguous buffer each, so an Adam step
+and the global-norm gradient clip are a handful of vector operations instead of a few per tensor
+(the per-op overhead dominated the small networks' updates on CPU).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from .nets import NonFiniteError
+
+
+class FlatAdam:
+    """Adam (Kingma & Ba 2015; ``torch.optim.Adam``'s update, no weight decay) over one flat buffer.
+
+    The parameters become views into one contiguous tensor, their ``.grad`` views into a
+    second one, so a step is a few vector operations over all parameters at once instead
+    of a Python loop over tensors. Every parameter takes part in every step (the learners'
+    losses reach all of them); a parameter without gradient counts as gradient 0.
+
+    Parameters
+    ----------
+    params
+        The parameters to optimise (moved into the flat buffer in this order).
+    lr, betas, eps
+        Step size, moment decay rates and denominator offset, as in ``torch.optim.Adam``.
+    """
+
+    def __init__(self, params, *, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        self.params = list(params)
+        self.lr, self.betas, self.eps = float(lr), betas, float(eps)
+        self.flat = flatten_parameters(self.params)
+        self.grad = torch.zeros_like(self.flat)
+        offset = 0
+        for p in self.params:
+            p.grad = self.grad[offset:offset + p.numel()].view_as(p)  # backward accumulates in place
+            offset += p.numel()
+        self.exp_avg = torch.zeros_like(self.flat)
+        self.exp_avg_sq = torch.zeros_like(self.flat)
+        self.steps = 0
+
+    def zero_grad(self) -> None:
+        """Zero the flat gradient (the parameters' ``.grad`` views with it)."""
+        self.grad.zero_()
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """One Adam step: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·m̂ / (√v̂ + ε)."""
+        b1, b2 = self.betas
+        self.steps += 1
+        self.exp_avg.lerp_(self.grad, 1 - b1)
+        self.exp_avg_sq.mul_(b2).addcmul_(self.grad, self.grad, value=1 - b2)
+        bias_correction1 = 1 - b1 ** self.steps
+        bias_correction2_sqrt = (1 - b2 ** self.steps) ** 0.5
+        denom = (self.exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(self.eps)
+        self.flat.addcdiv_(self.exp_avg, denom, value=-self.lr / bias_correction1)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Moments and step count (the parameters are saved with their modules)."""
+        return {"steps": self.steps, "exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`.
+
+        Raises
+        ------
+        ValueError
+            If the saved moments belong to a different number of parameters.
+        """
+        if state["exp_avg"].shape != self.flat.shape:
+            raise ValueError(f"optimizer state holds {state['exp_avg'].numel()} values, these parameters have "
+                             f"{self.flat.numel()}: the checkpoint was written for another network size")
+        self.steps = int(state["steps"])
+        self.exp_avg.copy_(state["exp_avg"])
+        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+
+
+def flatten_parameters(params: list[nn.Parameter]) -> torch.Tensor:
+    """Move ``params`` into one contiguous tensor (each becomes a view of it, values kept); return it."""
+    flat = torch.cat([p.detach().reshape(-1) for p in params])
+    offset = 0
+    for p in params:
+        p.data = flat[offset:offset + p.numel()].view_as(p)
+        offset += p.numel()
+    return flat
+
+
+def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str) -> None:
+    """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
+
+    With ``max_grad_norm`` the gradient is scaled by ``min(1, max_grad_norm / (‖g‖ + 1e-6))``
+    first (``torch.nn.utils.clip_grad_norm_``'s global-norm clip).
+
+    Raises
+    ------
+    NonFiniteError
+        Before any parameter changes, naming ``what`` and the offending value.
+    """
+    if not torch.isfinite(loss):
+        raise NonFiniteError(f"{what} is {loss.detach().item()}; the update was not applied")
+    optimizer.zero_grad()
+    loss.backward()
+    norm = float(torch.linalg.vector_norm(optimizer.grad))
+    if not np.isfinite(norm):
+        raise NonFiniteError(f"gradient norm of {what} is {norm}; the update was not applied")
+    if max_grad_norm is not None:
+        optimizer.grad.mul_(min(1.0, max_grad_norm / (norm + 1e-6)))
+    optimizer.step()
