@@ -172,7 +172,8 @@ def test_stopping_reproduce_leaves_nothing_behind_and_a_rerun_resumes(tmp_path, 
     monkeypatch.setattr("unav_core.reproduce.NOTEBOOK_DIR", books)
     logs: list[str] = []
     reproduce("smoke", out_dir=tmp_path / "out", runs_dir=repo / "runs" / "smoke", log=logs.append)
-    assert logs[-1].startswith("[1/1] 01_grid.ipynb done")
+    assert logs[-2].startswith("[1/1] 01_grid.ipynb done")
+    assert logs[-1].startswith("all 1 notebooks in ") and "peak memory of the process tree" in logs[-1]
     if code_version() != code:  # run keys include the code version (the kernel cannot pin it)
         pytest.skip("unav_core was edited during the test, so the rerun's keys are new: resume not checkable")
     calls: dict[int, int] = {}
