@@ -5,6 +5,7 @@ from __future__ import annotations
 import networkx as nx
 import numpy as np
 import pytest
+from hand_graphs import hand_graph as _graph
 from scipy.sparse.csgraph import dijkstra
 
 from unav_core.maps.graph import graph_from_networkx
@@ -23,17 +24,6 @@ class Tree:
 
     def __init__(self, next_edge: np.ndarray) -> None:
         self.next_edge = next_edge
-
-
-def _graph(nodes, roads, city="hand"):
-    G = nx.MultiDiGraph(crs="EPSG:32638")
-    for n, (x, y) in nodes.items():
-        G.add_node(n, x=float(x), y=float(y))
-    for u, v in roads:
-        length = float(np.hypot(nodes[u][0] - nodes[v][0], nodes[u][1] - nodes[v][1]))
-        G.add_edge(u, v, length=length, road_class="minor")
-        G.add_edge(v, u, length=length, road_class="minor")
-    return graph_from_networkx(G, city=city)
 
 
 def _edge(g, u, v):

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import networkx as nx
 import numpy as np
 import pytest
+from hand_graphs import hand_graph as _graph
 
-from unav_core.maps.graph import graph_from_networkx
 from unav_core.maps.routes import bottleneck_scores, bridge_edges, route_edges
 from unav_core.tasks.difficulty import (
     DISTANCE_ONLY,
@@ -19,17 +18,6 @@ from unav_core.tasks.difficulty import (
     raw_terms,
 )
 from unav_core.tasks.tasksets import GoalPool
-
-
-def _graph(nodes, roads, city="hand"):
-    G = nx.MultiDiGraph(crs="EPSG:32638")
-    for n, (x, y) in nodes.items():
-        G.add_node(n, x=float(x), y=float(y))
-    for u, v in roads:
-        length = float(np.hypot(nodes[u][0] - nodes[v][0], nodes[u][1] - nodes[v][1]))
-        G.add_edge(u, v, length=length, road_class="minor")
-        G.add_edge(v, u, length=length, road_class="minor")
-    return graph_from_networkx(G, city=city)
 
 
 def _terms(g, start, goal, occupancy=None):
