@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import networkx as nx
 import numpy as np
 import pytest
+from hand_graphs import hand_graph
 from scipy.sparse.csgraph import dijkstra
 
-from unav_core.maps.graph import graph_from_networkx
 from unav_core.tasks.difficulty import DISTANCE_ONLY, DifficultyConfig, assign_levels
 from unav_core.tasks.scenario_types import SCENARIO_KEYS, scenario_code
 from unav_core.tasks.scenarios import build_task_set
@@ -79,12 +78,7 @@ def test_reweighted_keeps_tasks_and_orders_by_distance(crop_tasks):
 def test_bad_inputs(erbil_crop):
     with pytest.raises(ValueError, match="goal node .* is not in the graph"):
         GoalPool.build(erbil_crop, np.array([erbil_crop.n_nodes]))
-    G = nx.MultiDiGraph(crs="EPSG:32638")
-    G.add_node(0, x=0.0, y=0.0)
-    G.add_node(1, x=100.0, y=0.0)
-    G.add_edge(0, 1, length=100.0, road_class="minor")
-    G.add_edge(1, 0, length=100.0, road_class="minor")
-    g = graph_from_networkx(G, city="hand")
+    g = hand_graph({0: (0.0, 0.0), 1: (100.0, 0.0)}, [(0, 1)])
     pool = GoalPool.build(g, np.array([1]))
     kw = dict(scenario=np.zeros(1), traffic_time_s=np.zeros(1), split=np.array(["train"]),
               occupancy=np.zeros(g.n_edges), bottleneck=np.zeros(g.n_edges))

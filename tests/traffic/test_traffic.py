@@ -5,11 +5,11 @@ from __future__ import annotations
 import dataclasses
 import xml.etree.ElementTree as ET
 
-import networkx as nx
 import numpy as np
 import pytest
+from hand_graphs import hand_graph
 
-from unav_core.maps.graph import RoadGraph, graph_from_networkx, load_city_graph
+from unav_core.maps.graph import RoadGraph, load_city_graph
 from unav_core.traffic import (
     SumoError,
     SumoNetwork,
@@ -167,12 +167,7 @@ def test_corrupt_network_file_quotes_the_tool(crop, monkeypatch, tmp_path):
 
 def test_no_routable_trips(monkeypatch, tmp_path):
     monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
-    G = nx.MultiDiGraph(crs="EPSG:32638")
-    G.add_node(0, x=410_000.0, y=4_006_000.0)
-    G.add_node(1, x=410_080.0, y=4_006_000.0)
-    G.add_edge(0, 1, length=80.0, road_class="minor")
-    G.add_edge(1, 0, length=80.0, road_class="minor")
-    tiny = graph_from_networkx(G, city="erbil")
+    tiny = hand_graph({0: (410_000.0, 4_006_000.0), 1: (410_080.0, 4_006_000.0)}, [(0, 1)], city="erbil")
     with pytest.raises(SumoError, match="erbil: no routable trips"):
         load_traffic(tiny, "peak", config=CROP, sim_seconds=SIM_S, seed=0)
     assert not list((tmp_path / "cache").rglob("*.npz"))
