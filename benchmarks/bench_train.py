@@ -74,6 +74,66 @@ def matmul_probe_gflops(repeats: int = 30) -> float:
     return best
 
 
+def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
+    """G elements/s of one thread for the elementwise ops the learners are full of, on LSTM-gate-sized
+    tensors: ``tanh`` and a product of two tensors, at one step's (64 x 512) and one minibatch's
+    (512 x 512) size. With the matmul probe this is the two-line roofline of this machine."""
+    out = {}
+    for rows in (64, 512):
+        a, b = torch.randn(rows, 512), torch.randn(rows, 512)
+        for name, fn, args in (("tanh", torch.tanh, (a,)), ("mul", torch.mul, (a, b))):
+            fn(*args)
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                fn(*args)
+            out[f"{name}_{rows}x512"] = rows * 512 * repeats / (time.perf_counter() - t0) / 1e9
+    return out
+
+
+PHASES = {  # phase of one rollout + update -> the (file, function) pairs whose cumulative time it is
+    "rollout inference": (("agents/nets.py", "step"), ("agents/nets.py", "sample_actions")),
+    "env step": (("env/gym_api.py", "step"),),
+    "GAE": (("agents/ppo.py", "gae"),),
+    "replay forward": (("agents/nets.py", "replay"),),
+    "loss terms": (("agents/ppo.py", "ppo_loss"), ("agents/nets.py", "masked_entropy")),
+    "backward": (("torch/_tensor.py", "backward"),),
+    "clip + Adam": (("agents/optim.py", "optimizer_step"),),  # less its backward, below
+}
+
+
+def phase_breakdown(world, n_envs: int, updates: int = 8) -> dict[str, float]:
+    """Milliseconds per rollout + update of Curriculum LSTM-PPO by phase (cProfile cumulative times,
+    so each phase carries cProfile's own overhead; "other" is the rest: buffer writes, minibatch
+    gathers, Python)."""
+    import cProfile
+    import pstats
+
+    env = _env(world, n_envs, curriculum=True)
+    learner = make_learner(PPOConfig(), env, seed=0)
+    learner.start(env.reset(seed=0)[0])
+    learner.collect(env)
+    learner.update()
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    for _ in range(updates):
+        learner.collect(env)
+        learner.update()
+    prof.disable()
+    total = (time.perf_counter() - t0) / updates * 1e3
+    stats = pstats.Stats(prof).stats  # (file, line, function) -> (calls, primitive calls, tottime, cumtime, callers)
+
+    def cumulative(pairs) -> float:
+        return sum(v[3] for (file, _, fn), v in stats.items() for suffix, name in pairs
+                   if fn == name and file.endswith(suffix)) / updates * 1e3
+
+    out = {phase: cumulative(pairs) for phase, pairs in PHASES.items()}
+    out["clip + Adam"] -= out["backward"]
+    out["other"] = total - sum(out.values())
+    out["total (under cProfile)"] = total
+    return out
+
+
 def flops_per_env_step(world, n_envs: int, cfg, curriculum: bool) -> float:
     """Matrix-product FLOPs (forward and backward) of one rollout + update, per env step.
 
@@ -222,8 +282,14 @@ def main() -> None:
           f"N = {args.num_envs} envs, 1 torch thread; {info['cpu']}, {info['cores']} cores, "
           f"load average {info['load_average_1min']:.1f} at the start", flush=True)
     probe = matmul_probe_gflops()
-    print(f"matmul probe: {probe:.1f} GFLOP/s (fp32, 1 thread)", flush=True)
+    elementwise = elementwise_probe_gelems()
+    print(f"matmul probe: {probe:.1f} GFLOP/s (fp32, 1 thread); elementwise probe (G elements/s): "
+          + ", ".join(f"{k} {v:.2f}" for k, v in elementwise.items()), flush=True)
+    breakdown = phase_breakdown(world, args.num_envs)
+    print("Curriculum LSTM-PPO, ms per rollout + update: "
+          + ", ".join(f"{k} {v:.0f}" for k, v in breakdown.items()), flush=True)
     results = {"machine": info, "args": {k: str(v) for k, v in vars(args).items()}, "matmul_probe_gflops": probe,
+               "elementwise_probe_gelems": elementwise, "phase_breakdown_ms": breakdown,
                "learners": bench_learners(world, args.num_envs, args.episodes, probe)}
     rates = {name: r["env_steps_per_s"] for name, r in results["learners"].items()}
     sb3 = bench_recurrent_ppo(world, args.num_envs, args.sb3_steps)

@@ -9,10 +9,6 @@ counts, wherever it is written (module level, inside a function, or under ``TYPE
 so a function-local import cannot hide a cycle or a backward dependency. Importing
 ``a.b.c`` also runs the package ``a.b``'s ``__init__``, so an import from outside a package
 depends on that package's ``__init__`` as well.
-
-Existing violations outside the tasks room are listed in :data:`KNOWN_VIOLATIONS` with their
-reason; each is an ``xfail(strict=True)`` case, so fixing one makes its case pass and fail
-loudly until the entry is removed.
 """
 
 from __future__ import annotations
@@ -23,7 +19,6 @@ from functools import cache
 from pathlib import Path
 
 import networkx as nx
-import pytest
 
 PACKAGE = "unav_core"
 ROOT = Path(__file__).resolve().parents[1] / PACKAGE
@@ -146,24 +141,6 @@ def cycles(edges: tuple[Edge, ...] | list[Edge]) -> list[tuple[str, ...]]:
     return sorted(tuple(sorted(c)) for c in nx.strongly_connected_components(graph) if len(c) > 1)
 
 
-def _violation_keys(edges: tuple[Edge, ...]) -> set[tuple[str, str]]:
-    """``(importing module, stage it must not import)`` of each violation."""
-    return {(e.importer, _stage(e.imported)) for e in stage_violations(edges)}
-
-
-KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
-}
-"""Stage-order violations outside the tasks room, each with its reason (issue #10 item 6)."""
-
-KNOWN_CYCLES: dict[tuple[str, ...], str] = {
-    ("unav_core.study.executors", "unav_core.study.grid"):
-        "study/executors.py calls grid.code_version inside functions (the worker's own code version, and the "
-        "driver's at call time so tests can pin it) while study/grid.py imports study.executors; left for a "
-        "later change that passes the code version into the executors",
-}
-"""Import cycles outside the tasks room, each with its reason."""
-
-
 def test_every_module_is_on_a_stage():
     unplaced = {_stage(_module_name(p)) for p in ROOT.rglob("*.py")} - set(STAGE_RANK) - ANYWHERE
     assert not unplaced, f"modules on no stage (add them to STAGE_RANK or ANYWHERE): {sorted(unplaced)}"
@@ -194,22 +171,10 @@ def test_the_rules_catch_a_backward_import_and_a_cycle():
 
 def test_no_stage_imports_a_later_stage():
     edges = import_edges()
-    new = [str(e) for e in stage_violations(edges) if (e.importer, _stage(e.imported)) not in KNOWN_VIOLATIONS]
-    assert not new, "imports of a later stage:\n" + "\n".join(new)
+    found = [str(e) for e in stage_violations(edges)]
+    assert not found, "imports of a later stage:\n" + "\n".join(found)
 
 
 def test_no_import_cycle():
-    new = [c for c in cycles(import_edges()) if c not in KNOWN_CYCLES]
-    assert not new, f"import cycles: {new}"
-
-
-@pytest.mark.parametrize("pair", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=r), id="->".join(k))
-                                  for k, r in KNOWN_VIOLATIONS.items()])
-def test_known_violation_is_fixed(pair):
-    assert pair not in _violation_keys(import_edges())
-
-
-@pytest.mark.parametrize("group", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=r), id="+".join(k))
-                                   for k, r in KNOWN_CYCLES.items()])
-def test_known_cycle_is_fixed(group):
-    assert group not in cycles(import_edges())
+    found = cycles(import_edges())
+    assert not found, f"import cycles: {found}"

@@ -11,7 +11,7 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -78,12 +78,3 @@ def atomic_write_text(target: Path, text: str) -> None:
     """Write ``text`` to ``target`` atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
-
-
-def cached(target: Path, build: Callable[[Path], None]) -> Path:
-    """Return ``target``, first calling ``build(tmp_path)`` atomically if it does not exist."""
-    target = Path(target)
-    if not target.exists():
-        with atomic_path(target) as tmp:
-            build(tmp)
-    return target

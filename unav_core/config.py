@@ -71,7 +71,7 @@ class Profile:
     n_eval_tasks: int = 200
     workers: int = max(1, os.cpu_count() or 1)
     budget_city: str = "baghdad"
-    budget_seeds: int = 3
+    budget_seeds: int = 5
     budget_episodes: int = 30_000
     budget_checkpoints: tuple[int, ...] = (1000, 3000, 10_000, 30_000)
     closed_loop_tasks: int = 2

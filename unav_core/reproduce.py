@@ -28,7 +28,7 @@ from pathlib import Path
 from .cache import REPO_ROOT, atomic_write_text
 from .config import get_profile
 from .study.executors import EXECUTORS
-from .study.grid import code_version
+from .study.versioning import code_version
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 

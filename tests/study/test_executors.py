@@ -15,7 +15,7 @@ import psutil
 import pytest
 from test_grid import PINNED_CODE, _calls, _specs, random_walk_run
 
-from unav_core.study import grid
+from unav_core.study import grid, versioning
 from unav_core.study.grid import error_path, load_results, run_grid, run_key
 
 HERE = Path(__file__).resolve().parent
@@ -62,13 +62,13 @@ def wait_gone(pids, *, timeout_s: float) -> list[int]:
 
 def pin_code_version() -> None:
     """Pin the code version (as test_grid does) so edits to unav_core during a test keep its keys."""
-    grid.code_version = lambda: PINNED_CODE
+    versioning.code_version = lambda: PINNED_CODE
 
 
 @pytest.fixture(autouse=True)
 def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(grid, "code_version", lambda: PINNED_CODE)
+    monkeypatch.setattr(versioning, "code_version", lambda: PINNED_CODE)
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_ray_records_a_deterministic_failure_once(tmp_path, local_ray):
 
 
 def test_ray_refuses_a_worker_with_other_code(tmp_path, monkeypatch, local_ray):
-    monkeypatch.setattr(grid, "code_version", lambda: "driver-code")
+    monkeypatch.setattr(versioning, "code_version", lambda: "driver-code")
     report = run_grid(_specs(tmp_path, [0]), random_walk_run, executor="ray", progress=False)
     assert "install the same code on every node" in next(iter(report.failed.values()))
 

@@ -11,20 +11,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.study import grid as experiments
+from unav_core.study import versioning
 from unav_core.study.grid import (
-    PACKAGE_DIR,
     GridError,
     RunSpec,
-    code_version,
     error_path,
     load_results,
     result_path,
     run_grid,
     run_key,
-    source_digest,
 )
 from unav_core.study.methods import method_label, methods_in
+from unav_core.study.versioning import PACKAGE_DIR, code_version, source_digest
 
 
 def random_walk_run(spec: RunSpec) -> pd.DataFrame:
@@ -72,7 +70,7 @@ def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
     # The resume tests compare keys across several grid calls; pin the code version so an edit to
     # any unav_core file meanwhile cannot change them. Real code versions: the key test below.
-    monkeypatch.setattr(experiments, "code_version", lambda: PINNED_CODE)
+    monkeypatch.setattr(versioning, "code_version", lambda: PINNED_CODE)
 
 
 def test_failed_run_is_recorded_and_only_it_is_recomputed(tmp_path):
@@ -120,7 +118,7 @@ def test_grid_process_killed_midway_resumes_without_recomputing(tmp_path):
     specs = _specs(tmp_path, [0, 1, 2, 3], fail_seed=2, die=True)
     script = (
         "import sys; sys.path.insert(0, sys.argv[1]); import test_grid as t; "
-        "from pathlib import Path; t.experiments.code_version = lambda: t.PINNED_CODE; "
+        "from pathlib import Path; t.versioning.code_version = lambda: t.PINNED_CODE; "
         "t.run_grid(t._specs(Path(sys.argv[2]), [0, 1, 2, 3], fail_seed=2, die=True), "
         "t.random_walk_run, workers=1, progress=False)"
     )

@@ -283,6 +283,10 @@ def test_a_crashed_simulation_fails_only_the_episodes_under_way(crop, tmp_path):
 
 def test_bad_input_is_rejected_with_a_clear_error(crop):
     world = _world(crop)
+    with pytest.raises(ValueError, match="ClosedLoopConfig.step_length_s must be a finite number > 0, got 0"):
+        ClosedLoopConfig(step_length_s=0)
+    with pytest.raises(ValueError, match="ClosedLoopConfig.max_restarts must be a finite number >= 0, got -1"):
+        ClosedLoopConfig(max_restarts=-1)
     with pytest.raises(ValueError, match="distinct indices"):
         evaluate_closed_loop(world, AStarPlanner, [0, 0], seed=0)
     with pytest.raises(ValueError, match="non-empty"):

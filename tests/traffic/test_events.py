@@ -145,3 +145,7 @@ def test_bad_inputs(crop, line):
                       seed=0)
     with pytest.raises(ValueError, match="realisations=0"):
         sample_events(crop, TrafficSeries.free_flow(crop), seed=0, realisations=0)
+    with pytest.raises(ValueError, match=r"EventsConfig.closure_mean_duration_s must be a finite number > 0, got 0"):
+        EventsConfig(closure_mean_duration_s=0).validate()
+    with pytest.raises(ValueError, match=r"EventsConfig.mean_duration_s=\(600, 0, 60, 3600\): durations must be"):
+        EventsConfig(mean_duration_s=(600, 0, 60, 3600)).validate()

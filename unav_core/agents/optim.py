@@ -1,8 +1,9 @@
 """Adam over one flat parameter buffer, and the guarded optimiser step the learners share.
 
 All of a network's parameters and gradients live in one contiguous buffer each, so an Adam step
-and the global-norm gradient clip are a handful of vector operations instead of a few per tensor
-(the per-op overhead dominated the small networks' updates on CPU).
+is one pass of PyTorch's fused Adam kernel and the global-norm gradient clip one norm and one
+scale, instead of a few operations per tensor (each elementwise pass over the buffers costs
+memory traffic; the per-op overhead dominated the small networks' updates on CPU).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ class FlatAdam:
     """Adam (Kingma & Ba 2015; ``torch.optim.Adam``'s update, no weight decay) over one flat buffer.
 
     The parameters become views into one contiguous tensor, their ``.grad`` views into a
-    second one, so a step is a few vector operations over all parameters at once instead
+    second one, so a step is one fused kernel over all parameters at once instead
     of a Python loop over tensors. Every parameter takes part in every step (the learners'
     losses reach all of them); a parameter without gradient counts as gradient 0.
 
@@ -44,6 +45,7 @@ class FlatAdam:
         self.exp_avg = torch.zeros_like(self.flat)
         self.exp_avg_sq = torch.zeros_like(self.flat)
         self.steps = 0
+        self._step = torch.zeros(())  # t as the fused kernel reads it
 
     def zero_grad(self) -> None:
         """Zero the flat gradient (the parameters' ``.grad`` views with it)."""
@@ -51,15 +53,15 @@ class FlatAdam:
 
     @torch.no_grad()
     def step(self) -> None:
-        """One Adam step: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·m̂ / (√v̂ + ε)."""
-        b1, b2 = self.betas
+        """One Adam step: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·m̂ / (√v̂ + ε), with the
+        bias corrections m̂ = m / (1 − β₁ᵗ), v̂ = v / (1 − β₂ᵗ) — in one pass of PyTorch's fused Adam
+        kernel over the flat buffers (the kernel ``torch.optim.Adam(fused=True)`` runs)."""
         self.steps += 1
-        self.exp_avg.lerp_(self.grad, 1 - b1)
-        self.exp_avg_sq.mul_(b2).addcmul_(self.grad, self.grad, value=1 - b2)
-        bias_correction1 = 1 - b1 ** self.steps
-        bias_correction2_sqrt = (1 - b2 ** self.steps) ** 0.5
-        denom = (self.exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(self.eps)
-        self.flat.addcdiv_(self.exp_avg, denom, value=-self.lr / bias_correction1)
+        self._step.fill_(self.steps)
+        b1, b2 = self.betas
+        torch._fused_adam_([self.flat], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self._step],
+                           amsgrad=False, lr=self.lr, beta1=b1, beta2=b2, weight_decay=0.0, eps=self.eps,
+                           maximize=False)
 
     def state_dict(self) -> dict[str, Any]:
         """Moments and step count (the parameters are saved with their modules)."""

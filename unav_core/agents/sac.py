@@ -168,11 +168,13 @@ class _Replay:
             lo += width
         return out
 
-    def sample(self, rng: np.random.Generator, n: int):
-        batch = self.rows[torch.from_numpy(rng.integers(0, self.size, size=n))]
+    def sample(self, rng: np.random.Generator, n: int, batches: int = 1) -> list[tuple]:
+        """``batches`` batches of ``n`` transitions drawn uniformly with replacement, in one gather
+        (the same draws as ``batches`` calls of one batch each)."""
+        rows = self.rows[torch.from_numpy(rng.integers(0, self.size, size=batches * n))]
         w = self.obs_width
-        return (self._fields(batch[:, :w]), self._fields(batch[:, w:2 * w]), batch[:, 2 * w].long(),
-                batch[:, 2 * w + 1], batch[:, 2 * w + 2])
+        return [(self._fields(b[:, :w]), self._fields(b[:, w:2 * w]), b[:, 2 * w].long(), b[:, 2 * w + 1],
+                 b[:, 2 * w + 2]) for b in rows.view(batches, n, -1).unbind(0)]
 
     def state_dict(self) -> dict[str, Any]:
         return {"pos": self.pos, "size": self.size, "rows": self.rows[:self.size].clone()}
@@ -263,9 +265,9 @@ class SAC:
         cfg = self.config
         if self.replay.size < cfg.learning_starts:
             return {}
-        sums: dict[str, float] = {}
-        for _ in range(cfg.gradient_steps):
-            obs, next_obs, action, reward, terminated = self.replay.sample(self.rng, cfg.batch_size)
+        sums = torch.zeros(4)
+        for obs, next_obs, action, reward, terminated in self.replay.sample(self.rng, cfg.batch_size,
+                                                                            cfg.gradient_steps):
             mask, next_mask = obs["action_mask"], next_obs["action_mask"]
             alpha = self.log_alpha.exp().detach()
             with torch.no_grad():
@@ -288,9 +290,8 @@ class SAC:
 
             with torch.no_grad():
                 self.target_flat.lerp_(self.q_opt.flat, cfg.tau)  # θ̄ ← θ̄ + τ(θ − θ̄), both critics
-            for name, v in (("q", q_loss), ("actor", pi_loss), ("alpha_loss", a_loss), ("alpha", alpha)):
-                sums[name] = sums.get(name, 0.0) + float(v.detach())
-        return {k: v / cfg.gradient_steps for k, v in sums.items()}
+            sums += torch.stack([q_loss, pi_loss, a_loss, alpha]).detach()
+        return dict(zip(("q", "actor", "alpha_loss", "alpha"), (sums / cfg.gradient_steps).tolist()))
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue training bit-for-bit (nets, optimisers, RNGs, replay, obs)."""

@@ -64,8 +64,8 @@ import yaml
 from ..cache import REPO_ROOT, atomic_write_text
 from ..maps.cities import CITIES
 from ..maps.city_rows import STATUS_NO_DATA
-from ..study.grid import code_version
 from ..study.methods import METHODS
+from ..study.versioning import code_version
 from .provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
 from .tables import to_markdown
 

@@ -56,21 +56,23 @@ def run_episodes(world: NavWorld, policy: Policy, task_indices: np.ndarray, *, n
 
 
 def evaluate_scenarios(world: NavWorld, policy: Policy, *, scenarios: Sequence[str] | None = None,
-                       max_tasks: int | None = None, num_envs: int = 64, seed: int = 0, config: EnvConfig | None = None,
-                       reward: RewardConfig | None = None) -> pd.DataFrame:
-    """Held-out episodes of every scenario (column ``scenario_key`` added), ``max_tasks`` per scenario."""
-    frames = []
+                       max_tasks: int | None = None, num_envs: int = 256, seed: int = 0,
+                       config: EnvConfig | None = None, reward: RewardConfig | None = None) -> pd.DataFrame:
+    """Held-out episodes of every scenario (column ``scenario_key`` added), ``max_tasks`` per scenario.
+
+    The tasks of all scenarios are driven in one batched run (a scenario is a property of its
+    tasks), so the slowest episodes of the batch are waited for once, not once per scenario.
+    """
+    keys, chunks = [], []
     for key in scenarios or [s.key for s in SCENARIOS]:
-        idx = world.tasks.indices(split="eval", scenario=key)
-        if max_tasks is not None:
-            idx = idx[:max_tasks]
-        if len(idx) == 0:
-            continue
-        df = run_episodes(world, policy, idx, num_envs=num_envs, seed=seed, config=config, reward=reward)
-        frames.append(df.assign(scenario_key=key))
-    if not frames:
+        idx = world.tasks.indices(split="eval", scenario=key)[:max_tasks]
+        keys += [key] * len(idx)
+        chunks.append(idx)
+    if not keys:
         raise ValueError(f"{world.graph.city}: no held-out tasks for scenarios {scenarios!r}")
-    return pd.concat(frames, ignore_index=True)
+    df = run_episodes(world, policy, np.concatenate(chunks), num_envs=num_envs, seed=seed, config=config,
+                      reward=reward)
+    return df.assign(scenario_key=keys)
 
 
 def episode_metrics(episodes: pd.DataFrame) -> dict[str, float]:

@@ -36,6 +36,7 @@ import pandas as pd
 import psutil
 
 from ..cache import cache_dir
+from . import versioning
 from .spec import RunSpec
 
 EXECUTORS: tuple[str, ...] = ("local", "ray")
@@ -63,7 +64,7 @@ class Outcome:
     seconds
         Wall time of the run function in the worker.
     code
-        :func:`unav_core.study.grid.code_version` as the worker sees it on its own disk.
+        :func:`unav_core.study.versioning.code_version` as the worker sees it on its own disk.
     """
 
     frame: pd.DataFrame | None
@@ -113,15 +114,13 @@ def compute(spec: RunSpec, fn: Callable[[RunSpec], Any]) -> Outcome:
 
     A dict result becomes a one-row frame; any other type is an error of the run.
     """
-    from .grid import code_version
-
     t0 = time.perf_counter()
     try:
         frame = as_frame(fn(spec))
-        return Outcome(frame, None, "", time.perf_counter() - t0, code_version())
+        return Outcome(frame, None, "", time.perf_counter() - t0, versioning.code_version())
     except Exception as exc:
         return Outcome(None, f"{type(exc).__name__}: {exc}", traceback.format_exc(),
-                       time.perf_counter() - t0, code_version())
+                       time.perf_counter() - t0, versioning.code_version())
 
 
 def as_frame(result: pd.DataFrame | Mapping[str, Any]) -> pd.DataFrame:
@@ -325,8 +324,6 @@ def _ray_outcome(ray, ref, max_retries: int) -> Outcome | str:
     """The outcome of a finished task, or why it has none: Ray could not start the run function
     (e.g. it is not importable there), its worker died on every try, or the worker runs other code
     than the driver."""
-    from . import grid
-
     try:
         outcome: Outcome = ray.get(ref)
     except ray.exceptions.RayTaskError as exc:  # raised outside the run function: not retried
@@ -336,7 +333,8 @@ def _ray_outcome(ray, ref, max_retries: int) -> Outcome | str:
         lines = str(exc).splitlines()
         return (f"Ray task lost after {max_retries} retries ({type(exc).__name__}: "
                 f"{lines[0] if lines else ''}); run the grid again to resume")
-    if outcome.code != grid.code_version():
+    driver_code = versioning.code_version()
+    if outcome.code != driver_code:
         return (f"the worker runs unav_core code version {outcome.code}, the driver "
-                f"{grid.code_version()}: install the same code on every node of the cluster")
+                f"{driver_code}: install the same code on every node of the cluster")
     return outcome

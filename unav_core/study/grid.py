@@ -1,9 +1,10 @@
 """The experiment grid: named methods, run specifications, a content-keyed result store, a resumable runner.
 
 A run is one :class:`RunSpec` (what to run: kind, method, city, seed, scenarios, profile, config
-overrides). Its key, :func:`run_key`, hashes the whole spec together with :func:`code_version`
-(a digest of every ``unav_core`` source file), so changing a config *or* the code gives a new key
-and stale results are never reused. A finished run is stored once, as
+overrides). Its key, :func:`run_key`, hashes the whole spec together with
+:func:`~unav_core.study.versioning.code_version` (a digest of every ``unav_core`` source file),
+so changing a config *or* the code gives a new key and stale results are never reused. A
+finished run is stored once, as
 ``cache_dir("runs")/<key>.parquet``, written atomically by the driver (the process that calls
 :func:`run_grid`) when a worker sends the result back; a failed run leaves ``<key>.error.json``
 with its error and traceback. :func:`run_grid` computes only the keys without a parquet file, so
@@ -18,7 +19,6 @@ it must seed everything from ``spec.seed``. Its frame must not use the spec colu
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import pickle
@@ -28,7 +28,6 @@ import traceback
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -38,37 +37,9 @@ import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
 from ..cache import atomic_path, atomic_write_text, cache_dir, config_key
+from . import versioning
 from .executors import EXECUTORS, Outcome, Progress, compute, run_local, run_ray
 from .spec import SPEC_COLUMNS, RunSpec
-
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
-
-
-def source_digest(package_dir: Path) -> str:
-    """Return a sha256 digest of every ``*.py`` file under ``package_dir`` (paths and bytes)."""
-    h = hashlib.sha256()
-    for path in sorted(Path(package_dir).rglob("*.py")):
-        h.update(path.relative_to(package_dir).as_posix().encode())
-        h.update(b"\0")
-        h.update(path.read_bytes())
-        h.update(b"\0")
-    return h.hexdigest()[:16]
-
-
-def code_version() -> str:
-    """Return the digest of the ``unav_core`` sources as they are on disk now.
-
-    Spawned workers import the sources from disk, so the key follows the files, not the modules
-    this process imported; the digest is recomputed only when a file's size or mtime changes.
-    """
-    stats = tuple((p.as_posix(), p.stat().st_mtime_ns, p.stat().st_size)
-                  for p in sorted(PACKAGE_DIR.rglob("*.py")))
-    return _digest_for(stats)
-
-
-@lru_cache(maxsize=8)
-def _digest_for(stats: tuple) -> str:
-    return source_digest(PACKAGE_DIR)
 
 
 def run_key(spec: RunSpec, *, code: str | None = None) -> str:
@@ -79,9 +50,9 @@ def run_key(spec: RunSpec, *, code: str | None = None) -> str:
     spec
         The run.
     code
-        Code version to key with; :func:`code_version` by default.
+        Code version to key with; :func:`~unav_core.study.versioning.code_version` by default.
     """
-    return config_key("run", asdict(spec), code if code is not None else code_version())
+    return config_key("run", asdict(spec), code if code is not None else versioning.code_version())
 
 
 def runs_dir() -> Path:

@@ -48,7 +48,7 @@ from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
-from ..tasks.holdout import spatial_split
+from ..tasks.holdout import SpatialSplit, spatial_split
 from ..tasks.scenario_types import SCENARIOS
 from .evaluate import evaluate_scenarios, run_episodes
 from .grid import RunSpec, run_key
@@ -122,8 +122,20 @@ def task_env(world: NavWorld, configs: RunConfigs, *, num_envs: int, indices: np
     return NavVectorEnv(num_envs, world=world, sampler=sampler, config=configs.env, reward=configs.reward)
 
 
-def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorldVectorEnv:
-    """The env a run trains in (see the module docstring for what each kind trains on)."""
+def training_env(spec: RunSpec, configs: RunConfigs, *,
+                 split: SpatialSplit | None = None) -> NavVectorEnv | MultiWorldVectorEnv:
+    """The env a run trains in (see the module docstring for what each kind trains on).
+
+    Parameters
+    ----------
+    spec
+        The run.
+    configs
+        Its configs (:func:`run_configs`).
+    split
+        For a ``spatial`` run: the spatial hold-out of ``spec.city``, when the caller already has
+        it; :func:`~unav_core.tasks.holdout.spatial_split` of the city's world by default.
+    """
     study = get_study(spec.profile)
     n = study.profile.num_envs
     if spec.kind == "loco":
@@ -135,7 +147,8 @@ def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorl
         return MultiWorldVectorEnv([task_env(study.world(c), configs, num_envs=per) for c in others])
     world = study.world(spec.city)
     if spec.kind == "spatial":
-        return task_env(world, configs, num_envs=n, indices=spatial_split(world.graph, world.tasks).train)
+        split = split if split is not None else spatial_split(world.graph, world.tasks)
+        return task_env(world, configs, num_envs=n, indices=split.train)
     return task_env(world, configs, num_envs=n)
 
 
@@ -147,7 +160,13 @@ def train_dir(spec: RunSpec) -> Path:
 def train_method(spec: RunSpec, *, progress: bool = False) -> TrainResult:
     """Train ``spec`` (resuming a killed run from its checkpoint)."""
     configs = run_configs(spec)
-    env = training_env(spec, configs)
+    return _train(spec, configs, training_env(spec, configs), progress=progress)
+
+
+def _train(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVectorEnv, *,
+           progress: bool = False) -> TrainResult:
+    """Train ``spec`` with its ``configs`` in ``env`` (its :func:`training_env`), resuming a killed
+    run from its checkpoint in :func:`train_dir`."""
     return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
                  resume=True)
 
@@ -183,7 +202,12 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
         return evaluate(spec.city, planner(spec.method, study.world(spec.city)), mode="greedy")
     if spec.kind not in ("train_eval", "loco", "spatial", "budget"):
         raise ValueError(f"unknown run kind {spec.kind!r}: expected train_eval, plan_eval, loco, spatial or budget")
-    result = train_method(spec)
+    split = None
+    if spec.kind == "spatial":
+        world = study.world(spec.city)
+        split = spatial_split(world.graph, world.tasks)
+    env = training_env(spec, configs, split=split)
+    result = _train(spec, configs, env)
     learner = result.learner
     frames = []
     if spec.kind == "train_eval":
@@ -196,14 +220,11 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
                                eval_set="unseen_city"))
     elif spec.kind == "spatial":
-        w = study.world(spec.city)
-        split = spatial_split(w.graph, w.tasks)
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
                                eval_set="unseen_area", tasks=split.test[: n_eval * 6]))
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
                                eval_set="seen_area", tasks=split.seen[: n_eval * 6]))
-    else:  # budget: every snapshot of the long run
-        env = training_env(spec, configs)
+    else:  # budget: every snapshot of the long run, loaded for the training env's spaces
         for n in configs.train.snapshot_episodes:
             path = train_dir(spec) / f"snapshot_{n}.pt"
             if path.exists():

@@ -25,11 +25,11 @@ import pandas as pd
 from ..cache import cache_dir, config_key
 from ..env import EnvConfig, NavWorld
 from ..study.evaluate import episode_metrics, run_episodes
-from ..study.grid import code_version
 from ..study.methods import aliases, get_method, method_label, methods_in
 from ..study.overrides import RunConfigs, build_configs
 from ..study.runs import planner, study_specs, train_dir
 from ..study.stats import proportion_ci
+from ..study.versioning import code_version
 from ..study.worlds import WORLD_SEED, get_study, load_world
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.tasksets import TaskSet

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ..traffic.events import OBSTACLE_TYPES
+from ..validation import check_fields
 
 EPISODE_COLUMNS = ("policy", "task_index", "scenario", "level", "realisation", "success", "collision", "truncated",
                    "failed", "reason", "travel_time_s", "path_length_m", "graph_path_m", "shortest_length_m",
@@ -122,19 +122,13 @@ class ClosedLoopConfig:
         if self.collision_action not in ("none", "warn", "teleport", "remove"):
             raise ValueError(f"ClosedLoopConfig.collision_action must be one of none, warn, teleport, remove "
                              f"(SUMO --collision.action), got {self.collision_action!r}")
-        for name in ("time_to_teleport_s", "step_length_s", "decision_min_m", "decision_time_s",
-                     "max_depart_delay_s", "max_episode_s", "collision_mingap_factor", "ego_spacing_s",
-                     "ego_follow_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0) or (v == 0 and name in ("step_length_s", "max_episode_s")):
-                raise ValueError(f"ClosedLoopConfig.{name} must be a finite number >= 0 (> 0 for step length and "
-                                 f"episode cap), got {v!r}")
+        check_fields(self, positive=("step_length_s", "max_episode_s"),
+                     non_negative=("time_to_teleport_s", "decision_min_m", "decision_time_s", "max_depart_delay_s",
+                                   "collision_mingap_factor", "ego_spacing_s", "ego_follow_m", "max_restarts"))
         n = len(OBSTACLE_TYPES)
         if len(self.obstacle_length_m) != n or len(self.obstacle_width_m) != n:
             raise ValueError(f"ClosedLoopConfig.obstacle_length_m/obstacle_width_m need one value per obstacle "
                              f"type {OBSTACLE_TYPES}, got {self.obstacle_length_m!r} / {self.obstacle_width_m!r}")
-        if int(self.max_restarts) < 0:
-            raise ValueError(f"ClosedLoopConfig.max_restarts must be >= 0, got {self.max_restarts!r}")
 
     def sumo_options(self) -> list[str]:
         """SUMO command-line options of the closed-loop run (beyond net, routes and times).

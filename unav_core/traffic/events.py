@@ -34,6 +34,7 @@ import numpy as np
 
 from ..maps.graph import RoadGraph
 from ..maps.sources import ROAD_CLASSES
+from ..validation import check_fields
 from . import TrafficSeries
 
 OBSTACLE_TYPES = ("none", "stopped_vehicle", "motorcycle", "pedestrian", "road_works")
@@ -144,14 +145,13 @@ class EventsConfig:
             if value.shape != (n,) or not np.all(np.isfinite(value)) or np.any(value < 0):
                 raise ValueError(f"EventsConfig.{name}={getattr(self, name)!r}: expected {n} "
                                  "finite non-negative numbers")
-        if np.any(np.asarray(self.mean_duration_s) <= 0) or self.closure_mean_duration_s <= 0:
-            raise ValueError("EventsConfig durations must be positive")
+        if np.any(np.asarray(self.mean_duration_s) <= 0):
+            raise ValueError(f"EventsConfig.mean_duration_s={self.mean_duration_s!r}: durations must be positive")
         if np.any(np.asarray(self.collision_prob) > 1) or self.collision_prob[0] != 0:
             raise ValueError(f"EventsConfig.collision_prob={self.collision_prob!r}: probabilities in "
                              "[0, 1] with 0 for 'none'")
-        for name in ("obstacle_rate_scale", "closure_rate_scale", "minor_rate_scale"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"EventsConfig.{name}={getattr(self, name)!r} must be >= 0")
+        check_fields(self, positive=("closure_mean_duration_s",),
+                     non_negative=("obstacle_rate_scale", "closure_rate_scale", "minor_rate_scale"))
 
 
 def obstacle_rates(graph: RoadGraph, traffic: TrafficSeries, *, config: EventsConfig = EventsConfig()) -> np.ndarray:
