@@ -23,6 +23,7 @@ def test_episode_metrics_by_hand():
     assert m["collision_rate_pct"] == 25.0
     assert m["path_length_m"] == pytest.approx(1050.0)  # successful episodes only
     assert m["path_ratio"] == pytest.approx((1.2 + 1.0) / 2)
+    assert m["route_m"] == pytest.approx(850.0)  # every task, successful or not
 
 
 def test_metrics_without_success_are_nan_not_zero():

@@ -36,8 +36,39 @@ def test_areas_are_disjoint_and_hold_the_asked_share(erbil_crop, tasks):
     assert len(s.test) + len(s.seen) == (ev & (ends != 1)).sum()
     assert len(s.train) == (~ev & (ends == 0)).sum()
     assert s.counts() == {"train_area_nodes": int((~held).sum()), "held_out_nodes": int(held.sum()),
-                          "train_tasks": len(s.train), "test_tasks": len(s.test), "seen_tasks": len(s.seen)}
+                          "train_tasks": len(s.train), "test_tasks": len(s.test), "seen_tasks": len(s.seen),
+                          "matched_pairs": len(s.test_matched)}
     assert min(len(s.train), len(s.test), len(s.seen)) > 0
+
+
+def test_matched_pairs_share_scenario_and_level_and_have_close_routes(erbil_crop, tasks):
+    s = spatial_split(erbil_crop, tasks, seed=0)
+    t, m = s.test_matched, s.seen_matched
+    assert len(t) == len(m) == len(s.test)  # every test task has a partner (the seen area has more tasks)
+    assert set(t) <= set(s.test) and set(m) <= set(s.seen) and len(set(m)) == len(m)  # each seen task once
+    np.testing.assert_array_equal(t, s.test)  # in the order of test
+    assert (tasks.level[t] == tasks.level[m]).mean() > 0.9 and (tasks.scenario[t] == tasks.scenario[m]).mean() > 0.8
+    length = tasks.shortest_m
+    # like for like: the matched seen tasks have the test tasks' mean route length, all seen tasks do not
+    assert abs(length[m].mean() - length[t].mean()) < 0.05 * length[t].mean()
+    assert abs(length[s.seen].mean() - length[t].mean()) > abs(length[m].mean() - length[t].mean())
+
+
+def test_matching_by_hand():
+    from types import SimpleNamespace
+
+    from unav_core.tasks.holdout import match_by_difficulty
+    ts = SimpleNamespace(level=np.array([0, 0, 1, 0, 0, 1]), scenario=np.zeros(6, dtype=int),
+                         shortest_m=np.array([100., 900., 500., 120., 880., 40.]))
+    # test tasks 0 (level 0, 100 m), 1 (level 0, 900 m), 2 (level 1); pool 3 (0, 120 m), 4 (0, 880 m), 5 (1, 40 m)
+    test, partner = match_by_difficulty(ts, np.array([0, 1, 2]), np.array([3, 4, 5]))
+    assert test.tolist() == [0, 1, 2] and partner.tolist() == [3, 4, 5]
+    test, partner = match_by_difficulty(ts, np.array([0, 2, 1]), np.array([4, 5]))  # the pool runs out
+    assert test.tolist() == [0, 2] and partner.tolist() == [4, 5]
+    ts.scenario[3] = 1  # task 3 is of another scenario: task 0 takes task 4 (same scenario and level)
+    assert match_by_difficulty(ts, np.array([0]), np.array([3, 4]))[1].tolist() == [4]
+    assert match_by_difficulty(ts, np.array([0]), np.array([3, 5]))[1].tolist() == [3]  # same level, other scenario
+    assert match_by_difficulty(ts, np.array([2]), np.array([3, 4]))[1].tolist() == [3]  # no level 1: nearest route
 
 
 def test_the_area_is_the_cap_beyond_a_line(erbil_crop, tasks):

@@ -61,6 +61,7 @@ import torch
 from tqdm.auto import tqdm
 
 from ..cache import atomic_path, config_key
+from ..validation import check_fields
 from .nets import NonFiniteError
 from .ppo import PPO, PPOConfig
 from .sac import SAC, SACConfig
@@ -101,9 +102,7 @@ class TrainConfig:
     snapshot_episodes: tuple[int, ...] = ()
 
     def __post_init__(self):
-        for name in ("total_episodes", "checkpoint_every", "torch_threads"):
-            if not int(getattr(self, name)) >= 1:
-                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        check_fields(self, at_least={"total_episodes": 1, "checkpoint_every": 1, "torch_threads": 1})
 
 
 class TrainingDivergedError(RuntimeError):

@@ -11,6 +11,7 @@ index) because task indices refer to the part's own task set.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -90,14 +91,15 @@ class MultiWorldVectorEnv(VectorEnv):
         n = self.sizes[i]
         ep = info.get("episode")
         if ep is None:  # no episode ended in this part: every row invalid ("done" False)
-            ep = {k: np.zeros(n, dtype=v.dtype) for k, v in self._episode_template().items()}
+            ep = {k: np.zeros(n, dtype=dtype) for k, dtype in self._episode_dtypes.items()}
         return {**ep, "world": np.full(n, i, dtype=np.int64)}
 
-    def _episode_template(self) -> dict[str, np.ndarray]:
+    @cached_property
+    def _episode_dtypes(self) -> dict[str, np.dtype]:
+        """The fields of ``info["episode"]`` and their dtypes (read once off an all-invalid record)."""
         core = self.envs[0]._core
-        return core.episode_stats(np.zeros(core.N, bool), {"success": np.zeros(core.N, bool),
-                                                           "collision": np.zeros(core.N, bool)},
-                                  np.zeros(core.N, bool))
+        none = np.zeros(core.N, bool)
+        return {k: v.dtype for k, v in core.episode_stats(none, {"success": none, "collision": none}, none).items()}
 
     @property
     def sampler(self):

@@ -76,7 +76,8 @@ def evaluate_scenarios(world: NavWorld, policy: Policy, *, scenarios: Sequence[s
 
 
 def episode_metrics(episodes: pd.DataFrame) -> dict[str, float]:
-    """Success and collision rate (%), mean path length (m) and path ratio of successful episodes."""
+    """Success and collision rate (%), mean path length (m) and path ratio of successful episodes, and
+    the mean shortest-route length of all its tasks (``route_m``: how long the tasks were)."""
     ok = episodes["success"].astype(bool)
     path = episodes.loc[ok, "path_length_m"]
     ratio = path / episodes.loc[ok, "shortest_length_m"].clip(lower=1e-9)
@@ -87,6 +88,7 @@ def episode_metrics(episodes: pd.DataFrame) -> dict[str, float]:
         "path_length_m": float(path.mean()) if len(path) else float("nan"),
         "path_ratio": float(ratio.mean()) if len(ratio) else float("nan"),
         "travel_time_s": float(episodes.loc[ok, "travel_time_s"].mean()) if ok.any() else float("nan"),
+        "route_m": float(episodes["shortest_length_m"].mean()),
     }
 
 

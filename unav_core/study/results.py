@@ -251,16 +251,19 @@ def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.Data
 
 def spatial_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
     """Spatial hold-out inside each city: success on held-out tasks in the training area (seen)
-    and in the held-out area (unseen), IQM over runs with CIs."""
+    and in the held-out area (unseen), IQM over runs with CIs, and the mean shortest-route length
+    of each set's tasks (``_route_m``: the seen tasks are matched to the unseen ones)."""
     sp = runs[(runs["method"] == "proposed") & runs["eval_set"].isin(["seen_area", "unseen_area"])]
     if not len(sp):
         return complete_cities(pd.DataFrame(columns=["city"]), reasons)
     df = aggregate(sp, ["city", "eval_set"], ("success_rate_pct", "collision_rate_pct"))
     wide = df.pivot(index="city", columns="eval_set")
+    route = sp.groupby(["city", "eval_set"])["route_m"].mean().unstack("eval_set").reindex(wide.index)
     out = pd.DataFrame({"city": wide.index})
     for part in ("seen_area", "unseen_area"):
         for col in ("success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi", "n_runs", "n_collapsed"):
             out[f"{part}_{col}"] = wide[(col, part)].to_numpy() if (col, part) in wide else np.nan
+        out[f"{part}_route_m"] = route[part].to_numpy() if part in route else np.nan
     return complete_cities(out.reset_index(drop=True), reasons)
 
 

@@ -15,7 +15,8 @@ Run kinds (:attr:`RunSpec.kind`)
 ``spatial``
     A spatial hold-out inside ``spec.city``: trained on tasks whose start and goal lie outside
     a held-out area of the city, evaluated on held-out tasks inside it (``eval_set``
-    ``unseen_area``) and outside it (``seen_area``); :func:`unav_core.tasks.holdout.spatial_split`.
+    ``unseen_area``) and on as many outside it of the same scenario, difficulty level and about
+    the same route length (``seen_area``); :func:`unav_core.tasks.holdout.spatial_split`.
 ``budget``
     One long run (the profile's ``budget_episodes``) with snapshots at ``budget_checkpoints``
     episodes, each evaluated on the held-out tasks: held-out success against training budget.
@@ -221,9 +222,9 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
                                eval_set="unseen_city"))
     elif spec.kind == "spatial":
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
-                               eval_set="unseen_area", tasks=split.test[: n_eval * 6]))
+                               eval_set="unseen_area", tasks=split.test_matched[: n_eval * 6]))
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
-                               eval_set="seen_area", tasks=split.seen[: n_eval * 6]))
+                               eval_set="seen_area", tasks=split.seen_matched[: n_eval * 6]))
     else:  # budget: every snapshot of the long run, loaded for the training env's spaces
         for n in configs.train.snapshot_episodes:
             path = train_dir(spec) / f"snapshot_{n}.pt"

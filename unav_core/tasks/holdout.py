@@ -17,6 +17,14 @@ line). :func:`spatial_split` keeps
 - ``seen``: evaluation-split tasks of the training area (seen area, the comparison),
 
 and drops the tasks with one end in each area.
+
+The held-out cap is small, so its tasks are shorter on average than the training area's: a
+comparison of ``test`` with all of ``seen`` would mix "unseen area" with "easier tasks". So the
+split also pairs each test task with a seen-area task of the same scenario and difficulty level
+(D(g) of Eq. 7) and the nearest shortest-route length, each seen task used at most once
+(``test_matched``, ``seen_matched``, equal length, pair i = element i of both; where no seen
+task of that scenario and level is left, one of the same level, else any, see
+:func:`match_by_difficulty`).
 """
 
 from __future__ import annotations
@@ -45,6 +53,9 @@ class SpatialSplit:
     train, test, seen
         Task indices (sorted) of the training tasks of the training area, the evaluation tasks
         of the held-out area and the evaluation tasks of the training area.
+    test_matched, seen_matched
+        The difficulty-matched pairs (see the module docstring): ``test_matched`` in the order of
+        ``test``, ``seen_matched[i]`` the partner of ``test_matched[i]``.
     """
 
     direction_deg: float
@@ -53,13 +64,38 @@ class SpatialSplit:
     train: np.ndarray
     test: np.ndarray
     seen: np.ndarray
+    test_matched: np.ndarray
+    seen_matched: np.ndarray
 
     def counts(self) -> dict[str, int]:
-        """Nodes per area and tasks per group."""
+        """Nodes per area, tasks per group and matched pairs."""
         held = int(self.held_out_nodes.sum())
         return {"train_area_nodes": int(self.held_out_nodes.size - held), "held_out_nodes": held,
                 "train_tasks": int(self.train.size), "test_tasks": int(self.test.size),
-                "seen_tasks": int(self.seen.size)}
+                "seen_tasks": int(self.seen.size), "matched_pairs": int(self.test_matched.size)}
+
+
+def match_by_difficulty(tasks: TaskSet, test: np.ndarray, pool: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pair each task of ``test`` (in order) with an unused task of ``pool``: of the same scenario and
+    difficulty level if one is left, else of the same level, else any; among those the nearest
+    ``shortest_m`` (ties: the lower index). Returns ``(test_paired, partners)``; test tasks stay
+    unpaired only once the pool is used up."""
+    free = np.ones(len(pool), dtype=bool)
+    same_level = tasks.level[pool][None, :] == tasks.level[test][:, None]
+    same_scenario = tasks.scenario[pool][None, :] == tasks.scenario[test][:, None]
+    paired, partners = [], []
+    for i, t in enumerate(test):
+        for tier in (same_level[i] & same_scenario[i], same_level[i], np.ones(len(pool), dtype=bool)):
+            options = np.flatnonzero(free & tier)
+            if len(options):
+                break
+        else:
+            break  # the pool is used up
+        best = options[np.argmin(np.abs(tasks.shortest_m[pool[options]] - tasks.shortest_m[t]))]
+        free[best] = False
+        paired.append(t)
+        partners.append(pool[best])
+    return np.asarray(paired, dtype=np.int64), np.asarray(partners, dtype=np.int64)
 
 
 def spatial_split(graph: RoadGraph, tasks: TaskSet, *, held_out_fraction: float = 0.25, seed: int = 0,
@@ -113,5 +149,6 @@ def spatial_split(graph: RoadGraph, tasks: TaskSet, *, held_out_fraction: float 
                 f"leaves {len(idx)} {name} tasks ({split} tasks with start and goal {where} the held-out area), "
                 f"fewer than min_tasks={min_tasks}; build more tasks (profile n_tasks / n_eval_tasks), "
                 "raise held_out_fraction or choose another seed or direction_deg")
+    test_matched, seen_matched = match_by_difficulty(tasks, test, seen)
     return SpatialSplit(direction_deg=float(direction_deg), cut_m=cut, held_out_nodes=held,
-                        train=train, test=test, seen=seen)
+                        train=train, test=test, seen=seen, test_matched=test_matched, seen_matched=seen_matched)
