@@ -11,8 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..cache import REPO_ROOT, atomic_write_text
-from .check import DEFAULT_TABLES_DIR, compare_tables, verdict_summary
+from .check import DEFAULT_TABLES_DIR, compare_tables
 from .provenance import PROVENANCE_FILE, provenance_line, read_provenance
+from .verdicts import verdict_summary
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 DEFAULT_README = REPO_ROOT / "README.md"
