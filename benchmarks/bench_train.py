@@ -61,17 +61,20 @@ LEARNERS = (("Curriculum LSTM-PPO", PPOConfig(), True), ("LSTM-PPO, 32-step seq"
             ("PPO (MLP)", PPOConfig(use_lstm=False), False), ("discrete SAC", SACConfig(), False))
 
 
+def seconds_per_call(fn, *args, repeats: int) -> float:
+    """Mean wall time of ``fn(*args)`` over ``repeats`` calls, after one warm-up call."""
+    fn(*args)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        fn(*args)
+    return (time.perf_counter() - t0) / repeats
+
+
 def matmul_probe_gflops(repeats: int = 30) -> float:
     """Best fp32 GFLOP/s of one thread on matrix products of the learners' sizes (512–4,096 rows)."""
-    best = 0.0
-    for rows, k, n in ((512, 256, 512), (4096, 128, 512), (4096, 256, 256)):
-        a, b = torch.randn(rows, k), torch.randn(k, n)
-        a @ b
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            a @ b
-        best = max(best, 2 * rows * k * n * repeats / (time.perf_counter() - t0) / 1e9)
-    return best
+    shapes = ((512, 256, 512), (4096, 128, 512), (4096, 256, 256))
+    return max(2 * rows * k * n / seconds_per_call(torch.mm, torch.randn(rows, k), torch.randn(k, n),
+                                                   repeats=repeats) / 1e9 for rows, k, n in shapes)
 
 
 def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
@@ -82,11 +85,7 @@ def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
     for rows in (64, 512):
         a, b = torch.randn(rows, 512), torch.randn(rows, 512)
         for name, fn, args in (("tanh", torch.tanh, (a,)), ("mul", torch.mul, (a, b))):
-            fn(*args)
-            t0 = time.perf_counter()
-            for _ in range(repeats):
-                fn(*args)
-            out[f"{name}_{rows}x512"] = rows * 512 * repeats / (time.perf_counter() - t0) / 1e9
+            out[f"{name}_{rows}x512"] = rows * 512 / seconds_per_call(fn, *args, repeats=repeats) / 1e9
     return out
 
 

@@ -44,8 +44,12 @@ class FlatAdam:
             offset += p.numel()
         self.exp_avg = torch.zeros_like(self.flat)
         self.exp_avg_sq = torch.zeros_like(self.flat)
-        self.steps = 0
-        self._step = torch.zeros(())  # t as the fused kernel reads it
+        self._step = torch.zeros(())  # t, as a tensor because the fused kernel reads it so
+
+    @property
+    def steps(self) -> int:
+        """Steps taken so far (t)."""
+        return int(self._step)
 
     def zero_grad(self) -> None:
         """Zero the flat gradient (the parameters' ``.grad`` views with it)."""
@@ -56,8 +60,7 @@ class FlatAdam:
         """One Adam step: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·m̂ / (√v̂ + ε), with the
         bias corrections m̂ = m / (1 − β₁ᵗ), v̂ = v / (1 − β₂ᵗ) — in one pass of PyTorch's fused Adam
         kernel over the flat buffers (the kernel ``torch.optim.Adam(fused=True)`` runs)."""
-        self.steps += 1
-        self._step.fill_(self.steps)
+        self._step += 1
         b1, b2 = self.betas
         torch._fused_adam_([self.flat], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self._step],
                            amsgrad=False, lr=self.lr, beta1=b1, beta2=b2, weight_decay=0.0, eps=self.eps,
@@ -78,7 +81,7 @@ class FlatAdam:
         if state["exp_avg"].shape != self.flat.shape:
             raise ValueError(f"optimizer state holds {state['exp_avg'].numel()} values, these parameters have "
                              f"{self.flat.numel()}: the checkpoint was written for another network size")
-        self.steps = int(state["steps"])
+        self._step.fill_(int(state["steps"]))
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
 

@@ -270,7 +270,6 @@ class _EpisodeLog:
         self._recent = list(state["recent"])
 
 
-
 def _checkpoint_globals() -> list:
     """The only non-tensor types a checkpoint may hold: numpy arrays and RNG states, and the
     task samplers (their state is part of the run); anything else refuses to load."""

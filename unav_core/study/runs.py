@@ -49,7 +49,6 @@ from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
-from ..tasks.holdout import SpatialSplit, spatial_split
 from ..tasks.scenario_types import SCENARIOS
 from .evaluate import evaluate_scenarios, run_episodes
 from .grid import RunSpec, run_key
@@ -123,20 +122,8 @@ def task_env(world: NavWorld, configs: RunConfigs, *, num_envs: int, indices: np
     return NavVectorEnv(num_envs, world=world, sampler=sampler, config=configs.env, reward=configs.reward)
 
 
-def training_env(spec: RunSpec, configs: RunConfigs, *,
-                 split: SpatialSplit | None = None) -> NavVectorEnv | MultiWorldVectorEnv:
-    """The env a run trains in (see the module docstring for what each kind trains on).
-
-    Parameters
-    ----------
-    spec
-        The run.
-    configs
-        Its configs (:func:`run_configs`).
-    split
-        For a ``spatial`` run: the spatial hold-out of ``spec.city``, when the caller already has
-        it; :func:`~unav_core.tasks.holdout.spatial_split` of the city's world by default.
-    """
+def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorldVectorEnv:
+    """The env a run trains in (see the module docstring for what each kind trains on)."""
     study = get_study(spec.profile)
     n = study.profile.num_envs
     if spec.kind == "loco":
@@ -148,8 +135,7 @@ def training_env(spec: RunSpec, configs: RunConfigs, *,
         return MultiWorldVectorEnv([task_env(study.world(c), configs, num_envs=per) for c in others])
     world = study.world(spec.city)
     if spec.kind == "spatial":
-        split = split if split is not None else spatial_split(world.graph, world.tasks)
-        return task_env(world, configs, num_envs=n, indices=split.train)
+        return task_env(world, configs, num_envs=n, indices=study.spatial_split(spec.city).train)
     return task_env(world, configs, num_envs=n)
 
 
@@ -203,11 +189,7 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
         return evaluate(spec.city, planner(spec.method, study.world(spec.city)), mode="greedy")
     if spec.kind not in ("train_eval", "loco", "spatial", "budget"):
         raise ValueError(f"unknown run kind {spec.kind!r}: expected train_eval, plan_eval, loco, spatial or budget")
-    split = None
-    if spec.kind == "spatial":
-        world = study.world(spec.city)
-        split = spatial_split(world.graph, world.tasks)
-    env = training_env(spec, configs, split=split)
+    env = training_env(spec, configs)
     result = _train(spec, configs, env)
     learner = result.learner
     frames = []
@@ -221,6 +203,7 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
                                eval_set="unseen_city"))
     elif spec.kind == "spatial":
+        split = study.spatial_split(spec.city)
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
                                eval_set="unseen_area", tasks=split.test_matched[: n_eval * 6]))
         frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",

@@ -21,6 +21,7 @@ from ..env import NavEnv, NavVectorEnv, NavWorld
 from ..maps.dataset import load_study_graphs
 from ..maps.graph import load_city_graph
 from ..tasks.difficulty import DifficultyConfig, event_occupancy
+from ..tasks.holdout import SpatialSplit, spatial_split
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.scenarios import load_task_set
 from ..traffic import load_traffic
@@ -95,6 +96,7 @@ class Study:
     cities: tuple[str, ...]
     no_data: dict[str, str]
     _worlds: dict[str, NavWorld] = field(default_factory=dict, repr=False)
+    _splits: dict[str, SpatialSplit] = field(default_factory=dict, repr=False)
 
     @classmethod
     def from_profile(cls, profile: Profile) -> Study:
@@ -129,6 +131,14 @@ class Study:
             self._worlds[city] = load_world(city, profile=self.name, radius_m=self.profile.radius_m,
                                             seed=WORLD_SEED)
         return self._worlds[city]
+
+    def spatial_split(self, city: str) -> SpatialSplit:
+        """The spatial hold-out of ``city``'s world (:func:`~unav_core.tasks.holdout.spatial_split`,
+        default area; computed on first use, cached in memory)."""
+        if city not in self._splits:
+            world = self.world(city)
+            self._splits[city] = spatial_split(world.graph, world.tasks)
+        return self._splits[city]
 
     def prepare(self) -> tuple[str, ...]:
         """Build (or load) every available city's world once, in this process, before grid workers

@@ -119,12 +119,10 @@ class ClosedLoopConfig:
     ego_follow_m: float = 50.0
 
     def __post_init__(self) -> None:
-        if self.collision_action not in ("none", "warn", "teleport", "remove"):
-            raise ValueError(f"ClosedLoopConfig.collision_action must be one of none, warn, teleport, remove "
-                             f"(SUMO --collision.action), got {self.collision_action!r}")
         check_fields(self, positive=("step_length_s", "max_episode_s"),
                      non_negative=("time_to_teleport_s", "decision_min_m", "decision_time_s", "max_depart_delay_s",
-                                   "collision_mingap_factor", "ego_spacing_s", "ego_follow_m", "max_restarts"))
+                                   "collision_mingap_factor", "ego_spacing_s", "ego_follow_m", "max_restarts"),
+                     choices={"collision_action": ("none", "warn", "teleport", "remove")})  # SUMO --collision.action
         n = len(OBSTACLE_TYPES)
         if len(self.obstacle_length_m) != n or len(self.obstacle_width_m) != n:
             raise ValueError(f"ClosedLoopConfig.obstacle_length_m/obstacle_width_m need one value per obstacle "

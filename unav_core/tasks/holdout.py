@@ -84,13 +84,11 @@ def match_by_difficulty(tasks: TaskSet, test: np.ndarray, pool: np.ndarray) -> t
     same_level = tasks.level[pool][None, :] == tasks.level[test][:, None]
     same_scenario = tasks.scenario[pool][None, :] == tasks.scenario[test][:, None]
     paired, partners = [], []
-    for i, t in enumerate(test):
-        for tier in (same_level[i] & same_scenario[i], same_level[i], np.ones(len(pool), dtype=bool)):
-            options = np.flatnonzero(free & tier)
-            if len(options):
-                break
-        else:
+    for t, level_ok, scenario_ok in zip(test, same_level, same_scenario):
+        if not free.any():
             break  # the pool is used up
+        tiers = (level_ok & scenario_ok, level_ok, True)  # same scenario and level, same level, any
+        options = next(o for o in (np.flatnonzero(free & tier) for tier in tiers) if len(o))
         best = options[np.argmin(np.abs(tasks.shortest_m[pool[options]] - tasks.shortest_m[t]))]
         free[best] = False
         paired.append(t)
