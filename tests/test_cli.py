@@ -76,6 +76,8 @@ def test_evaluate_reads_the_run_folder_it_is_given(tmp_path, capsys):
     (["train", "--method", "proposed", "--city", "erbil", "--profile", "smoke", "--episodes", "5",
       "--set", "train.total_episodes=5"], "give the number of episodes once"),
     (["evaluate", "/nonexistent/run"], "no run '/nonexistent/run'"),
+    (["estimate", "--profile", "smoke", "--budget-methods", "nope"], "unknown method 'nope'"),
+    (["estimate", "--profile", "smoke", "--budget-methods", "astar"], "astar is a planner"),
 ])
 def test_clear_errors(argv, message, capsys):
     assert main(argv) == 1

@@ -1,5 +1,5 @@
-"""The ``unav`` command: ``unav data {list,fetch,build}``, ``unav reproduce``, ``unav train``, ``unav evaluate``,
-``unav check``, ``unav readme``."""
+"""The ``unav`` command: ``unav data {list,fetch,build}``, ``unav reproduce``, ``unav estimate``, ``unav train``,
+``unav evaluate``, ``unav check``, ``unav readme``."""
 
 from __future__ import annotations
 
@@ -65,6 +65,19 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _estimate(args) -> int:
+    from .study.estimate import estimate_training
+    from .study.runs import budget_specs, generalization_specs, study_specs
+    from .study.worlds import get_study
+
+    study = get_study(args.profile)
+    specs = study_specs(study) + generalization_specs(study) + budget_specs(study, args.budget_methods)
+    study.prepare()
+    workers = args.workers or study.profile.workers
+    print(estimate_training(specs, workers=workers, probe_episodes=args.probe_episodes).summary())
+    return 0
+
+
 def _check(args) -> int:
     from .report.check import main_check
 
@@ -109,6 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: a private Ray on this machine)")
     r.set_defaults(fn=_reproduce)
     add_train_subcommands(sub)
+    e = sub.add_parser("estimate", help="measured estimate of a profile's training time (short probe runs)")
+    e.add_argument("--profile", default="quick", choices=sorted(PROFILES))
+    e.add_argument("--probe-episodes", type=int, default=300, help="episodes of each method's probe run")
+    e.add_argument("--workers", type=int, default=None, help="runs trained at once (default: the profile's)")
+    e.add_argument("--budget-methods", nargs="*", default=["proposed", "ppo_lstm", "ppo"],
+                   help="methods of notebook 13's budget runs (it picks the proposed method and the two "
+                        "strongest baselines of Table 6; default: the quick profile's pick)")
+    e.set_defaults(fn=_estimate)
+
     c = sub.add_parser("check", help="compare generated tables with the paper's", add_help=False)
     c.add_argument("rest", nargs=argparse.REMAINDER)
     c.set_defaults(fn=_check)

@@ -21,8 +21,9 @@ class Profile:
     Parameters
     ----------
     name
-        ``smoke`` (CI, minutes), ``quick`` (README default, under an hour on 2 cores)
-        or ``paper`` (the paper's 10,000 episodes and 5 seeds).
+        ``smoke`` (CI, minutes), ``quick`` (README default: the paper's 10,000 training episodes and 5
+        seeds, a smaller evaluation; about two hours on 2 cores) or ``paper`` (also the paper-scale
+        evaluation, SUMO recordings and closed-loop study).
     cities
         Cities to attempt; all six by default, those without data become "no data" rows.
     radius_m
@@ -84,11 +85,11 @@ PROFILES: dict[str, Profile] = {
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None, budget_seeds=1,
                      budget_episodes=600, budget_checkpoints=(200, 600)),
-    # quick: the paper's 5 seeds at 2,000 training episodes per run. At 10,000 episodes a run took, with
-    # 2 workers on 2 cores, about 30 s (PPO), 60-80 s (LSTM-PPO) and over 5 min (SAC): some 80 min for
-    # the main grid alone. Notebook 13 trains one run per seed to 10,000 episodes: what the paper's
-    # budget adds.
-    "quick": Profile("quick", train_episodes=2000, sumo_seconds=1800.0, n_eval_tasks=100, closed_loop_tasks=5,
+    # quick: the paper's training budget (10,000 episodes, 5 seeds) on the paper's networks and
+    # hyperparameters; what is smaller than the paper is the evaluation (100 held-out tasks per scenario),
+    # SUMO's recording (30 min per demand level) and the closed-loop study. Training dominates the run
+    # time: `unav estimate --profile quick` measures it before a run (about 1.5 h on 2 cores).
+    "quick": Profile("quick", sumo_seconds=1800.0, n_eval_tasks=100, closed_loop_tasks=5,
                      budget_episodes=10_000, budget_checkpoints=(1000, 2000, 5000, 10_000)),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),

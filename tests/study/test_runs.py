@@ -1,26 +1,13 @@
-"""What one run of each kind does, end to end on a tiny real study (two cities, 800 m, a few episodes)."""
+"""What one run of each kind does, end to end on the tiny real study of ``conftest.py`` (two cities, 800 m,
+a few episodes)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from unav_core import config
 from unav_core.study import runs
 from unav_core.study.grid import RunSpec
-from unav_core.study.worlds import get_study
-
-TINY = config.Profile("tiny", cities=("mosul", "erbil"), radius_m=800.0, seeds=(0, 1), train_episodes=40,
-                      num_envs=8, sumo_seconds=600.0, n_tasks=800, n_eval_tasks=4, budget_seeds=1,
-                      budget_episodes=60, budget_checkpoints=(20, 60))
-
-
-@pytest.fixture
-def tiny(monkeypatch, tmp_path):
-    monkeypatch.setitem(config.PROFILES, "tiny", TINY)
-    get_study.cache_clear()
-    yield get_study("tiny")
-    get_study.cache_clear()
 
 
 def test_the_study_resolves_its_cities_once_and_builds_worlds(tiny):

@@ -27,10 +27,11 @@ import pandas as pd
 
 from ..maps.city_rows import complete_cities
 from ..tasks.scenario_types import SCENARIOS
+from .estimate import estimate_training
 from .evaluate import episode_metrics, generalization_score
 from .grid import load_results, run_grid
 from .methods import get_method, method_label, methods_in
-from .runs import estimate_seconds, generalization_specs, run_spec, study_specs, with_aliases
+from .runs import generalization_specs, run_spec, study_specs, with_aliases
 from .stats import iqm, performance_profile, probability_of_improvement, stratified_bootstrap_ci
 from .worlds import Study, get_study
 
@@ -70,8 +71,8 @@ def study_results(profile: str, *, workers: int | None = None, executor: str = "
     if workers is None and executor == "local":  # Ray: every CPU of the cluster
         workers = study.profile.workers
     if profile == "paper":
-        print(f"measured estimate for the paper profile's training: {estimate_seconds(study) / 3600:.1f} h "
-              f"on {study.profile.workers} local worker(s) (finished runs are skipped)")
+        print("measured estimate of the paper profile's training (finished runs are skipped):\n"
+              + estimate_training(specs, workers=workers or study.profile.workers, progress=progress).summary())
     run_grid(specs, run_spec, workers=workers, progress=progress, executor=executor, address=address)
     episodes = with_aliases(load_results(specs))
     return StudyResults(study, episodes, per_run(episodes))

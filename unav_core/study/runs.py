@@ -44,7 +44,7 @@ import numpy as np
 import pandas as pd
 
 from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
-from ..agents.train import TrainConfig, TrainResult, load_snapshot, train
+from ..agents.train import TrainResult, load_snapshot, train
 from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
@@ -89,7 +89,16 @@ def generalization_specs(study: Study, *, overrides: Mapping[str, Any] | None = 
 
 
 def budget_specs(study: Study, methods: Sequence[str], *, overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
-    """The training-budget runs: ``methods`` × the first ``budget_seeds`` seeds on the budget city."""
+    """The training-budget runs: ``methods`` × the first ``budget_seeds`` seeds on the budget city.
+
+    Raises
+    ------
+    ValueError
+        If a method is unknown or a planner (a budget run trains).
+    """
+    planners = [m for m in methods if not get_method(m).learned]
+    if planners:
+        raise ValueError(f"budget runs train a learned method; {', '.join(planners)} is a planner")
     city = study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0]
     return [RunSpec("budget", m, city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
             for m in methods for s in study.profile.seeds[:study.profile.budget_seeds]]
@@ -234,20 +243,6 @@ def training_logs(study: Study, *, methods: tuple[str, ...] | None = None,
         if spec.kind == "train_eval" and path.exists():
             frames.append(pd.read_parquet(path).assign(method=spec.method, city=spec.city, seed=spec.seed))
     return with_aliases(pd.concat(frames, ignore_index=True)) if frames else pd.DataFrame()
-
-
-def estimate_seconds(study: Study, *, probe_episodes: int = 200) -> float:
-    """Measured estimate of the grid's training time: a short probe run of the proposed method,
-    scaled to the profile's episodes, runs and workers (planners and evaluation not counted)."""
-    specs = [s for s in study_specs(study) if s.kind == "train_eval"]
-    if not specs:
-        return 0.0
-    configs = run_configs(specs[0])
-    env = training_env(specs[0], configs)
-    probe = train(env, configs.learner, config=TrainConfig(total_episodes=probe_episodes))
-    per_episode = probe.wall_s / max(probe.episodes, 1)
-    prof = study.profile
-    return per_episode * prof.train_episodes * len(specs) / max(1, min(prof.workers, len(specs)))
 
 
 def with_aliases(results: pd.DataFrame) -> pd.DataFrame:
