@@ -27,7 +27,7 @@ class MaskedDiscrete(spaces.Discrete):
 
     def sample(self, mask=None, probability=None):
         if mask is None and probability is None:
-            mask = self._core.mask[self._row].astype(np.int8)
+            mask = self._core.vehicles.action_mask[self._row].astype(np.int8)
         return super().sample(mask=mask, probability=probability)
 
 
@@ -65,8 +65,8 @@ class _CoreView:
     # Planner view (agents/astar.py). The action for edge e at node u is slot e - graph.indptr[u].
     def planner_state(self) -> dict[str, np.ndarray]:
         """``node``, ``goal`` (node ids) and simulated ``time_s`` of every env, ``(N,)`` each."""
-        c = self._core
-        return {"node": c.node.copy(), "goal": c.goal.copy(), "time_s": c.t.copy()}
+        v = self._core.vehicles
+        return {"node": v.node.copy(), "goal": v.goal.copy(), "time_s": v.time_s.copy()}
 
     def sensed_edge_cost(self, i: int = 0) -> np.ndarray:
         """``(m,)`` travel seconds as env ``i``'s vehicle senses them now: live congestion on
@@ -111,10 +111,10 @@ class NavVectorEnv(_CoreView, VectorEnv):
                  config: EnvConfig | None = None, reward: RewardConfig | None = None,
                  render_mode: str | None = None) -> None:
         self._core = NavCore(world, num_envs, sampler, config or EnvConfig(), reward or RewardConfig())
-        self.num_envs = self._core.N
+        self.num_envs = self._core.num_envs
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
-        self.single_observation_space = observation_space(self._core.K)
-        self.single_action_space = spaces.Discrete(self._core.K + 1)
+        self.single_observation_space = observation_space(self._core.n_slots)
+        self.single_action_space = spaces.Discrete(self._core.n_slots + 1)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.render_mode = render_mode
@@ -127,22 +127,13 @@ class NavVectorEnv(_CoreView, VectorEnv):
     def action_masks(self) -> np.ndarray:
         """``(N, K+1)`` bool: the actions each env allows now (the sb3-contrib convention; the
         same as ``info["action_mask"]`` and ``obs["action_mask"]``)."""
-        return self._core.mask.copy()
+        return self._core.vehicles.action_mask.copy()
 
     def state_dict(self) -> dict[str, Any]:
-        """The env's mutable state, for checkpoints: every writeable per-env array of the core,
-        its scalars, RNG and task sampler, and the render trace. Read-only lookup tables, the
-        observation builder and views of the world are rebuilt with the env."""
-        core, n = self._core, self._core.N
-
-        def is_state(key: str, value: Any) -> bool:
-            if key == "sampler":
-                return True
-            if isinstance(value, np.ndarray):
-                return value.flags.writeable and value.ndim >= 1 and value.shape[0] == n
-            return isinstance(value, (bool, int, float, np.generic, np.random.Generator))
-
-        return {"core": {k: v for k, v in vars(core).items() if is_state(k, v)}, "trace": list(self._trace)}
+        """The env's mutable state, for checkpoints: the core's vehicle arrays, scalars, RNG and
+        task sampler (:meth:`NavCore.state_dict`), and the render trace. The read-only lookup
+        tables are rebuilt with the env."""
+        return {"core": self._core.state_dict(), "trace": list(self._trace)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned.
@@ -152,10 +143,7 @@ class NavVectorEnv(_CoreView, VectorEnv):
         ValueError
             If the state was saved from an env with another number of vehicles.
         """
-        if state["core"]["N"] != self._core.N:
-            raise ValueError(f"checkpoint has {state['core']['N']} envs, this env has {self._core.N}")
-        for k, v in state["core"].items():
-            setattr(self._core, k, v)
+        self._core.load_state_dict(state["core"])
         self._trace = list(state["trace"])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -166,9 +154,9 @@ class NavVectorEnv(_CoreView, VectorEnv):
         self.action_space.seed(seed)
         tasks = None if not options else options.get("tasks")
         core.start(np.arange(self.num_envs), tasks)
-        self._trace = [int(core.node[0])]
+        self._trace = [int(core.vehicles.node[0])]
         obs = core.observe()
-        return obs, {"action_mask": core.mask.copy()}
+        return obs, {"action_mask": core.vehicles.action_mask.copy()}
 
     def step(self, actions):
         core = self._core
@@ -176,17 +164,17 @@ class NavVectorEnv(_CoreView, VectorEnv):
         done = terminated | truncated
         info: dict[str, Any] = {}
         if self.render_mode is not None:
-            self._trace.append(int(core.node[0]))
+            self._trace.append(int(core.vehicles.node[0]))
         if done.any():
             idx = np.flatnonzero(done)
             info["episode"] = core.episode_stats(done, stats, truncated)
             info["final_obs"], info["_final_obs"] = self._final_obs(idx), done
-            core.sampler.record(core.task[idx], stats["success"][idx])
+            core.sampler.record(core.vehicles.task[idx], stats["success"][idx])
             core.start(idx)
             if done[0]:
-                self._trace = [int(core.node[0])]
+                self._trace = [int(core.vehicles.node[0])]
         obs = core.observe()
-        info["action_mask"] = core.mask.copy()
+        info["action_mask"] = core.vehicles.action_mask.copy()
         return obs, reward, terminated, truncated, info
 
     def _final_obs(self, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -213,8 +201,8 @@ class NavEnv(_CoreView, gym.Env):
                  render_mode: str | None = None) -> None:
         self._core = NavCore(world, 1, sampler, config or EnvConfig(), reward or RewardConfig())
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
-        self.observation_space = observation_space(self._core.K)
-        self.action_space = MaskedDiscrete(self._core.K + 1, self._core)
+        self.observation_space = observation_space(self._core.n_slots)
+        self.action_space = MaskedDiscrete(self._core.n_slots + 1, self._core)
         self.render_mode = render_mode
         self._done = True
         self._trace: list[int] = []
@@ -222,7 +210,7 @@ class NavEnv(_CoreView, gym.Env):
     def action_masks(self) -> np.ndarray:
         """``(K+1,)`` bool: the actions allowed now (the sb3-contrib convention; the same as
         ``info["action_mask"]`` and ``obs["action_mask"]``)."""
-        return self._core.mask[0].copy()
+        return self._core.vehicles.action_mask[0].copy()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start a new episode; ``options={"task": index}`` fixes its task."""
@@ -232,22 +220,22 @@ class NavEnv(_CoreView, gym.Env):
         tasks = None if not options or options.get("task") is None else np.array([options["task"]])
         core.start(np.zeros(1, dtype=np.int64), tasks)
         self._done = False
-        self._trace = [int(core.node[0])]
-        return _first(core.observe()), {"action_mask": core.mask[0].copy()}
+        self._trace = [int(core.vehicles.node[0])]
+        return _first(core.observe()), {"action_mask": core.vehicles.action_mask[0].copy()}
 
     def step(self, action):
         if self._done:
             raise RuntimeError("NavEnv.step called after the episode ended: call reset() first")
         core = self._core
         reward, terminated, truncated, stats = core.step(np.array([int(action)]))
-        self._trace.append(int(core.node[0]))
+        self._trace.append(int(core.vehicles.node[0]))
         obs = _first(core.observe())
-        info: dict[str, Any] = {"action_mask": core.mask[0].copy()}
+        info: dict[str, Any] = {"action_mask": core.vehicles.action_mask[0].copy()}
         done = bool(terminated[0] or truncated[0])
         if done:
             ep = core.episode_stats(np.array([True]), stats, truncated)
             info["episode"] = {k: v[0].item() for k, v in ep.items()}
-            core.sampler.record(core.task.copy(), stats["success"].copy())
+            core.sampler.record(core.vehicles.task.copy(), stats["success"].copy())
             self._done = True
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 

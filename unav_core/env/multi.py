@@ -98,7 +98,7 @@ class MultiWorldVectorEnv(VectorEnv):
     def _episode_dtypes(self) -> dict[str, np.dtype]:
         """The fields of ``info["episode"]`` and their dtypes (read once off an all-invalid record)."""
         core = self.envs[0]._core
-        none = np.zeros(core.N, bool)
+        none = np.zeros(core.num_envs, bool)
         return {k: v.dtype for k, v in core.episode_stats(none, {"success": none, "collision": none}, none).items()}
 
     @property

@@ -65,7 +65,8 @@ def render_env(core, i: int, route_nodes, *, size_in: float = 6.0, dpi: int = 10
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     obstacles, closed = core.events_now(i)
-    draw_episode(ax, core.graph, route_nodes=route_nodes, goal=int(core.goal[i]), obstacle_edges=obstacles,
+    v = core.vehicles
+    draw_episode(ax, core.graph, route_nodes=route_nodes, goal=int(v.goal[i]), obstacle_edges=obstacles,
                  closed_edges=closed)
-    ax.set_title(f"{core.graph.city}: step {int(core.steps[i])}, t = {core.t[i]:.0f} s")
+    ax.set_title(f"{core.graph.city}: step {int(v.steps[i])}, t = {v.time_s[i]:.0f} s")
     return figure_to_rgb(fig)
