@@ -6,7 +6,7 @@ Random masked actions (uniform over each env's allowed actions, drawn for all en
 drive :class:`~unav_core.env.NavVectorEnv` at 1, 64 and 1024 envs and, for comparison,
 gymnasium's ``SyncVectorEnv`` over 64 :class:`~unav_core.env.NavEnv` (same world, same
 SAME_STEP autoreset). ``--traffic sumo`` uses the city's SUMO traffic and events
-(:func:`~unav_core.study.worlds.load_world`); ``free_flow`` uses empty roads and no events (the
+(:func:`~unav_core.world_building.load_world`); ``free_flow`` uses empty roads and no events (the
 stepping cost is the same, only the values differ). ``--pin`` pins the process to one CPU.
 Each figure is the best of ``--repeat`` timed runs, by CPU time of this process (other load
 on a shared machine does not count) and by wall time. Targets: >= 1M steps/s at 1024 envs
@@ -26,9 +26,9 @@ def _world(city: str, traffic: str, profile: str):
     from unav_core.config import get_profile
     from unav_core.env import NavWorld, no_events
     from unav_core.maps.graph import load_city_graph
-    from unav_core.study.worlds import load_world
     from unav_core.tasks.scenarios import load_task_set
     from unav_core.traffic import TrafficSeries
+    from unav_core.world_building import load_world
 
     if traffic == "sumo":
         return load_world(city, profile=profile)

@@ -46,8 +46,8 @@ from unav_core.agents.train import TrainConfig, make_learner, train
 from unav_core.cache import atomic_path
 from unav_core.env import NavVectorEnv
 from unav_core.maps.graph import load_city_graph
-from unav_core.study.worlds import load_world
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
+from unav_core.world_building import load_world
 
 
 def _env(world, n, *, curriculum):

@@ -18,8 +18,8 @@ def erbil_crop() -> RoadGraph:
 def nav_world():
     """Navigation world on the real Erbil crop within 800 m of the centre: SUMO traffic, sampled
     events and a task set with short routes (200–700 m), built once (``smoke`` profile, cached)."""
-    from unav_core.study.worlds import load_world
     from unav_core.tasks.difficulty import DifficultyConfig
+    from unav_core.world_building import load_world
 
     return load_world("erbil", radius_m=800.0, profile="smoke",
                       difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))
@@ -29,8 +29,8 @@ def nav_world():
 def small_worlds():
     """Navigation worlds on every city with shared road data, within 800 m of the centre
     (``smoke`` profile settings: SUMO traffic, events, task sets with 200–700 m routes), cached."""
-    from unav_core.study.worlds import load_world
     from unav_core.tasks.difficulty import DifficultyConfig
+    from unav_core.world_building import load_world
 
     return {city: load_world(city, radius_m=800.0, profile="smoke",
                              difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))

@@ -2,13 +2,15 @@
 
 The stages and their order come from ``../shared/DESIGN.md``::
 
-    maps < traffic < tasks < env < agents < study < {report, sumo_eval} < reproduce < cli
+    maps < traffic < tasks < env < world_building < agents < study < {report, sumo_eval} < reproduce < cli
 
 ``config`` and ``cache`` may be imported from anywhere. Every import of a ``unav_core`` module
 counts, wherever it is written (module level, inside a function, or under ``TYPE_CHECKING``),
 so a function-local import cannot hide a cycle or a backward dependency. Importing
 ``a.b.c`` also runs the package ``a.b``'s ``__init__``, so an import from outside a package
-depends on that package's ``__init__`` as well.
+depends on that package's ``__init__`` as well. A registered entry point (a string
+``"unav_core.x.y:name"`` given as ``entry_point=`` or ``vector_entry_point=``, e.g. to
+``gymnasium.register``) counts as an import of ``unav_core.x.y``: gymnasium imports it later.
 """
 
 from __future__ import annotations
@@ -23,13 +25,16 @@ import networkx as nx
 PACKAGE = "unav_core"
 ROOT = Path(__file__).resolve().parents[1] / PACKAGE
 
-STAGE_RANK = {"maps": 0, "traffic": 1, "tasks": 2, "env": 3, "agents": 4, "study": 5,
-              "report": 6, "sumo_eval": 6, "reproduce": 7, "cli": 8}
+STAGE_RANK = {"maps": 0, "traffic": 1, "tasks": 2, "env": 3, "world_building": 4, "agents": 5, "study": 6,
+              "report": 7, "sumo_eval": 7, "reproduce": 8, "cli": 9}
 """Position of each stage in the pipeline; a module may import only stages of lower rank or its own.
 The command line (``cli`` and its ``cli_*`` helper modules) sits above ``reproduce``, which it runs."""
 
 ANYWHERE = {"config", "cache", "validation", "__init__"}
 """Top-level modules every stage may import (``unav_core/__init__`` holds no imports)."""
+
+ENTRY_POINT_KEYWORDS = ("entry_point", "vector_entry_point")
+"""Keyword arguments whose string value names a module that is imported later (gymnasium's)."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +45,8 @@ class Edge:
     imported: str
     line: int
     kind: str
-    """``"module"`` (top level), ``"local"`` (inside a function or class) or ``"type"`` (``TYPE_CHECKING``)."""
+    """``"module"`` (top level), ``"local"`` (inside a function or class), ``"type"`` (``TYPE_CHECKING``)
+    or ``"entry_point"`` (a registered entry-point string)."""
 
     def __str__(self) -> str:
         return f"{self.importer}:{self.line} -> {self.imported} ({self.kind})"
@@ -95,25 +101,45 @@ def _kinds(tree: ast.Module) -> dict[int, str]:
     return kinds
 
 
+def _entry_points(tree: ast.Module) -> list[tuple[str, int]]:
+    """``(module, line)`` of every ``unav_core`` entry-point string registered in ``tree``."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            for kw in node.keywords:
+                value = kw.value
+                if kw.arg in ENTRY_POINT_KEYWORDS and isinstance(value, ast.Constant) and isinstance(value.value, str):
+                    module = value.value.split(":")[0]
+                    if module.split(".")[0] == PACKAGE:
+                        found.append((module, node.lineno))
+    return found
+
+
+def module_edges(importer: str, is_pkg: bool, tree: ast.Module) -> set[Edge]:
+    """The edges of one module's source: its imports (with the packages they run) and its entry points."""
+    edges: set[Edge] = set()
+    kinds = _kinds(tree)
+    targets = [(t, node.lineno, kinds[node.lineno]) for node in ast.walk(tree)
+               if isinstance(node, ast.Import | ast.ImportFrom) for t in _resolve(importer, is_pkg, node)]
+    targets += [(module, line, "entry_point") for module, line in _entry_points(tree)]
+    for target, line, kind in targets:
+        parts = target.split(".")
+        # the packages above the target run first, unless the importer lives inside them
+        chain = [".".join(parts[:i]) for i in range(2, len(parts))]
+        for mod in [*chain, target]:
+            if mod != importer and not (importer + ".").startswith(mod + "."):
+                edges.add(Edge(importer, mod, line, kind))
+    return edges
+
+
 @cache
 def import_edges() -> tuple[Edge, ...]:
-    """Every import of a ``unav_core`` module by a ``unav_core`` module, with the packages it runs
-    (read once per test session)."""
+    """Every import of a ``unav_core`` module by a ``unav_core`` module, with the packages it runs,
+    and every registered entry point (read once per test session)."""
     edges: set[Edge] = set()
     for path in sorted(ROOT.rglob("*.py")):
-        importer = _module_name(path)
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-        kinds = _kinds(tree)
-        for node in ast.walk(tree):
-            if not isinstance(node, ast.Import | ast.ImportFrom):
-                continue
-            for target in _resolve(importer, path.name == "__init__.py", node):
-                parts = target.split(".")
-                # the packages above the target run first, unless the importer lives inside them
-                chain = [".".join(parts[:i]) for i in range(2, len(parts))]
-                for mod in [*chain, target]:
-                    if mod != importer and not (importer + ".").startswith(mod + "."):
-                        edges.add(Edge(importer, mod, node.lineno, kinds[node.lineno]))
+        edges |= module_edges(_module_name(path), path.name == "__init__.py", tree)
     return tuple(sorted(edges, key=str))
 
 
@@ -155,6 +181,22 @@ def test_the_scanner_sees_module_local_and_type_checking_imports():
     # a package's own modules do not depend on its __init__
     assert not any(a.startswith("unav_core.tasks.") and b == "unav_core.tasks" for a, b, _ in edges)
     assert {"module", "local"} <= {kind for _, _, kind in edges}  # (no TYPE_CHECKING import is left in the tree)
+
+
+def test_the_scanner_sees_registered_entry_points():
+    source = ('import gymnasium as gym\n'
+              'gym.register(id="X-v0", entry_point="unav_core.study.worlds:make_env",\n'
+              '             vector_entry_point="unav_core.env.gym_api:NavVectorEnv")\n')
+    edges = module_edges("unav_core.env", True, ast.parse(source))
+    assert {(e.imported, e.kind) for e in edges} == {
+        ("unav_core.study", "entry_point"), ("unav_core.study.worlds", "entry_point"),
+        ("unav_core.env.gym_api", "entry_point")}
+    # an entry point into a later stage is a backward dependency like an import
+    backward = stage_violations(sorted(edges, key=str))
+    assert [e.imported for e in backward] == ["unav_core.study", "unav_core.study.worlds"]
+    # the package's own registration is seen: it names the world-building stage, from that stage
+    registering = (ROOT / "world_building.py").read_text(encoding="utf-8")
+    assert {m for m, _ in _entry_points(ast.parse(registering))} == {"unav_core.world_building"}
 
 
 def test_the_rules_catch_a_backward_import_and_a_cycle():

@@ -111,7 +111,7 @@ def digest(streams: dict[str, list[np.ndarray]]) -> dict[str, np.ndarray]:
 
 def worlds() -> dict[str, NavWorld]:
     """The traced worlds: the hand grid, and the real Erbil crop of the test suite's ``nav_world``."""
-    from unav_core.study.worlds import load_world
+    from unav_core.world_building import load_world
 
     erbil = load_world("erbil", radius_m=800.0, profile="smoke",
                        difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))

@@ -19,6 +19,7 @@ from unav_core.tasks.scenarios import build_task_set
 from unav_core.tasks.tasksets import GoalPool, assemble_tasks
 from unav_core.traffic import TrafficSeries
 from unav_core.traffic.events import OBSTACLE_TYPES, EventTimeline
+from unav_core.world_building import ENV_ID
 
 F = {name: i for i, name in enumerate(ROAD_FEATURES)}
 TAU, GAMMA, STEP = 1e-3, 0.99, 0.05
@@ -256,11 +257,12 @@ def test_vector_env_autoreset_and_episode_info(crop_world):
 
 
 def test_check_env_and_registered_ids(crop_world):
-    check_env(gym.make("IraqiUNav-v0", world=crop_world, render_mode="rgb_array").unwrapped)
-    venv = gym.make_vec("IraqiUNav-v0", num_envs=3, vectorization_mode="vector_entry_point", world=crop_world)
+    assert ENV_ID == "IraqiUNav-v0" and ENV_ID in gym.registry  # importing unav_core.world_building registers it
+    check_env(gym.make(ENV_ID, world=crop_world, render_mode="rgb_array").unwrapped)
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", world=crop_world)
     obs, _ = venv.reset(seed=0)
     assert obs["roads"].shape == (3, 8, len(ROAD_FEATURES))
-    env = gym.make("IraqiUNav-v0", world=crop_world)
+    env = gym.make(ENV_ID, world=crop_world)
     env.reset(seed=0)
     assert env.observation_space["roads"].shape == (8, len(ROAD_FEATURES))
 
@@ -322,40 +324,8 @@ def test_travel_times_and_congestion_come_from_recorded_sumo_speeds():
     assert (ts.speed < 0.5 * g.edge_speed[None, :]).any()
 
 
-def test_world_from_sumo_traffic_and_events():
-    from unav_core.study.worlds import load_world
-    from unav_core.tasks.scenario_types import SCENARIOS
-
-    world = load_world("erbil", radius_m=800.0, profile="smoke")
-    assert len(world.traffic) == 2 and {ts.level for ts in world.traffic} == {"offpeak", "peak"}
-    peak = [ts for ts in world.traffic if ts.level == "peak"][0]
-    assert world.traffic[world.scenario_traffic[scenario_code("congestion")]] is peak
-    assert len(world.events) == len({s.condition for s in SCENARIOS})
-    assert world.tasks.raw_o.max() > 0  # the o term sees the events model
-    env = NavVectorEnv(32, world=world)
-    obs, info = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    seen, collisions, episodes = 0.0, 0, 0
-    for _ in range(400):
-        a = (rng.random(info["action_mask"].shape) * info["action_mask"]).argmax(axis=1)
-        obs, r, term, trunc, info = env.step(a)
-        seen += obs["roads"][:, :, F["obstacle_seen"]].sum()
-        if "episode" in info:
-            ep = info["episode"]
-            collisions += int(ep["collision"].sum())
-            episodes += int(ep["done"].sum())
-    assert seen > 0 and collisions > 0 and episodes > collisions
-
-
-def test_unknown_city_is_a_clear_error():
-    from unav_core.study.worlds import load_world
-
-    with pytest.raises(ValueError, match="atlantis"):
-        load_world("atlantis")
-
-
 def test_action_masks_match_info_and_observation(crop_world):
-    env = gym.make("IraqiUNav-v0", world=crop_world)
+    env = gym.make(ENV_ID, world=crop_world)
     vec = NavVectorEnv(5, world=crop_world)
     obs, info = env.reset(seed=0)
     vobs, vinfo = vec.reset(seed=0)

@@ -12,11 +12,12 @@ from stable_baselines3 import PPO
 
 from unav_core.env import NavVectorEnv
 from unav_core.env.sb3 import SB3VecEnv
+from unav_core.world_building import ENV_ID
 
 
 def _success_rate(world, choose) -> float:
     """Success over every held-out task of ``world``, one episode each, with ``choose(obs, env) -> action``."""
-    env = gym.make("IraqiUNav-v0", world=world)
+    env = gym.make(ENV_ID, world=world)
     successes = []
     for k, task in enumerate(world.tasks.indices(split="eval")):
         obs, _ = env.reset(seed=1000 + k, options={"task": int(task)})
@@ -34,7 +35,7 @@ def test_maskable_ppo_on_gymnasium_make_beats_a_random_masked_policy(nav_world):
     # success; MaskablePPO (ent_coef 0.01) 0.38 after 8,192 steps (16 s on one thread), 0.62 after
     # 16,384. Without the entropy bonus it stayed at 0.06 after 8,192 steps.
     torch.set_num_threads(1)
-    env = gym.make("IraqiUNav-v0", world=nav_world)  # no ActionMasker: the env has action_masks()
+    env = gym.make(ENV_ID, world=nav_world)  # no ActionMasker: the env has action_masks()
     model = MaskablePPO("MultiInputPolicy", env, n_steps=512, batch_size=128, n_epochs=4, ent_coef=0.01,
                         seed=0, device="cpu")
     model.learn(8192)
@@ -93,4 +94,4 @@ def test_sb3_learners_run_through_the_adapter(nav_world):
 
 def test_adapter_rejects_other_envs(nav_world):
     with pytest.raises(TypeError, match="NavVectorEnv"):
-        SB3VecEnv(gym.make("IraqiUNav-v0", world=nav_world))
+        SB3VecEnv(gym.make(ENV_ID, world=nav_world))

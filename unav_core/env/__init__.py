@@ -32,7 +32,8 @@ metres / ``dist_scale_m``, east/north), 2 ``dist`` (straight-line distance / ``d
 
 ``"action_mask"`` ``(K+1,)``: 1 where the action is allowed (same as ``info["action_mask"]`` and
 ``env.action_masks()``, the sb3-contrib convention, so ``MaskablePPO`` trains on
-``gymnasium.make("IraqiUNav-v0", ...)`` without a wrapper; :mod:`unav_core.env.sb3` puts the
+``gymnasium.make("IraqiUNav-v0", ...)`` without a wrapper (the id is registered by
+:mod:`unav_core.world_building`, which builds a city's world for it); :mod:`unav_core.env.sb3` puts the
 batched env behind SB3's ``VecEnv``).
 
 There is no visited-node map and no remaining-shortest-path feature: memory is the
@@ -93,8 +94,6 @@ weight).
 
 from __future__ import annotations
 
-import gymnasium as gym
-
 from .config import EGO_FEATURES, EPISODE_KEYS, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
 from .gym_api import MaskedDiscrete, NavEnv, NavVectorEnv, observation_space
 from .world import NavWorld, no_events
@@ -103,8 +102,3 @@ __all__ = ["EGO_FEATURES", "EPISODE_KEYS", "GOAL_FEATURES", "ROAD_FEATURES", "En
            "NavEnv", "NavVectorEnv", "NavWorld", "RewardConfig", "no_events",
            "observation_space"]
 
-# The entry points build the world first (SUMO traffic, events, tasks: the study's job), then the
-# env; gymnasium resolves the strings only when make() is called, so env/ imports nothing later.
-if "IraqiUNav-v0" not in gym.registry:
-    gym.register(id="IraqiUNav-v0", entry_point="unav_core.study.worlds:make_env",
-                 vector_entry_point="unav_core.study.worlds:make_vector_env")

@@ -95,7 +95,7 @@ class NavVectorEnv(_CoreView, VectorEnv):
     num_envs
         Number of vehicles.
     world
-        The :class:`NavWorld` (built by :func:`unav_core.study.worlds.load_world`; the
+        The :class:`NavWorld` (built by :func:`unav_core.world_building.load_world`; the
         ``gymnasium.make_vec("IraqiUNav-v0", city=...)`` path builds it for you).
     sampler
         Task sampler (default: uniform over the training split).

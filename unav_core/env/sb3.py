@@ -11,8 +11,8 @@ SB3 steps a ``VecEnv`` of ``N`` envs; :class:`SB3VecEnv` hands it the ``N`` vehi
 Usage::
 
     from sb3_contrib import MaskablePPO
-    from unav_core.env import NavVectorEnv
     from unav_core.env.sb3 import SB3VecEnv
+    from unav_core.world_building import make_vector_env
 
     vec = SB3VecEnv(make_vector_env(64, city="erbil", radius_m=800.0, profile="smoke"), seed=0)
     MaskablePPO("MultiInputPolicy", vec, n_steps=32).learn(20_000)

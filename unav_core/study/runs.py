@@ -30,7 +30,7 @@ evaluate the stochastic policy (actions sampled, as in training) on their own ci
 a sensitivity column (``action_mode``). Planners are deterministic (``greedy``).
 
 The world of a city (SUMO traffic, events, tasks) is built once with
-:data:`~unav_core.study.worlds.WORLD_SEED`; seeds vary the learner and the episodes, not the city.
+:data:`~unav_core.world_building.WORLD_SEED`; seeds vary the learner and the episodes, not the city.
 """
 
 from __future__ import annotations

@@ -30,9 +30,10 @@ from ..study.overrides import RunConfigs, build_configs
 from ..study.runs import planner, study_specs, train_dir
 from ..study.stats import proportion_ci
 from ..study.versioning import code_version
-from ..study.worlds import WORLD_SEED, get_study, load_world
+from ..study.worlds import get_study
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.tasksets import TaskSet
+from ..world_building import WORLD_SEED, load_world
 from .closed_loop import PolicyFactory, evaluate_closed_loop
 from .policies import CheckpointPolicy, NotTrainedError, PolicyTemplate
 

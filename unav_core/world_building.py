@@ -1,0 +1,86 @@
+"""Building a city's world, and the ``IraqiUNav-v0`` gymnasium entry points that build it for you.
+
+The stage between the env and its users (agents, the study): :func:`load_world` assembles one
+city's :class:`~unav_core.env.NavWorld` from the earlier stages (road graph, SUMO traffic per
+level, events per scenario, the task set; every part cached on disk by content), and
+:func:`make_env` / :func:`make_vector_env` wrap it in the gymnasium envs. Importing this module
+registers ``IraqiUNav-v0``::
+
+    import gymnasium as gym
+    import unav_core.world_building  # registers IraqiUNav-v0
+    env = gym.make("IraqiUNav-v0", city="erbil", radius_m=800.0, profile="smoke")
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+
+from .config import get_profile
+from .env import NavEnv, NavVectorEnv, NavWorld
+from .maps.graph import load_city_graph
+from .tasks.difficulty import DifficultyConfig, event_occupancy
+from .tasks.scenario_types import SCENARIOS
+from .tasks.scenarios import load_task_set
+from .traffic import load_traffic
+from .traffic.events import EventsConfig, EventTimeline, sample_events
+
+WORLD_SEED = 0
+"""Seed of every city's SUMO demand, events and task set (shared by all runs of all methods):
+seeds vary the learner and the episodes, not the city."""
+
+ENV_ID = "IraqiUNav-v0"
+"""The gymnasium id of the navigation env."""
+
+
+def load_world(city: str, *, radius_m: float | None = None, profile: str = "quick", seed: int = WORLD_SEED,
+               difficulty: DifficultyConfig | None = None) -> NavWorld:
+    """Build the world of ``city``: graph, SUMO traffic per level, events per scenario, tasks.
+
+    Uses :func:`unav_core.traffic.load_traffic` (both levels, ``profile.sumo_seconds``),
+    :func:`unav_core.traffic.events.sample_events` (per scenario, with its rate multipliers) and
+    :func:`unav_core.tasks.scenarios.load_task_set` (``profile.n_tasks``, ``profile.n_eval_tasks``);
+    all cached on disk. ``radius_m`` defaults to the profile's.
+    """
+    prof = get_profile(profile)
+    graph, _ = load_city_graph(city, radius_m=radius_m if radius_m is not None else prof.radius_m)
+    traffic = {lv: load_traffic(graph, lv, sim_seconds=prof.sumo_seconds, seed=seed)
+               for lv in sorted({s.traffic_level for s in SCENARIOS})}
+    by_condition: dict[tuple, EventTimeline] = {}
+    for sc in SCENARIOS:
+        if sc.condition not in by_condition:
+            cfg = replace(EventsConfig(), obstacle_rate_scale=sc.obstacle_rate_scale,
+                          closure_rate_scale=sc.closure_rate_scale, minor_rate_scale=sc.minor_rate_scale)
+            by_condition[sc.condition] = sample_events(graph, traffic[sc.traffic_level], config=cfg, seed=seed)
+    events = {sc.key: by_condition[sc.condition] for sc in SCENARIOS}
+    tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks,
+                          horizon_s=traffic["offpeak"].horizon_s, seed=seed,
+                          occupancy={k: event_occupancy(ev) for k, ev in events.items()}, config=difficulty)
+    return NavWorld(graph, tasks, traffic=traffic, events=events)
+
+
+def make_env(*, world: NavWorld | None = None, city: str | None = None, radius_m: float | None = None,
+             profile: str = "quick", **env_kwargs: Any) -> NavEnv:
+    """``gymnasium.make("IraqiUNav-v0", ...)``: a :class:`~unav_core.env.NavEnv` on ``world``, or on
+    the world :func:`load_world` builds for ``city`` (``radius_m``, ``profile``)."""
+    return NavEnv(world=_world(world, city, radius_m, profile), **env_kwargs)
+
+
+def make_vector_env(num_envs: int = 1, *, world: NavWorld | None = None, city: str | None = None,
+                    radius_m: float | None = None, profile: str = "quick", **env_kwargs: Any) -> NavVectorEnv:
+    """``gymnasium.make_vec("IraqiUNav-v0", num_envs, vectorization_mode="vector_entry_point", ...)``:
+    a :class:`~unav_core.env.NavVectorEnv` on ``world`` or on ``city``'s world."""
+    return NavVectorEnv(num_envs, world=_world(world, city, radius_m, profile), **env_kwargs)
+
+
+def _world(world: NavWorld | None, city: str | None, radius_m: float | None, profile: str) -> NavWorld:
+    if (world is None) == (city is None):
+        raise TypeError("give either world= (a NavWorld) or city= (a registry city whose world is built), not both")
+    return world if world is not None else load_world(city, radius_m=radius_m, profile=profile)
+
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="unav_core.world_building:make_env",
+                 vector_entry_point="unav_core.world_building:make_vector_env")
