@@ -102,7 +102,7 @@ def main() -> None:
     torch.set_num_threads(1)  # the in-process baseline (local, 1 worker) gets one thread like the workers
 
     info = machine()
-    specs = [RunSpec("bench", "astar", "erbil", seed, (), "smoke", {"steps": args.steps})
+    specs = [RunSpec("plan_eval", "astar", "erbil", seed, (), "smoke", {"steps": args.steps})
              for seed in range(args.runs)]
     rows = [measure(specs, "local", 1), measure(specs, "local", 2)]
     t0 = time.perf_counter()

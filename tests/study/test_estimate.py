@@ -32,7 +32,7 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     assert list(est.groups.columns) == list(GROUP_COLUMNS)
     assert set(g.index) == {("train_eval", "proposed"), ("train_eval", "sac"), ("budget", "ppo")}  # planners free
     assert g.loc[("train_eval", "proposed"), ["runs", "to_run"]].tolist() == [2, 1]
-    assert g["episodes"].tolist() == [40, 40, 60]  # the profile's train_episodes; budget_episodes
+    assert g["episodes"].tolist() == [40, 40, 20]  # train_episodes; a budget run trains only 40 -> 60
     assert (g["s_per_episode"] > 0).all() and (g["probe_episodes"] == 20).all()
     run_s = g["s_per_episode"] * g["episodes"]
     assert g["worker_s"].tolist() == pytest.approx((run_s * g["to_run"]).tolist())

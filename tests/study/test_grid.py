@@ -143,7 +143,7 @@ def test_run_key_covers_config_and_code_version(tmp_path):
         RunSpec("train_eval", "sac", "baghdad", 0, ("closures",), "quick", {"lr": 3e-4}),
         RunSpec("train_eval", "ppo", "baghdad", 0, ("closures",), "smoke", {"lr": 3e-4}),
         RunSpec("train_eval", "ppo", "mosul", 0, ("closures",), "quick", {"lr": 3e-4}),
-        RunSpec("eval", "ppo", "baghdad", 0, ("closures",), "quick", {"lr": 3e-4}),
+        RunSpec("plan_eval", "ppo", "baghdad", 0, ("closures",), "quick", {"lr": 3e-4}),
         RunSpec("train_eval", "ppo", "baghdad", 0, (), "quick", {"lr": 3e-4}),
     ]
     keys = {run_key(base), *(run_key(v) for v in variants)}

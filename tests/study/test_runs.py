@@ -3,11 +3,18 @@ a few episodes)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+import pandas as pd
 import pytest
 
+from unav_core import config
 from unav_core.study import runs
 from unav_core.study.grid import RunSpec
+from unav_core.study.methods import PLANNER_KINDS, get_method
+from unav_core.study.spec import RUN_KINDS
+from unav_core.study.worlds import get_study
 
 
 def test_the_study_resolves_its_cities_once_and_builds_worlds(tiny):
@@ -45,9 +52,40 @@ def test_leave_one_city_out_trains_on_the_other_cities_and_evaluates_on_the_held
     assert set(out["eval_city"]) == {"erbil"} and set(out["eval_set"]) == {"unseen_city"}
 
 
-def test_spatial_hold_out_and_budget_runs(tiny):
+def test_spatial_hold_out_run(tiny):
     out = runs.run_spec(RunSpec("spatial", "proposed", "erbil", 0, (), "tiny"))
     assert set(out["eval_set"]) == {"seen_area", "unseen_area"}
-    budget = runs.run_spec(RunSpec("budget", "ppo", "erbil", 0, ("congestion",), "tiny"))
-    assert sorted(budget["budget_episodes"].unique()) == [20, 60]
-    assert np.all(budget["train_episodes"] >= 60)
+
+
+def test_budget_points_are_the_main_runs_snapshots_and_only_the_rest_is_trained(tiny, monkeypatch):
+    # the main run trains 40 episodes; the budget curve asks for 20, 40 (within it) and 60 (beyond it)
+    monkeypatch.setitem(config.PROFILES, "tiny", replace(tiny.profile, budget_checkpoints=(20, 40, 60)))
+    get_study.cache_clear()
+    main = RunSpec("train_eval", "ppo", "erbil", 0, ("congestion",), "tiny")
+    spec = RunSpec("budget", "ppo", "erbil", 0, ("congestion",), "tiny")
+    assert runs.main_run(spec) == main
+    assert runs.run_configs(main).train.snapshot_episodes == (20, 40)
+    assert runs.own_training_episodes(spec) == 20  # 40 -> 60; the first 40 are the main run's
+    own = runs.run_spec(main)
+    main_ckpt = runs.train_dir(main) / "checkpoint.pt"
+    trained_at = main_ckpt.stat().st_mtime_ns
+    budget = runs.run_spec(spec)
+    assert main_ckpt.stat().st_mtime_ns == trained_at  # the main run is not trained again
+    assert sorted(budget["budget_episodes"].unique()) == [20, 40, 60] and np.all(budget["train_episodes"] >= 60)
+    # the point at the main run's budget is the main run itself: the same episodes, outcome for outcome
+    cols = ["task_index", "scenario_key", "success", "collision", "steps", "return", "path_length_m"]
+    at_main = budget[budget["budget_episodes"] == 40][cols].reset_index(drop=True)
+    pd.testing.assert_frame_equal(at_main, own[own["action_mode"] == "greedy"][cols].reset_index(drop=True))
+    # the continuation starts from the main run's last checkpoint: its log begins with the main run's episodes
+    main_log = pd.read_parquet(runs.train_dir(main) / "episodes.parquet")
+    longer = pd.read_parquet(runs.train_dir(spec) / "episodes.parquet")
+    pd.testing.assert_frame_equal(longer.iloc[:len(main_log)], main_log)
+    assert not (runs.train_dir(spec) / "snapshot_20.pt").exists()  # nothing within the main run is re-made
+
+
+def test_every_run_kind_has_one_function_and_every_planner_a_class():
+    assert set(runs.RUN_KIND_FUNCTIONS) == set(RUN_KINDS)
+    assert set(runs.PLANNER_CLASSES) == set(PLANNER_KINDS)
+    assert {get_method(m).builder for m in runs.planner_methods()} <= set(runs.PLANNER_CLASSES)
+    with pytest.raises(ValueError, match="RunSpec.kind must be one of train_eval, plan_eval, loco, spatial, budget"):
+        RunSpec("evaluate", "ppo", "erbil", 0)

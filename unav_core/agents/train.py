@@ -92,6 +92,10 @@ class TrainConfig:
         Episode counts at which the learner's state is also kept as ``snapshot_<n>.pt`` (at the
         first update boundary at or past ``n``): one long run gives checkpoints of every budget
         (the training-budget curve), evaluated afterwards with :func:`load_snapshot`.
+    schedule_episodes
+        Episodes over which the training progress of the shaping schedule runs (``None``:
+        ``total_episodes``). A run continued past another run's end (``train(start_from=...)``)
+        sets it to that run's ``total_episodes`` and so keeps its schedule.
     """
 
     total_episodes: int = 10_000
@@ -100,6 +104,7 @@ class TrainConfig:
     torch_threads: int = 1
     progress: bool = False
     snapshot_episodes: tuple[int, ...] = ()
+    schedule_episodes: int | None = None
 
     def __post_init__(self):
         check_fields(self, at_least={"total_episodes": 1, "checkpoint_every": 1, "torch_threads": 1})
@@ -138,7 +143,7 @@ def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int)
 
 
 def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: TrainConfig = TrainConfig(),
-          out_dir: str | Path | None = None, resume: bool = False,
+          out_dir: str | Path | None = None, resume: bool = False, start_from: str | Path | None = None,
           callback: Callable[[int, dict[str, float]], None] | None = None) -> TrainResult:
     """Train a learner on ``env`` until ``config.total_episodes`` episodes have finished.
 
@@ -155,6 +160,10 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         Folder for ``episodes.parquet`` and ``checkpoint.pt``; ``None`` keeps everything in memory.
     resume
         Continue from ``out_dir/checkpoint.pt`` if it exists (a finished run returns at once).
+    start_from
+        Without a checkpoint to resume, start from this checkpoint of another run instead of a
+        fresh learner: a run of ``config.schedule_episodes`` episodes (same learner config, seed
+        and number of envs), continued to ``config.total_episodes`` (its episodes are not trained again).
     callback
         Called as ``callback(update, metrics)`` after every update (and checkpoint).
 
@@ -163,7 +172,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
     TrainingDivergedError
         On a NaN/inf loss or gradient.
     ValueError
-        If the checkpoint to resume was written for another configuration or env size.
+        If the checkpoint to resume or start from was written for another configuration or env size.
     """
     out = Path(out_dir) if out_dir is not None else None
     ckpt = out / "checkpoint.pt" if out is not None else None
@@ -173,14 +182,21 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
     _set_deterministic_algorithms(True)
     try:
         learner = make_learner(learner_config, env, seed=config.seed)
-        run_key = config_key(type(learner_config).__name__, asdict(learner_config), config.seed,
-                             config.total_episodes, env.num_envs)
+        schedule = config.schedule_episodes or config.total_episodes
+
+        def key(episodes: int, *extra: int) -> str:
+            return config_key(type(learner_config).__name__, asdict(learner_config), config.seed, episodes,
+                              env.num_envs, *extra)
+
+        run_key = key(config.total_episodes, *([schedule] if schedule != config.total_episodes else []))
         log = _EpisodeLog()
         updates = env_steps = 0
-        if resume and ckpt is not None and ckpt.exists():
-            state = load_checkpoint(ckpt)
-            if state["run_key"] != run_key:
-                raise ValueError(f"{ckpt}: checkpoint belongs to another run (learner config, seed, episodes or "
+        start = (ckpt, run_key) if resume and ckpt is not None and ckpt.exists() else \
+            (Path(start_from), key(schedule)) if start_from is not None else None
+        if start is not None:
+            state = load_checkpoint(start[0])
+            if state["run_key"] != start[1]:
+                raise ValueError(f"{start[0]}: checkpoint belongs to another run (learner config, seed, episodes or "
                                  "number of envs differ); use another out_dir or resume=False")
             learner.load_state_dict(state["learner"])
             env.load_state_dict(state["env"])
@@ -195,7 +211,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
                    disable=not config.progress, desc=type(learner).__name__)
         while len(log) < config.total_episodes:
             if hasattr(env, "set_progress"):
-                env.set_progress(min(len(log) / config.total_episodes, 1.0))
+                env.set_progress(min(len(log) / schedule, 1.0))
             before = len(log)
             try:
                 for info in learner.collect(env):

@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from ..agents.train import train
 from .grid import RunSpec, result_path, run_key
-from .runs import run_configs, training_env
+from .runs import own_training_episodes, run_configs, training_env
 
 GROUP_COLUMNS = ("kind", "method", "runs", "to_run", "episodes", "probe_episodes", "s_per_episode", "worker_s")
 """Columns of :attr:`TrainingEstimate.groups`, one row per (kind, method) group."""
@@ -126,7 +126,7 @@ def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes:
     rows, durations = [], []
     for (kind, method), members in tqdm(groups.items(), desc="probes", disable=not progress):
         to_run = [s for s in members if not result_path(run_key(s)).exists()]
-        episodes = run_configs(members[0]).train.total_episodes
+        episodes = own_training_episodes(members[0])
         per_episode = probe_seconds_per_episode(to_run[0], episodes=probe_episodes) if to_run else math.nan
         run_s = per_episode * episodes if to_run else 0.0
         durations += [run_s] * len(to_run)

@@ -37,6 +37,7 @@ import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
 from ..cache import atomic_path, atomic_write_text, cache_dir, config_key
+from ..config import Profile
 from . import versioning
 from .executors import EXECUTORS, Outcome, Progress, compute, run_local, run_ray
 from .spec import SPEC_COLUMNS, RunSpec
@@ -107,6 +108,12 @@ class GridReport:
                  f"in {self.seconds:.1f} s"]
         lines += [f"  failed {key}: {msg}" for key, msg in self.failed.items()]
         return "\n".join(lines)
+
+
+def grid_workers(profile: Profile, workers: int | None, executor: Literal["local", "ray"]) -> int | None:
+    """Runs in flight for ``executor``: ``workers`` if given, else the profile's ``workers`` on the
+    local executor and ``None`` (every CPU of the cluster) on Ray."""
+    return profile.workers if workers is None and executor == "local" else workers
 
 
 class GridError(RuntimeError):

@@ -29,7 +29,7 @@ from ..maps.city_rows import complete_cities
 from ..tasks.scenario_types import SCENARIOS
 from .estimate import estimate_training
 from .evaluate import episode_metrics, generalization_score
-from .grid import load_results, run_grid
+from .grid import grid_workers, load_results, run_grid
 from .methods import get_method, method_label, methods_in
 from .runs import generalization_specs, run_spec, study_specs, with_aliases
 from .stats import iqm, performance_profile, probability_of_improvement, stratified_bootstrap_ci
@@ -68,8 +68,7 @@ def study_results(profile: str, *, workers: int | None = None, executor: str = "
     study = get_study(profile)
     study.prepare()
     specs = study_specs(study, overrides=overrides) + generalization_specs(study, overrides=overrides)
-    if workers is None and executor == "local":  # Ray: every CPU of the cluster
-        workers = study.profile.workers
+    workers = grid_workers(study.profile, workers, executor)
     if profile == "paper":
         print("measured estimate of the paper profile's training (finished runs are skipped):\n"
               + estimate_training(specs, workers=workers or study.profile.workers, progress=progress).summary())

@@ -1,11 +1,12 @@
 """The study's runs: which runs a profile makes, and what one run does (train, then evaluate).
 
-Run kinds (:attr:`RunSpec.kind`)
---------------------------------
+Run kinds (:data:`~unav_core.study.spec.RunKind`; one function each in :data:`RUN_KIND_FUNCTIONS`)
+------------------------------------------------------------------------------------------------
 ``train_eval``
     Train a learned method (:mod:`unav_core.study.methods`) on one city's training tasks, then
-    evaluate it on the held-out tasks of every scenario of that city; the proposed method is
-    also evaluated on every other available city (the transfer matrix).
+    evaluate it on the held-out tasks of every scenario of that city; the methods of
+    :data:`TRANSFER_METHODS` are also evaluated on every other available city (the transfer
+    matrix). The run keeps snapshots at the profile's ``budget_checkpoints`` within its budget.
 ``plan_eval``
     Evaluate a planner on the city's held-out tasks.
 ``loco``
@@ -18,8 +19,11 @@ Run kinds (:attr:`RunSpec.kind`)
     ``unseen_area``) and on as many outside it of the same scenario, difficulty level and about
     the same route length (``seen_area``); :func:`unav_core.tasks.holdout.spatial_split`.
 ``budget``
-    One long run (the profile's ``budget_episodes``) with snapshots at ``budget_checkpoints``
-    episodes, each evaluated on the held-out tasks: held-out success against training budget.
+    Held-out success against training budget at the profile's ``budget_checkpoints``. Nothing is
+    trained twice: the budgets within the main run's (the ``train_eval`` run of the same method,
+    city, seed and overrides) are that run's own snapshots; only the episodes beyond it up to
+    ``budget_episodes`` are trained, continuing the main run from its last checkpoint with its
+    shaping schedule (``TrainConfig.schedule_episodes``).
 
 Evaluation
 ----------
@@ -35,8 +39,8 @@ The world of a city (SUMO traffic, events, tasks) is built once with
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,10 +59,17 @@ from .grid import RunSpec, run_key
 from .methods import aliases, get_method, planner_methods, trained_methods
 from .overrides import RunConfigs, build_configs
 from .run_health import run_health
+from .spec import RunKind
 from .worlds import Study, get_study
 
-PLANNERS = {"astar": AStarPlanner, "astar_replan": ReplanningAStar, "oracle": OraclePlanner}
-"""Planner classes by builder kind."""
+PLANNER_CLASSES = {"astar": AStarPlanner, "astar_replan": ReplanningAStar, "oracle": OraclePlanner}
+"""The planner class of each planner builder of the method registry (:data:`~unav_core.study.methods.PLANNER_KINDS`)."""
+
+PROPOSED_METHOD = "proposed"
+"""The paper's method: the one of the leave-one-city-out, spatial hold-out and budget-curve runs."""
+
+TRANSFER_METHODS: tuple[str, ...] = (PROPOSED_METHOD,)
+"""Methods whose ``train_eval`` runs are also evaluated on every other available city (the transfer matrix)."""
 
 
 # ----------------------------------------------------------------------------- specs
@@ -79,11 +90,13 @@ def study_specs(study: Study, *, methods: tuple[str, ...] | None = None,
 
 
 def generalization_specs(study: Study, *, overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
-    """Leave-one-city-out runs (needs two cities with data) and spatial hold-out runs of the proposed method."""
+    """Leave-one-city-out runs (needs two cities with data) and spatial hold-out runs of
+    :data:`PROPOSED_METHOD`."""
     specs = []
     for city in study.cities:
         kinds = ("loco", "spatial") if len(study.cities) > 1 else ("spatial",)
-        specs += [RunSpec(kind, "proposed", city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
+        specs += [RunSpec(kind, PROPOSED_METHOD, city, int(s), study.scenario_keys, study.name,
+                          dict(overrides or {}))
                   for kind in kinds for s in study.profile.seeds]
     return specs
 
@@ -104,16 +117,37 @@ def budget_specs(study: Study, methods: Sequence[str], *, overrides: Mapping[str
             for m in methods for s in study.profile.seeds[:study.profile.budget_seeds]]
 
 
+def main_run(spec: RunSpec) -> RunSpec:
+    """The main grid's ``train_eval`` run whose training a ``budget`` run ``spec`` reuses."""
+    return replace(spec, kind="train_eval")
+
+
 # ---------------------------------------------------------------------- building
 def run_configs(spec: RunSpec) -> RunConfigs:
-    """The configs of ``spec``: its method's settings and its overrides on the paper's defaults."""
-    configs = build_configs(get_method(spec.method), get_study(spec.profile).profile, seed=spec.seed,
-                            overrides=spec.overrides)
+    """The configs of ``spec``: its method's settings and its overrides on the paper's defaults;
+    ``train_eval`` runs keep snapshots at the budget checkpoints within their length, ``budget``
+    runs continue them to ``budget_episodes`` (snapshots at the checkpoints beyond)."""
+    prof = get_study(spec.profile).profile
+    configs = build_configs(get_method(spec.method), prof, seed=spec.seed, overrides=spec.overrides)
+    main_episodes = configs.train.total_episodes
+    if spec.kind == "train_eval":
+        return _with_train(configs, snapshot_episodes=tuple(n for n in prof.budget_checkpoints if n <= main_episodes))
     if spec.kind == "budget":
-        prof = get_study(spec.profile).profile
-        configs = _with_train(configs, total_episodes=prof.budget_episodes,
-                              snapshot_episodes=tuple(prof.budget_checkpoints))
+        return _with_train(configs, total_episodes=max(prof.budget_episodes, main_episodes),
+                           schedule_episodes=main_episodes,
+                           snapshot_episodes=tuple(n for n in prof.budget_checkpoints if n > main_episodes))
     return configs
+
+
+def own_training_episodes(spec: RunSpec) -> int:
+    """Episodes ``spec`` trains that no other run trains: a ``budget`` run only those beyond its
+    main run (none if its checkpoints lie within it), a planner none."""
+    if not get_method(spec.method).learned:
+        return 0
+    train_config = run_configs(spec).train
+    if spec.kind == "budget":
+        return train_config.total_episodes - train_config.schedule_episodes if train_config.snapshot_episodes else 0
+    return train_config.total_episodes
 
 
 def _with_train(configs: RunConfigs, **fields) -> RunConfigs:
@@ -160,75 +194,116 @@ def train_method(spec: RunSpec, *, progress: bool = False) -> TrainResult:
 
 
 def _train(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVectorEnv, *,
-           progress: bool = False) -> TrainResult:
+           progress: bool = False, start_from: Path | None = None) -> TrainResult:
     """Train ``spec`` with its ``configs`` in ``env`` (its :func:`training_env`), resuming a killed
-    run from its checkpoint in :func:`train_dir`."""
+    run from its checkpoint in :func:`train_dir` (or starting from ``start_from``, another run's)."""
     return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
-                 resume=True)
+                 resume=True, start_from=start_from)
 
 
 def planner(method: str, world: NavWorld):
     """The planner policy of ``method`` for ``world``'s graph."""
-    return PLANNERS[get_method(method).builder](world.graph)
+    return PLANNER_CLASSES[get_method(method).builder](world.graph)
 
 
 # ------------------------------------------------------------------------ a run
+@dataclass(frozen=True)
+class _Run:
+    """A run being executed: its spec, study and configs, and the evaluation its kind calls."""
+
+    spec: RunSpec
+    study: Study
+    configs: RunConfigs
+
+    def evaluate(self, city: str, policy, *, mode: str = "greedy", eval_set: str = "held_out",
+                 tasks: np.ndarray | None = None) -> pd.DataFrame:
+        """Episodes of ``policy`` on ``city``'s held-out tasks of the spec's scenarios (or on ``tasks``)."""
+        spec, configs, w = self.spec, self.configs, self.study.world(city)
+        if tasks is None:
+            df = evaluate_scenarios(w, policy, scenarios=spec.scenarios or None,
+                                    max_tasks=self.study.profile.n_eval_tasks, seed=spec.seed, config=configs.env,
+                                    reward=configs.reward)
+        else:
+            df = run_episodes(w, policy, tasks, seed=spec.seed, config=configs.env, reward=configs.reward)
+            df["scenario_key"] = [SCENARIOS[int(c)].key for c in df["scenario"]]
+        return df.assign(eval_city=city, eval_set=eval_set, action_mode=mode)
+
+    def greedy(self, learner):
+        return learner.policy(greedy=True, seed=self.spec.seed)
+
+
+RunOutput = tuple[list[pd.DataFrame], TrainResult | None]
+"""What a run kind's function returns: its evaluation frames and its training (``None`` for planners)."""
+
+
+def _plan_eval(run: _Run) -> RunOutput:
+    city = run.spec.city
+    return [run.evaluate(city, planner(run.spec.method, run.study.world(city)))], None
+
+
+def _train_eval(run: _Run) -> RunOutput:
+    spec = run.spec
+    result = _train(spec, run.configs, training_env(spec, run.configs))
+    frames = [run.evaluate(spec.city, run.greedy(result.learner)),
+              run.evaluate(spec.city, result.learner.policy(greedy=False, seed=spec.seed), mode="stochastic")]
+    if spec.method in TRANSFER_METHODS:
+        frames += [run.evaluate(c, run.greedy(result.learner)) for c in run.study.cities if c != spec.city]
+    return frames, result
+
+
+def _loco(run: _Run) -> RunOutput:
+    result = _train(run.spec, run.configs, training_env(run.spec, run.configs))
+    return [run.evaluate(run.spec.city, run.greedy(result.learner), eval_set="unseen_city")], result
+
+
+def _spatial(run: _Run) -> RunOutput:
+    spec = run.spec
+    result = _train(spec, run.configs, training_env(spec, run.configs))
+    split = run.study.spatial_split(spec.city)
+    n_tasks = run.study.profile.n_eval_tasks * len(SCENARIOS)  # as many as the held-out evaluation of every scenario
+    return [run.evaluate(spec.city, run.greedy(result.learner), eval_set=eval_set, tasks=tasks[:n_tasks])
+            for eval_set, tasks in (("unseen_area", split.test_matched), ("seen_area", split.seen_matched))], result
+
+
+def _budget(run: _Run) -> RunOutput:
+    """Every budget checkpoint's snapshot, evaluated: the main run's own snapshots within its
+    length, then the continuation's (trained only if the checkpoints reach beyond the main run)."""
+    spec, configs = run.spec, run.configs
+    main = main_run(spec)
+    main_configs = run_configs(main)
+    env = training_env(main, main_configs)
+    result = _train(main, main_configs, env)  # the main grid's run: returns at once once trained
+    if configs.train.snapshot_episodes:
+        result = _train(spec, configs, training_env(spec, configs), start_from=train_dir(main) / "checkpoint.pt")
+    frames = []
+    for n in run.study.profile.budget_checkpoints:
+        path = train_dir(main if n in main_configs.train.snapshot_episodes else spec) / f"snapshot_{n}.pt"
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no snapshot at {n:,} episodes for {spec.method} seed {spec.seed} "
+                                    f"(budget_checkpoints must not exceed budget_episodes)")
+        snapshot = load_snapshot(path, configs.learner, env, seed=spec.seed)
+        frames.append(run.evaluate(spec.city, run.greedy(snapshot)).assign(budget_episodes=n))
+    return frames, result
+
+
+RUN_KIND_FUNCTIONS: dict[RunKind, Callable[[_Run], RunOutput]] = {
+    "train_eval": _train_eval, "plan_eval": _plan_eval, "loco": _loco, "spatial": _spatial, "budget": _budget}
+"""What each run kind does (see the module docstring)."""
+
+
 def run_spec(spec: RunSpec) -> pd.DataFrame:
     """Run function of the grid: train (if learned) and evaluate; one row per evaluation episode.
 
     Columns: the env's episode fields, ``scenario_key``, ``eval_city``, ``eval_set``,
     ``action_mode``, and for learned runs the run's health (:func:`run_health`) and training size.
     """
-    study = get_study(spec.profile)
-    configs = run_configs(spec)
-    n_eval = study.profile.n_eval_tasks
-    scen = spec.scenarios or None
-
-    def evaluate(city: str, policy, *, mode: str, eval_set: str = "held_out", tasks=None) -> pd.DataFrame:
-        w = study.world(city)
-        if tasks is None:
-            df = evaluate_scenarios(w, policy, scenarios=scen, max_tasks=n_eval, seed=spec.seed,
-                                    config=configs.env, reward=configs.reward)
-        else:
-            df = run_episodes(w, policy, tasks, seed=spec.seed, config=configs.env, reward=configs.reward)
-            df["scenario_key"] = [SCENARIOS[int(c)].key for c in df["scenario"]]
-        return df.assign(eval_city=city, eval_set=eval_set, action_mode=mode)
-
-    if spec.kind == "plan_eval":
-        return evaluate(spec.city, planner(spec.method, study.world(spec.city)), mode="greedy")
-    if spec.kind not in ("train_eval", "loco", "spatial", "budget"):
-        raise ValueError(f"unknown run kind {spec.kind!r}: expected train_eval, plan_eval, loco, spatial or budget")
-    env = training_env(spec, configs)
-    result = _train(spec, configs, env)
-    learner = result.learner
-    frames = []
-    if spec.kind == "train_eval":
-        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy"))
-        frames.append(evaluate(spec.city, learner.policy(greedy=False, seed=spec.seed), mode="stochastic"))
-        if spec.method == "proposed":
-            frames += [evaluate(c, learner.policy(greedy=True, seed=spec.seed), mode="greedy")
-                       for c in study.cities if c != spec.city]
-    elif spec.kind == "loco":
-        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
-                               eval_set="unseen_city"))
-    elif spec.kind == "spatial":
-        split = study.spatial_split(spec.city)
-        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
-                               eval_set="unseen_area", tasks=split.test_matched[: n_eval * 6]))
-        frames.append(evaluate(spec.city, learner.policy(greedy=True, seed=spec.seed), mode="greedy",
-                               eval_set="seen_area", tasks=split.seen_matched[: n_eval * 6]))
-    else:  # budget: every snapshot of the long run, loaded for the training env's spaces
-        for n in configs.train.snapshot_episodes:
-            path = train_dir(spec) / f"snapshot_{n}.pt"
-            if path.exists():
-                snap = load_snapshot(path, configs.learner, env, seed=spec.seed)
-                frames.append(evaluate(spec.city, snap.policy(greedy=True, seed=spec.seed), mode="greedy")
-                              .assign(budget_episodes=n))
+    frames, result = RUN_KIND_FUNCTIONS[spec.kind](_Run(spec, get_study(spec.profile), run_configs(spec)))
     out = pd.concat(frames, ignore_index=True)
-    health = run_health(result.log)
-    for k, v in {**health, "train_episodes": result.episodes, "train_env_steps": result.env_steps,
-                 "train_wall_s": result.wall_s}.items():
-        out[k] = v
+    if result is not None:
+        health = run_health(result.log)
+        for k, v in {**health, "train_episodes": result.episodes, "train_env_steps": result.env_steps,
+                     "train_wall_s": result.wall_s}.items():
+            out[k] = v
     return out
 
 

@@ -1,12 +1,13 @@
 """What identifies one run of the grid: :class:`RunSpec` (kind, method, city, seed, scenarios,
-profile, config overrides). Its key, :func:`unav_core.study.grid.run_key`, hashes it with the code version."""
+profile, config overrides). Its key, :func:`unav_core.study.grid.run_key`, hashes it with the code version.
+What each :data:`RunKind` does is in :mod:`unav_core.study.runs`."""
 
 from __future__ import annotations
 
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from ..cache import config_key
 from ..config import get_profile
@@ -17,6 +18,11 @@ SPEC_COLUMNS: tuple[str, ...] = ("run_key", "kind", "method", "city", "seed", "s
                                  "overrides")
 """Columns :func:`load_results` adds from the spec; a run function's frame must not use them."""
 
+RunKind = Literal["train_eval", "plan_eval", "loco", "spatial", "budget"]
+"""What a run does: train and evaluate a learner, evaluate a planner, leave one city out, a spatial
+hold-out, or a training-budget curve (see :mod:`unav_core.study.runs`)."""
+RUN_KINDS: tuple[RunKind, ...] = get_args(RunKind)
+
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -25,7 +31,7 @@ class RunSpec:
     Parameters
     ----------
     kind
-        What the run does, e.g. ``"train_eval"``; the run function dispatches on it.
+        What the run does, one of :data:`RUN_KINDS`; the run function dispatches on it.
     method
         A key of :data:`unav_core.study.methods.METHODS`.
     city
@@ -41,7 +47,7 @@ class RunSpec:
         :func:`unav_core.study.overrides.build_configs` reads them, e.g. ``{"ppo.learning_rate": 1e-4}``.
     """
 
-    kind: str
+    kind: RunKind
     method: str
     city: str
     seed: int
@@ -50,8 +56,8 @@ class RunSpec:
     overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.kind, str) or not self.kind:
-            raise ValueError(f"RunSpec.kind must be a non-empty string, got {self.kind!r}")
+        if self.kind not in RUN_KINDS:
+            raise ValueError(f"RunSpec.kind must be one of {', '.join(RUN_KINDS)}, got {self.kind!r}")
         get_method(self.method)
         object.__setattr__(self, "city", get_city(self.city).key)
         get_profile(self.profile)

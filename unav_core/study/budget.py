@@ -1,0 +1,66 @@
+"""The training-budget curve (notebook 13): held-out success against training episodes.
+
+The curve follows :data:`~unav_core.study.runs.PROPOSED_METHOD` and the :data:`BUDGET_BASELINES`
+strongest other learned methods of Table 6 (by IQM held-out success) on the profile's
+``budget_city``, for its first ``budget_seeds`` seeds, at the ``budget_checkpoints``. The runs are
+:func:`~unav_core.study.runs.budget_specs`; a budget run trains nothing the main grid trains (its
+points within the main budget are the main runs' snapshots, see :mod:`unav_core.study.runs`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import pandas as pd
+
+from .grid import grid_workers, load_results, run_grid
+from .methods import get_method
+from .results import StudyResults, budget_table, per_run, table6
+from .runs import PROPOSED_METHOD, budget_specs, run_spec
+from .spec import RunSpec
+
+BUDGET_BASELINES = 2
+"""Learned baselines on the budget curve beside the proposed method: the strongest of Table 6."""
+
+
+def budget_methods(table: pd.DataFrame, *, baselines: int = BUDGET_BASELINES) -> list[str]:
+    """The proposed method and the ``baselines`` learned methods of Table 6 (``table``, as
+    :func:`~unav_core.study.results.table6` gives it) with the highest IQM held-out success."""
+    learned = table[table["method"].map(lambda m: get_method(m).learned) & (table["method"] != PROPOSED_METHOD)]
+    strongest = learned.sort_values("success_rate_pct", ascending=False, kind="stable")["method"].head(baselines)
+    return [PROPOSED_METHOD, *strongest.tolist()]
+
+
+@dataclass(frozen=True)
+class BudgetCurve:
+    """The budget curve of a study: its methods, runs and table."""
+
+    methods: list[str]
+    specs: list[RunSpec]
+    table: pd.DataFrame
+    """:func:`~unav_core.study.results.budget_table`: one row per method and budget."""
+
+    @property
+    def city(self) -> str:
+        """The city the curve was trained on."""
+        return self.specs[0].city
+
+
+def budget_curve(res: StudyResults, *, workers: int | None = None, executor: Literal["local", "ray"] = "local",
+                 address: str | None = None, overrides: Mapping[str, Any] | None = None,
+                 progress: bool = True) -> BudgetCurve:
+    """Run the missing budget runs of ``res``'s study (the main grid's results pick the methods) and
+    load the curve.
+
+    Raises
+    ------
+    unav_core.study.grid.GridError
+        If a run failed (its error is recorded and printed; the next call retries it).
+    """
+    methods = budget_methods(table6(res.runs))
+    specs = budget_specs(res.study, methods, overrides=overrides)
+    run_grid(specs, run_spec, workers=grid_workers(res.study.profile, workers, executor), executor=executor,
+             address=address, progress=progress)
+    return BudgetCurve(methods, specs, budget_table(per_run(load_results(specs))))
