@@ -5,16 +5,25 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import subprocess
+import sys
 
 import pytest
 
 from unav_core.cli import main
-from unav_core.cli_train import SPEC_FILE, parse_overrides, train_spec
+from unav_core.cli_train import parse_overrides
 from unav_core.study.runs import study_specs, train_dir
+from unav_core.study.single_runs import SPEC_FILE, train_spec
 from unav_core.study.worlds import get_study
 
 TRAIN = ["train", "--method", "proposed", "--city", "erbil", "--profile", "smoke", "--episodes", "64",
          "--set", "ppo.learning_rate=1e-4"]
+
+
+def test_the_command_line_imports_no_library_until_a_command_runs():
+    code = ("import sys, unav_core.cli; heavy = {'torch', 'pandas', 'numpy', 'gymnasium'} & set(sys.modules); "
+            "assert not heavy, heavy")
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_parse_overrides_reads_json_values_else_strings():

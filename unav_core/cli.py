@@ -1,5 +1,9 @@
 """The ``unav`` command: ``unav data {list,fetch,build}``, ``unav reproduce``, ``unav estimate``, ``unav train``,
-``unav evaluate``, ``unav check``, ``unav readme``."""
+``unav evaluate``, ``unav check``, ``unav readme``.
+
+Each subcommand is a ``cmd_<name>`` function that calls the library and prints; it imports the library
+inside (lazy), so ``unav --help`` starts without torch or SUMO; ``train`` and ``evaluate`` live in
+:mod:`unav_core.cli_train`."""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from .config import PROFILES
 from .maps.cities import CITIES, get_city
 
 
-def _data_list(_args) -> int:
+def cmd_data_list(_args) -> int:
     from .maps.sources import DataError, find_source
 
     for city in CITIES:
@@ -24,7 +28,7 @@ def _data_list(_args) -> int:
     return 0
 
 
-def _data_fetch(args) -> int:
+def cmd_data_fetch(args) -> int:
     from .maps.sources import NoDataError, fetch_city
 
     try:
@@ -36,7 +40,7 @@ def _data_fetch(args) -> int:
     return 0
 
 
-def _data_build(args) -> int:
+def cmd_data_build(args) -> int:
     from .maps.dataset import load_study_graphs, network_stats
 
     for item in load_study_graphs(args.cities or None, radius_m=args.radius):
@@ -50,7 +54,7 @@ def _data_build(args) -> int:
     return 0
 
 
-def _reproduce(args) -> int:
+def cmd_reproduce(args) -> int:
     from .reproduce import NotebookError, ReproductionInterruptedError, reproduce
 
     try:
@@ -65,7 +69,7 @@ def _reproduce(args) -> int:
     return 0
 
 
-def _estimate(args) -> int:
+def cmd_estimate(args) -> int:
     from .study.estimate import estimate_training
     from .study.runs import budget_specs, generalization_specs, study_specs
     from .study.worlds import get_study
@@ -78,13 +82,13 @@ def _estimate(args) -> int:
     return 0
 
 
-def _check(args) -> int:
+def cmd_check(args) -> int:
     from .report.check import main_check
 
     return main_check(args.rest)
 
 
-def _readme(args) -> int:
+def cmd_readme(args) -> int:
     from .report.readme import DEFAULT_README, DEFAULT_TABLES_DIR, update_readme
 
     readme = args.readme or DEFAULT_README
@@ -101,15 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="unav", description="IraqiUNav reproduction artifact")
     sub = p.add_subparsers(dest="command", required=True)
     data = sub.add_parser("data", help="road data: list, fetch, build").add_subparsers(dest="action", required=True)
-    data.add_parser("list", help="where each city's roads come from").set_defaults(fn=_data_list)
+    data.add_parser("list", help="where each city's roads come from").set_defaults(fn=cmd_data_list)
     f = data.add_parser("fetch", help="download a city's roads with osmnx")
     f.add_argument("city")
     f.add_argument("--timeout", type=float, default=30.0, help="seconds per request")
-    f.set_defaults(fn=_data_fetch)
+    f.set_defaults(fn=cmd_data_fetch)
     b = data.add_parser("build", help="compile (or load cached) study graphs and print their size")
     b.add_argument("cities", nargs="*")
     b.add_argument("--radius", type=float, default=None, help="study radius override (m)")
-    b.set_defaults(fn=_data_build)
+    b.set_defaults(fn=cmd_data_build)
     r = sub.add_parser("reproduce", help="run every notebook with papermill")
     r.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     r.add_argument("--out-dir", default=None, help="where paper_tables/ and figures/ go (default: repo)")
@@ -120,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--address", default=None,
                    help="Ray cluster to join with --executor ray ('auto': the one `ray start` runs here; "
                         "default: a private Ray on this machine)")
-    r.set_defaults(fn=_reproduce)
+    r.set_defaults(fn=cmd_reproduce)
     add_train_subcommands(sub)
     e = sub.add_parser("estimate", help="measured estimate of a profile's training time (short probe runs)")
     e.add_argument("--profile", default="quick", choices=sorted(PROFILES))
@@ -129,16 +133,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--budget-methods", nargs="*", default=["proposed", "ppo_lstm", "ppo"],
                    help="methods of notebook 13's budget runs (it picks the proposed method and the two "
                         "strongest baselines of Table 6; default: the quick profile's pick)")
-    e.set_defaults(fn=_estimate)
+    e.set_defaults(fn=cmd_estimate)
 
     c = sub.add_parser("check", help="compare generated tables with the paper's", add_help=False)
     c.add_argument("rest", nargs=argparse.REMAINDER)
-    c.set_defaults(fn=_check)
+    c.set_defaults(fn=cmd_check)
     rd = sub.add_parser("readme", help="rewrite README.md's results block from paper_tables/")
     rd.add_argument("--readme", default=None, help="README file (default: the repository's README.md)")
     rd.add_argument("--tables", default=None, help="generated tables folder (default: the repository's paper_tables)")
     rd.add_argument("--check", action="store_true", help="exit 1 if the block is out of date; write nothing")
-    rd.set_defaults(fn=_readme)
+    rd.set_defaults(fn=cmd_readme)
     return p
 
 
@@ -146,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``unav`` command."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["check"]:  # argparse.REMAINDER does not pass leading --options through
-        return _check(argparse.Namespace(rest=argv[1:]))
+        return cmd_check(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return int(args.fn(args) or 0)

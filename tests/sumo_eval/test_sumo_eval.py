@@ -343,3 +343,13 @@ def test_transfer_gap_table_puts_both_backends_side_by_side():
     assert row.loc["ppo", "status"] == "not trained"
     out = failure_reasons_table(episodes).set_index("outcome")["episodes"]
     assert out.to_dict() == {"success": 1, "teleport": 3}
+
+
+def test_closed_loop_scope_names_the_cities_and_what_drives_there():
+    from unav_core.sumo_eval.compare import closed_loop_scope
+
+    scope = closed_loop_scope("smoke", ["erbil", "atlantis"])
+    assert scope.cities == ["erbil"] and scope.no_data == {}
+    assert scope.summary == ("closed loop on ['erbil'] within the study area: 1 held-out task(s) per scenario "
+                             "(6 per city and method) starting within the first 300 s of traffic; all methods "
+                             "share each city's SUMO runs")

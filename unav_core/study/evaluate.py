@@ -75,12 +75,19 @@ def evaluate_scenarios(world: NavWorld, policy: Policy, *, scenarios: Sequence[s
     return df.assign(scenario_key=keys)
 
 
+def path_ratios(episodes: pd.DataFrame) -> pd.Series:
+    """Path length / shortest-route length of each successful episode."""
+    ok = episodes["success"].astype(bool)
+    return episodes.loc[ok, "path_length_m"] / episodes.loc[ok, "shortest_length_m"].clip(lower=1e-9)
+
+
 def episode_metrics(episodes: pd.DataFrame) -> dict[str, float]:
-    """Success and collision rate (%), mean path length (m) and path ratio of successful episodes, and
-    the mean shortest-route length of all its tasks (``route_m``: how long the tasks were)."""
+    """Success and collision rate (%), mean path length (m) and path ratio (:func:`path_ratios`) of
+    successful episodes, and the mean shortest-route length of all its tasks (``route_m``: how long
+    the tasks were)."""
     ok = episodes["success"].astype(bool)
     path = episodes.loc[ok, "path_length_m"]
-    ratio = path / episodes.loc[ok, "shortest_length_m"].clip(lower=1e-9)
+    ratio = path_ratios(episodes)
     return {
         "episodes": int(len(episodes)),
         "success_rate_pct": 100.0 * float(ok.mean()),

@@ -17,6 +17,7 @@ it with the study first: ``unav reproduce``), not replaced.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,7 @@ import pandas as pd
 
 from ..cache import cache_dir, config_key
 from ..env import EnvConfig, NavWorld
-from ..study.evaluate import episode_metrics, run_episodes
+from ..study.evaluate import episode_metrics, run_episodes, trace_episode
 from ..study.methods import aliases, get_method, method_label, methods_in
 from ..study.overrides import RunConfigs, build_configs
 from ..study.runs import planner, study_specs, train_dir
@@ -83,6 +84,29 @@ def closed_loop_world(city: str, profile: str) -> NavWorld:
     if radius is None:
         return study.world(city)
     return load_world(city, radius_m=radius, profile=profile, seed=WORLD_SEED)
+
+
+@dataclass(frozen=True)
+class ClosedLoopScope:
+    """Where the closed loop of a profile runs: its cities, those without data, and a one-line summary."""
+
+    cities: list[str]
+    no_data: dict[str, str]
+    """City key → why it has no data."""
+    summary: str
+
+
+def closed_loop_scope(profile: str, cities: Sequence[str] | None = None) -> ClosedLoopScope:
+    """The profile's available cities (of ``cities``, default all) and what the closed loop drives there."""
+    study = get_study(profile)
+    prof = study.profile
+    run_cities = [c for c in study.cities if cities is None or c in cities]
+    no_data = {k: v for k, v in study.no_data.items() if cities is None or k in cities}
+    area = "the study area" if prof.closed_loop_radius_m is None else f"{prof.closed_loop_radius_m:g} m of the centre"
+    summary = (f"closed loop on {run_cities} within {area}: {prof.closed_loop_tasks} held-out task(s) per scenario "
+               f"({prof.closed_loop_tasks * len(SCENARIOS)} per city and method) starting within the first "
+               f"{prof.closed_loop_window_s:g} s of traffic; all methods share each city's SUMO runs")
+    return ClosedLoopScope(run_cities, no_data, summary)
 
 
 def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
@@ -200,3 +224,34 @@ def example_episode(episodes: pd.DataFrame, methods: Sequence[str] = CLOSED_LOOP
         if len(ok):
             return ok.iloc[0].to_dict()
     return sumo.iloc[0].to_dict()
+
+
+@dataclass(frozen=True)
+class ClosedLoopExample:
+    """One closed-loop episode beside the same task driven in the graph env (for the trajectory figure)."""
+
+    world: NavWorld
+    episode: dict
+    """The closed-loop episode's row (:func:`example_episode`)."""
+    graph_route: list[int]
+    """Nodes the same policy visits on the same task in the graph env."""
+    goal: int
+    title: str
+    """What happened in each backend, e.g. ``"erbil, proposed, task 12: SUMO success in 140 s, graph env ..."``."""
+
+
+def closed_loop_example(episodes: pd.DataFrame, methods: Sequence[str] = CLOSED_LOOP_METHODS, *, profile: str,
+                        seed: int) -> ClosedLoopExample | None:
+    """The :func:`example_episode` of ``episodes`` with the graph env's run of the same policy and task;
+    ``None`` without closed-loop episodes."""
+    ep = example_episode(episodes, methods)
+    if ep is None:
+        return None
+    task = int(ep["task_index"])
+    world = closed_loop_world(ep["city"], profile)
+    policy = study_policy(ep["method"], world, city=ep["city"], profile=profile, seed=seed)(world.graph)
+    graph_run = trace_episode(world, policy, task, seed=seed)
+    title = (f"{ep['city']}, {ep['method']}, task {task}: SUMO {ep['reason'] or 'success'} in "
+             f"{ep['travel_time_s']:.0f} s, graph env {'success' if graph_run['success'] else 'no success'} in "
+             f"{graph_run['travel_time_s']:.0f} s")
+    return ClosedLoopExample(world, ep, list(graph_run["nodes"]), int(world.tasks.goal[task]), title)
