@@ -6,7 +6,8 @@ Every policy offers ``reset(num_envs)``, ``act(obs, env) -> (N,) int`` and
 
 from .astar import AStarPlanner, GraphSearch, NoPathError, OraclePlanner, ReplanningAStar
 from .nets import NetConfig, NonFiniteError
-from .ppo import PPO, PPOConfig, PPOPolicy
+from .policy import PPOPolicy
+from .ppo import PPO, PPOConfig
 from .sac import SAC, SACConfig, SACPolicy
 
 __all__ = ["PPO", "SAC", "AStarPlanner", "GraphSearch", "NetConfig", "NoPathError", "NonFiniteError",

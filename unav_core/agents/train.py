@@ -3,9 +3,11 @@
 ``train(env, learner_config, config=TrainConfig(...), out_dir=...)`` trains a PPO (LSTM or
 MLP) or discrete-SAC learner on a batched env the caller built (world, task sampler —
 curriculum or uniform — and reward settings are the caller's choice, see
-:mod:`unav_core.agents.ppo` for the configurations of the paper). One *update* is one
-``learner.collect(env)`` (a rollout of ``rollout_steps`` vector steps) followed by one
-``learner.update()``. Training stops at the first update boundary at which at least
+:mod:`unav_core.agents.ppo` for the configurations of the paper). One iteration is one
+``learner.collect(env)`` (a rollout of ``rollout_steps`` vector steps; under PPO's episode
+schedule, vector steps until an episode ends) followed by ``learner.update()`` (one update; under
+the episode schedule one per finished episode, and ``updates`` counts them). Training stops at the
+first update boundary at which at least
 ``total_episodes`` episodes have finished (the paper: 10,000); the training progress that
 drives the env's sparse-to-dense shaping schedule is ``finished episodes / total_episodes``.
 
@@ -13,7 +15,8 @@ Outputs in ``out_dir``
 ----------------------
 ``episodes.parquet``
     One row per finished episode, in the order they finished (within one vector step, by
-    env index): ``episode`` (0-based), ``update``, ``env_step`` (vector steps × N so far),
+    env index): ``episode`` (0-based), ``update`` (updates made before it ended), ``env_step``
+    (vector steps × N before the iteration it ended in),
     the env's ``info["episode"]`` fields (``success``, ``collision``, ``truncated``,
     ``return`` (env reward units), ``steps``, ``path_length_m``, ``shortest_length_m``,
     ``travel_time_s``, ``task_index``, ``level`` (the task's difficulty level), ``scenario``,
@@ -81,7 +84,8 @@ class TrainConfig:
     seed
         Seed of the env reset and the learner.
     checkpoint_every
-        Updates between checkpoints (a checkpoint is also written at the end).
+        Updates between checkpoints (a checkpoint is written at the first iteration boundary at or
+        past each multiple, and at the end).
     torch_threads
         ``torch.set_num_threads`` during training. 1 by default: the networks are small,
         a second thread speeds an update up by well under 2× on this 2-core machine, and
@@ -196,17 +200,17 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         while len(log) < config.total_episodes:
             if hasattr(env, "set_progress"):
                 env.set_progress(min(len(log) / config.total_episodes, 1.0))
-            before = len(log)
+            before, updates_before = len(log), updates
             try:
                 for info in learner.collect(env):
                     log.add(info, update=updates, env_step=env_steps, sampler=getattr(env, "sampler", None))
-                env_steps += learner.config.rollout_steps * env.num_envs
+                env_steps += _collected_steps(learner) * env.num_envs
                 metrics = learner.update()
             except NonFiniteError as err:
                 kept = f"the last good checkpoint is {ckpt}" if ckpt is not None and ckpt.exists() else \
                     "no checkpoint was written yet"
                 raise TrainingDivergedError(f"update {updates + 1}: {err}; {kept}") from err
-            updates += 1
+            updates += int(metrics.pop("updates", 1))
             bar.update(min(len(log), config.total_episodes) - min(before, config.total_episodes))
             bar.set_postfix(success=f"{log.recent_success():.2f}",
                             steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
@@ -214,7 +218,8 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
             for n in config.snapshot_episodes:
                 if out is not None and before < n <= len(log):
                     _save_snapshot(out / f"snapshot_{n}.pt", learner, n)
-            if ckpt is not None and (updates % config.checkpoint_every == 0 or done):
+            if ckpt is not None and (updates // config.checkpoint_every > updates_before // config.checkpoint_every
+                                     or done):
                 _save(ckpt, log_path, learner, env, log, updates, env_steps, run_key)
             if callback is not None:
                 callback(updates, metrics)
@@ -223,6 +228,11 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
     finally:
         torch.set_num_threads(prev_threads)
         _set_deterministic_algorithms(prev_det)
+
+
+def _collected_steps(learner: Learner) -> int:
+    """Vector steps the learner's last ``collect`` took (PPO's episode schedule: until an episode ended)."""
+    return learner.collected_steps if isinstance(learner, PPO) else learner.config.rollout_steps
 
 
 def _set_deterministic_algorithms(mode: bool) -> None:

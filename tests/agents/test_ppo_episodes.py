@@ -1,0 +1,160 @@
+"""Algorithm 1's update schedule (one PPO update per finished episode) and whole-episode memory."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from unav_core.agents.ppo import PPO, PPOConfig
+from unav_core.agents.ppo_episodes import Episode, EpisodeStore, episode_replay, observation, unpack
+from unav_core.agents.train import TrainConfig, train
+from unav_core.env import NavVectorEnv
+from unav_core.tasks.curriculum import UniformSampler
+
+
+def _env(world, n=16):
+    return NavVectorEnv(n, world=world, sampler=UniformSampler(world.tasks.indices(split="train")))
+
+
+class _Spy:
+    """Records what each episode update and each gradient step saw (wrapping the learner's own methods)."""
+
+    def __init__(self, monkeypatch):
+        self.updates: list[dict] = []
+        update, step = PPO._update_episode, PPO._gradient_step
+
+        def spy_update(learner, episode):
+            col = unpack(episode.rows, learner._layout, learner.shapes)
+            self.updates.append({"steps": len(episode), "reward": float(col["reward"].sum()),
+                                 "prev_action": col["prev_action"].long().tolist(), "minibatches": []})
+            return update(learner, episode)
+
+        def spy_step(learner, logits, values, col, adv):
+            self.updates[-1]["minibatches"].append(len(adv))
+            return step(learner, logits, values, col, adv)
+
+        monkeypatch.setattr(PPO, "_update_episode", spy_update)
+        monkeypatch.setattr(PPO, "_gradient_step", spy_step)
+
+
+@pytest.mark.parametrize("minibatch", [64, 16])
+def test_one_update_per_finished_episode_on_its_own_transitions(nav_world, monkeypatch, minibatch):
+    spy = _Spy(monkeypatch)
+    cfg = PPOConfig(schedule="episode", episode_minibatch=minibatch)
+    result = train(_env(nav_world), cfg, config=TrainConfig(total_episodes=40, seed=1))
+    log = result.log
+    assert result.updates == len(log) == len(spy.updates) >= 40  # #updates = #finished episodes
+    # update i is on episode i (finish order, env order within a step) and on its transitions only
+    np.testing.assert_array_equal([u["steps"] for u in spy.updates], log["steps"].to_numpy())
+    np.testing.assert_allclose([u["reward"] / cfg.reward_scale for u in spy.updates], log["return"].to_numpy(),
+                               rtol=1e-4, atol=1e-3)
+    for u in spy.updates:
+        assert u["prev_action"][0] == -1 and min(u["prev_action"][1:], default=0) >= 0  # one episode start
+        T = u["steps"]
+        full, rest = divmod(T, minibatch)
+        assert u["minibatches"] == ([minibatch] * full + [rest] * (rest > 0)) * cfg.update_epochs
+    gradient_steps = sum(cfg.update_epochs * math.ceil(T / minibatch) for T in log["steps"])
+    assert result.learner.optimizer.steps == gradient_steps
+    if minibatch == 16:
+        assert (log["steps"] > 16).any()  # the split into several minibatches was exercised
+
+
+def test_episode_schedule_resumes_bit_for_bit(nav_world, tmp_path):
+    cfg, run = PPOConfig(schedule="episode", bptt_steps=0), TrainConfig(total_episodes=30, checkpoint_every=5, seed=2)
+    full = train(_env(nav_world), cfg, config=run)
+
+    def kill(update, metrics):
+        if update >= 12:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(_env(nav_world), cfg, config=run, out_dir=tmp_path, callback=kill)
+    resumed = train(_env(nav_world), cfg, config=run, out_dir=tmp_path, resume=True)
+    assert resumed.log.equals(full.log) and resumed.updates == full.updates
+    a, b = full.learner.net.state_dict(), resumed.learner.net.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_store_keeps_each_envs_episode_and_its_entering_states():
+    store = EpisodeStore(2, 3, 2, capacity=2)
+    for t in range(5):  # grows past its capacity
+        rows = torch.tensor([[t, 0.0, 0.0], [t, 1.0, 0.0]])
+        state = (torch.full((1, 2, 2), float(t)), torch.full((1, 2, 2), -float(t)))
+        store.add(rows, state)
+        if t == 2:
+            (ep,) = store.pop(np.array([False, True]))  # env 1's episode ends after 3 steps
+            np.testing.assert_array_equal(ep.rows[:, 0].numpy(), [0, 1, 2])
+            np.testing.assert_array_equal(ep.states[:, 1, 0].numpy(), [0, -1, -2])
+    (a, b) = store.pop(np.array([True, True]))
+    np.testing.assert_array_equal(a.rows[:, 0].numpy(), [0, 1, 2, 3, 4])
+    np.testing.assert_array_equal(b.rows[:, 0].numpy(), [3, 4])
+
+
+def test_replay_layout_cuts_an_episode_into_sequences_from_their_stored_states():
+    T, L = 11, 4
+    states = torch.arange(T, dtype=torch.float32).view(T, 1, 1).expand(T, 2, 1).clone()
+    ep = Episode(torch.arange(T, dtype=torch.float32).unsqueeze(1), states)
+    r = episode_replay(ep, L)
+    assert r.keep.shape == (4, 3)
+    np.testing.assert_array_equal(r.rows[r.position, 0].numpy(), np.arange(T))  # position[t] is step t's row
+    np.testing.assert_array_equal(r.h0[0][:, 0].numpy(), [0, 4, 8])  # each sequence from the state at its start
+    np.testing.assert_array_equal(r.rows[:, 0].view(L, 3).T.numpy(), [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 10]])
+    whole = episode_replay(ep, 0)
+    assert whole.keep.shape == (T, 1) and float(whole.h0[0][0, 0]) == 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Whole-episode memory: the gradient of a late step's loss reaches the episode's first step.
+# ---------------------------------------------------------------------------------------------
+
+def _late_step_gradient_at_step_0(nav_world, bptt_steps: int) -> tuple[float, int]:
+    env = _env(nav_world, 4)
+    ppo = PPO(env.single_observation_space, 4, config=PPOConfig(schedule="episode", bptt_steps=bptt_steps), seed=0)
+    ppo.start(env.reset(seed=0)[0])
+    episode = None
+    while episode is None:  # the first finished episode longer than two BPTT windows
+        ppo.collect(env)
+        episode = next((e for e in ppo._finished if len(e) > 17), None)
+        ppo._finished = []
+    replay = episode_replay(episode, bptt_steps)
+    rows = replay.rows.clone().requires_grad_(True)
+    col = unpack(rows, ppo._layout, ppo.shapes)
+    logits, _ = ppo.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"], replay.keep,
+                               replay.h0)
+    last = replay.position[len(episode) - 1]
+    torch.log_softmax(logits[last], -1).max().backward()  # a loss at the episode's last step
+    first = replay.position[0]
+    return float(rows.grad[first].abs().sum()), len(episode)
+
+
+def test_whole_episode_memory_carries_the_gradient_to_the_first_step(nav_world):
+    reach, T = _late_step_gradient_at_step_0(nav_world, 0)
+    assert T > 17 and reach > 0.0
+    truncated, T8 = _late_step_gradient_at_step_0(nav_world, 8)
+    assert T8 > 17 and truncated == 0.0  # with 8-step truncation the last step's loss never sees step 0
+
+
+def test_rollout_schedule_whole_episode_memory_is_one_sequence_per_env(nav_world):
+    env = _env(nav_world, 4)
+    ppo = PPO(env.single_observation_space, 4, config=PPOConfig(bptt_steps=0, rollout_steps=32), seed=0)
+    ppo.start(env.reset(seed=0)[0])
+    ppo.collect(env)
+    assert ppo.config.sequence_steps == 32 and ppo.buf_h[0].shape[0] == 1
+    metrics = ppo.update()
+    assert metrics["updates"] == 1.0 and ppo.optimizer.steps == ppo.config.update_epochs  # 4 sequences: 1 minibatch
+
+
+def test_schedule_and_memory_config_errors_are_clear():
+    with pytest.raises(ValueError, match="PPOConfig.schedule"):
+        PPOConfig(schedule="batch")
+    with pytest.raises(ValueError, match="PPOConfig.bptt_steps"):
+        PPOConfig(bptt_steps=-1)
+    with pytest.raises(ValueError, match="PPOConfig.episode_minibatch"):
+        PPOConfig(episode_minibatch=0)
+    with pytest.raises(ValueError, match="multiple of bptt_steps"):
+        PPOConfig(bptt_steps=5)
+    assert PPOConfig().schedule == "rollout" and PPOConfig().bptt_steps == 8 and PPOConfig().episode_minibatch == 64
+

@@ -1,0 +1,154 @@
+"""Algorithm 1's update schedule for PPO: the transitions of episodes in flight, and each finished one's replay.
+
+With ``PPOConfig.schedule = "episode"`` the learner keeps, per env, the transitions of the episode
+that env is driving (:class:`EpisodeStore`); when an episode ends, its transitions become one
+:class:`Episode`, and the learner runs one PPO update on it alone (:mod:`unav_core.agents.ppo`).
+
+An episode is replayed as the rollout drove it (:func:`episode_replay`): with truncated BPTT
+(``bptt_steps = L > 0``) its T steps are cut into ``C = ceil(T / L)`` sequences of L steps, each
+starting from the LSTM state stored at its first step (zeros for the first: Algorithm 1, line 9),
+the last one padded by repeating the final step (padded outputs never enter a loss, and a step's
+output depends only on earlier steps); with whole-episode memory (``bptt_steps = 0``) the episode
+is one sequence of T steps from the zero state, so the gradient of any step's loss reaches every
+earlier step of the episode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from .nets import OBS_KEYS, ObsShapes
+
+
+def pack(columns: dict[str, torch.Tensor], lead: int) -> tuple[torch.Tensor, dict[str, tuple[int, int]]]:
+    """Concatenate float columns ``(*lead dims, width)`` along the last axis: ``(data, name → (start, stop))``.
+
+    ``lead`` is the number of leading (batch) dimensions the columns share; a column without a
+    width axis counts as width 1.
+    """
+    blocks = [v.reshape(*v.shape[:lead], -1).float() for v in columns.values()]
+    bounds = np.cumsum([0] + [b.shape[-1] for b in blocks])
+    return torch.cat(blocks, -1), dict(zip(columns, zip(bounds[:-1].tolist(), bounds[1:].tolist())))
+
+
+def unpack(rows: torch.Tensor, layout: dict[str, tuple[int, int]], shapes: ObsShapes) -> dict[str, torch.Tensor]:
+    """Columns of ``rows (n, F)``: width-1 columns as ``(n,)``, the observation fields in their shapes."""
+    col = {name: rows[:, a] if b == a + 1 else rows[:, a:b] for name, (a, b) in layout.items()}
+    col["roads"] = col["roads"].view(-1, shapes.n_slots, shapes.road_features)
+    return col
+
+
+def observation(col: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The observation fields of unpacked columns."""
+    return {k: col[k] for k in OBS_KEYS}
+
+
+def transition_columns(step: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The stored fields of one vector step's transitions (the layout of an :class:`EpisodeStore` row)."""
+    return {**step["obs"], "prev_action": step["prev_action"], "prev_reward": step["prev_reward"],
+            "action": step["action"], "logp": step["logp"], "value": step["value"], "reward": step["reward"]}
+
+
+def row_layout(shapes: ObsShapes) -> dict[str, tuple[int, int]]:
+    """Column name → (start, stop) of a transition row (:func:`transition_columns` packed)."""
+    obs = {"roads": torch.zeros(1, shapes.n_slots, shapes.road_features), "ego": torch.zeros(1, shapes.ego_features),
+           "goal": torch.zeros(1, shapes.goal_features), "action_mask": torch.zeros(1, shapes.n_actions)}
+    scalars = ("prev_action", "prev_reward", "action", "logp", "value", "reward")
+    return pack(transition_columns({"obs": obs, **{k: torch.zeros(1) for k in scalars}}), 1)[1]
+
+
+@dataclass
+class Episode:
+    """One finished episode: its transitions (rows of the store's layout) and the LSTM state entering each step."""
+
+    rows: torch.Tensor
+    """``(T, F)``: step t's observation, previous action and reward, action, log-prob, value, reward."""
+    states: torch.Tensor
+    """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` without an LSTM)."""
+
+    def __len__(self) -> int:
+        return int(self.rows.shape[0])
+
+
+class EpisodeStore:
+    """Per-env transitions of the episodes in flight (every env is always inside one episode).
+
+    Parameters
+    ----------
+    num_envs
+        N.
+    width
+        F, floats per transition row.
+    state_size
+        H, the LSTM state size (0 without an LSTM: no states are kept).
+    """
+
+    def __init__(self, num_envs: int, width: int, state_size: int, *, capacity: int = 64):
+        self.rows = torch.zeros(num_envs, capacity, width)
+        self.states = torch.zeros(num_envs, capacity, 2, state_size)
+        self.length = np.zeros(num_envs, dtype=np.int64)
+
+    def add(self, rows: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> None:
+        """Append one step of every env: ``rows (N, F)`` and the ``(1, N, H)`` state entering it."""
+        if int(self.length.max()) >= self.rows.shape[1]:  # grow by doubling (episodes end at the step limit)
+            self.rows = torch.cat([self.rows, torch.zeros_like(self.rows)], 1)
+            self.states = torch.cat([self.states, torch.zeros_like(self.states)], 1)
+        env, t = torch.arange(len(self.length)), torch.from_numpy(self.length)
+        self.rows[env, t] = rows
+        if self.states.shape[-1]:
+            self.states[env, t] = torch.stack([state[0][0], state[1][0]], 1)
+        self.length += 1
+
+    def pop(self, done: np.ndarray) -> list[Episode]:
+        """The episodes that ended in this step (``done (N,)``), in env order; their envs start afresh."""
+        finished = [Episode(self.rows[i, :self.length[i]].clone(), self.states[i, :self.length[i]].clone())
+                    for i in np.flatnonzero(done)]
+        self.length[done] = 0
+        return finished
+
+    def state_dict(self) -> dict[str, Any]:
+        """The in-flight transitions (for checkpoints)."""
+        n = max(int(self.length.max()), 1)
+        return {"rows": self.rows[:, :n].clone(), "states": self.states[:, :n].clone(), "length": self.length.copy()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        capacity = max(self.rows.shape[1], state["rows"].shape[1])
+        self.rows = torch.zeros(self.rows.shape[0], capacity, self.rows.shape[2])
+        self.states = torch.zeros(self.states.shape[0], capacity, 2, self.states.shape[3])
+        n = state["rows"].shape[1]
+        self.rows[:, :n], self.states[:, :n] = state["rows"], state["states"]
+        self.length = np.asarray(state["length"], dtype=np.int64).copy()
+
+
+@dataclass
+class EpisodeReplay:
+    """An episode laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call.
+
+    ``rows`` are time-major over C sequences of L steps (row ``l·C + c`` is step ``c·L + l``,
+    the last sequence padded); ``position[t]`` is the row of step t.
+    """
+
+    rows: torch.Tensor
+    keep: torch.Tensor
+    """``(L, C)`` ones: no episode starts inside (sequence 0 starts from the zero state)."""
+    h0: tuple[torch.Tensor, torch.Tensor]
+    """``(C, H)`` hidden and cell states entering each sequence's first step."""
+    position: torch.Tensor
+
+
+def episode_replay(episode: Episode, bptt_steps: int) -> EpisodeReplay:
+    """Cut ``episode`` into sequences of ``bptt_steps`` steps (0: one sequence, the whole episode)."""
+    T = len(episode)
+    L = T if bptt_steps == 0 else min(bptt_steps, T)
+    C = math.ceil(T / L)
+    step = torch.arange(C * L).clamp(max=T - 1)  # padding repeats the last step
+    rows = episode.rows[step.view(C, L).T.reshape(-1)]  # time-major: row l·C + c = step c·L + l
+    t = torch.arange(T)
+    starts = episode.states[::L]  # (C, 2, H): the state stored at each sequence's first step
+    return EpisodeReplay(rows, torch.ones(L, C), (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)
