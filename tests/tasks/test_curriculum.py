@@ -66,6 +66,47 @@ def test_advancement_rule(tasks):
     assert [h["level"] for h in cur.history] == list(range(cur.n_levels))
 
 
+def _signals(tasks, signal):
+    return CurriculumSampler(tasks, config=CurriculumConfig(window=10, threshold=0.7, signal=signal,
+                                                            eval_every_episodes=20, eval_episodes=10))
+
+
+def test_evaluation_signal_advances_on_evaluation_episodes_not_training_ones(tasks):
+    rng = np.random.default_rng(0)
+    train_cur, eval_cur = _signals(tasks, "training"), _signals(tasks, "evaluation")
+    lvl0 = train_cur.probabilities()[0]
+    # training episodes succeed (sampled actions), the greedy evaluation episodes fail: they disagree
+    for cur in (train_cur, eval_cur):
+        cur.record(np.resize(lvl0, 20), np.ones(20))
+    assert train_cur.level == 1  # the training signal advanced after its first 10
+    assert eval_cur.level == 0 and eval_cur.evaluation_due()  # training successes do not count
+    round_tasks = eval_cur.evaluation_tasks(rng)
+    assert len(round_tasks) == 10 and (tasks.level[round_tasks] == 0).all()
+    assert (tasks.split[round_tasks] == "train").all()  # drawn from the curriculum's own tasks
+    assert not eval_cur.evaluation_due()  # next round 20 training episodes later
+    eval_cur.record_evaluation(round_tasks, np.zeros(10))
+    assert eval_cur.level == 0  # SR_k = 0 over the 10 evaluation episodes
+    eval_cur.record(np.resize(lvl0, 19), np.ones(19))
+    assert not eval_cur.evaluation_due()
+    eval_cur.record(lvl0[:1], np.ones(1))
+    assert eval_cur.evaluation_due()
+    round_tasks = eval_cur.evaluation_tasks(rng)
+    eval_cur.record_evaluation(round_tasks, np.array([1, 1, 1, 1, 1, 1, 0, 1, 1, 0]))  # SR 0.7 at its 8th
+    assert eval_cur.level == 1
+    assert eval_cur.history[-1] == {"episode": 40, "level": 1, "success_rate": pytest.approx(0.7)}
+    # and the converse: failing training episodes, succeeding evaluation ones
+    train_cur, eval_cur = _signals(tasks, "training"), _signals(tasks, "evaluation")
+    for cur in (train_cur, eval_cur):
+        cur.record(np.resize(lvl0, 20), np.zeros(20))
+    eval_cur.record_evaluation(eval_cur.evaluation_tasks(rng), np.ones(10))
+    assert train_cur.level == 0 and eval_cur.level == 1
+    with pytest.raises(ValueError, match="signal is 'training'"):
+        train_cur.record_evaluation(lvl0[:1], np.ones(1))
+    assert not train_cur.evaluation_due()
+    with pytest.raises(ValueError, match="CurriculumConfig.signal"):
+        CurriculumConfig(signal="test")
+
+
 def test_fixed_and_uniform_samplers():
     rng = np.random.default_rng(0)
     fixed = FixedSampler([5, 3, 9])

@@ -1,7 +1,11 @@
 """Task samplers: uniform, fixed (evaluation) and the curriculum of paper Eq. 10, 27–28.
 
 The env asks its sampler for tasks whenever episodes start (``sample(rng, n)``) and reports
-finished episodes back (``record(task_indices, successes)``).
+finished episodes back (``record(task_indices, successes)``). A curriculum whose success rate is
+measured on evaluation episodes (``CurriculumConfig.signal = "evaluation"``) also asks the
+training loop for them: when :meth:`CurriculumSampler.evaluation_due`, the loop drives the
+greedy policy through :meth:`CurriculumSampler.evaluation_tasks` and reports the outcomes with
+:meth:`CurriculumSampler.record_evaluation`.
 """
 
 from __future__ import annotations
@@ -88,16 +92,33 @@ class CurriculumConfig:
         ``τ`` of Eq. 28: advance when ``SR_k >= threshold`` (and the window is full).
     start_level
         Level ``k`` the curriculum starts at (0-based; the paper's ``k = 1``).
+    signal
+        Which episodes Eq. 27's window holds. ``"training"`` (default): the training episodes
+        played at the current level (their actions sampled). ``"evaluation"`` (the paper's text
+        under Eq. 27: "the most recent N evaluation episodes"): greedy episodes, not trained on,
+        on tasks of the current level drawn by Eq. 10 from the curriculum's own (training) tasks
+        — so no held-out task decides the curriculum — every ``eval_every_episodes`` training
+        episodes, ``eval_episodes`` at a time (driven together, batched).
+    eval_every_episodes
+        Training episodes between two evaluation rounds (``signal = "evaluation"``): 100, so the
+        window of N = 100 is refilled after four rounds (400 training episodes).
+    eval_episodes
+        Evaluation episodes per round: 25 (a quarter more episodes than training alone, driven
+        greedily without learning).
     """
 
     sample_tau: float = 10.0
     window: int = 100
     threshold: float = 0.7
     start_level: int = 0
+    signal: str = "training"
+    eval_every_episodes: int = 100
+    eval_episodes: int = 25
 
     def __post_init__(self) -> None:
         check_fields(self, non_negative=("sample_tau",), unit=("threshold",),
-                     at_least={"window": 1, "start_level": 0})
+                     at_least={"window": 1, "start_level": 0, "eval_every_episodes": 1, "eval_episodes": 1},
+                     choices={"signal": ("training", "evaluation")})
 
 
 def level_probabilities(D: np.ndarray, tau: float) -> np.ndarray:
@@ -154,6 +175,7 @@ class CurriculumSampler:
             raise ValueError("CurriculumSampler: no tasks to sample from")
         self.level = self._next_nonempty(int(self.config.start_level))
         self.episodes = 0
+        self._next_evaluation = int(self.config.eval_every_episodes)
         self._window: deque[float] = deque(maxlen=int(self.config.window))
         self.history: list[dict] = [{"episode": 0, "level": self.level, "success_rate": float("nan")}]
 
@@ -184,18 +206,44 @@ class CurriculumSampler:
         return rng.choice(members, size=int(n), p=p)
 
     def record(self, task_indices: np.ndarray, successes: np.ndarray) -> None:
-        """Eq. 27–28: keep successes of episodes played at the current level; when the last
-        ``window`` of them reach ``threshold``, move to the next level (capped at K)."""
+        """Count finished training episodes; with the training signal, Eq. 27–28 on those played at the
+        current level (see :meth:`record_evaluation`)."""
         task_indices = np.asarray(task_indices, dtype=np.int64)
         successes = np.asarray(successes, dtype=float)
         for task, ok in zip(task_indices.tolist(), successes.tolist()):
             self.episodes += 1
-            if self.task_level[task] != self.level:
-                continue
-            self._window.append(ok)
-            if len(self._window) == self._window.maxlen and self.level < self.n_levels - 1:
-                rate = float(np.mean(self._window))
-                if rate >= self.config.threshold:
-                    self.level = self._next_nonempty(self.level + 1)
-                    self._window.clear()
-                    self.history.append({"episode": self.episodes, "level": self.level, "success_rate": rate})
+            if self.config.signal == "training":
+                self._observe(task, ok)
+
+    def evaluation_due(self) -> bool:
+        """Whether the training loop should drive an evaluation round now (``signal = "evaluation"``,
+        ``eval_every_episodes`` training episodes since the last round, and a level left to reach)."""
+        return (self.config.signal == "evaluation" and self.level < self.n_levels - 1
+                and self.episodes >= self._next_evaluation)
+
+    def evaluation_tasks(self, rng: np.random.Generator) -> np.ndarray:
+        """``eval_episodes`` tasks of the current level drawn by Eq. 10 for an evaluation round;
+        the next round is due ``eval_every_episodes`` training episodes from now."""
+        self._next_evaluation = self.episodes + int(self.config.eval_every_episodes)
+        return self.sample(rng, int(self.config.eval_episodes))
+
+    def record_evaluation(self, task_indices: np.ndarray, successes: np.ndarray) -> None:
+        """Eq. 27–28 on evaluation episodes (``signal = "evaluation"``): keep the successes of those
+        played at the current level; when the last ``window`` of them reach ``threshold``, advance."""
+        if self.config.signal != "evaluation":
+            raise ValueError("record_evaluation: this curriculum's signal is 'training' (CurriculumConfig.signal)")
+        for task, ok in zip(np.asarray(task_indices, dtype=np.int64).tolist(),
+                            np.asarray(successes, dtype=float).tolist()):
+            self._observe(task, ok)
+
+    def _observe(self, task: int, ok: float) -> None:
+        """Eq. 27: SR_k over the last ``window`` episodes at the current level; Eq. 28: advance (capped at K)."""
+        if self.task_level[task] != self.level:
+            return
+        self._window.append(ok)
+        if len(self._window) == self._window.maxlen and self.level < self.n_levels - 1:
+            rate = float(np.mean(self._window))  # Eq. 27
+            if rate >= self.config.threshold:  # Eq. 28
+                self.level = self._next_nonempty(self.level + 1)
+                self._window.clear()
+                self.history.append({"episode": self.episodes, "level": self.level, "success_rate": rate})
