@@ -22,10 +22,14 @@ Outputs in ``out_dir``
     ``travel_time_s``, ``task_index``, ``level`` (the task's difficulty level), ``scenario``,
     ``episode_id``) and ``curriculum_level`` (the sampler's current level after the
     episode was recorded; -1 for samplers without levels).
+``evaluations.csv``
+    The greedy evaluations on the run's fixed yardstick, one row every ``eval_every_episodes``
+    episodes (:mod:`unav_core.agents.train_evals`; with ``train(..., evaluations=...)`` only),
+    rewritten atomically after each.
 ``checkpoint.pt``
     Written atomically every ``checkpoint_every`` updates and at the end: learner state
     (networks, optimisers, RNG states, the rollout state and replay buffer), the env's
-    mutable state (vehicles, RNG, task sampler), the log and the counters.
+    mutable state (vehicles, RNG, task sampler), the log, the evaluations and the counters.
 
 Determinism and resume
 ----------------------
@@ -68,6 +72,7 @@ from ..validation import check_fields
 from .nets import NonFiniteError
 from .ppo import PPO, PPOConfig
 from .sac import SAC, SACConfig
+from .train_evals import Evaluations, TrainingEvaluations
 
 Learner = PPO | SAC
 LearnerConfig = PPOConfig | SACConfig
@@ -96,6 +101,13 @@ class TrainConfig:
         Episode counts at which the learner's state is also kept as ``snapshot_<n>.pt`` (at the
         first update boundary at or past ``n``): one long run gives checkpoints of every budget
         (the training-budget curve), evaluated afterwards with :func:`load_snapshot`.
+    eval_every_episodes
+        Training episodes between two greedy evaluations on the run's fixed yardstick
+        (``evaluations.csv``, :mod:`unav_core.agents.train_evals`): 500, twenty points of a
+        learning curve over the paper's 10,000 episodes; 0 = off. Needs ``train(...,
+        evaluations=...)`` with a yardstick (the study passes one; a bare call evaluates nothing).
+    eval_tasks
+        Tasks in the yardstick: 100, the six scenarios in turn.
     """
 
     total_episodes: int = 10_000
@@ -104,9 +116,12 @@ class TrainConfig:
     torch_threads: int = 1
     progress: bool = False
     snapshot_episodes: tuple[int, ...] = ()
+    eval_every_episodes: int = 500
+    eval_tasks: int = 100
 
     def __post_init__(self):
-        check_fields(self, at_least={"total_episodes": 1, "checkpoint_every": 1, "torch_threads": 1})
+        check_fields(self, at_least={"total_episodes": 1, "checkpoint_every": 1, "torch_threads": 1,
+                                     "eval_every_episodes": 0, "eval_tasks": 1})
 
 
 class TrainingDivergedError(RuntimeError):
@@ -143,7 +158,8 @@ def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int)
 
 def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: TrainConfig = TrainConfig(),
           out_dir: str | Path | None = None, resume: bool = False,
-          callback: Callable[[int, dict[str, float]], None] | None = None) -> TrainResult:
+          callback: Callable[[int, dict[str, float]], None] | None = None,
+          evaluations: Evaluations | None = None) -> TrainResult:
     """Train a learner on ``env`` until ``config.total_episodes`` episodes have finished.
 
     Parameters
@@ -161,17 +177,22 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         Continue from ``out_dir/checkpoint.pt`` if it exists (a finished run returns at once).
     callback
         Called as ``callback(update, metrics)`` after every update (and checkpoint).
+    evaluations
+        Episode runners (one per world of ``env``) and the yardstick for the greedy evaluations
+        during training (:mod:`unav_core.agents.train_evals`); needed by an evaluation-signal curriculum.
 
     Raises
     ------
     TrainingDivergedError
         On a NaN/inf loss or gradient.
     ValueError
-        If the checkpoint to resume was written for another configuration or env size.
+        If the checkpoint to resume was written for another configuration or env size, or a
+        curriculum needs evaluation episodes and ``evaluations`` has no runner for its world.
     """
     out = Path(out_dir) if out_dir is not None else None
     ckpt = out / "checkpoint.pt" if out is not None else None
     log_path = out / "episodes.parquet" if out is not None else None
+    evals_path = out / "evaluations.csv" if out is not None else None
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.torch_threads)
     _set_deterministic_algorithms(True)
@@ -180,6 +201,8 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         run_key = config_key(type(learner_config).__name__, asdict(learner_config), config.seed,
                              config.total_episodes, env.num_envs)
         log = _EpisodeLog()
+        evals = TrainingEvaluations(evaluations, [part.sampler for part in getattr(env, "envs", [env])],
+                                    every=config.eval_every_episodes, seed=config.seed)
         updates = env_steps = 0
         if resume and ckpt is not None and ckpt.exists():
             state = load_checkpoint(ckpt)
@@ -189,10 +212,13 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
             learner.load_state_dict(state["learner"])
             env.load_state_dict(state["env"])
             log.load(state["log"])
+            evals.load_state_dict(state["evaluations"])
             updates, env_steps = state["updates"], state["env_steps"]
         else:
             obs, _ = env.reset(seed=config.seed)
             learner.start(obs)
+            if evals.after_iteration(learner, episodes=0, env_steps=0, updates=0, seed=config.seed) and evals_path:
+                evals.write(evals_path)  # the policy before training
         t0 = time.perf_counter()
         steps0 = env_steps
         bar = tqdm(total=config.total_episodes, initial=min(len(log), config.total_episodes), unit="ep",
@@ -215,12 +241,15 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
             bar.set_postfix(success=f"{log.recent_success():.2f}",
                             steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
             done = len(log) >= config.total_episodes
+            if evals.after_iteration(learner, episodes=len(log), env_steps=env_steps, updates=updates,
+                                     seed=config.seed) and evals_path:
+                evals.write(evals_path)
             for n in config.snapshot_episodes:
                 if out is not None and before < n <= len(log):
                     _save_snapshot(out / f"snapshot_{n}.pt", learner, n)
             if ckpt is not None and (updates // config.checkpoint_every > updates_before // config.checkpoint_every
                                      or done):
-                _save(ckpt, log_path, learner, env, log, updates, env_steps, run_key)
+                _save(ckpt, log_path, learner, env, log, evals, updates, env_steps, run_key)
             if callback is not None:
                 callback(updates, metrics)
         bar.close()
@@ -313,10 +342,10 @@ def load_snapshot(path: Path, learner_config: LearnerConfig, env: gym.vector.Vec
     return learner
 
 
-def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, updates: int, env_steps: int,
-          run_key: str) -> None:
+def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, evals: TrainingEvaluations,
+          updates: int, env_steps: int, run_key: str) -> None:
     state = {"run_key": run_key, "learner": learner.state_dict(), "env": env.state_dict(), "log": log.state(),
-             "updates": updates, "env_steps": env_steps}
+             "evaluations": evals.state_dict(), "updates": updates, "env_steps": env_steps}
     with atomic_path(log_path) as tmp:
         log.frame().to_parquet(tmp, index=False)
     with atomic_path(ckpt) as tmp:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ import pandas as pd
 
 from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
 from ..agents.train import TrainResult, load_snapshot, train
+from ..agents.train_evals import Evaluations, yardstick_tasks
 from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
@@ -162,9 +164,18 @@ def train_method(spec: RunSpec, *, progress: bool = False) -> TrainResult:
 def _train(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVectorEnv, *,
            progress: bool = False) -> TrainResult:
     """Train ``spec`` with its ``configs`` in ``env`` (its :func:`training_env`), resuming a killed
-    run from its checkpoint in :func:`train_dir`."""
+    run from its checkpoint in :func:`train_dir`.
+
+    The loop's greedy evaluations drive each world with the run's env and reward configs and seed,
+    as the final evaluation does; runs trained on the city's own training split (``train_eval``,
+    ``budget``) are also evaluated on its fixed yardstick (``evaluations.csv``)."""
+    parts = getattr(env, "envs", [env])
+    runners = tuple(partial(run_episodes, part.world, seed=spec.seed, config=configs.env, reward=configs.reward)
+                    for part in parts)
+    yardstick = (yardstick_tasks(parts[0].tasks, configs.train.eval_tasks)
+                 if spec.kind in ("train_eval", "budget") else None)
     return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
-                 resume=True)
+                 resume=True, evaluations=Evaluations(runners, yardstick))
 
 
 def planner(method: str, world: NavWorld):
