@@ -116,13 +116,16 @@ def random_success(nav_world) -> float:
     return float(run_episodes(nav_world, RandomPolicy(0), idx, seed=11)["success"].mean())
 
 
-@pytest.mark.parametrize(("name", "learner", "curriculum", "episodes", "threshold"), [
-    ("curriculum_lstm_ppo", PPOConfig(), True, 2000, 0.35),
-    ("ppo", PPOConfig(use_lstm=False), False, 2000, 0.35),
-    ("sac", SACConfig(), False, 1500, 0.35),
+@pytest.mark.parametrize(("name", "learner", "curriculum", "episodes", "threshold", "n_envs"), [
+    ("curriculum_lstm_ppo", PPOConfig(), True, 2000, 0.35, 64),
+    ("ppo", PPOConfig(use_lstm=False), False, 2000, 0.35, 64),
+    ("sac", SACConfig(), False, 1500, 0.35, 64),
+    # Algorithm 1's schedule: one update per episode, so far fewer episodes (about a minute: slow)
+    pytest.param("algorithm_1_schedule", PPOConfig(schedule="episode"), True, 600, 0.35, 16, marks=pytest.mark.slow),
 ])
-def test_learners_beat_a_random_policy(nav_world, random_success, name, learner, curriculum, episodes, threshold):
-    result = train(_env(nav_world, 64, curriculum=curriculum), learner,
+def test_learners_beat_a_random_policy(nav_world, random_success, name, learner, curriculum, episodes, threshold,
+                                       n_envs):
+    result = train(_env(nav_world, n_envs, curriculum=curriculum), learner,
                    config=TrainConfig(total_episodes=episodes, seed=0))
     idx = nav_world.tasks.indices(split="eval")
     evaluated = run_episodes(nav_world, result.learner.policy(seed=1), idx, seed=11)

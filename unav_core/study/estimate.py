@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from ..agents.train import train
 from .grid import RunSpec, result_path, run_key
-from .runs import run_configs, training_env
+from .runs import run_configs, training_env, training_evaluations
 
 GROUP_COLUMNS = ("kind", "method", "runs", "to_run", "episodes", "probe_episodes", "s_per_episode", "worker_s")
 """Columns of :attr:`TrainingEstimate.groups`, one row per (kind, method) group."""
@@ -83,15 +83,18 @@ def probe_seconds_per_episode(spec: RunSpec, *, episodes: int) -> float:
     ``learning_starts``) fall in the first half and are not counted."""
     configs = run_configs(spec)
     finished_at = {}  # update count -> time the update ended
-    probe = train(training_env(spec, configs), configs.learner,
+    env = training_env(spec, configs)
+    probe = train(env, configs.learner,
                   config=replace(configs.train, total_episodes=episodes, snapshot_episodes=(), progress=False),
-                  callback=lambda update, _: finished_at.setdefault(update, time.perf_counter()))
+                  callback=lambda update, _: finished_at.setdefault(update, time.perf_counter()),
+                  evaluations=training_evaluations(spec, configs, env))
     collected_in = probe.log["update"].to_numpy()  # the update (0-based) each episode finished in
     half = int(collected_in[len(collected_in) // 2])
     later = int((collected_in > half).sum())
     if later == 0:  # the whole probe finished within one update
         return probe.wall_s / max(probe.episodes, 1)
-    return (finished_at[probe.updates] - finished_at[half + 1]) / later
+    # the iteration holding update `half` ended at the first callback past it (one update per episode: several)
+    return (finished_at[probe.updates] - finished_at[min(u for u in finished_at if u > half)]) / later
 
 
 def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes: int = 300,

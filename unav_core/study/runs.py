@@ -164,18 +164,21 @@ def train_method(spec: RunSpec, *, progress: bool = False) -> TrainResult:
 def _train(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVectorEnv, *,
            progress: bool = False) -> TrainResult:
     """Train ``spec`` with its ``configs`` in ``env`` (its :func:`training_env`), resuming a killed
-    run from its checkpoint in :func:`train_dir`.
+    run from its checkpoint in :func:`train_dir`."""
+    return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
+                 resume=True, evaluations=training_evaluations(spec, configs, env))
 
-    The loop's greedy evaluations drive each world with the run's env and reward configs and seed,
-    as the final evaluation does; runs trained on the city's own training split (``train_eval``,
+
+def training_evaluations(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVectorEnv) -> Evaluations:
+    """The training loop's greedy evaluations: each world driven with the run's env and reward configs and
+    seed, as the final evaluation does; runs trained on the city's own training split (``train_eval``,
     ``budget``) are also evaluated on its fixed yardstick (``evaluations.csv``)."""
     parts = getattr(env, "envs", [env])
     runners = tuple(partial(run_episodes, part.world, seed=spec.seed, config=configs.env, reward=configs.reward)
                     for part in parts)
     yardstick = (yardstick_tasks(parts[0].tasks, configs.train.eval_tasks)
                  if spec.kind in ("train_eval", "budget") else None)
-    return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
-                 resume=True, evaluations=Evaluations(runners, yardstick))
+    return Evaluations(runners, yardstick)
 
 
 def planner(method: str, world: NavWorld):
