@@ -3,9 +3,11 @@
 ``train(env, learner_config, config=TrainConfig(...), out_dir=...)`` trains a PPO (LSTM or
 MLP) or discrete-SAC learner on a batched env the caller built (world, task sampler —
 curriculum or uniform — and reward settings are the caller's choice, see
-:mod:`unav_core.agents.ppo` for the configurations of the paper). One *update* is one
-``learner.collect(env)`` (a rollout of ``rollout_steps`` vector steps) followed by one
-``learner.update()``. Training stops at the first update boundary at which at least
+:mod:`unav_core.agents.ppo` for the configurations of the paper). One iteration is one
+``learner.collect(env)`` (a rollout of ``rollout_steps`` vector steps; under PPO's episode
+schedule, vector steps until an episode ends) followed by ``learner.update()`` (one update; under
+the episode schedule one per finished episode, and ``updates`` counts them). Training stops at the
+first update boundary at which at least
 ``total_episodes`` episodes have finished (the paper: 10,000); the training progress that
 drives the env's sparse-to-dense shaping schedule is ``finished episodes / total_episodes``.
 
@@ -13,16 +15,21 @@ Outputs in ``out_dir``
 ----------------------
 ``episodes.parquet``
     One row per finished episode, in the order they finished (within one vector step, by
-    env index): ``episode`` (0-based), ``update``, ``env_step`` (vector steps × N so far),
+    env index): ``episode`` (0-based), ``update`` (updates made before it ended), ``env_step``
+    (vector steps × N before the iteration it ended in),
     the env's ``info["episode"]`` fields (``success``, ``collision``, ``truncated``,
     ``return`` (env reward units), ``steps``, ``path_length_m``, ``shortest_length_m``,
     ``travel_time_s``, ``task_index``, ``level`` (the task's difficulty level), ``scenario``,
     ``episode_id``) and ``curriculum_level`` (the sampler's current level after the
     episode was recorded; -1 for samplers without levels).
+``evaluations.csv``
+    The greedy evaluations on the run's fixed yardstick, one row every ``eval_every_episodes``
+    episodes (:mod:`unav_core.agents.train_evals`; with ``train(..., evaluations=...)`` only),
+    rewritten atomically after each.
 ``checkpoint.pt``
     Written atomically every ``checkpoint_every`` updates and at the end: learner state
     (networks, optimisers, RNG states, the rollout state and replay buffer), the env's
-    mutable state (vehicles, RNG, task sampler), the log and the counters.
+    mutable state (vehicles, RNG, task sampler), the log, the evaluations and the counters.
 
 Determinism and resume
 ----------------------
@@ -65,6 +72,7 @@ from ..validation import check_fields
 from .nets import NonFiniteError
 from .ppo import PPO, PPOConfig
 from .sac import SAC, SACConfig
+from .train_evals import Evaluations, TrainingEvaluations
 
 Learner = PPO | SAC
 LearnerConfig = PPOConfig | SACConfig
@@ -81,7 +89,8 @@ class TrainConfig:
     seed
         Seed of the env reset and the learner.
     checkpoint_every
-        Updates between checkpoints (a checkpoint is also written at the end).
+        Updates between checkpoints (a checkpoint is written at the first iteration boundary at or
+        past each multiple, and at the end).
     torch_threads
         ``torch.set_num_threads`` during training. 1 by default: the networks are small,
         a second thread speeds an update up by well under 2× on this 2-core machine, and
@@ -96,6 +105,13 @@ class TrainConfig:
         Episodes over which the training progress of the shaping schedule runs (``None``:
         ``total_episodes``). A run continued past another run's end (``train(start_from=...)``)
         sets it to that run's ``total_episodes`` and so keeps its schedule.
+    eval_every_episodes
+        Training episodes between two greedy evaluations on the run's fixed yardstick
+        (``evaluations.csv``, :mod:`unav_core.agents.train_evals`): 500, twenty points of a
+        learning curve over the paper's 10,000 episodes; 0 = off. Needs ``train(...,
+        evaluations=...)`` with a yardstick (the study passes one; a bare call evaluates nothing).
+    eval_tasks
+        Tasks in the yardstick: 100, the six scenarios in turn.
     """
 
     total_episodes: int = 10_000
@@ -105,9 +121,12 @@ class TrainConfig:
     progress: bool = False
     snapshot_episodes: tuple[int, ...] = ()
     schedule_episodes: int | None = None
+    eval_every_episodes: int = 500
+    eval_tasks: int = 100
 
     def __post_init__(self):
-        check_fields(self, at_least={"total_episodes": 1, "checkpoint_every": 1, "torch_threads": 1})
+        check_fields(self, at_least={"total_episodes": 1, "checkpoint_every": 1, "torch_threads": 1,
+                                     "eval_every_episodes": 0, "eval_tasks": 1})
 
 
 class TrainingDivergedError(RuntimeError):
@@ -144,7 +163,8 @@ def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int)
 
 def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: TrainConfig = TrainConfig(),
           out_dir: str | Path | None = None, resume: bool = False, start_from: str | Path | None = None,
-          callback: Callable[[int, dict[str, float]], None] | None = None) -> TrainResult:
+          callback: Callable[[int, dict[str, float]], None] | None = None,
+          evaluations: Evaluations | None = None) -> TrainResult:
     """Train a learner on ``env`` until ``config.total_episodes`` episodes have finished.
 
     Parameters
@@ -166,17 +186,22 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         and number of envs), continued to ``config.total_episodes`` (its episodes are not trained again).
     callback
         Called as ``callback(update, metrics)`` after every update (and checkpoint).
+    evaluations
+        Episode runners (one per world of ``env``) and the yardstick for the greedy evaluations
+        during training (:mod:`unav_core.agents.train_evals`); needed by an evaluation-signal curriculum.
 
     Raises
     ------
     TrainingDivergedError
         On a NaN/inf loss or gradient.
     ValueError
-        If the checkpoint to resume or start from was written for another configuration or env size.
+        If the checkpoint to resume or start from was written for another configuration or env size,
+        or a curriculum needs evaluation episodes and ``evaluations`` has no runner for its world.
     """
     out = Path(out_dir) if out_dir is not None else None
     ckpt = out / "checkpoint.pt" if out is not None else None
     log_path = out / "episodes.parquet" if out is not None else None
+    evals_path = out / "evaluations.csv" if out is not None else None
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.torch_threads)
     _set_deterministic_algorithms(True)
@@ -190,6 +215,8 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
 
         run_key = key(config.total_episodes, *([schedule] if schedule != config.total_episodes else []))
         log = _EpisodeLog()
+        evals = TrainingEvaluations(evaluations, [part.sampler for part in getattr(env, "envs", [env])],
+                                    every=config.eval_every_episodes, seed=config.seed)
         updates = env_steps = 0
         start = (ckpt, run_key) if resume and ckpt is not None and ckpt.exists() else \
             (Path(start_from), key(schedule)) if start_from is not None else None
@@ -201,10 +228,13 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
             learner.load_state_dict(state["learner"])
             env.load_state_dict(state["env"])
             log.load(state["log"])
+            evals.load_state_dict(state["evaluations"])
             updates, env_steps = state["updates"], state["env_steps"]
         else:
             obs, _ = env.reset(seed=config.seed)
             learner.start(obs)
+            if evals.after_iteration(learner, episodes=0, env_steps=0, updates=0, seed=config.seed) and evals_path:
+                evals.write(evals_path)  # the policy before training
         t0 = time.perf_counter()
         steps0 = env_steps
         bar = tqdm(total=config.total_episodes, initial=min(len(log), config.total_episodes), unit="ep",
@@ -212,26 +242,30 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         while len(log) < config.total_episodes:
             if hasattr(env, "set_progress"):
                 env.set_progress(min(len(log) / schedule, 1.0))
-            before = len(log)
+            before, updates_before = len(log), updates
             try:
                 for info in learner.collect(env):
                     log.add(info, update=updates, env_step=env_steps, sampler=getattr(env, "sampler", None))
-                env_steps += learner.config.rollout_steps * env.num_envs
+                env_steps += _collected_steps(learner) * env.num_envs
                 metrics = learner.update()
             except NonFiniteError as err:
                 kept = f"the last good checkpoint is {ckpt}" if ckpt is not None and ckpt.exists() else \
                     "no checkpoint was written yet"
                 raise TrainingDivergedError(f"update {updates + 1}: {err}; {kept}") from err
-            updates += 1
+            updates += int(metrics.pop("updates", 1))
             bar.update(min(len(log), config.total_episodes) - min(before, config.total_episodes))
             bar.set_postfix(success=f"{log.recent_success():.2f}",
                             steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
             done = len(log) >= config.total_episodes
+            if evals.after_iteration(learner, episodes=len(log), env_steps=env_steps, updates=updates,
+                                     seed=config.seed) and evals_path:
+                evals.write(evals_path)
             for n in config.snapshot_episodes:
                 if out is not None and before < n <= len(log):
                     _save_snapshot(out / f"snapshot_{n}.pt", learner, n)
-            if ckpt is not None and (updates % config.checkpoint_every == 0 or done):
-                _save(ckpt, log_path, learner, env, log, updates, env_steps, run_key)
+            if ckpt is not None and (updates // config.checkpoint_every > updates_before // config.checkpoint_every
+                                     or done):
+                _save(ckpt, log_path, learner, env, log, evals, updates, env_steps, run_key)
             if callback is not None:
                 callback(updates, metrics)
         bar.close()
@@ -239,6 +273,11 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
     finally:
         torch.set_num_threads(prev_threads)
         _set_deterministic_algorithms(prev_det)
+
+
+def _collected_steps(learner: Learner) -> int:
+    """Vector steps the learner's last ``collect`` took (PPO's episode schedule: until an episode ended)."""
+    return learner.collected_steps if isinstance(learner, PPO) else learner.config.rollout_steps
 
 
 def _set_deterministic_algorithms(mode: bool) -> None:
@@ -319,10 +358,10 @@ def load_snapshot(path: Path, learner_config: LearnerConfig, env: gym.vector.Vec
     return learner
 
 
-def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, updates: int, env_steps: int,
-          run_key: str) -> None:
+def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, evals: TrainingEvaluations,
+          updates: int, env_steps: int, run_key: str) -> None:
     state = {"run_key": run_key, "learner": learner.state_dict(), "env": env.state_dict(), "log": log.state(),
-             "updates": updates, "env_steps": env_steps}
+             "evaluations": evals.state_dict(), "updates": updates, "env_steps": env_steps}
     with atomic_path(log_path) as tmp:
         log.frame().to_parquet(tmp, index=False)
     with atomic_path(ckpt) as tmp:

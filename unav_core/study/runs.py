@@ -41,6 +41,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ import pandas as pd
 
 from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
 from ..agents.train import TrainResult, load_snapshot, train
+from ..agents.train_evals import Evaluations, yardstick_tasks
 from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
@@ -198,7 +200,19 @@ def _train(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVec
     """Train ``spec`` with its ``configs`` in ``env`` (its :func:`training_env`), resuming a killed
     run from its checkpoint in :func:`train_dir` (or starting from ``start_from``, another run's)."""
     return train(env, configs.learner, config=replace(configs.train, progress=progress), out_dir=train_dir(spec),
-                 resume=True, start_from=start_from)
+                 resume=True, start_from=start_from, evaluations=training_evaluations(spec, configs, env))
+
+
+def training_evaluations(spec: RunSpec, configs: RunConfigs, env: NavVectorEnv | MultiWorldVectorEnv) -> Evaluations:
+    """The training loop's greedy evaluations: each world driven with the run's env and reward configs and
+    seed, as the final evaluation does; runs trained on the city's own training split (``train_eval``,
+    ``budget``) are also evaluated on its fixed yardstick (``evaluations.csv``)."""
+    parts = getattr(env, "envs", [env])
+    runners = tuple(partial(run_episodes, part.world, seed=spec.seed, config=configs.env, reward=configs.reward)
+                    for part in parts)
+    yardstick = (yardstick_tasks(parts[0].tasks, configs.train.eval_tasks)
+                 if spec.kind in ("train_eval", "budget") else None)
+    return Evaluations(runners, yardstick)
 
 
 def planner(method: str, world: NavWorld):
