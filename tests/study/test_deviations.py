@@ -1,0 +1,160 @@
+"""The deviation register: every entry restores what it says, every paper value is matched or explained."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from unav_core.config import get_profile
+from unav_core.report.deviation_report import NOT_MEASURED, register_frame, write_deviations
+from unav_core.study.deviations import (
+    DEVIATIONS,
+    ENGINEERED,
+    PAPER_VALUES,
+    Deviation,
+    PaperValue,
+    as_written_settings,
+    get_deviation,
+    one_switch_deviations,
+)
+from unav_core.study.fidelity import (
+    BASELINE,
+    artifact_value,
+    deviation_specs,
+    measured_effects,
+    one_switch_table,
+    paper_value_rows,
+    uncovered_paper_values,
+)
+from unav_core.study.grid import RunSpec, run_key
+from unav_core.study.methods import get_method
+from unav_core.study.overrides import build_configs
+from unav_core.study.worlds import Study
+
+QUICK = get_profile("quick")
+
+
+@pytest.mark.parametrize("dev", [d for d in DEVIATIONS if d.restore], ids=lambda d: d.key)
+def test_every_restoring_override_validates_changes_the_configs_and_the_run_key(dev):
+    method = get_method(dev.method)
+    assert build_configs(method, QUICK, overrides=dev.restore) != build_configs(method, QUICK)
+    base = RunSpec("train_eval", dev.method, "erbil", 0, profile="quick")
+    restored = RunSpec("train_eval", dev.method, "erbil", 0, profile="quick", overrides=dev.restore)
+    assert run_key(restored) != run_key(base)
+
+
+def test_the_register_covers_the_issues_list():
+    keys = {d.key for d in DEVIATIONS}
+    assert {"state_position", "local_map", "update_schedule", "batch_size_reading", "memory_length",
+            "curriculum_signal", "shaping_form", "reward_constants", "wait_action", "step_limit_terminal",
+            "greedy_evaluation", "reward_scale", "sac_standard", "road_slots", "sensor_model", "study_areas",
+            "mesoscopic_sumo", "no_carla"} <= keys
+    assert len(keys) == len(DEVIATIONS)
+    assert {d.key for d in one_switch_deviations()} == {"state_position", "local_map", "update_schedule",
+                                                       "memory_length", "curriculum_signal", "shaping_form"}
+    assert get_deviation("no_carla").not_restorable.startswith("not possible here")
+    with pytest.raises(ValueError, match="unknown deviation 'carla'"):
+        get_deviation("carla")
+
+
+def test_every_paper_value_matches_the_defaults_or_has_a_register_entry():
+    assert uncovered_paper_values() == []
+    rows = paper_value_rows().set_index("key")
+    assert rows.loc["ppo.learning_rate", "matches"] and rows.loc["ppo.gamma", "matches"]
+    assert rows.loc["train.total_episodes", "matches"] and rows.loc["profile.train_episodes", "matches"]
+    assert rows.loc["optimizer", "artifact"] == "Adam" and rows.loc["optimizer", "matches"]
+    assert not rows.loc["env.observe_position", "matches"]  # the engineered default is off
+    assert not rows.loc["curriculum.window", "matches"]  # named without a value: always explained
+
+
+def test_the_paper_value_rule_fails_without_the_entry_that_explains_a_value():
+    without = [d for d in DEVIATIONS if d.key != "curriculum_constants"]
+    assert {"curriculum.window", "curriculum.threshold", "difficulty.n_levels"} <= set(
+        uncovered_paper_values(register=without))
+    changed = [PaperValue("ppo.learning_rate", 1e-3, "a paper that says 1e-3")]
+    assert uncovered_paper_values(changed) == ["ppo.learning_rate"]
+    assert uncovered_paper_values([PaperValue("ppo.learning_rate", 3e-4, "Training configuration")]) == []
+
+
+def test_paper_values_read_the_artifacts_fields_or_fail_clearly():
+    assert artifact_value(PaperValue("sac.batch_size", 64, "x", method="sac")) == 64
+    assert artifact_value(PaperValue("difficulty.n_levels", None, "x")) == 5
+    with pytest.raises(ValueError, match="PPOConfig has no field 'learnin_rate'"):
+        artifact_value(PaperValue("ppo.learnin_rate", 3e-4, "x"))
+    with pytest.raises(ValueError, match="unknown section 'sac' for method 'proposed_engineered'"):
+        artifact_value(PaperValue("sac.gamma", 0.99, "x"))
+    assert {v.key for v in PAPER_VALUES} >= {"ppo.learning_rate", "ppo.gamma", "ppo.batch_size",
+                                             "train.total_episodes", "optimizer", "curriculum.window",
+                                             "curriculum.threshold", "difficulty.n_levels"}
+
+
+def test_the_as_written_model_is_every_switch_on_the_engineered_model():
+    settings = as_written_settings()
+    for d in one_switch_deviations():
+        assert d.restore.items() <= settings.items()
+    proposed, engineered = get_method("proposed").settings, get_method(ENGINEERED).settings
+    assert proposed == {**engineered, **settings}
+
+
+def test_an_entry_needs_a_restore_or_a_reason():
+    with pytest.raises(ValueError, match="either the overrides"):
+        Deviation("x", "t", "p", "a", "w")
+    with pytest.raises(ValueError, match="either the overrides"):
+        Deviation("x", "t", "p", "a", "w", {"env.sensor_miss_rate": 0.0}, not_restorable="no")
+    with pytest.raises(ValueError, match="one-switch deviation needs"):
+        Deviation("x", "t", "p", "a", "w", not_restorable="no", one_switch=True)
+
+
+def test_the_rendered_register_has_one_row_per_entry_and_the_effects(tmp_path):
+    frame = register_frame({"shaping_form": "success 50.0 [40.0, 60.0] (n=3)"})
+    assert list(frame["id"]) == [d.key for d in DEVIATIONS]
+    effect = frame.set_index("id")["measured_effect"]
+    assert effect["shaping_form"].startswith("success 50.0")
+    assert effect["local_map"] == NOT_MEASURED
+    with pytest.raises(ValueError, match="unknown deviations"):
+        register_frame({"nope": "x"})
+    _, md = write_deviations(tmp_path)
+    text = md.read_text()
+    assert "| state_position |" in text and "not possible here" in text and "env.observe_position" in text
+
+
+def test_deviation_specs_flip_one_switch_at_a_time():
+    study = Study(QUICK, ("erbil", "baghdad"), {})
+    specs = deviation_specs(study, seeds=(0, 1, 2))
+    assert len(specs) == 3 * (1 + len(one_switch_deviations()))
+    assert {s.city for s in specs} == {"baghdad"} and {s.method for s in specs} == {ENGINEERED}
+    assert [s.overrides for s in specs[::3]] == [{}] + [d.restore for d in one_switch_deviations()]
+    assert len({run_key(s) for s in specs}) == len(specs)
+    with pytest.raises(ValueError, match="at least 3 seeds"):
+        deviation_specs(study, seeds=(0, 1))
+    with pytest.raises(ValueError, match="city 'mosul' has no data"):
+        deviation_specs(study, city="mosul")
+
+
+def _episodes(overrides: dict, seed: int, successes: list[int], collisions: list[int]) -> pd.DataFrame:
+    return pd.DataFrame({
+        "method": ENGINEERED, "city": "erbil", "seed": seed, "overrides": json.dumps(overrides, sort_keys=True),
+        "eval_city": "erbil", "eval_set": "held_out", "action_mode": "greedy", "success": successes,
+        "collision": collisions, "path_length_m": 100.0, "shortest_length_m": 100.0, "travel_time_s": 10.0})
+
+
+def test_the_one_switch_table_compares_each_switch_with_the_engineered_model():
+    switch = get_deviation("shaping_form").restore
+    frames = []
+    for seed in range(3):  # engineered: 1/4, 2/4, 3/4 successes; the switch: all succeed, none collides
+        frames.append(_episodes({}, seed, [1] * (seed + 1) + [0] * (3 - seed), [0] * (seed + 1) + [1] * (3 - seed)))
+        frames.append(_episodes(switch, seed, [1, 1, 1, 1], [0, 0, 0, 0]))
+    table = one_switch_table(pd.concat(frames, ignore_index=True)).set_index("variant")
+    assert list(table.index) == [BASELINE, "shaping_form"]
+    assert table.loc[BASELINE, "success_rate_pct"] == pytest.approx(50.0)  # IQM of 3 runs = their mean
+    assert table.loc["shaping_form", "success_rate_pct"] == pytest.approx(100.0)
+    assert table.loc["shaping_form", "p_better_success"] == pytest.approx(1.0)
+    assert table.loc["shaping_form", "p_fewer_collisions"] == pytest.approx(1.0)
+    assert np.isnan(table.loc[BASELINE, "p_better_success"]) and table.loc["shaping_form", "n_runs"] == 3
+    effects = measured_effects(table.reset_index())
+    assert set(effects) == {"shaping_form"} and effects["shaping_form"].startswith("success 100.0 [100.0, 100.0] (n=3)")
+    with pytest.raises(ValueError, match="no runs of the engineered model"):
+        one_switch_table(pd.concat(frames[1::2], ignore_index=True))

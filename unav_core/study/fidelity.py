@@ -1,0 +1,213 @@
+"""Checking the register against the configs, and what each deviation changes.
+
+* :func:`artifact_value` / :func:`uncovered_paper_values`: the values the paper states
+  (:data:`~unav_core.study.deviations.PAPER_VALUES`) against the config defaults; every mismatch,
+  and every value the paper names without giving one, must be explained by a register entry.
+* :func:`deviation_specs`: the one-switch study — the engineered model, and the engineered model
+  with each switch of the paper's explicit reading flipped alone, on one city × seeds.
+* :func:`one_switch_table`: from those runs' evaluation episodes, per variant the IQM held-out
+  success and collision rate over runs (stratified-bootstrap CIs) and the probability that a run
+  of the variant beats a run of the engineered model (:mod:`unav_core.study.stats`);
+  :func:`measured_effects` turns it into the register's effect column.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..agents.optim import FlatAdam
+from ..agents.train import make_learner
+from ..config import get_profile
+from ..env import EnvConfig, observation_space
+from ..tasks.difficulty import DifficultyConfig
+from .deviations import (
+    DEVIATIONS,
+    ENGINEERED,
+    PAPER_VALUES,
+    Deviation,
+    PaperValue,
+    get_deviation,
+    one_switch_deviations,
+)
+from .grid import RunSpec
+from .methods import get_method
+from .overrides import build_configs
+from .results import own_city_runs, per_run
+from .stats import format_interval, probability_of_improvement, stratified_bootstrap_ci
+from .worlds import Study
+
+BASELINE = "engineered"
+"""Variant name of the engineered model's own runs in the one-switch table."""
+
+OPTIMIZER_NAMES = {FlatAdam: "Adam"}
+"""The paper's name of each optimizer class (``FlatAdam`` is ``torch.optim.Adam``'s update, tested
+against it in ``tests/agents/test_ppo.py``)."""
+
+
+# ----------------------------------------------------------------- paper values vs config defaults
+def artifact_value(value: PaperValue) -> Any:
+    """The artifact's default for the paper value's ``key`` (see :class:`PaperValue`).
+
+    Raises
+    ------
+    ValueError
+        If the key names no section or field the artifact has.
+    """
+    method = get_method(value.method)
+    section, _, path = value.key.partition(".")
+    if value.key == "optimizer":
+        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig()), num_envs=1)
+        optimizer = make_learner(build_configs(method, get_profile("quick")).learner, spaces, seed=0).optimizer
+        return OPTIMIZER_NAMES.get(type(optimizer), type(optimizer).__name__)
+    if section == "method":
+        return _field(method, path.split("."), value.key)
+    if section == "difficulty":
+        return _field(DifficultyConfig(), path.split("."), value.key)
+    if section == "profile":
+        return _field(get_profile("quick"), path.split("."), value.key)
+    configs = build_configs(method, get_profile("quick"))
+    sections = {"reward": configs.reward, "env": configs.env, "curriculum": configs.curriculum,
+                "sampler": configs.sampler, "train": configs.train, method.builder: configs.learner}
+    if section not in sections or not path:
+        raise ValueError(f"paper value {value.key!r}: unknown section {section!r} for method {value.method!r} "
+                         f"(expected one of {', '.join(sorted(sections))}, difficulty, profile, method, optimizer)")
+    return _field(sections[section], path.split("."), value.key)
+
+
+def _field(obj: Any, path: list[str], key: str) -> Any:
+    for name in path:
+        if not hasattr(obj, name):
+            raise ValueError(f"paper value {key!r}: {type(obj).__name__} has no field {name!r}")
+        obj = getattr(obj, name)
+    return obj
+
+
+def _matches(paper: Any, artifact: Any) -> bool:
+    if isinstance(paper, float) or isinstance(artifact, float):
+        number = isinstance(artifact, (int, float)) and not isinstance(artifact, bool)
+        return number and bool(np.isclose(paper, artifact))
+    return type(paper) is type(artifact) and paper == artifact
+
+
+def paper_value_rows(values: Sequence[PaperValue] = PAPER_VALUES) -> pd.DataFrame:
+    """One row per paper value: ``key``, ``paper`` (None: named without a value), ``artifact``
+    (the default), ``matches`` and ``where``."""
+    rows = []
+    for v in values:
+        actual = artifact_value(v)
+        rows.append({"key": v.key, "paper": v.value, "artifact": actual,
+                     "matches": v.value is not None and _matches(v.value, actual), "where": v.where})
+    return pd.DataFrame(rows)
+
+
+def uncovered_paper_values(values: Sequence[PaperValue] = PAPER_VALUES,
+                           register: Sequence[Deviation] = DEVIATIONS) -> list[str]:
+    """Keys whose default differs from the paper's value (or that the paper leaves without one)
+    and that no entry of ``register`` explains (:attr:`Deviation.config_keys`)."""
+    covered = {k for d in register for k in d.config_keys}
+    rows = paper_value_rows(values)
+    return [r.key for r in rows.itertuples() if not r.matches and r.key not in covered]
+
+
+# ------------------------------------------------------------------------------ one-switch study
+def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[int] | None = None) -> list[RunSpec]:
+    """The one-switch study: the engineered model and, for each one-switch deviation, the
+    engineered model with that deviation's restoring overrides alone, on ``city`` (default: the
+    profile's budget city, or the first with data) × ``seeds`` (default: the profile's seeds).
+
+    Raises
+    ------
+    ValueError
+        If the city has no data in the study or fewer than 3 seeds are given.
+    """
+    city = city or (study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0])
+    if city not in study.cities:
+        raise ValueError(f"deviation_specs: city {city!r} has no data in the {study.name!r} study "
+                         f"(available: {', '.join(study.cities)})")
+    seeds = tuple(int(s) for s in (study.profile.seeds if seeds is None else seeds))
+    if len(seeds) < 3:
+        raise ValueError(f"deviation_specs: the one-switch study needs at least 3 seeds, got {list(seeds)}")
+    variants = [{}] + [d.restore for d in one_switch_deviations()]
+    return [RunSpec("train_eval", ENGINEERED, city, s, study.scenario_keys, study.name, dict(o))
+            for o in variants for s in seeds]
+
+
+def _variant_of_overrides() -> dict[str, str]:
+    """JSON of a spec's overrides (as :func:`~unav_core.study.grid.load_results` tags them) → variant."""
+    out = {json.dumps({}, sort_keys=True): BASELINE}
+    out.update({json.dumps(d.restore, sort_keys=True): d.key for d in one_switch_deviations()})
+    return out
+
+
+def one_switch_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per variant (the engineered model, then each one-switch deviation): IQM held-out success and
+    collision rate (%) over runs with 95 % CIs, ``n_runs``, and ``p_better_success`` /
+    ``p_fewer_collisions``: the probability that a run of the variant beats a run of the engineered
+    model, with CIs (strata: the training city).
+
+    Parameters
+    ----------
+    episodes
+        Evaluation episodes of the :func:`deviation_specs` runs (``load_results(specs)``).
+
+    Raises
+    ------
+    ValueError
+        If the engineered model's runs are missing (nothing to compare with).
+    """
+    variant = episodes["overrides"].map(_variant_of_overrides())
+    episodes = episodes[(episodes["method"] == ENGINEERED) & variant.notna()].assign(variant=variant)
+    runs = {v: own_city_runs(per_run(g.drop(columns="variant")), [ENGINEERED])
+            for v, g in episodes.groupby("variant", sort=False)}
+    if BASELINE not in runs or runs[BASELINE].empty:
+        raise ValueError("one_switch_table: no runs of the engineered model without overrides to compare with")
+
+    def by_city(df: pd.DataFrame, metric: str, sign: float = 1.0) -> dict[str, np.ndarray]:
+        return {c: sign * g[metric].to_numpy(dtype=float) for c, g in df.groupby("city")}
+
+    base = runs[BASELINE]
+    rows = []
+    for key in [BASELINE] + [d.key for d in one_switch_deviations()]:
+        if key not in runs or runs[key].empty:
+            continue
+        df = runs[key]
+        row: dict[str, Any] = {"variant": key, "overrides": json.dumps(_restore(key), sort_keys=True),
+                               "n_runs": len(df)}
+        for metric in ("success_rate_pct", "collision_rate_pct"):
+            ci = stratified_bootstrap_ci(by_city(df, metric))
+            row[metric], row[f"{metric}_lo"], row[f"{metric}_hi"] = ci.point, ci.low, ci.high
+        for name, metric, sign in (("p_better_success", "success_rate_pct", 1.0),
+                                   ("p_fewer_collisions", "collision_rate_pct", -1.0)):
+            if key == BASELINE:
+                row[name] = row[f"{name}_lo"] = row[f"{name}_hi"] = float("nan")
+                continue
+            common = sorted(set(df["city"]) & set(base["city"]))
+            ci = probability_of_improvement({c: by_city(df, metric, sign)[c] for c in common},
+                                            {c: by_city(base, metric, sign)[c] for c in common})
+            row[name], row[f"{name}_lo"], row[f"{name}_hi"] = ci.point, ci.low, ci.high
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _restore(key: str) -> dict[str, Any]:
+    return {} if key == BASELINE else dict(get_deviation(key).restore)
+
+
+def measured_effects(table: pd.DataFrame) -> dict[str, str]:
+    """Deviation key → its measured effect, one line, from :func:`one_switch_table`'s rows."""
+    base = table[table["variant"] == BASELINE].iloc[0]
+
+    def interval(r: dict, name: str, *, digits: int = 1) -> str:
+        return format_interval(r[name], r[f"{name}_lo"], r[f"{name}_hi"], int(r["n_runs"]), scale=1, digits=digits)
+
+    return {r["variant"]: (f"success {interval(r, 'success_rate_pct')} vs engineered {base['success_rate_pct']:.1f}; "
+                           f"P(better) {interval(r, 'p_better_success', digits=2)}; "
+                           f"collisions {interval(r, 'collision_rate_pct')} vs {base['collision_rate_pct']:.1f}; "
+                           f"P(fewer) {interval(r, 'p_fewer_collisions', digits=2)}")
+            for r in table[table["variant"] != BASELINE].to_dict("records")}
