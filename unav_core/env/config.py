@@ -13,6 +13,12 @@ from ..validation import check_fields
 ROAD_FEATURES = ("rel_cos", "rel_sin", "length", *ROAD_CLASSES, "congestion",
                  "obstacle_seen", "closure_seen", "next_degree", "u_turn", "valid", "end_goal_dist")
 EGO_FEATURES = ("speed", "heading_cos", "heading_sin", "time_frac", "last_wait")
+POSITION_FEATURES = ("pos_x", "pos_y")
+"""Eq. 2's X_t, Y_t, appended to the ego features with ``EnvConfig.observe_position``."""
+LOCAL_MAP_FEATURES = ("rel_cos", "rel_sin", "length", "congestion", "obstacle_seen", "closure_seen", "dead_end",
+                      "end_goal_dist", "depth", "valid")
+"""Features of each road of the local map (``EnvConfig.local_map``), see :mod:`unav_core.env.local_map`."""
+LOCAL_MAPS = ("none", "ego_graph")
 GOAL_FEATURES = ("dx", "dy", "dist")
 EPISODE_KEYS = ("done", "success", "collision", "truncated", "return", "steps", "waits", "path_length_m",
                 "shortest_length_m", "travel_time_s", "task_index", "level", "scenario", "episode_id")
@@ -45,6 +51,16 @@ class EnvConfig:
     route_closure_at, route_closure_ahead, route_closure_s
         ``road_closures`` scenario: when (fractions of the shortest-route hops), how far
         ahead on the current shortest route and for how long roads close.
+    observe_position
+        Eq. 2's ``X_t, Y_t``: append the current node's coordinates, normalised to ``[0, 1]``
+        within the study area's bounding box, to the ego features (``V_t`` is the ``speed``
+        feature). Off by default (engineered model; deviation ``state_position``).
+    local_map
+        Algorithm 1 step 5's local-map encoder input: ``"none"`` (one-hop view only) or
+        ``"ego_graph"`` (each road slot's row also carries the roads 2..``local_map_hops`` hops
+        beyond it, :mod:`unav_core.env.local_map`; deviation ``local_map``).
+    local_map_hops
+        Depth of the ego graph (>= 2): per slot ``K + K² + ... + K^(hops−1)`` roads.
     start_time
         ``"task"``: an episode starts at its task's ``traffic_time_s`` (reproducible
         evaluation); ``"random"``: uniform over the recorded horizon, drawn per episode from
@@ -65,15 +81,35 @@ class EnvConfig:
     route_closure_at: tuple[float, ...] = (0.3, 0.6)
     route_closure_ahead: int = 2
     route_closure_s: float = 600.0
+    observe_position: bool = False
+    local_map: str = "none"
+    local_map_hops: int = 2
     start_time: str = "task"
 
     def __post_init__(self) -> None:
         check_fields(self, positive=("min_speed_mps", "step_limit_factor", "length_scale_m", "dist_scale_m",
                                      "speed_scale_mps", "obs_clip", "route_closure_s"),
                      non_negative=("sensor_range_m", "closure_turnback_s"), unit=("sensor_miss_rate",),
-                     at_least={"max_actions_roads": 1, "min_step_limit": 1}, choices={"start_time": ("task", "random")})
+                     at_least={"max_actions_roads": 1, "min_step_limit": 1, "local_map_hops": 2},
+                     choices={"start_time": ("task", "random"), "local_map": LOCAL_MAPS})
         if any(not 0.0 <= f <= 1.0 for f in self.route_closure_at):
             raise ValueError(f"EnvConfig.route_closure_at must be fractions in [0, 1], got {self.route_closure_at!r}")
+
+    @property
+    def local_map_roads(self) -> int:
+        """Roads of the local map per road slot: ``K + K² + ... + K^(hops−1)`` (0 without a local map)."""
+        K = int(self.max_actions_roads)
+        return 0 if self.local_map == "none" else sum(K ** h for h in range(1, int(self.local_map_hops)))
+
+    @property
+    def road_columns(self) -> int:
+        """Columns of the ``roads`` observation: the one-hop features, then the slot's local map."""
+        return len(ROAD_FEATURES) + self.local_map_roads * len(LOCAL_MAP_FEATURES)
+
+    @property
+    def ego_features(self) -> tuple[str, ...]:
+        """Names of the ``ego`` observation's columns."""
+        return EGO_FEATURES + (POSITION_FEATURES if self.observe_position else ())
 
     def step_limit(self, hops):
         """Step limit of tasks whose shortest route has ``hops`` roads: ``max(min_step_limit,

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..tasks.curriculum import TaskSampler
-from .config import EGO_FEATURES, GOAL_FEATURES, ROAD_FEATURES, EnvConfig, RewardConfig
+from .config import GOAL_FEATURES, EnvConfig, RewardConfig
 from .core import NavCore
 from .render import render_env
 from .world import NavWorld
@@ -31,12 +31,13 @@ class MaskedDiscrete(spaces.Discrete):
         return super().sample(mask=mask, probability=probability)
 
 
-def observation_space(K: int) -> spaces.Dict:
-    """The observation space of one env with ``K`` road slots (see the package docstring)."""
-    clip = float(EnvConfig.obs_clip)
+def observation_space(config: EnvConfig) -> spaces.Dict:
+    """The observation space of one env with ``config``'s road slots, local map and ego features
+    (see the package docstring)."""
+    clip, K = float(config.obs_clip), int(config.max_actions_roads)
     return spaces.Dict({
-        "roads": spaces.Box(-clip, clip, (K, len(ROAD_FEATURES)), np.float32),
-        "ego": spaces.Box(-clip, clip, (len(EGO_FEATURES),), np.float32),
+        "roads": spaces.Box(-clip, clip, (K, config.road_columns), np.float32),
+        "ego": spaces.Box(-clip, clip, (len(config.ego_features),), np.float32),
         "goal": spaces.Box(-clip, clip, (len(GOAL_FEATURES),), np.float32),
         "action_mask": spaces.Box(0.0, 1.0, (K + 1,), np.float32),
     })
@@ -113,7 +114,7 @@ class NavVectorEnv(_CoreView, VectorEnv):
         self._core = NavCore(world, num_envs, sampler, config or EnvConfig(), reward or RewardConfig())
         self.num_envs = self._core.N
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
-        self.single_observation_space = observation_space(self._core.K)
+        self.single_observation_space = observation_space(self._core.cfg)
         self.single_action_space = spaces.Discrete(self._core.K + 1)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -213,7 +214,7 @@ class NavEnv(_CoreView, gym.Env):
                  render_mode: str | None = None) -> None:
         self._core = NavCore(world, 1, sampler, config or EnvConfig(), reward or RewardConfig())
         self.world, self.graph, self.tasks = world, world.graph, world.tasks
-        self.observation_space = observation_space(self._core.K)
+        self.observation_space = observation_space(self._core.cfg)
         self.action_space = MaskedDiscrete(self._core.K + 1, self._core)
         self.render_mode = render_mode
         self._done = True

@@ -2,26 +2,35 @@
 
 A :class:`Method` says how a method is labelled in each table, which tables it appears in,
 and how a run of it is built: its learner (``"ppo"``, ``"sac"``) or planner (``"astar"``,
-``"astar_replan"``, ``"oracle"``) and the config *settings* it applies on top of the paper's
-defaults — written in the same ``"section.field"`` form as a run's overrides
-(:mod:`unav_core.study.overrides`). The ablations of Table 8 are the proposed method with one
-setting changed. Adding a method is one entry in :data:`METHODS`.
+``"astar_replan"``, ``"oracle"``) and the config *settings* it applies on top of the defaults —
+written in the same ``"section.field"`` form as a run's overrides
+(:mod:`unav_core.study.overrides`). Adding a method is one entry in :data:`METHODS`.
 
-=================  ========  ======  ==========  ==============  =======
-method             learner   memory  goals       difficulty      shaping
-=================  ========  ======  ==========  ==============  =======
-proposed           PPO       LSTM    curriculum  Eq. 7, 4 terms  yes
-ppo                PPO       MLP     uniform     —               yes
-ppo_lstm           PPO       LSTM    uniform     —               yes
-sac                SAC       MLP     uniform     —               yes
-no_lstm            PPO       MLP     curriculum  Eq. 7, 4 terms  yes
-no_curriculum      = ppo_lstm (the same configuration: trained once, reported under both names)
-distance_only      PPO       LSTM    curriculum  distance only   yes
-no_shaping         PPO       LSTM    curriculum  Eq. 7, 4 terms  no (τ = 0)
-astar              plan once on free-flow travel times, blind to events (paper's A*)
-astar_replan       replan at every node with what the vehicle senses (added reference)
-oracle             time-dependent shortest path with full knowledge (upper bound, added)
-=================  ========  ======  ==========  ==============  =======
+The Proposed Method is the paper's model *as written*: the engineered model (LSTM + curriculum on
+the artifact's defaults) with every switch of the paper's explicit reading on
+(:func:`unav_core.study.deviations.as_written_settings`: the Eq. 2 position, the local-map graph
+encoder, Algorithm 1's per-episode updates, whole-episode memory, Eq. 27's evaluation signal and
+Eq. 5's literal shaping). The ablations of Table 8 are that model with one component removed
+("without curriculum" is its own trained method). The engineered model stays as one row,
+``proposed_engineered``, in Tables 6–8. The PPO, PPO-LSTM and SAC baselines keep their standard
+settings (register entries ``ppo_standard``, ``sac_standard``).
+
+====================  ========  ======  ==========  ==============  =======  ===========
+method                learner   memory  goals       difficulty      shaping  as written
+====================  ========  ======  ==========  ==============  =======  ===========
+proposed              PPO       LSTM    curriculum  Eq. 7, 4 terms  Eq. 5    yes
+proposed_engineered   PPO       LSTM    curriculum  Eq. 7, 4 terms  pot.     no
+ppo                   PPO       MLP     uniform     —               pot.     no
+ppo_lstm              PPO       LSTM    uniform     —               pot.     no
+sac                   SAC       MLP     uniform     —               pot.     no
+no_lstm               PPO       MLP     curriculum  Eq. 7, 4 terms  Eq. 5    yes
+no_curriculum         PPO       LSTM    uniform     —               Eq. 5    yes
+distance_only         PPO       LSTM    curriculum  distance only   Eq. 5    yes
+no_shaping            PPO       LSTM    curriculum  Eq. 7, 4 terms  no       yes
+astar                 plan once on free-flow travel times, blind to events (paper's A*)
+astar_replan          replan at every node with what the vehicle senses (added reference)
+oracle                time-dependent shortest path with full knowledge (upper bound, added)
+====================  ========  ======  ==========  ==============  =======  ===========
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ..tasks.difficulty import DISTANCE_ONLY
+from .deviations import ENGINEERED, as_written_settings
 
 Table = Literal["table6", "table7", "table8", "closed_loop"]
 PLANNER_KINDS = ("astar", "astar_replan", "oracle")
@@ -100,7 +110,8 @@ class Method:
 
 
 _T6, _T7, _T8, _CL = "table6", "table7", "table8", "closed_loop"
-_PROPOSED = {"ppo.use_lstm": True, "sampler.kind": "curriculum"}
+_ENGINEERED = {"ppo.use_lstm": True, "sampler.kind": "curriculum"}
+_PROPOSED = {**_ENGINEERED, **as_written_settings()}
 
 METHODS: dict[str, Method] = {m.key: m for m in (
     Method("astar", "A*", "astar", frozenset({_T6, _T7, _CL}), table7_label="A*"),
@@ -111,12 +122,13 @@ METHODS: dict[str, Method] = {m.key: m for m in (
     Method("sac", "SAC", "sac", frozenset({_T6, _T7, _CL}), {"sampler.kind": "uniform"}),
     Method("proposed", "Proposed Method", "ppo", frozenset({_T6, _T7, _T8, _CL}), _PROPOSED,
            table7_label="Proposed", table8_label="Full proposed model"),
+    Method(ENGINEERED, "Proposed (engineered defaults)", "ppo", frozenset({_T6, _T7, _T8}), _ENGINEERED,
+           table7_label="Proposed (engineered)", table8_label="Full model (engineered defaults)", in_paper=False),
     Method("astar_replan", "Replanning A* (added)", "astar_replan", frozenset({_T6, _T7, _CL}), in_paper=False),
     Method("oracle", "Oracle, full knowledge (added)", "oracle", frozenset({_T6, _T7}), in_paper=False,
            seeds="one"),
     Method("no_lstm", "Without LSTM", "ppo", frozenset({_T8}), {**_PROPOSED, "ppo.use_lstm": False}),
-    Method("no_curriculum", "Without curriculum", "ppo", frozenset({_T8}),
-           {"ppo.use_lstm": True, "sampler.kind": "uniform"}, alias_of="ppo_lstm"),
+    Method("no_curriculum", "Without curriculum", "ppo", frozenset({_T8}), {**_PROPOSED, "sampler.kind": "uniform"}),
     Method("distance_only", "Distance-only difficulty", "ppo", frozenset({_T8}),
            {**_PROPOSED, "sampler.difficulty_weights": DISTANCE_ONLY}),
     Method("no_shaping", "No reward shaping", "ppo", frozenset({_T8}), {**_PROPOSED, "reward.shaping_tau": 0.0}),
@@ -143,10 +155,11 @@ def lookup(registry: Mapping[str, Any], key: str, what: str) -> Any:
 
 
 def methods_in(table: Table) -> tuple[str, ...]:
-    """Keys of the methods of ``table``, in row order (Table 8: the full model first)."""
+    """Keys of the methods of ``table``, in row order (Table 8: the full model first, then the
+    engineered model)."""
     keys = [k for k, m in METHODS.items() if table in m.tables]
     if table == "table8":
-        keys.sort(key=lambda k: k != "proposed")
+        keys.sort(key=lambda k: (k != "proposed", k != ENGINEERED))
     return tuple(keys)
 
 

@@ -56,7 +56,7 @@ class CheckpointPolicy:
         self.learner_config, self.seed, self.greedy = learner_config, seed, greedy
 
     def __call__(self, graph: RoadGraph | None = None) -> Any:
-        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig().max_actions_roads),
+        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig()),
                                  num_envs=1)
         learner = make_learner(self.learner_config, spaces, seed=self.seed)
         learner.load_state_dict(load_checkpoint(self.checkpoint)["learner"])
