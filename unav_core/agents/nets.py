@@ -7,6 +7,12 @@ The networks are built from the environment's observation space only (``roads (K
   encoder over the node's out-edges), the per-slot embeddings kept in slot order (the actor
   must tell the roads apart) together with their mean, plus the ego features, through one
   more layer. Empty slots are whatever the env puts there (its features say a slot is empty).
+  With the env's local map (``EnvConfig.local_map = "ego_graph"``, Algorithm 1 step 5's graph
+  encoder) each slot's row also carries the roads beyond that road (its ahead tree,
+  :mod:`unav_core.env.local_map`); :class:`LocalMapEncoder` embeds every road of the tree with a
+  shared MLP and pools them per slot (mean and max over the valid roads), and the pooled vector
+  joins the slot's one-hop features at the road MLP's input: a two-level graph encoder whose
+  messages flow from the roads ahead into the slot they lie beyond.
 * ψ(g) — :class:`GoalEncoder`: one layer over the goal features.
 * Core — LSTM (Eq. 12–17, the weights of a ``torch.nn.LSTM``) over x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}]
   (Eq. 11), or for the memoryless ablation a tanh layer over [φ(s_t), ψ(g)].
@@ -35,6 +41,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..env.config import LOCAL_MAP_FEATURES, ROAD_FEATURES
+
 OBS_KEYS = ("roads", "ego", "goal", "action_mask")
 """Observation fields every learner reads (the env's ``Dict`` space, see CONTRACTS)."""
 
@@ -46,8 +54,16 @@ class ObsShapes:
     n_slots: int
     """K: outgoing-road slots (``EnvConfig.max_actions_roads``)."""
     road_features: int
+    """Columns of a slot's row: the one-hop features, then its local map (``local_map_roads`` roads)."""
     ego_features: int
     goal_features: int
+    local_map_roads: int = 0
+    """S: roads of each slot's local map (0 without a local map)."""
+
+    @property
+    def one_hop_features(self) -> int:
+        """Columns of a slot's row before its local map."""
+        return self.road_features - self.local_map_roads * len(LOCAL_MAP_FEATURES)
 
     @property
     def n_actions(self) -> int:
@@ -70,7 +86,12 @@ class ObsShapes:
         if space["action_mask"].shape != (k + 1,):
             raise ValueError(f"action_mask has shape {space['action_mask'].shape}, expected ({k + 1},) "
                              f"for {k} road slots plus wait")
-        return cls(int(k), int(f_road), int(space["ego"].shape[0]), int(space["goal"].shape[0]))
+        extra = int(f_road) - len(ROAD_FEATURES)
+        if extra < 0 or extra % len(LOCAL_MAP_FEATURES):
+            raise ValueError(f"roads has {f_road} columns per slot: expected {len(ROAD_FEATURES)} one-hop features "
+                             f"plus a multiple of {len(LOCAL_MAP_FEATURES)} local-map features")
+        return cls(int(k), int(f_road), int(space["ego"].shape[0]), int(space["goal"].shape[0]),
+                   extra // len(LOCAL_MAP_FEATURES))
 
 
 @dataclass(frozen=True)
@@ -85,6 +106,9 @@ class NetConfig:
     """Size of ψ(g) (3 goal features)."""
     core_dim: int = 128
     """LSTM hidden size (CleanRL ``ppo_atari_lstm``: 128); also the MLP core width."""
+    local_map_hidden: int = 16
+    """Width of the local-map road MLP (10 features per road ahead); its mean and max pools, 2 × this,
+    join each slot's one-hop features."""
 
 
 def to_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -140,19 +164,49 @@ def _layer(n_in: int, n_out: int, *, std: float = float(np.sqrt(2)), members: in
     return layer
 
 
+class LocalMapEncoder(nn.Module):
+    """The ego graph's roads beyond each slot: a shared MLP per road, mean- and max-pooled over the
+    slot's valid roads (``(..., K, S, F)`` → ``(..., K, 2 · local_map_hidden)``; zeros for a slot
+    with no road beyond it)."""
+
+    _VALID = LOCAL_MAP_FEATURES.index("valid")
+
+    def __init__(self, cfg: NetConfig, *, members: int = 0):
+        super().__init__()
+        h = cfg.local_map_hidden
+        self.road = nn.Sequential(_layer(len(LOCAL_MAP_FEATURES), h, members=members), nn.Tanh(),
+                                  _layer(h, h, members=members), nn.Tanh())
+
+    def forward(self, local_map: torch.Tensor) -> torch.Tensor:
+        valid = local_map[..., self._VALID:self._VALID + 1]  # (..., K, S, 1)
+        e = self.road(local_map) * valid
+        count = valid.sum(-2)
+        mean = e.sum(-2) / count.clamp(min=1.0)
+        top = (e - 2.0 * (1.0 - valid)).amax(-2) * (count > 0)  # tanh outputs lie in [-1, 1]: padding never wins
+        return torch.cat([mean, top], dim=-1)
+
+
 class StateEncoder(nn.Module):
-    """φ(s_t): shared road MLP over the K slots, slot-ordered and mean-pooled, plus ego features."""
+    """φ(s_t): shared road MLP over the K slots (each slot's local map pooled into its input when the
+    env has one), slot-ordered and mean-pooled, plus ego features."""
 
     def __init__(self, shapes: ObsShapes, cfg: NetConfig, *, members: int = 0):
         super().__init__()
         h, m = cfg.road_hidden, members
-        self.road = nn.Sequential(_layer(shapes.road_features, h, members=m), nn.Tanh(),
-                                  _layer(h, h, members=m), nn.Tanh())
+        self.shapes = shapes
+        self.local_map = LocalMapEncoder(cfg, members=m) if shapes.local_map_roads else None
+        n_in = shapes.one_hop_features + (2 * cfg.local_map_hidden if self.local_map is not None else 0)
+        self.road = nn.Sequential(_layer(n_in, h, members=m), nn.Tanh(), _layer(h, h, members=m), nn.Tanh())
         self.out = nn.Sequential(_layer(shapes.n_slots * h + h + shapes.ego_features, cfg.state_dim, members=m),
                                  nn.Tanh())
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        e = self.road(obs["roads"])  # (B, K, H): the same MLP on every slot
+        roads = obs["roads"]
+        if self.local_map is not None:  # [one-hop features, pooled local map] per slot
+            f1 = self.shapes.one_hop_features
+            ahead = roads[..., f1:].unflatten(-1, (self.shapes.local_map_roads, len(LOCAL_MAP_FEATURES)))
+            roads = torch.cat([roads[..., :f1], self.local_map(ahead)], dim=-1)
+        e = self.road(roads)  # (B, K, H): the same MLP on every slot
         return self.out(torch.cat([e.flatten(-2), e.mean(-2), obs["ego"]], dim=-1))
 
 

@@ -4,7 +4,10 @@ One builder for every producer of observations: the graph env (:class:`~unav_cor
 reads congestion and events from its recorded tables) and the closed-loop SUMO evaluation
 (:mod:`unav_core.sumo_eval` reads them from the running simulation). The geometry, road-class
 and goal features come from the graph here; the caller supplies, per env and slot, congestion,
-obstacle seen and closure seen, and per env the ego quantities.
+obstacle seen and closure seen, and per env the ego quantities. With ``EnvConfig.local_map`` the
+caller also supplies those three quantities on the roads of each slot's ahead tree
+(:class:`~unav_core.env.local_map.EgoGraph`, edges from :meth:`ObservationBuilder.ahead`); with
+``EnvConfig.observe_position`` the builder appends Eq. 2's position to the ego features.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import numpy as np
 from ..maps.graph import RoadGraph
 from ..maps.sources import ROAD_CLASSES
 from .config import EGO_FEATURES, GOAL_FEATURES, ROAD_FEATURES, EnvConfig
+from .local_map import EgoGraph
 
 _F = {name: i for i, name in enumerate(ROAD_FEATURES)}
 _G_COS, _G_SIN, _G_VX, _G_VY = 0, 1, 2, 3
@@ -60,17 +64,35 @@ class ObservationBuilder:
         self.node_roads = rs[out]
         self.node_geo = np.ascontiguousarray(geo[out].transpose(0, 2, 1))
         self.node_next = self.edge_v[out]
-        for arr in (self.out, self.x, self.y, self.geo, self.edge_v, self.node_roads, self.node_geo, self.node_next):
+        # Eq. 2's X_t, Y_t: node coordinates normalised to [0, 1] within the study area's bounding box.
+        span = np.maximum(np.array([np.ptp(g.x), np.ptp(g.y)]), 1e-9)
+        self.position = ((np.stack([g.x, g.y], axis=1) - [g.x.min(), g.y.min()]) / span).astype(np.float32)
+        self.ego_graph = EgoGraph(g, config, out) if config.local_map != "none" else None
+        for arr in (self.out, self.x, self.y, self.geo, self.edge_v, self.node_roads, self.node_geo, self.node_next,
+                    self.position):
             arr.setflags(write=False)
 
     def slots(self, node: np.ndarray) -> np.ndarray:
         """``(N, K)`` edge ids of the out-road slots of each ``node`` (``m`` for an empty slot)."""
         return self.out.take(node, axis=0)
 
+    def ahead(self, slots: np.ndarray) -> np.ndarray:
+        """``(N, K, S)`` edge ids of the local map's roads beyond each of the ``(N, K)`` ``slots``
+        (padding ``m``).
+
+        Raises
+        ------
+        ValueError
+            If the env has no local map (``EnvConfig.local_map == "none"``).
+        """
+        if self.ego_graph is None:
+            raise ValueError("ObservationBuilder.ahead: EnvConfig.local_map is 'none'; there is no local map")
+        return self.ego_graph.edges(slots)
+
     def build(self, node: np.ndarray, goal: np.ndarray, prev: np.ndarray, *, congestion: np.ndarray,
               obstacle_seen: np.ndarray, closure_seen: np.ndarray, speed: np.ndarray, heading_cos: np.ndarray,
               heading_sin: np.ndarray, time_frac: np.ndarray, last_wait: np.ndarray,
-              ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+              local_map: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """The observation (module docstring of :mod:`unav_core.env`) and the ``(N, K+1)`` action mask.
 
         Parameters
@@ -83,6 +105,14 @@ class ObservationBuilder:
         speed, heading_cos, heading_sin, time_frac, last_wait
             ``(N,)`` ego features: mean speed on the last road (m/s), heading of the last road,
             steps / step limit, whether the last action was wait.
+        local_map
+            With ``EnvConfig.local_map``: ``edges`` (from :meth:`ahead`), ``congestion``,
+            ``obstacle_seen`` and ``closure_seen``, each ``(N, K, S)``, on the ahead roads.
+
+        Raises
+        ------
+        ValueError
+            If ``local_map`` is given without a local map in the config, or missing with one.
         """
         cfg, K = self.cfg, self.K
         n = len(node)
@@ -108,11 +138,22 @@ class ObservationBuilder:
         mask = np.empty((n, K + 1), dtype=bool)
         mask[:, :K] = (valid > 0) & ~closure_seen
         mask[:, K] = True
-        ego = np.empty((n, len(EGO_FEATURES)), dtype=np.float32)
+        if (local_map is None) != (self.ego_graph is None):
+            raise ValueError(f"ObservationBuilder.build: EnvConfig.local_map is {cfg.local_map!r} but the local "
+                             f"map's values were {'not ' if local_map is None else ''}given")
+        if self.ego_graph is not None:
+            lm = self.ego_graph.features(local_map["edges"], self.geo, (cb, sb), (gx, gy),
+                                         congestion=local_map["congestion"],
+                                         obstacle_seen=local_map["obstacle_seen"],
+                                         closure_seen=local_map["closure_seen"])
+            roads = np.concatenate([roads, lm.reshape(n, K, -1)], axis=-1)
+        ego = np.empty((n, len(cfg.ego_features)), dtype=np.float32)
         ego[:, 0] = np.minimum(speed * (1.0 / cfg.speed_scale_mps), cfg.obs_clip)
         ego[:, 1], ego[:, 2] = heading_cos, heading_sin
         ego[:, 3] = time_frac
         ego[:, 4] = last_wait
+        if cfg.observe_position:
+            ego[:, len(EGO_FEATURES):] = self.position.take(node, axis=0)  # Eq. 2: X_t, Y_t (V_t is ego[:, 0])
         sc, clip = 1.0 / cfg.dist_scale_m, cfg.obs_clip
         gl = np.empty((n, len(GOAL_FEATURES)), dtype=np.float32)
         gl[:, 0] = np.clip(dx * sc, -clip, clip)
