@@ -11,6 +11,11 @@ stepping cost is the same, only the values differ). ``--pin`` pins the process t
 Each figure is the best of ``--repeat`` timed runs, by CPU time of this process (other load
 on a shared machine does not count) and by wall time. Targets: >= 1M steps/s at 1024 envs
 on one core, and >= 20x SyncVectorEnv at 64 envs.
+
+The last rows time the paper's state switches at 64 envs (the training size): the engineered
+state against Eq. 2's position (``observe_position``) and the ego-graph local map
+(``local_map="ego_graph"``, 2 and 3 hops), alone and together, as the ratio of steps/s to the
+engineered state's.
 """
 
 from __future__ import annotations
@@ -71,7 +76,7 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-    from unav_core.env import NavEnv, NavVectorEnv
+    from unav_core.env import EnvConfig, NavEnv, NavVectorEnv
 
     world = _world(args.city, args.traffic, args.profile)
     g = world.graph
@@ -87,6 +92,15 @@ def main() -> None:
     print(f"{'SyncVectorEnv(NavEnv)':28s} {64:5d} {sync_rate:14,.0f} {wall:15,.0f} {eps:9d}")
     print(f"by CPU time: speed-up at 64 envs {rates[64] / sync_rate:.1f}x (target >= 20x); "
           f"1024 envs {rates[1024] / 1e6:.2f}M steps/s (target >= 1M)")
+    switches = {"engineered state": {}, "+ observe_position": {"observe_position": True},
+                "+ local_map (2 hops)": {"local_map": "ego_graph"},
+                "+ local_map (3 hops)": {"local_map": "ego_graph", "local_map_hops": 3},
+                "as-written state (2 hops)": {"observe_position": True, "local_map": "ego_graph"}}
+    base = None
+    for name, fields in switches.items():
+        rate, wall, eps = _rate(NavVectorEnv(64, world=world, config=EnvConfig(**fields)), 600, args.repeat)
+        base = base or rate
+        print(f"{name:28s} {64:5d} {rate:14,.0f} {wall:15,.0f} {eps:9d}   {rate / base:.2f}x the engineered state")
 
 
 if __name__ == "__main__":

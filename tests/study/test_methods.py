@@ -7,6 +7,8 @@ import pytest
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.config import get_profile
+from unav_core.env import EnvConfig, RewardConfig
+from unav_core.study.deviations import ENGINEERED
 from unav_core.study.grid import RunSpec, run_key
 from unav_core.study.methods import (
     METHODS,
@@ -39,6 +41,15 @@ def test_the_paper_configurations():
     assert proposed.learner.use_lstm and proposed.sampler.kind == "curriculum"
     assert proposed.learner.learning_rate == 3e-4 and proposed.learner.gamma == 0.99
     assert proposed.learner.batch_size == 64
+    # the Proposed Method is the model as written: every switch of the paper's reading on
+    assert proposed.env.observe_position and proposed.env.local_map == "ego_graph"
+    assert proposed.reward.shaping_mode == "paper"
+    assert (proposed.learner.schedule, proposed.learner.bptt_steps, proposed.curriculum.signal) == \
+        ("episode", 0, "evaluation")
+    engineered = build_configs(get_method(ENGINEERED), QUICK)
+    assert engineered.learner == PPOConfig() and engineered.env == EnvConfig()
+    assert engineered.reward == RewardConfig() and engineered.sampler.kind == "curriculum"
+    assert method_label(ENGINEERED) == "Proposed (engineered defaults)"
     ppo = build_configs(get_method("ppo"), QUICK)
     assert not ppo.learner.use_lstm and ppo.sampler.kind == "uniform"
     assert build_configs(get_method("sac"), QUICK).sampler.kind == "uniform"
@@ -50,21 +61,26 @@ def test_ablations_are_the_proposed_method_with_one_setting_changed():
     assert build_configs(get_method("no_shaping"), QUICK).reward.shaping_tau == 0.0
     assert base.reward.shaping_tau > 0
     assert build_configs(get_method("distance_only"), QUICK).sampler.difficulty_weights == DISTANCE_ONLY
-    for key in ("no_lstm", "no_shaping", "distance_only"):
+    assert build_configs(get_method("no_curriculum"), QUICK).sampler.kind == "uniform"
+    for key in ("no_lstm", "no_curriculum", "no_shaping", "distance_only"):
         changed = {k for k, v in get_method(key).settings.items() if get_method("proposed").settings.get(k) != v}
-        assert len(changed) == 1, key
+        assert len(changed) == 1 and get_method("proposed").settings.keys() <= get_method(key).settings.keys(), key
 
 
-def test_aliases_resolve_to_the_same_configuration():
-    assert aliases() == {"no_curriculum": "ppo_lstm"}
-    assert get_method("no_curriculum").trained_as == "ppo_lstm"
-    assert build_configs(get_method("no_curriculum"), QUICK) == build_configs(get_method("ppo_lstm"), QUICK)
-    assert "no_curriculum" not in trained_methods() and "ppo_lstm" in trained_methods()
+def test_without_curriculum_is_its_own_trained_method():
+    assert aliases() == {}
+    assert get_method("no_curriculum").trained_as == "no_curriculum"
+    no_curriculum = build_configs(get_method("no_curriculum"), QUICK)
+    assert no_curriculum != build_configs(get_method("ppo_lstm"), QUICK)
+    assert no_curriculum.env.local_map == "ego_graph"  # the as-written model without its curriculum
+    assert {"no_curriculum", "ppo_lstm", ENGINEERED} <= set(trained_methods())
 
 
 def test_tables_and_labels_come_from_the_registry():
-    assert methods_in("table8") == ("proposed", "no_lstm", "no_curriculum", "distance_only", "no_shaping")
-    assert methods_in("table6")[:5] == ("astar", "ppo", "ppo_lstm", "sac", "proposed")
+    assert methods_in("table8") == ("proposed", ENGINEERED, "no_lstm", "no_curriculum", "distance_only",
+                                    "no_shaping")
+    assert methods_in("table6")[:6] == ("astar", "ppo", "ppo_lstm", "sac", "proposed", ENGINEERED)
+    assert ENGINEERED in methods_in("table7") and ENGINEERED not in methods_in("closed_loop")
     assert set(planner_methods()) == {"astar", "astar_replan", "oracle"}
     assert method_label("proposed", table="table8") == "Full proposed model"
     assert method_label("ppo_lstm", table="table7") == "DRL-LSTM"

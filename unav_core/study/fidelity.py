@@ -5,6 +5,8 @@
   and every value the paper names without giving one, must be explained by a register entry.
 * :func:`deviation_specs`: the one-switch study — the engineered model, and the engineered model
   with each switch of the paper's explicit reading flipped alone, on one city × seeds.
+* :func:`one_switch_study`: runs the missing runs of :func:`deviation_specs` and returns
+  :func:`one_switch_table`.
 * :func:`one_switch_table`: from those runs' evaluation episodes, per variant the IQM held-out
   success and collision rate over runs (stratified-bootstrap CIs) and the probability that a run
   of the variant beats a run of the engineered model (:mod:`unav_core.study.stats`);
@@ -35,12 +37,13 @@ from .deviations import (
     get_deviation,
     one_switch_deviations,
 )
-from .grid import RunSpec
+from .grid import RunSpec, load_results, run_grid
 from .methods import get_method
 from .overrides import build_configs
 from .results import own_city_runs, per_run
+from .runs import run_spec
 from .stats import format_interval, probability_of_improvement, stratified_bootstrap_ci
-from .worlds import Study
+from .worlds import Study, get_study
 
 BASELINE = "engineered"
 """Variant name of the engineered model's own runs in the one-switch table."""
@@ -136,6 +139,26 @@ def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[in
     variants = [{}] + [d.restore for d in one_switch_deviations()]
     return [RunSpec("train_eval", ENGINEERED, city, s, study.scenario_keys, study.name, dict(o))
             for o in variants for s in seeds]
+
+
+def one_switch_study(profile: str, *, city: str | None = None, seeds: Sequence[int] | None = None,
+                     workers: int | None = None, executor: str = "local", address: str | None = None,
+                     progress: bool = True) -> pd.DataFrame:
+    """Train and evaluate the missing runs of :func:`deviation_specs` for ``profile``'s study (the
+    engineered model's own runs on that city are the main grid's, reused from the run store) and
+    return :func:`one_switch_table`.
+
+    Raises
+    ------
+    unav_core.study.grid.GridError
+        If a run failed (its error is recorded; the next call retries it).
+    """
+    study = get_study(profile)
+    study.prepare()
+    specs = deviation_specs(study, city=city, seeds=seeds)
+    run_grid(specs, run_spec, workers=workers if workers is not None or executor != "local" else study.profile.workers,
+             progress=progress, executor=executor, address=address).raise_on_failure()
+    return one_switch_table(load_results(specs))
 
 
 def _variant_of_overrides() -> dict[str, str]:
