@@ -173,28 +173,60 @@ class NavCore:
         event_row = self._event_row(rows, interval)
         traffic_row = tab.traffic_row(v.traffic_series[rows], interval)
         v.event_row[rows], v.traffic_row[rows] = event_row, traffic_row
-        code = tab.event_code.take(event_row[:, None] + slot_edge)
-        obstacle_seen = (code & OBSTACLE_BITS) != 0
-        closure_seen = (code & CLOSED_BIT) != 0
-        cr = self._closure_rows(rows)
-        if len(cr):
-            closure_seen[cr] |= self._route_closed(ridx[cr], slot_edge[cr], t[cr])
-        present = obstacle_seen | closure_seen
-        if present.any():
-            i, j = np.nonzero(present)
-            hit = self._missed(v.episode_id[ridx[i]], slot_edge[i, j], interval[i])
-            obstacle_seen[i[hit], j[hit]] = False
-            closure_seen[i[hit], j[hit]] = False
+        obstacle_seen, closure_seen = self._sensed(ridx, rows, slot_edge, event_row, interval)
         if self.any_turned_back:
             closure_seen |= v.turned_back[rows]
+        local_map = None
+        if self.builder.ego_graph is not None:
+            local_map = self._local_map(ridx, rows, node, slot_edge, event_row, traffic_row, interval)
         obs, mask = self.builder.build(
             node, v.goal[rows], v.prev_node[rows], congestion=tab.congestion.take(traffic_row[:, None] + slot_edge),
             obstacle_seen=obstacle_seen, closure_seen=closure_seen, speed=v.speed_mps[rows],
             heading_cos=v.heading_cos[rows], heading_sin=v.heading_sin[rows],
-            time_frac=v.steps[rows] / v.step_limit[rows], last_wait=v.last_wait[rows])
+            time_frac=v.steps[rows] / v.step_limit[rows], last_wait=v.last_wait[rows], local_map=local_map)
         v.slot_edge[rows] = slot_edge
         v.action_mask[rows] = mask
         return obs
+
+    def _sensed(self, ridx: np.ndarray, rows, edges: np.ndarray, event_row: np.ndarray, interval: np.ndarray,
+                in_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle and closure sensed now on ``edges`` ``(k, J)`` of ``rows`` (``ridx``: their env
+        indices): the events and env-placed closures, where ``in_range`` (default: everywhere),
+        less the sensor's misses."""
+        v, tab = self.vehicles, self.tables
+        code = tab.event_code.take(event_row[:, None] + edges)
+        obstacle_seen = (code & OBSTACLE_BITS) != 0
+        closure_seen = (code & CLOSED_BIT) != 0
+        cr = self._closure_rows(rows)
+        if len(cr):
+            closure_seen[cr] |= self._route_closed(ridx[cr], edges[cr], v.time_s[rows][cr])
+        if in_range is not None:
+            obstacle_seen &= in_range
+            closure_seen &= in_range
+        present = obstacle_seen | closure_seen
+        if present.any():
+            i, j = np.nonzero(present)
+            hit = self._missed(v.episode_id[ridx[i]], edges[i, j], interval[i])
+            obstacle_seen[i[hit], j[hit]] = False
+            closure_seen[i[hit], j[hit]] = False
+        return obstacle_seen, closure_seen
+
+    def _local_map(self, ridx: np.ndarray, rows, node: np.ndarray, slot_edge: np.ndarray, event_row: np.ndarray,
+                   traffic_row: np.ndarray, interval: np.ndarray) -> dict[str, np.ndarray]:
+        """The local map's live values on the roads ahead of each slot (``EnvConfig.local_map``):
+        congestion from the traffic feed; obstacles and closures sensed on the roads that start
+        within ``sensor_range_m`` of the vehicle (the planner view's sensor, misses included)."""
+        tab = self.tables
+        ahead = self.builder.ahead(slot_edge)  # (k, K, S)
+        flat = ahead.reshape(len(node), -1)
+        real = flat < tab.pad_edge
+        tail = np.where(real, flat, 0)
+        dx = tab.tail_x.take(tail) - tab.node_x.take(node)[:, None]
+        dy = tab.tail_y.take(tail) - tab.node_y.take(node)[:, None]
+        in_range = real & (dx * dx + dy * dy <= self.cfg.sensor_range_m ** 2)
+        obstacle_seen, closure_seen = self._sensed(ridx, rows, flat, event_row, interval, in_range)
+        return {"edges": ahead, "congestion": tab.congestion.take(traffic_row[:, None] + flat).reshape(ahead.shape),
+                "obstacle_seen": obstacle_seen.reshape(ahead.shape), "closure_seen": closure_seen.reshape(ahead.shape)}
 
     # -------------------------------------------------------------------- step
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:

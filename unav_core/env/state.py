@@ -96,8 +96,7 @@ class CoreTables:
 
 def core_tables(world: NavWorld, config: EnvConfig) -> CoreTables:
     """The lookup tables of ``world`` under ``config``, built once per world and the settings they use."""
-    key = (int(config.max_actions_roads), config.length_scale_m, config.obs_clip, config.min_speed_mps,
-           config.step_limit_factor, config.min_step_limit)
+    key = config  # the observation builder reads the whole config (scales, position, local map)
     if key not in world.table_cache:
         world.table_cache[key] = _build_tables(world, config)
     return world.table_cache[key]
