@@ -32,7 +32,7 @@ def test_default_train_spec_is_the_grids_run():
     profile_length = get_study("smoke").profile.train_episodes
     assert train_spec("proposed", "erbil", seed=0, profile="smoke", episodes=profile_length, overrides={}) == spec
     assert train_spec("no_curriculum", "erbil", seed=0, profile="smoke", episodes=None, overrides={}).method == \
-        "ppo_lstm"  # an alias trains the run it is reported from
+        "no_curriculum"  # the as-written model without its curriculum is trained in its own right
 
 
 def test_train_resumes_and_evaluate_prints_held_out_cis(capsys):

@@ -174,8 +174,8 @@ def test_run_spec_rejects_bad_fields_and_labels_cover_every_method():
         RunSpec("train_eval", "ppo", "erbil", 0, scenarios="dense")
     assert method_label("proposed", table="table8") == "Full proposed model"
     assert method_label("ppo_lstm", table="table7") == "DRL-LSTM"
-    assert set(methods_in("table8")) - {"proposed"} == {"no_lstm", "no_curriculum", "distance_only",
-                                                       "no_shaping"}
+    assert set(methods_in("table8")) - {"proposed"} == {"proposed_engineered", "no_lstm", "no_curriculum",
+                                                       "distance_only", "no_shaping"}
 
 
 def test_run_function_must_be_picklable_and_return_a_table(tmp_path):

@@ -70,8 +70,8 @@ def study_policy(method: str, world: NavWorld, *, city: str, profile: str, seed:
     specs = [s for s in study_specs(get_study(profile), methods=(key,)) if s.city == city and s.seed == seed]
     if not specs:
         raise NotTrainedError(f"{city}: the {profile!r} study has no {method} run with seed {seed}")
-    return CheckpointPolicy(train_dir(specs[0]) / "checkpoint.pt", method_configs(key, profile, seed=seed).learner,
-                            seed=seed)
+    configs = method_configs(key, profile, seed=seed)
+    return CheckpointPolicy(train_dir(specs[0]) / "checkpoint.pt", configs.learner, env_config=configs.env, seed=seed)
 
 
 def closed_loop_world(city: str, profile: str) -> NavWorld:

@@ -226,9 +226,29 @@ class Ego:
                             congestion=cong, obstacle_seen=obstacle, closure_seen=closed,
                             speed=np.array([self.speed]), heading_cos=np.array([self.hc]),
                             heading_sin=np.array([self.hs]), time_frac=np.array([self.steps / self.task.limit]),
-                            last_wait=np.array([self.last_wait]))
+                            last_wait=np.array([self.last_wait]),
+                            local_map=self._local_map(E, t) if b.ego_graph is not None else None)
         self.slot_edges, self.mask = E[0], mask[0]
         return obs
+
+    def _local_map(self, E: np.ndarray, t: float) -> dict[str, np.ndarray]:
+        """The local map's live values on the roads ahead (``EnvConfig.local_map``), sensed as the
+        graph env senses them: live congestion; obstacles and closures on roads starting within
+        ``sensor_range_m``, with the sensor's misses."""
+        g, ahead = self.w.graph, self.w.builder.ahead(E)
+        flat = ahead.reshape(-1)
+        real = flat < g.n_edges
+        e = flat[real]
+        cong = np.ones(flat.shape, dtype=np.float32)
+        obstacle, closed = np.zeros(flat.shape, dtype=bool), np.zeros(flat.shape, dtype=bool)
+        if len(e):
+            cong[real] = np.clip(self.w.live.speeds(e) / g.edge_speed[e], 0.0, 1.0)
+            u = g.edge_u[e]
+            near = np.hypot(g.x[u] - g.x[self.node], g.y[u] - g.y[self.node]) <= self.w.env.sensor_range_m
+            seen_obstacle, seen_closed = self._events_seen(e, t)
+            obstacle[real], closed[real] = seen_obstacle & near, seen_closed & near
+        return {"edges": ahead, "congestion": cong.reshape(ahead.shape), "obstacle_seen": obstacle.reshape(ahead.shape),
+                "closure_seen": closed.reshape(ahead.shape)}
 
     # ---------------------------------------------------------------- simulation
     def after_step(self, t: float, step: StepEvents) -> None:

@@ -49,14 +49,16 @@ class CheckpointPolicy:
         If ``checkpoint`` does not exist.
     """
 
-    def __init__(self, checkpoint: Path, learner_config, *, seed: int = 0, greedy: bool = True) -> None:
+    def __init__(self, checkpoint: Path, learner_config, *, env_config: EnvConfig | None = None, seed: int = 0,
+                 greedy: bool = True) -> None:
         self.checkpoint = Path(checkpoint)
         if not self.checkpoint.exists():
             raise NotTrainedError(f"no checkpoint at {self.checkpoint}: train the method first (unav reproduce)")
         self.learner_config, self.seed, self.greedy = learner_config, seed, greedy
+        self.env_config = env_config or EnvConfig()  # the run's: its observation space (local map, position)
 
     def __call__(self, graph: RoadGraph | None = None) -> Any:
-        spaces = SimpleNamespace(single_observation_space=observation_space(EnvConfig()),
+        spaces = SimpleNamespace(single_observation_space=observation_space(self.env_config),
                                  num_envs=1)
         learner = make_learner(self.learner_config, spaces, seed=self.seed)
         learner.load_state_dict(load_checkpoint(self.checkpoint)["learner"])
