@@ -297,9 +297,12 @@ def test_bad_input_is_rejected_with_a_clear_error(crop):
         evaluate_closed_loop(world, Illegal, world.tasks.indices(split="eval")[:1], seed=0)
 
 
-def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path):
+@pytest.mark.parametrize("env_cfg", [EnvConfig(), EnvConfig(local_map="ego_graph", observe_position=True)],
+                         ids=["engineered_state", "as_written_state"])
+def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path, env_cfg):
     """The learned-policy path: a train.py checkpoint (one short update) loaded, copied per episode,
-    its LSTM fed r_{t-1} by the closed loop."""
+    its LSTM fed r_{t-1} by the closed loop; with the paper's state (local map, position) the ego
+    builds the same observation from the live simulation."""
     from unav_core.agents.ppo import PPOConfig
     from unav_core.agents.train import TrainConfig, train
     from unav_core.env import NavVectorEnv
@@ -307,9 +310,10 @@ def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path):
 
     world = _world(crop)
     cfg = PPOConfig(use_lstm=True)
-    train(NavVectorEnv(4, world=world), cfg, config=TrainConfig(total_episodes=4), out_dir=tmp_path)
+    train(NavVectorEnv(4, world=world, config=env_cfg), cfg, config=TrainConfig(total_episodes=4), out_dir=tmp_path)
     tasks = world.tasks.indices(split="eval")[:2]
-    df = evaluate_closed_loop(world, CheckpointPolicy(tmp_path / "checkpoint.pt", cfg, seed=0), tasks, seed=0)
+    policy = CheckpointPolicy(tmp_path / "checkpoint.pt", cfg, env_config=env_cfg, seed=0)
+    df = evaluate_closed_loop(world, policy, tasks, seed=0, env_config=env_cfg)
     assert len(df) == 2 and (df["steps"] > 0).all()
     assert not df["reason"].str.startswith("simulation crashed").any()
     # an untrained policy wanders: it ends by reaching the goal, the step limit or a SUMO outcome
