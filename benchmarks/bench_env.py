@@ -1,6 +1,7 @@
 """Steps per second of the batched navigation env against gymnasium's SyncVectorEnv.
 
-Usage: ``python benchmarks/bench_env.py [--city erbil] [--traffic sumo|free_flow] [--pin]``.
+Usage: ``python benchmarks/bench_env.py [--city erbil] [--traffic sumo|free_flow] [--pin]
+[--part all|throughput|switches]``.
 
 Random masked actions (uniform over each env's allowed actions, drawn for all envs at once)
 drive :class:`~unav_core.env.NavVectorEnv` at 1, 64 and 1024 envs and, for comparison,
@@ -71,36 +72,51 @@ def main() -> None:
     parser.add_argument("--traffic", choices=("sumo", "free_flow"), default="sumo")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--pin", action="store_true")
+    parser.add_argument("--part", choices=("all", "throughput", "switches"), default="all",
+                        help="throughput: the env against SyncVectorEnv; switches: the state switches at 64 envs")
     args = parser.parse_args()
     if args.pin:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    from gymnasium.vector import AutoresetMode, SyncVectorEnv
-
-    from unav_core.env import EnvConfig, NavEnv, NavVectorEnv
-
     world = _world(args.city, args.traffic, args.profile)
     g = world.graph
     print(f"{args.city}: {g.n_nodes} nodes, {g.n_edges} edges, {len(world.tasks)} tasks, traffic={args.traffic}, "
-          f"cpus={len(os.sched_getaffinity(0))}")
-    print(f"{'env':28s} {'N':>5s} {'steps/s (cpu)':>14s} {'steps/s (wall)':>15s} {'episodes':>9s}")
+          f"cpus={len(os.sched_getaffinity(0))}", flush=True)
+    print(f"{'env':28s} {'N':>5s} {'steps/s (cpu)':>14s} {'steps/s (wall)':>15s} {'episodes':>9s}", flush=True)
+    if args.part != "switches":
+        _throughput(world, args.repeat)
+    if args.part != "throughput":
+        _switches(world, args.repeat)
+
+
+def _throughput(world, repeat: int) -> None:
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    from unav_core.env import NavEnv, NavVectorEnv
+
     rates = {}
     for n, steps in ((1, 3000), (64, 600), (1024, 150)):
-        rates[n], wall, eps = _rate(NavVectorEnv(n, world=world), steps, args.repeat)
-        print(f"{'NavVectorEnv (numpy)':28s} {n:5d} {rates[n]:14,.0f} {wall:15,.0f} {eps:9d}")
+        rates[n], wall, eps = _rate(NavVectorEnv(n, world=world), steps, repeat)
+        print(f"{'NavVectorEnv (numpy)':28s} {n:5d} {rates[n]:14,.0f} {wall:15,.0f} {eps:9d}", flush=True)
     sync = SyncVectorEnv([lambda: NavEnv(world=world) for _ in range(64)], autoreset_mode=AutoresetMode.SAME_STEP)
-    sync_rate, wall, eps = _rate(sync, 100, args.repeat)
+    sync_rate, wall, eps = _rate(sync, 100, repeat)
     print(f"{'SyncVectorEnv(NavEnv)':28s} {64:5d} {sync_rate:14,.0f} {wall:15,.0f} {eps:9d}")
     print(f"by CPU time: speed-up at 64 envs {rates[64] / sync_rate:.1f}x (target >= 20x); "
-          f"1024 envs {rates[1024] / 1e6:.2f}M steps/s (target >= 1M)")
+          f"1024 envs {rates[1024] / 1e6:.2f}M steps/s (target >= 1M)", flush=True)
+
+
+def _switches(world, repeat: int) -> None:
+    from unav_core.env import EnvConfig, NavVectorEnv
+
     switches = {"engineered state": {}, "+ observe_position": {"observe_position": True},
                 "+ local_map (2 hops)": {"local_map": "ego_graph"},
                 "+ local_map (3 hops)": {"local_map": "ego_graph", "local_map_hops": 3},
                 "as-written state (2 hops)": {"observe_position": True, "local_map": "ego_graph"}}
     base = None
     for name, fields in switches.items():
-        rate, wall, eps = _rate(NavVectorEnv(64, world=world, config=EnvConfig(**fields)), 600, args.repeat)
+        rate, wall, eps = _rate(NavVectorEnv(64, world=world, config=EnvConfig(**fields)), 600, repeat)
         base = base or rate
-        print(f"{name:28s} {64:5d} {rate:14,.0f} {wall:15,.0f} {eps:9d}   {rate / base:.2f}x the engineered state")
+        print(f"{name:28s} {64:5d} {rate:14,.0f} {wall:15,.0f} {eps:9d}   {rate / base:.2f}x the engineered state",
+              flush=True)
 
 
 if __name__ == "__main__":
