@@ -30,6 +30,15 @@ step limit), 4 ``last_wait`` (the last action was wait).
 ``"goal"`` ``(F_goal,)`` (:data:`GOAL_FEATURES`): 0 ``dx``, 1 ``dy`` (goal − vehicle in
 metres / ``dist_scale_m``, east/north), 2 ``dist`` (straight-line distance / ``dist_scale_m``).
 
+The paper's state as switches (``EnvConfig``; off in the engineered defaults, on in the
+as-written Proposed Method, :mod:`unav_core.study.deviations`):
+
+* ``observe_position``: Eq. 2's ``X_t, Y_t`` — ``"ego"`` gains ``pos_x``, ``pos_y``, the current
+  node's coordinates normalised to ``[0, 1]`` within the study area's bounding box.
+* ``local_map="ego_graph"`` (``local_map_hops`` ≥ 2): Algorithm 1 step 5's local map — each
+  ``"roads"`` row gains the :data:`~unav_core.env.config.LOCAL_MAP_FEATURES` of the roads 2..hops hops beyond that
+  slot's road (:mod:`unav_core.env.local_map`), flattened after the one-hop columns.
+
 ``"action_mask"`` ``(K+1,)``: 1 where the action is allowed (same as ``info["action_mask"]`` and
 ``env.action_masks()``, the sb3-contrib convention, so ``MaskablePPO`` trains on
 ``gymnasium.make("IraqiUNav-v0", ...)`` without a wrapper; :mod:`unav_core.env.sb3` puts the
