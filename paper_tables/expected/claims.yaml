@@ -2,24 +2,39 @@
 # band of every numeric comparison, and the paper's qualitative claims as machine-checkable rules.
 # The paper's numbers live only in this folder; see README.md for where each one comes from.
 #
-# Verdicts: "reproduced" (inside the band / rule holds), "not reproduced", "no data" (the
-# generated table, row or value is missing, or the row is marked "no data"), and, for values,
-# "not compared" (the paper's value has no stated unit or is a qualitative label; a claim
-# below checks it instead).
+# Verdicts (unav_core/report/check/verdicts.py holds the thresholds): a value is "reproduced"
+# when its 95% interval lies inside the band, "contradicted" when it lies entirely outside,
+# "inconclusive" otherwise; a claim is "reproduced" when it holds in >= 95% of city-stratified
+# bootstrap resamples of the runs, "contradicted" at <= 5%, "inconclusive" in between; "no data"
+# (the generated table, row or value is missing, or the row is marked "no data"), and, for
+# values, "not compared" (the paper's value has no stated unit or is a qualitative label; a
+# claim below checks it instead).
+#
+# A band says how far the PAPER's number may lie from what it estimates: its rounding and its
+# own sampling error. It is independent of our noise, which enters through our interval.
+# `binomial` bands: the Wilson 95% interval of the paper's rate over n episodes, widened on both
+# sides by `rounding` (half the last printed digit), in percentage points.
 
 tolerances:
   success_rate_pct:
-    abs: 5.0
+    binomial: {n: 100, rounding: 0.5}
     unit: percentage points
     why: >-
-      Adjacent methods in Tables 6-8 differ by 3-10 points; a band of 5 points is about the
-      95% interval of a success rate estimated from ~300-400 held-out episodes (1.96*sqrt(.1*.9/350)).
+      The paper states neither its number of evaluation episodes nor of seeds (one run is
+      implied). Its printed digits bound n from below only: 91.4% needs n >= 35 (32/35), Table 8's
+      3.96% needs n >= 101 (4/101). We take n = 100 episodes, about the smallest n its printed
+      values allow; a larger n would narrow the band and the paper gives no ground for one. At
+      n = 100 the Wilson 95% interval of 91.4% is [84.3, 95.5]; success rates in Tables 5-8 are
+      printed as whole percents, so 0.5 points of rounding are added on each side. (The earlier
+      rationale, 1.96*sqrt(0.1*0.9/350) for a +-5 band, is 3.1 points, and 350 was not the
+      paper's n.)
   collision_rate_pct:
-    abs: 2.0
+    binomial: {n: 100, rounding: 0.05}
     unit: percentage points
     why: >-
-      Collision rates in the paper are 2.7-12.5%; adjacent methods differ by 1.3-6 points, so a
-      band wider than 2 points would accept a collision rate of another method.
+      Same unstated n as the success rate (n = 100 episodes); rates near 3-12% have a skewed
+      interval (Wilson at n = 100: 3.5% -> [1.3, 9.2]). Collision rates are printed with one
+      decimal (Table 8 with two), so 0.05 points of rounding are added on each side.
   convergence_episodes:
     rel: 0.25
     unit: relative (fraction of the paper's value)
@@ -79,7 +94,9 @@ tables:
       collision_rate_pct: {generated: collision_rate_pct, tolerance: collision_rate_pct}
       convergence_episodes: {generated: convergence_episodes, tolerance: convergence_episodes}
 
-# Rules (all on generated means; "order" and "compare" are strict inequalities):
+# Rules (on the tables' IQMs, and again on every bootstrap resample of the runs for the support;
+# "order" and "compare" are strict inequalities; a resample in which a cell has no value, e.g.
+# no run converged, does not satisfy the claim):
 #   value:   generated[subject].metric within the tolerance band of `paper`
 #   order:   metric strictly decreasing along `order` (per `group` value if given)
 #   extreme: the `expect` keys are the len(expect) highest (which: max) or lowest (min) of `among`;

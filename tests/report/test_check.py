@@ -27,19 +27,24 @@ def _claim(report, claim_id):
 
 
 def _write_fixture(root):
-    """Generated tables with hand-picked values around the paper's (see the comments)."""
+    """Generated tables with hand-picked values and intervals around the paper's (see the comments)."""
     baselines = pd.DataFrame({
         "method": ["astar", "ppo", "ppo_lstm", "sac", "proposed", "astar_replan", "oracle"],
-        # Table 6 success: 71 / 81 / 84 / 91 (band 5 pp): astar 70 inside, ppo 75 outside
-        "success_rate_pct": [70.0, 75.0, 80.0, 84.0, 92.0, 78.0, 99.0],
-        # Table 6 collision: 12.5 / 7.4 / 6.1 / 3.5 (band 2 pp): astar 15 outside; ppo 5 < sac 6 breaks the order
-        "collision_rate_pct": [15.0, 5.0, 5.5, 6.0, 3.0, 9.0, 0.0],
+        # Table 6 success 71 / 81 / 84 (bands [61.0, 79.5] / [71.7, 88.0] / [75.1, 90.4]):
+        # astar's interval inside, ppo's crossing the lower edge, sac's entirely below
+        "success_rate_pct": [70.0, 75.0, 80.0, 60.0, 92.0, 78.0, 99.0],
+        "success_rate_pct_lo": [68.0, 60.0, 78.0, 55.0, 90.0, 76.0, None],
+        "success_rate_pct_hi": [72.0, 76.0, 82.0, 65.0, 94.0, 80.0, None],
+        # Table 6 collision: astar 12.5 (band [7.3, 20.5]): 30 [28, 32] lies above it
+        "collision_rate_pct": [30.0, 5.0, 5.5, 6.0, 3.0, 9.0, 0.0],
+        "collision_rate_pct_lo": [28.0, 4.0, 5.0, 5.0, 2.0, 8.0, None],
+        "collision_rate_pct_hi": [32.0, 6.0, 6.0, 7.0, 4.0, 10.0, None],
         "convergence_episodes": [None, 900.0, 800.0, 700.0, 500.0, None, None],
     })
     save_table(baselines, "table6_baselines", root)
     cities = pd.DataFrame({
         "city": ["baghdad", "mosul", "erbil"],
-        # Erbil is not the best city here, so erbil_best_city must fail
+        # Erbil is not the best city here, so erbil_best_city does not hold
         "success_rate_pct": [88.0, 95.0, 90.0],
         "collision_rate_pct": [3.0, 4.0, 3.0],
         "path_length_m": [2500.0, 2600.0, 2400.0],
@@ -54,31 +59,37 @@ def test_values_and_claims_get_the_right_verdicts(tmp_path):
     report = run_check(tables, DEFAULT_EXPECTED_DIR, echo=False)
 
     inside = _verdict(report, "table6_baselines", "astar", "success_rate_pct")
-    assert (inside["verdict"], inside["difference"], inside["band"]) == ("reproduced", -1.0, "±5 pp")
-    outside = _verdict(report, "table6_baselines", "ppo", "success_rate_pct")
-    assert (outside["verdict"], outside["difference"]) == ("not reproduced", -6.0)
-    assert _verdict(report, "table6_baselines", "astar", "collision_rate_pct")["verdict"] == "not reproduced"
+    assert (inside["verdict"], inside["difference"], inside["band"]) == ("reproduced", -1.0, "[60.96, 79.49]")
+    assert "table's interval" in inside["note"]
+    assert _verdict(report, "table6_baselines", "ppo", "success_rate_pct")["verdict"] == "inconclusive"
+    assert _verdict(report, "table6_baselines", "sac", "success_rate_pct")["verdict"] == "contradicted"
+    assert _verdict(report, "table6_baselines", "astar", "collision_rate_pct")["verdict"] == "contradicted"
     basra = _verdict(report, "table5_cities", "basra", "success_rate_pct")
     assert (basra["verdict"], basra["note"]) == ("no data", "no road file for basra")
+    no_interval = _verdict(report, "table5_cities", "baghdad", "success_rate_pct")
+    assert (no_interval["verdict"], "no interval" in no_interval["note"]) == ("inconclusive", True)
     assert _verdict(report, "table5_cities", "erbil", "path_length_paper_units")["verdict"] == "not compared"
     assert _verdict(report, "table8_ablation", "no_lstm", "success_rate_pct")["verdict"] == "no data"
 
-    assert _claim(report, "baselines_success_order")["verdict"] == "reproduced"  # 92 > 84 > 75 > 70
-    assert _claim(report, "astar_highest_collision")["verdict"] == "reproduced"
-    assert _claim(report, "baselines_collision_order")["verdict"] == "not reproduced"
-    assert _claim(report, "headline_success")["verdict"] == "reproduced"  # 92 vs 91.4
-    assert _claim(report, "table6_convergence_labels")["verdict"] == "reproduced"
-    erbil = _claim(report, "erbil_best_city")
-    assert erbil["verdict"] == "not reproduced" and "3 of 6 with data" in erbil["detail"]
-    assert _claim(report, "diyala_najaf_hardest")["verdict"] == "no data"
+    # without runs.csv no claim has support: each is inconclusive, ``holds`` says what the tables show
+    claims = report.claims.set_index("id")
+    assert claims.loc["baselines_success_order", "holds"] is False  # sac 60 < ppo 75
+    assert claims.loc["astar_highest_collision", "holds"] is True
+    assert claims.loc["headline_success", "holds"] is True  # 92 inside [83.8, 96.0]
+    assert claims.loc["headline_success", "verdict"] == "reproduced"  # its interval [90, 94] too
+    assert claims.loc["table6_convergence_labels", ["verdict", "holds"]].tolist() == ["inconclusive", True]
+    assert claims.loc["erbil_best_city", "holds"] is False and "3 of 6 with data" in claims.loc["erbil_best_city",
+                                                                                               "detail"]
+    assert claims.loc["diyala_najaf_hardest", "verdict"] == "no data"
     # "Fast" baghdad 400, erbil 450 (basra no data) < "Medium" mosul 600
-    assert _claim(report, "table5_convergence_labels")["verdict"] == "reproduced"
-    assert _claim(report, "no_shaping_worst")["verdict"] == "no data"  # table 8 not generated
+    assert claims.loc["table5_convergence_labels", "holds"] is True
+    assert claims.loc["no_shaping_worst", "verdict"] == "no data"  # table 8 not generated
 
     text = (tables / "check_report.md").read_text(encoding="utf-8")
     assert text == report.markdown
-    assert "| astar | success_rate_pct | 71 | 70 | -1.00 | ±5 pp | reproduced |" in text
+    assert "| astar | success_rate_pct | 71 | 70 | 68 | 72 | -1.00 | [60.96, 79.49] | reproduced |" in text
     assert "`table8_ablation.csv`" in text.split("## Claims")[0]  # listed as not generated
+    assert "[deviations.md](deviations.md)" in text
     assert report.exit_code == 0
     assert run_check(tables, DEFAULT_EXPECTED_DIR, strict=True, echo=False).exit_code == 1
 
@@ -113,9 +124,13 @@ def test_the_papers_own_tables_satisfy_every_claim_they_can_check(tmp_path):
     _write_paper_tables(tmp_path)
     report = run_check(tmp_path / "paper_tables", DEFAULT_EXPECTED_DIR, echo=False)
     compared = report.values[report.values["verdict"] != "not compared"]
-    assert (compared["verdict"] == "reproduced").all() and (compared["difference"] == 0).all()
-    assert "not reproduced" not in set(report.claims["verdict"])
-    reproduced = set(report.claims.query("verdict == 'reproduced'")["id"])
+    assert (compared["difference"] == 0).all() and (compared["verdict"] != "contradicted").all()
+    exact = compared[compared["table"] == "table2_dataset"]
+    assert (exact["verdict"] == "reproduced").all()  # counts: their interval is the value
+    assert (compared.loc[compared["table"] != "table2_dataset", "verdict"] == "inconclusive").all()  # no interval
+    assert set(report.claims["verdict"]) <= {"inconclusive", "no data"}  # no runs.csv: no support
+    assert False not in set(report.claims["holds"])
+    reproduced = set(report.claims[report.claims["holds"] == True]["id"])  # noqa: E712
     assert {"headline_success", "headline_collision", "baselines_success_order", "astar_highest_collision",
             "city_method_order", "erbil_best_city", "diyala_najaf_hardest", "ablations_lower_success",
             "ablations_slower_convergence", "curriculum_converges_faster", "no_shaping_worst"} <= reproduced
@@ -162,7 +177,6 @@ def test_outputs_written_by_other_code_are_stale_and_unrecorded_ones_unknown(tmp
     report = run_check(tables, DEFAULT_EXPECTED_DIR, strict=True, echo=False)
     assert set(report.outputs["status"]) == {"current"}
     assert "figures/fig_x.png" in set(report.outputs["output"])
-    assert report.exit_code == 0  # everything reproduced, nothing missing, all current
 
     # table 6 as if written by another version of the library; a CSV written without provenance
     provenance_file = tables / "PROVENANCE.json"
@@ -179,8 +193,6 @@ def test_outputs_written_by_other_code_are_stale_and_unrecorded_ones_unknown(tmp
     assert report.counts()["outputs"] == {"current": len(status) - 2, "stale": 1, "unknown provenance": 1}
     assert "### Table 6 (`table6_baselines.csv`) -- stale" in report.markdown
     assert "| paper_tables/extra.csv | unknown provenance |" in report.markdown
-    assert report.exit_code == 1  # a compared table is stale
-
     assert main_check(["--tables", str(tables)]) == 0
     err = capsys.readouterr().err
     assert "stale: paper_tables/table6_baselines.csv" in err

@@ -3,10 +3,10 @@ import pytest
 
 from unav_core.cli import main as cli_main
 from unav_core.report.check import DEFAULT_EXPECTED_DIR, DEFAULT_TABLES_DIR, compare_tables
+from unav_core.report.check.verdicts import verdict_summary
 from unav_core.report.provenance import provenance_line, read_provenance
 from unav_core.report.readme import DEFAULT_README, END, START, current_block, results_block, update_readme
 from unav_core.report.tables import ODBL_ATTRIBUTION, save_table
-from unav_core.report.verdicts import verdict_summary
 
 INTRO = "# IraqiUNav\n\nSome text a person wrote.\n\n"
 OUTRO = "\n\n## Later section\n\nMore text.\n"

@@ -1,22 +1,46 @@
 """Per-city tables list all six registry cities: the "no data" rows of cities without road data.
 
 A city without road data here is a row with ``status = "no data"`` and its ``reason`` in every
-per-city table, never left out and never given another city's numbers.
+per-city table, never left out and never given another city's numbers. Reasons name folders
+relative to the repository (``../shared/osm``, ``data/fetched``; :func:`portable_text`), so a
+table reads the same on every machine.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import re
 from collections.abc import Mapping, Sequence
 from itertools import product
 from typing import Any
 
 import pandas as pd
 
+from ..cache import REPO_ROOT
 from .cities import CITIES, get_city
 
 STATUS_OK = "ok"
 STATUS_NO_DATA = "no data"
+
+ABSOLUTE_PATH = r"(?<![\w.:/~\\-])/(?:[\w.\-]+/)+[\w.\-]*"
+"""An absolute POSIX path of at least two components (``/work/shared/osm``) that is not part of a
+URL or a unit (``km/h``)."""
+
+
+def portable_text(text: str, *, root: str | os.PathLike = REPO_ROOT) -> str:
+    """Rewrite the absolute paths in ``text`` that lie beside the repository ``root`` (under its
+    parent folder) relative to ``root``: ``/work/main/data/fetched`` -> ``data/fetched``,
+    ``/work/shared/osm`` -> ``../shared/osm``. Other absolute paths are kept.
+    """
+    root = os.path.abspath(root)
+    parent = os.path.dirname(root)
+
+    def relative(match: re.Match) -> str:
+        path = match.group(0)
+        inside = os.path.commonpath([os.path.abspath(path), parent]) == parent
+        return os.path.relpath(path, root) if inside and parent != "/" else path
+    return re.sub(ABSOLUTE_PATH, relative, text)
 
 
 def no_data_rows(reasons: Mapping[str, str], columns: Sequence[str], *, key: str = "city",
@@ -48,7 +72,7 @@ def no_data_rows(reasons: Mapping[str, str], columns: Sequence[str], *, key: str
     for city, *combo in product(cities, *per.values()):
         row = dict.fromkeys(order, math.nan)
         row.update({key: city, **dict(zip(per, combo, strict=True)), "status": STATUS_NO_DATA,
-                    "reason": reasons[city]})
+                    "reason": portable_text(reasons[city])})
         rows.append(row)
     return pd.DataFrame(rows, columns=order)
 

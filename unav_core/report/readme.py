@@ -12,8 +12,8 @@ from pathlib import Path
 
 from ..cache import REPO_ROOT, atomic_write_text
 from .check import DEFAULT_TABLES_DIR, compare_tables
+from .check.verdicts import verdict_summary
 from .provenance import PROVENANCE_FILE, provenance_line, read_provenance
-from .verdicts import verdict_summary
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 DEFAULT_README = REPO_ROOT / "README.md"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ..maps.city_rows import portable_text
 from ..tasks.difficulty import TERM_UNITS, TERMS
 from ..tasks.tasksets import TaskSet
 
@@ -57,7 +58,7 @@ def dataset_states(entries: list[tuple[str, TaskSet | None, str]]) -> pd.DataFra
     rows = []
     for city, tasks, reason in entries:
         if tasks is None:
-            rows.append({"city": city, "status": "no data", "reason": reason})
+            rows.append({"city": city, "status": "no data", "reason": portable_text(reason)})
             continue
         rows.append({"city": city, "status": "ok", "reason": "", "tasks": len(tasks),
                      "train_tasks": int((tasks.split == "train").sum()),

@@ -221,6 +221,17 @@ def scenario_table(episodes: pd.DataFrame) -> pd.DataFrame:
     return _labels(df, "table6")
 
 
+def seen_city_runs(runs: pd.DataFrame, city: str) -> pd.DataFrame:
+    """Greedy runs of the proposed method trained on ``city`` and evaluated on its held-out tasks."""
+    return own_city_runs(runs[runs["city"] == city], ["proposed"])
+
+
+def unseen_city_runs(runs: pd.DataFrame, city: str) -> pd.DataFrame:
+    """Greedy runs of the leave-one-city-out model that never saw ``city``, evaluated on it."""
+    return runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy") & (runs["eval_city"] == city)
+                & (runs["eval_set"] == "unseen_city")]
+
+
 def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
     """Leave-one-city-out generalization of the proposed method, per held-out city.
 
@@ -231,8 +242,7 @@ def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.Data
     prop = runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy")]
     rows = []
     for city in sorted(set(prop["city"]) | set(prop["eval_city"])):
-        seen = prop[(prop["city"] == city) & (prop["eval_city"] == city) & (prop["eval_set"] == "held_out")]
-        unseen = prop[(prop["eval_city"] == city) & (prop["eval_set"] == "unseen_city")]
+        seen, unseen = seen_city_runs(runs, city), unseen_city_runs(runs, city)
         if not len(seen):
             continue
         s = aggregate(seen, ["eval_city"], ("success_rate_pct", "collision_rate_pct")).iloc[0]

@@ -66,8 +66,8 @@ def iqm(scores: ArrayLike, axis: int | None = None) -> np.ndarray | float:
     return sps.trim_mean(values, 0.25, axis=axis)
 
 
-def _strata(scores: Scores, name: str) -> dict[Hashable, np.ndarray]:
-    """Validate ``scores`` and return stratum -> 1-D float array."""
+def _strata(scores: Scores, name: str, *, allow_nan: bool = False) -> dict[Hashable, np.ndarray]:
+    """Validate ``scores`` and return stratum -> 1-D float array (NaN allowed only with ``allow_nan``)."""
     raw = scores if isinstance(scores, Mapping) else {"all": scores}
     if not raw:
         raise ValueError(f"{name}: no strata given (expected a mapping stratum -> per-run scores)")
@@ -76,7 +76,7 @@ def _strata(scores: Scores, name: str) -> dict[Hashable, np.ndarray]:
         arr = np.asarray(values, dtype=float).ravel()
         if arr.size == 0:
             raise ValueError(f"{name}: stratum {key!r} has no runs; drop it or give it at least one score")
-        if not np.all(np.isfinite(arr)):
+        if not np.all(np.isfinite(arr) | (allow_nan & np.isnan(arr))):
             raise ValueError(f"{name}: stratum {key!r} holds non-finite scores {arr[~np.isfinite(arr)].tolist()}; "
                              "decide what a missing run counts as before aggregating")
         strata[key] = arr
@@ -127,10 +127,49 @@ def stratified_bootstrap_ci(scores_by_task: Scores, statistic: Statistic = iqm, 
     _check_bootstrap_args(n_boot, confidence, "stratified_bootstrap_ci")
     strata = _strata(scores_by_task, "stratified_bootstrap_ci")
     pooled = np.concatenate(list(strata.values()))
-    resamples = np.concatenate(_resample(strata, n_boot, np.random.default_rng(seed)), axis=1)
-    boot = np.asarray(statistic(resamples, axis=-1), dtype=float)
+    boot = bootstrap_distribution(strata, statistic, n_boot=n_boot, rng=np.random.default_rng(seed))
     low, high = _percentile_bounds(boot, confidence)
     return Interval(float(statistic(pooled, axis=-1)), float(low), float(high), int(pooled.size))
+
+
+def bootstrap_distribution(scores_by_task: Scores, statistic: Statistic = iqm, *, n_boot: int = 2000,
+                           rng: np.random.Generator, allow_nan: bool = False) -> np.ndarray:
+    """The statistic of ``n_boot`` stratified resamples of the runs (runs drawn within each stratum).
+
+    The distribution behind :func:`stratified_bootstrap_ci`; ``unav check`` also reads from it the
+    share of resamples in which a claim holds.
+
+    Parameters
+    ----------
+    scores_by_task, statistic, n_boot
+        As in :func:`stratified_bootstrap_ci`.
+    rng
+        The generator that draws the resamples (the caller owns its seed).
+    allow_nan
+        Keep NaN scores (runs without a value, e.g. not converged) for a statistic that handles
+        them itself, such as :func:`iqm_of_finite`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_boot,)`` statistics.
+    """
+    if n_boot < 1:
+        raise ValueError(f"bootstrap_distribution: n_boot={n_boot} must be at least 1")
+    strata = _strata(scores_by_task, "bootstrap_distribution", allow_nan=allow_nan)
+    resamples = np.concatenate(_resample(strata, n_boot, rng), axis=1)
+    return np.asarray(statistic(resamples, axis=-1), dtype=float)
+
+
+def iqm_of_finite(scores: ArrayLike, axis: int = -1) -> np.ndarray:
+    """:func:`iqm` over the finite scores of each slice along ``axis`` (NaN where none is finite).
+
+    The statistic of the convergence columns: the IQM over the runs that converged.
+    """
+    values = np.moveaxis(np.asarray(scores, dtype=float), axis, -1)
+    flat = values.reshape(-1, values.shape[-1])
+    out = np.array([float(iqm(row[np.isfinite(row)])) if np.isfinite(row).any() else np.nan for row in flat])
+    return out.reshape(values.shape[:-1]) if values.ndim > 1 else out[0]
 
 
 def _pairwise_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -227,12 +266,20 @@ def proportion_ci(successes: int, n: int, confidence: float = 0.95) -> Interval:
         raise ValueError(f"proportion_ci: successes={successes} must lie in [0, n={n}]")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"proportion_ci: confidence={confidence} must lie strictly between 0 and 1")
+    low, high = wilson_bounds(successes / n, n, confidence)
+    return Interval(float(successes / n), low, high, int(n))
+
+
+def wilson_bounds(p: float, n: float, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score bounds of a proportion ``p`` observed over ``n`` trials (``n`` need not be whole).
+
+    ``unav check`` uses it for the paper's own rates, whose number of episodes is not stated.
+    """
     z = sps.norm.ppf(0.5 + confidence / 2)
-    p = successes / n
     denom = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / denom
     half = z / denom * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
-    return Interval(float(p), float(max(0.0, centre - half)), float(min(1.0, centre + half)), int(n))
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
 def format_interval(point: float, low: float, high: float, n: int, *, scale: float = 100, digits: int = 1) -> str:

@@ -15,9 +15,9 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
-from ..maps.cities import CITIES
-from ..maps.city_rows import STATUS_NO_DATA
-from ..study.methods import METHODS
+from ...maps.cities import CITIES
+from ...maps.city_rows import STATUS_NO_DATA
+from ...study.methods import METHODS
 
 GENERATED_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
     "table2_dataset": ("Table 2", ("city",)),
@@ -63,6 +63,8 @@ def load_expected(folder: Path) -> tuple[dict, dict[str, pd.DataFrame]]:
     for section in ("tolerances", "tables", "claims"):
         if not isinstance(spec, dict) or section not in spec:
             raise CheckInputError(f"{claims_file}: no '{section}' section")
+    for name, tol in spec["tolerances"].items():
+        _validate_tolerance(name, tol, claims_file)
     expected = {}
     for name, table in spec["tables"].items():
         if name not in GENERATED_TABLES:
@@ -85,6 +87,22 @@ def load_expected(folder: Path) -> tuple[dict, dict[str, pd.DataFrame]]:
     for claim in spec["claims"]:
         _validate_claim(claim, spec, claims_file)
     return spec, expected
+
+
+def _validate_tolerance(name: str, tol: dict, claims_file: Path) -> None:
+    where = f"{claims_file}: tolerance {name!r}"
+    kinds = [k for k in ("abs", "rel", "binomial") if isinstance(tol, dict) and k in tol]
+    if len(kinds) != 1:
+        raise CheckInputError(f"{where}: give exactly one of abs, rel or binomial (found {kinds or 'none'})")
+    if kinds == ["binomial"]:
+        spec = tol["binomial"]
+        if not (isinstance(spec, dict) and float(spec.get("n", 0)) > 0 and float(spec.get("rounding", -1)) >= 0):
+            raise CheckInputError(f"{where}: binomial needs n > 0 (episodes) and rounding >= 0 (points), "
+                                  f"got {spec!r}")
+        if tol.get("unit") != "percentage points":
+            raise CheckInputError(f"{where}: a binomial band is for rates; set unit: percentage points")
+    elif float(tol[kinds[0]]) < 0:
+        raise CheckInputError(f"{where}: {kinds[0]} must be >= 0")
 
 
 def _validate_claim(claim: dict, spec: dict, claims_file: Path) -> None:

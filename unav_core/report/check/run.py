@@ -33,11 +33,19 @@ verdicts. Further columns (confidence intervals, labels, ...) are allowed and ig
 
 Verdicts
 --------
-Values: ``reproduced`` (inside the tolerance band of ``claims.yaml``), ``not reproduced``,
-``no data`` (table, row or value missing, or the row marked "no data"), ``not compared`` (the
-paper gives a qualitative label or no unit; a claim checks it instead). Claims: ``reproduced``,
-``not reproduced``, ``no data``. Claims over methods need every method they name; claims over
-cities are judged on the cities with data and say which those were.
+``reproduced``, ``contradicted``, ``inconclusive`` (decided by :mod:`.verdicts`: a claim by its
+support, the share of city-stratified bootstrap resamples of ``runs.csv`` in which it holds; a
+value by its interval against the paper's band), ``no data`` (table, row or value missing, or the
+row marked "no data") and, for values, ``not compared`` (the paper gives a qualitative label or no
+unit; a claim checks it instead). Claims over methods need every method they name; claims over
+cities are judged on the cities with data and say which those were. ``runs.csv`` (one row per
+run and evaluation, :func:`unav_core.study.results.per_run`) is read beside the tables; without
+it every claim is inconclusive (nothing to resample).
+
+Portability
+-----------
+The report names folders relative to the repository and lists every absolute path found in the
+text outputs of ``paper_tables/``, ``figures/`` and ``benchmarks/results/`` (:mod:`.paths`).
 
 Provenance
 ----------
@@ -58,17 +66,21 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..cache import REPO_ROOT, atomic_write_text
-from ..study.versioning import code_version
-from .check_inputs import GENERATED_TABLES, CheckInputError, load_expected, load_generated
-from .check_markdown import render_report
+from ...cache import REPO_ROOT, atomic_write_text
+from ...study.versioning import code_version
+from ..provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
 from .claims import judge_claim
-from .paper_values import compare_values
-from .provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
-from .verdicts import NOT_REPRODUCED
+from .inputs import GENERATED_TABLES, CheckInputError, load_expected, load_generated
+from .markdown import CLAIM_COLUMNS, render_report
+from .paths import PathHit, absolute_paths
+from .support import RunResamples, read_runs
+from .values import compare_values
+from .verdicts import CONTRADICTED, INCONCLUSIVE
 
 DEFAULT_TABLES_DIR = REPO_ROOT / "paper_tables"
 DEFAULT_EXPECTED_DIR = DEFAULT_TABLES_DIR / "expected"
+SCANNED_FOLDERS = ("paper_tables", "figures", "benchmarks/results")
+"""Output folders (relative to the tables' parent) scanned for absolute paths."""
 REPORT_NAME = "check_report.md"
 _NOT_OUTPUTS = {PROVENANCE_FILE, REPORT_NAME}
 
@@ -80,15 +92,18 @@ class CheckReport:
     Parameters
     ----------
     values
-        One row per compared paper value: ``table, row, column, paper, generated, difference,
-        band, verdict, note``.
+        One row per compared paper value: ``table, row, column, paper, generated, low, high,
+        difference, band, verdict, support, note`` (:func:`.values.compare_values`).
     claims
-        One row per claim: ``id, claim, source, verdict, detail``.
+        One row per claim: ``id, claim, source, verdict, support, holds, detail``
+        (:func:`.claims.judge_claim`).
     missing_tables
         Generated tables that do not exist.
     outputs
         One row per file of ``paper_tables/`` and ``figures/``: ``output, status, commit, profile,
         date, detail`` (status from :func:`unav_core.report.provenance.output_status`).
+    absolute
+        Absolute paths found in the outputs (:func:`.paths.absolute_paths`).
     strict
         Whether :attr:`exit_code` fails on anything not reproduced.
     markdown
@@ -101,19 +116,20 @@ class CheckReport:
     claims: pd.DataFrame
     missing_tables: list[str]
     outputs: pd.DataFrame
+    absolute: list[PathHit]
     strict: bool
     markdown: str
     path: Path
 
     @property
     def exit_code(self) -> int:
-        """0, or 1 with ``strict`` when a value or claim is not reproduced, or a compared table is
-        missing or not current."""
+        """0, or 1 with ``strict`` when a value or claim is contradicted or inconclusive, a compared
+        table is missing or not current, or an output holds an absolute path."""
         names = self.outputs["output"].str.rsplit("/", n=1).str[-1]
         compared = names.isin([f"{t}.csv" for t in GENERATED_TABLES])
-        failed = (self.values["verdict"] == NOT_REPRODUCED).any() or (
-            self.claims["verdict"] == NOT_REPRODUCED).any() or bool(self.missing_tables) or (
-            self.outputs.loc[compared, "status"] != CURRENT).any()
+        unsettled = (CONTRADICTED, INCONCLUSIVE)
+        failed = self.values["verdict"].isin(unsettled).any() or self.claims["verdict"].isin(unsettled).any() or bool(
+            self.missing_tables) or (self.outputs.loc[compared, "status"] != CURRENT).any() or bool(self.absolute)
         return int(self.strict and failed)
 
     def counts(self) -> dict[str, dict[str, int]]:
@@ -152,9 +168,10 @@ def compare_tables(generated_dir: str | Path = DEFAULT_TABLES_DIR, expected_dir:
     generated_dir, expected_dir = Path(generated_dir), Path(expected_dir)
     spec, expected = load_expected(expected_dir)
     generated = {name: load_generated(generated_dir / f"{name}.csv") for name in GENERATED_TABLES}
-    values = compare_values(spec, expected, generated)
-    claims = pd.DataFrame([judge_claim(c, generated, spec["tolerances"]) for c in spec["claims"]],
-                          columns=["id", "claim", "source", "verdict", "detail"])
+    resamples = RunResamples(read_runs(generated_dir))
+    values = compare_values(spec, expected, generated, resamples)
+    claims = pd.DataFrame([judge_claim(c, generated, spec["tolerances"], resamples) for c in spec["claims"]],
+                          columns=CLAIM_COLUMNS)
     missing = [name for name, table in generated.items() if table is None]
     return values, claims, missing, spec
 
@@ -193,11 +210,14 @@ def run_check(generated_dir: str | Path = DEFAULT_TABLES_DIR,
     figures_dir = Path(figures_dir) if figures_dir is not None else generated_dir.parent / "figures"
     outputs = output_provenance([generated_dir, figures_dir])
     path = Path(report_path) if report_path is not None else generated_dir / REPORT_NAME
-    markdown = render_report(values, claims, spec, missing, outputs, generated_dir, expected_dir)
+    root = generated_dir.parent
+    absolute = absolute_paths([generated_dir, figures_dir, *(root / f for f in SCANNED_FOLDERS[2:])], base=root,
+                              skip=[REPORT_NAME])
+    markdown = render_report(values, claims, spec, missing, outputs, absolute, generated_dir, expected_dir)
     atomic_write_text(path, markdown)
     if echo:
         print(markdown)
-    return CheckReport(values, claims, missing, outputs, strict, markdown, path)
+    return CheckReport(values, claims, missing, outputs, absolute, strict, markdown, path)
 
 
 def output_provenance(folders: Sequence[Path]) -> pd.DataFrame:

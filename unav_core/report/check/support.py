@@ -1,0 +1,118 @@
+"""Table cells recomputed from bootstrap resamples of the runs: the evidence behind every claim's support.
+
+A cell of a generated table (e.g. Table 6's success rate of ``proposed``) is an IQM over runs;
+:class:`RunResamples` redraws those runs :data:`~.verdicts.SUPPORT_RESAMPLES` times with replacement
+within each city (the stratified bootstrap of :mod:`unav_core.study.stats`) and returns the cell's
+value in every resample. The runs of a cell are selected exactly as the table builders of
+:mod:`unav_core.study.results` select them. Each cell is resampled with its own seed (from
+:data:`~.verdicts.SUPPORT_SEED` and the cell's name), so the resamples of one cell do not depend
+on which other cells a claim names; cells of different methods or cities are independent.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ...study.results import own_city_runs, seen_city_runs, unseen_city_runs
+from ...study.stats import bootstrap_distribution, iqm, iqm_of_finite
+from .inputs import CheckInputError
+from .verdicts import SUPPORT_RESAMPLES, SUPPORT_SEED
+
+RUNS_FILE = "runs.csv"
+"""The per-run table (one row per run and evaluation) the support is computed from."""
+RUN_COLUMNS = ("method", "city", "seed", "eval_city", "eval_set", "action_mode", "success_rate_pct")
+"""Columns ``runs.csv`` must have."""
+
+
+class RunResamples:
+    """Resampled table cells from ``runs.csv`` (None: no runs, every support is unknown).
+
+    Parameters
+    ----------
+    runs
+        The per-run table of :func:`unav_core.study.results.per_run`, or None.
+    n_boot
+        Resamples per cell.
+    seed
+        Base seed of the resampling.
+    """
+
+    def __init__(self, runs: pd.DataFrame | None, *, n_boot: int = SUPPORT_RESAMPLES, seed: int = SUPPORT_SEED):
+        self.runs, self.n_boot, self.seed = runs, n_boot, seed
+        self._cache: dict[str, np.ndarray | None] = {}
+
+    def cell(self, table: str, where: Mapping[str, str], metric: str) -> np.ndarray | None:
+        """``(n_boot,)`` values of the cell ``metric`` at row ``where`` of ``table``, or None when
+        the runs cannot give it (no runs, a table not built from runs, no run for the row, or a
+        single run per city, whose resamples all equal the data)."""
+        name = f"{table}|{'|'.join(f'{k}={v}' for k, v in sorted(where.items()))}|{metric}"
+        if name not in self._cache:
+            self._cache[name] = None if self.runs is None else self._compute(table, dict(where), metric, name)
+        return self._cache[name]
+
+    def _rng(self, name: str) -> np.random.Generator:
+        return np.random.default_rng([self.seed, zlib.crc32(name.encode("utf-8"))])
+
+    def _resample(self, runs: pd.DataFrame, metric: str, strata: str, rng: np.random.Generator) -> np.ndarray | None:
+        if not len(runs) or metric not in runs:
+            return None
+        values = runs[metric].to_numpy(dtype=float)
+        statistic = iqm if np.isfinite(values).all() else iqm_of_finite
+        by = {s: values[(runs[strata] == s).to_numpy()] for s in dict.fromkeys(runs[strata])}
+        if max(v.size for v in by.values()) == 1:  # one run per city: every resample is the data
+            return None
+        return bootstrap_distribution(by, statistic, n_boot=self.n_boot, rng=rng, allow_nan=True)
+
+    def _compute(self, table: str, where: dict, metric: str, name: str) -> np.ndarray | None:
+        runs, rng = self.runs, self._rng(name)
+        if table in ("table6_baselines", "table8_ablation"):
+            return self._resample(own_city_runs(runs, [where["method"]]), metric, "city", rng)
+        if table == "table5_cities":
+            return self._resample(own_city_runs(runs[runs["city"] == where["city"]], ["proposed"]), metric, "city", rng)
+        if table == "table7_city_methods":
+            return self._resample(own_city_runs(runs[runs["city"] == where["city"]], [where["method"]]), metric,
+                                  "city", rng)
+        if table == "generalization":
+            return self._generalization(where["city"], metric, rng)
+        return None
+
+    def _generalization(self, city: str, metric: str, rng: np.random.Generator) -> np.ndarray | None:
+        """The columns of :func:`unav_core.study.results.generalization_table`: seen and unseen
+        success resampled independently (they are different runs), their ratio the score."""
+        seen = self._resample(seen_city_runs(self.runs, city), "success_rate_pct", "city", rng)
+        unseen = self._resample(unseen_city_runs(self.runs, city), "success_rate_pct", "eval_city", rng)
+        if metric == "seen_success_rate_pct":
+            return seen
+        if metric == "success_rate_pct":
+            return unseen
+        if metric == "generalization_score" and seen is not None and unseen is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(seen > 0, unseen / seen, np.nan)
+        return None
+
+
+def read_runs(folder: Path) -> pd.DataFrame | None:
+    """``<folder>/runs.csv`` as a table, or None when it does not exist.
+
+    Raises
+    ------
+    CheckInputError
+        If the file lacks a column of :data:`RUN_COLUMNS`.
+    """
+    path = folder / RUNS_FILE
+    if not path.is_file():
+        return None
+    runs = pd.read_csv(path, dtype={"method": str, "city": str, "eval_city": str, "eval_set": str,
+                                    "action_mode": str})
+    absent = [c for c in RUN_COLUMNS if c not in runs]
+    if absent:
+        raise CheckInputError(f"{path}: columns {absent} missing; write it with "
+                              "unav_core.study.results.per_run (notebook 04)")
+    if "budget_episodes" in runs:  # snapshots of the budget runs are not the tables' runs
+        runs = runs[runs["budget_episodes"].isna()]
+    return runs
