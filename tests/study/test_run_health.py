@@ -47,3 +47,19 @@ def test_run_health_rejects_an_empty_or_incomplete_log():
         run_health(pd.DataFrame({"success": [1], "truncated": [0], "steps": [3]}))
     with pytest.raises(ValueError, match="non-empty"):
         run_health(_log([]))
+
+
+def test_the_documented_thresholds_pin_convergence_and_collapse():
+    from unav_core.study import run_health as rh
+    pinned = (rh.CONVERGENCE_TARGET, rh.CONVERGENCE_WINDOW, rh.COLLAPSE_SUCCESS, rh.FINAL_FRACTION)
+    assert pinned == (0.5, 100, 0.05, 0.1)
+    # Collapse at the documented 5 %: 6 successes in the last 100 of 1,000 episodes is alive, 4 collapsed,
+    # and a run that ends at 40 % is alive (a threshold raised to 50 % would call it collapsed).
+    alive = run_health(_log(np.r_[np.ones(900), np.zeros(94), np.ones(6)]))
+    assert alive["final_train_success"] == pytest.approx(0.06) and not alive["collapsed"]
+    weak = run_health(_log(np.r_[np.ones(900), np.tile([1, 1, 0, 0, 0], 20)]))
+    assert weak["final_train_success"] == pytest.approx(0.4) and not weak["collapsed"]
+    # Convergence at the documented target with the defaults: 50 of the last 100 converges, 49 does not.
+    reaches = np.r_[np.zeros(100), np.tile([1, 0], 50)]
+    assert run_health(_log(reaches))["convergence_episodes"] == 199.0
+    assert not run_health(_log(np.r_[np.zeros(100), np.tile([1, 0], 49), np.zeros(2)]))["converged"]

@@ -114,3 +114,15 @@ def test_bad_inputs():
         level_thresholds(np.ones(3), 0)
     with pytest.raises(ValueError, match="finite"):
         level_thresholds(np.array([0.1, np.inf]), 2)
+
+
+def test_eq7_by_hand_with_all_four_terms_non_zero():
+    # normalised terms of two tasks; weights (α, β, η, δ) = (1, 2, 3, 4) rescaled to sum 1 (÷ 10)
+    terms = {"d": np.array([0.2, 1.0]), "c": np.array([0.5, 0.0]), "o": np.array([0.1, 0.3]),
+             "m": np.array([0.8, 0.6])}
+    hand = difficulty(terms, (1.0, 2.0, 3.0, 4.0))
+    # task 0: (1·0.2 + 2·0.5 + 3·0.1 + 4·0.8) / 10 = (0.2 + 1.0 + 0.3 + 3.2) / 10 = 0.47
+    # task 1: (1·1.0 + 2·0.0 + 3·0.3 + 4·0.6) / 10 = (1.0 + 0.0 + 0.9 + 2.4) / 10 = 0.43
+    assert hand == pytest.approx([0.47, 0.43])
+    # each term moves D by its own weight: dropping δ·m would give 0.15 and 0.19
+    assert difficulty(terms, (0.25, 0.25, 0.25, 0.25)) == pytest.approx([0.4, 0.475])
