@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.report.task_tables import dataset_states, level_table, term_correlations, term_summary
+from unav_core.report.tables.task_tables import dataset_states, level_table, term_correlations, term_summary
 from unav_core.tasks.difficulty import TERMS
 from unav_core.tasks.scenario_types import SCENARIO_KEYS
 from unav_core.tasks.scenarios import build_task_set

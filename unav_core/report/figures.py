@@ -156,7 +156,7 @@ def learning_curves_figure(logs, *, labels: dict[str, str], window: int = 100) -
 def scenario_bars_figure(table) -> plt.Figure:
     """Figure 2: success rate per scenario type (groups) and method (bars), with 95 % CI whiskers.
 
-    ``table`` is :func:`unav_core.study.results.scenario_table`'s frame.
+    ``table`` is :func:`unav_core.report.tables.study_tables.scenario_table`'s frame.
     """
     scen = list(dict.fromkeys(table["scenario"]))
     methods = list(dict.fromkeys(table["method"]))

@@ -11,7 +11,7 @@ import pandas as pd  # noqa: E402
 
 def performance_profile_figure(profiles: pd.DataFrame, *, title: str = "Performance profiles") -> plt.Figure:
     """Fraction of runs whose held-out success exceeds each threshold, per method, with the
-    stratified-bootstrap 95 % band (:func:`unav_core.study.results.performance_profiles`)."""
+    stratified-bootstrap 95 % band (:func:`unav_core.report.tables.study_tables.performance_profiles`)."""
     fig, ax = plt.subplots(figsize=(7.0, 4.2))
     for label, g in profiles.groupby("label", sort=False):
         line, = ax.plot(g["threshold_pct"], g["fraction"], label=f"{label} (n={int(g['n_runs'].iloc[0])})")
@@ -28,7 +28,7 @@ def performance_profile_figure(profiles: pd.DataFrame, *, title: str = "Performa
 
 def budget_figure(budget: pd.DataFrame, *, city: str) -> plt.Figure:
     """Held-out success (IQM over seeds, 95 % CI) against training episodes, log scale, per method
-    (:func:`unav_core.study.results.budget_table`)."""
+    (:func:`unav_core.report.tables.study_tables.budget_table`)."""
     fig, ax = plt.subplots(figsize=(7.0, 4.2))
     for label, g in budget.groupby("label", sort=False):
         line, = ax.plot(g["budget_episodes"], g["success_rate_pct"], marker="o",

@@ -82,7 +82,7 @@ class RunResamples:
         return None
 
     def _generalization(self, city: str, metric: str, rng: np.random.Generator) -> np.ndarray | None:
-        """The columns of :func:`unav_core.study.results.generalization_table`: seen and unseen
+        """The columns of :func:`unav_core.report.tables.study_tables.generalization_table`: seen and unseen
         success resampled independently (they are different runs), their ratio the score."""
         seen = self._resample(seen_city_runs(self.runs, city), "success_rate_pct", "city", rng)
         unseen = self._resample(unseen_city_runs(self.runs, city), "success_rate_pct", "eval_city", rng)

@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from unav_core.report.tables import study_tables
 from unav_core.study import results
 from unav_core.study.methods import methods_in
 
@@ -56,7 +57,7 @@ def test_per_run_has_one_row_per_run_and_evaluation(runs):
 
 
 def test_table5_lists_every_city_with_the_iqm_over_seeds(runs):
-    t5 = results.table5(runs, REASONS)
+    t5 = study_tables.table5(runs, REASONS)
     assert t5["city"].tolist() == ["baghdad", "mosul", "basra", "najaf", "diyala", "erbil"]
     erbil = t5.set_index("city").loc["erbil"]
     assert erbil["success_rate_pct"] == pytest.approx(80.0)  # IQM of 2 runs = their mean: (90 + 70) / 2
@@ -67,7 +68,7 @@ def test_table5_lists_every_city_with_the_iqm_over_seeds(runs):
 
 
 def test_convergence_pools_every_city_and_counts_runs_that_never_converged(runs):
-    t6 = results.table6(runs).set_index("method")
+    t6 = study_tables.table6(runs).set_index("method")
     # Converged runs 400, 600, 1000, 1200, 2000 (Erbil seed 0 never converged): the IQM trims one run
     # from each end (25 % of 5) and averages 600, 1000, 1200.
     assert t6.loc["proposed", "convergence_episodes"] == pytest.approx((600 + 1000 + 1200) / 3)
@@ -75,7 +76,7 @@ def test_convergence_pools_every_city_and_counts_runs_that_never_converged(runs)
 
 
 def test_table6_orders_methods_and_reports_n_collapses_and_the_stochastic_column(runs):
-    t6 = results.table6(runs).set_index("method")
+    t6 = study_tables.table6(runs).set_index("method")
     assert list(t6.index) == [m for m in methods_in("table6") if m in {"astar", "ppo", "ppo_lstm", "proposed"}]
     assert t6.loc["astar", "label"] == "A*"
     assert t6.loc["astar", "success_rate_pct"] == pytest.approx(50.0)
@@ -90,7 +91,7 @@ def test_table6_orders_methods_and_reports_n_collapses_and_the_stochastic_column
 
 
 def test_table7_has_a_row_per_city_and_method(runs):
-    t7 = results.table7(runs, REASONS)
+    t7 = study_tables.table7(runs, REASONS)
     assert set(t7.loc[t7.city == "najaf", "status"]) == {"no data"}
     assert len(t7[t7.city == "najaf"]) == len(methods_in("table7"))
     row = t7[(t7.city == "mosul") & (t7.method == "ppo")].iloc[0]
@@ -98,13 +99,13 @@ def test_table7_has_a_row_per_city_and_method(runs):
 
 
 def test_collapse_table_counts_collapsed_runs(runs):
-    c = results.collapse_table(runs).set_index("method")
+    c = study_tables.collapse_table(runs).set_index("method")
     assert c.loc["ppo_lstm", "n_runs"] == 4 and c.loc["ppo_lstm", "n_collapsed"] == 1
     assert c.loc["proposed", "n_collapsed"] == 0
 
 
 def test_generalization_uses_the_leave_one_city_out_model(runs):
-    gen = results.generalization_table(runs, REASONS).set_index("city")
+    gen = study_tables.generalization_table(runs, REASONS).set_index("city")
     assert gen.loc["erbil", "seen_success_rate_pct"] == pytest.approx(80.0)
     assert gen.loc["erbil", "success_rate_pct"] == pytest.approx(40.0)  # (30 + 50) / 2, the unseen-city runs only
     assert gen.loc["erbil", "generalization_score"] == pytest.approx(0.5)
@@ -113,7 +114,7 @@ def test_generalization_uses_the_leave_one_city_out_model(runs):
 
 
 def test_transfer_matrix_uses_single_city_models(runs):
-    m = results.transfer_matrix(runs)
+    m = study_tables.transfer_matrix(runs)
     assert m.loc["baghdad", "erbil"] == pytest.approx(40.0) and m.loc["erbil", "erbil"] == pytest.approx(80.0)
 
 
@@ -122,8 +123,8 @@ def test_budget_table_and_plateau_statement():
     for seed in (0, 1, 2):  # successes out of 10 per budget: 2, 5, 7, then 7 (+ 1 for seed 0 at 30k: +3.3 points)
         for n, k in ((1000, 2), (3000, 5), (10_000, 7), (30_000, 7 + (seed == 0))):
             rows += [dict(r, budget_episodes=n) for r in _rows("proposed", "baghdad", seed, k)]
-    b = results.budget_table(results.per_run(pd.DataFrame(rows)))
+    b = study_tables.budget_table(results.per_run(pd.DataFrame(rows)))
     assert b["budget_episodes"].tolist() == [1000, 3000, 10_000, 30_000]
     assert (b["n_runs"] == 3).all()
-    assert results.plateau_statement(b)["proposed"].startswith("still improving at 30,000")  # +3.3 > 2 points
-    assert "plateaus by 10,000" in results.plateau_statement(b, tolerance_pct=4.0)["proposed"]
+    assert study_tables.plateau_statement(b)["proposed"].startswith("still improving at 30,000")  # +3.3 > 2 points
+    assert "plateaus by 10,000" in study_tables.plateau_statement(b, tolerance_pct=4.0)["proposed"]

@@ -10,13 +10,13 @@ from collections.abc import Mapping
 
 import pandas as pd
 
-from ..env import NavWorld
-from ..maps.city_rows import complete_cities
-from ..maps.graph import RoadGraph
-from ..tasks.scenario_types import SCENARIO_KEYS
-from ..tasks.scenarios import scenario_characteristics
-from ..traffic import LEVELS, TrafficConfig, TrafficSeries, network_speed, sumo_network, traffic_summary
-from ..traffic.events import EventsConfig, event_shares, sample_events
+from ...env import NavWorld
+from ...maps.city_rows import complete_cities
+from ...maps.graph import RoadGraph
+from ...tasks.scenario_types import SCENARIO_KEYS
+from ...tasks.scenarios import scenario_characteristics
+from ...traffic import LEVELS, TrafficConfig, TrafficSeries, network_speed, sumo_network, traffic_summary
+from ...traffic.events import EventsConfig, event_shares, sample_events
 
 Series = Mapping[tuple[str, str], TrafficSeries]
 """``(city, level) → recorded traffic``."""

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..maps.city_rows import portable_text
-from ..tasks.difficulty import TERM_UNITS, TERMS
-from ..tasks.tasksets import TaskSet
+from ...maps.city_rows import portable_text
+from ...tasks.difficulty import TERM_UNITS, TERMS
+from ...tasks.tasksets import TaskSet
 
 
 def term_summary(tasks: TaskSet) -> pd.DataFrame:

@@ -16,8 +16,8 @@ from typing import Any
 
 import pandas as pd
 
-from ..cache import atomic_path, atomic_write_text
-from .provenance import provenance, provenance_line, record_outputs
+from ...cache import atomic_path, atomic_write_text
+from ..provenance import provenance, provenance_line, record_outputs
 
 ODBL_ATTRIBUTION = "Road data © OpenStreetMap contributors, ODbL 1.0"
 """Footer every table or figure derived from the road data must carry."""

@@ -1,0 +1,213 @@
+"""The paper's tables (5, 6, 7, 8, Figure 2's data, generalization, spatial hold-out, budget) from the study's runs.
+
+Every builder takes the per-run table of :func:`unav_core.study.results.per_run` (and, where it
+lists cities, the no-data reasons) and returns one ``pandas.DataFrame`` for
+:func:`unav_core.report.tables.save_table`; the statistics are those of
+:func:`unav_core.study.results.aggregate` (IQM over runs, city-stratified bootstrap CIs). Every
+per-city table lists all six cities; those without data are "no data" rows with the reason.
+The column names follow :mod:`unav_core.report.check`'s schema.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ...maps.city_rows import complete_cities
+from ...study.evaluate import generalization_score
+from ...study.methods import get_method, method_label, methods_in
+from ...study.results import aggregate, own_city_runs, per_run, seen_city_runs, unseen_city_runs
+from ...study.stats import iqm, performance_profile, probability_of_improvement
+from ...tasks.scenario_types import SCENARIOS
+
+
+def _order(df: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
+    present = set(df["method"])
+    return df.set_index("method").reindex([m for m in methods if m in present]).reset_index()
+
+
+def _labels(df: pd.DataFrame, table: str) -> pd.DataFrame:
+    df.insert(df.columns.get_loc("method") + 1, "label", [method_label(m, table=table) for m in df["method"]])
+    return df
+
+
+def table5(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+    """Table 5: the proposed method per city (SR, CR, path length, convergence episodes)."""
+    df = aggregate(own_city_runs(runs, ["proposed"]), ["city"])
+    return complete_cities(df, reasons)
+
+
+def table6(runs: pd.DataFrame) -> pd.DataFrame:
+    """Table 6: every method pooled over the available cities (IQM over runs, strata = cities), the
+    stochastic-policy success (sensitivity) and P(proposed run > method run) with its CI."""
+    methods = methods_in("table6")
+    df = _order(aggregate(own_city_runs(runs, methods), ["method"]), methods)
+    stoch = aggregate(own_city_runs(runs, methods, mode="stochastic"), ["method"], ["success_rate_pct"])
+    df = df.merge(stoch[["method", "success_rate_pct", "n_runs"]].rename(
+        columns={"success_rate_pct": "success_rate_pct_stochastic", "n_runs": "n_runs_stochastic"}),
+        on="method", how="left")
+    main = own_city_runs(runs, methods)
+    prop = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == "proposed"].groupby("city")}
+    poi = []
+    for m in df["method"]:
+        other = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == m].groupby("city")}
+        common = sorted(set(prop) & set(other))
+        if m == "proposed" or not common:
+            poi.append((float("nan"),) * 3)
+            continue
+        ci = probability_of_improvement({c: prop[c] for c in common}, {c: other[c] for c in common})
+        poi.append((ci.point, ci.low, ci.high))
+    df["p_proposed_better"], df["p_proposed_better_lo"], df["p_proposed_better_hi"] = zip(*poi)
+    return _labels(df, "table6")
+
+
+def table7(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+    """Table 7: per city and method, SR (and CR, path length)."""
+    methods = methods_in("table7")
+    df = aggregate(own_city_runs(runs, methods), ["city", "method"])
+    order = {m: i for i, m in enumerate(methods)}
+    df = df.sort_values("method", key=lambda s: s.map(order), kind="stable")
+    df = complete_cities(df, reasons, per={"method": list(methods)})
+    return _labels(df, "table7")
+
+
+def table8(runs: pd.DataFrame) -> pd.DataFrame:
+    """Table 8: the full model and its ablations, pooled over the available cities."""
+    methods = methods_in("table8")
+    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"]), methods), "table8")
+
+
+def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per learned method: runs, collapsed runs (final training success < 5 %), converged runs,
+    and the median wait fraction and timeout fraction at the end of training."""
+    main = own_city_runs(runs, [m for m in methods_in("table6") + methods_in("table8") if get_method(m).learned])
+    rows = []
+    for m, g in main.groupby("method", sort=False):
+        rows.append({"method": m, "label": method_label(m), "n_runs": len(g),
+                     "n_collapsed": int(g["collapsed"].astype(bool).sum()),
+                     "n_converged": int(g["converged"].astype(bool).sum()),
+                     "median_final_train_success_pct": 100 * float(g["final_train_success"].median()),
+                     "median_wait_fraction_pct": 100 * float(g["wait_fraction"].median()),
+                     "median_timeout_fraction_pct": 100 * float(g["timeout_fraction"].median())})
+    return pd.DataFrame(rows)
+
+
+def convergence_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Convergence episodes (IQM over converged runs, ``n_converged`` of ``n_runs``) and held-out
+    success per learned method and city."""
+    learned = [m for m in dict.fromkeys(methods_in("table6") + methods_in("table8")) if get_method(m).learned]
+    df = aggregate(own_city_runs(runs, learned), ["method", "city"], ("success_rate_pct",))
+    return _labels(df, "table6")
+
+
+def scenario_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Figure 2's data: success and collision rate per scenario type and Table-6 method, pooled over cities
+    (one run's episodes of a scenario make that run's value for the scenario)."""
+    methods = methods_in("table6")
+    own = episodes[episodes["method"].isin(methods) & (episodes["eval_city"] == episodes["city"])
+                   & (episodes["eval_set"] == "held_out") & (episodes["action_mode"] == "greedy")]
+    runs = pd.concat([per_run(g).assign(scenario_key=k) for k, g in own.groupby("scenario_key", sort=False)],
+                     ignore_index=True)
+    df = aggregate(runs, ["scenario_key", "method"], ("success_rate_pct", "collision_rate_pct"))
+    names = {s.key: s.name for s in SCENARIOS}
+    df.insert(1, "scenario", df["scenario_key"].map(names))
+    return _labels(df, "table6")
+
+
+def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+    """Leave-one-city-out generalization of the proposed method, per held-out city.
+
+    ``seen_success_rate_pct``: the runs trained on the city itself (IQM, CI); ``success_rate_pct``:
+    the runs of ONE model trained on all other available cities, evaluated on this one;
+    ``generalization_score`` = unseen ÷ seen (IQMs).
+    """
+    prop = runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy")]
+    rows = []
+    for city in sorted(set(prop["city"]) | set(prop["eval_city"])):
+        seen, unseen = seen_city_runs(runs, city), unseen_city_runs(runs, city)
+        if not len(seen):
+            continue
+        s = aggregate(seen, ["eval_city"], ("success_rate_pct", "collision_rate_pct")).iloc[0]
+        row = {"city": city, "seen_success_rate_pct": s["success_rate_pct"],
+               "seen_success_rate_pct_lo": s["success_rate_pct_lo"],
+               "seen_success_rate_pct_hi": s["success_rate_pct_hi"], "n_runs_seen": s["n_runs"]}
+        if len(unseen):
+            u = aggregate(unseen, ["eval_city"], ("success_rate_pct", "collision_rate_pct"), strata="eval_city").iloc[0]
+            row.update(trained_on=",".join(sorted(c for c in set(prop["eval_city"]) if c != city)),
+                       success_rate_pct=u["success_rate_pct"], success_rate_pct_lo=u["success_rate_pct_lo"],
+                       success_rate_pct_hi=u["success_rate_pct_hi"], collision_rate_pct=u["collision_rate_pct"],
+                       n_runs=u["n_runs"], n_collapsed=u["n_collapsed"],
+                       generalization_score=generalization_score(u["success_rate_pct"], s["success_rate_pct"]))
+        rows.append(row)
+    return complete_cities(pd.DataFrame(rows), reasons)
+
+
+def spatial_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+    """Spatial hold-out inside each city: success on held-out tasks in the training area (seen)
+    and in the held-out area (unseen), IQM over runs with CIs, and the mean shortest-route length
+    of each set's tasks (``_route_m``: the seen tasks are matched to the unseen ones)."""
+    sp = runs[(runs["method"] == "proposed") & runs["eval_set"].isin(["seen_area", "unseen_area"])]
+    if not len(sp):
+        return complete_cities(pd.DataFrame(columns=["city"]), reasons)
+    df = aggregate(sp, ["city", "eval_set"], ("success_rate_pct", "collision_rate_pct"))
+    wide = df.pivot(index="city", columns="eval_set")
+    route = sp.groupby(["city", "eval_set"])["route_m"].mean().unstack("eval_set").reindex(wide.index)
+    out = pd.DataFrame({"city": wide.index})
+    for part in ("seen_area", "unseen_area"):
+        for col in ("success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi", "n_runs", "n_collapsed"):
+            out[f"{part}_{col}"] = wide[(col, part)].to_numpy() if (col, part) in wide else np.nan
+        out[f"{part}_route_m"] = route[part].to_numpy() if part in route else np.nan
+    return complete_cities(out.reset_index(drop=True), reasons)
+
+
+def transfer_matrix(runs: pd.DataFrame) -> pd.DataFrame:
+    """Success rate (%, IQM over seeds) of the proposed method: rows = training city, columns = evaluation city."""
+    prop = runs[(runs["method"] == "proposed") & (runs["eval_set"] == "held_out") & (runs["action_mode"] == "greedy")]
+    m = prop.groupby(["city", "eval_city"])["success_rate_pct"].agg(lambda x: float(iqm(x.to_numpy())))
+    return m.unstack("eval_city")
+
+
+def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Held-out success against training episodes per method (IQM over seeds, CI, n), from the snapshots
+    of the budget runs, with ``gain_pct``: the change from the previous budget."""
+    b = runs[runs["eval_set"] == "held_out"].dropna(subset=["budget_episodes"])
+    df = aggregate(b, ["method", "budget_episodes"], ("success_rate_pct", "collision_rate_pct"))
+    df = df.sort_values(["method", "budget_episodes"], kind="stable").reset_index(drop=True)
+    df["gain_pct"] = df.groupby("method")["success_rate_pct"].diff()
+    return _labels(df, "table6")
+
+
+def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> dict[str, str]:
+    """Per method, where its held-out success stops improving: the first budget after which no later
+    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one."""
+    out = {}
+    for m, g in budget.groupby("method", sort=False):
+        eps, sr = g["budget_episodes"].to_numpy(), g["success_rate_pct"].to_numpy()
+        at = next((int(eps[i]) for i in range(len(sr)) if np.all(sr[i + 1:] - sr[i] <= tolerance_pct)), None)
+        out[m] = (f"plateaus by {at:,} episodes ({sr[list(eps).index(at)]:.1f} % held-out success)"
+                  if at is not None and at != int(eps[-1]) else
+                  f"still improving at {int(eps[-1]):,} episodes ({sr[-1]:.1f} %)")
+    return out
+
+
+def performance_profiles(runs: pd.DataFrame, methods: Sequence[str], thresholds: np.ndarray) -> pd.DataFrame:
+    """Fraction of runs (and its stratified-bootstrap CI) whose held-out success exceeds each threshold."""
+    main = own_city_runs(runs, methods)
+    rows = []
+    for m, g in main.groupby("method", sort=False):
+        band = performance_profile({c: x["success_rate_pct"].to_numpy() for c, x in g.groupby("city")}, thresholds)
+        rows += [{"method": m, "label": method_label(m), "threshold_pct": t, "fraction": p, "lo": lo, "hi": hi,
+                  "n_runs": band.n} for t, p, lo, hi in zip(band.thresholds, band.point, band.low, band.high)]
+    return pd.DataFrame(rows)
+
+
+def headline(table6_df: pd.DataFrame) -> str:
+    """One line per method: success and collision rate (IQM over runs) with the CI and n."""
+    lines = []
+    for _, r in table6_df.iterrows():
+        lines.append(f"{r['label']:32s} success {r['success_rate_pct']:5.1f}% "
+                     f"[{r['success_rate_pct_lo']:.1f}, {r['success_rate_pct_hi']:.1f}] (n={int(r['n_runs'])})  "
+                     f"collision {r['collision_rate_pct']:5.1f}%")
+    return "\n".join(lines)
