@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.report.tables import study_tables
+from unav_core.report.tables import save_table, study_tables
 from unav_core.study import results
 from unav_core.study.methods import methods_in
 
@@ -25,7 +25,7 @@ def _rows(method, city, seed, n_success, n=10, *, eval_city=None, eval_set="held
     return [{"method": method, "city": city, "seed": seed, "eval_city": eval_city or city, "eval_set": eval_set,
              "action_mode": mode, "scenario_key": scenario, "success": i < n_success,
              "collision": n_success <= i < n_success + collisions, "path_length_m": 1000.0,
-             "shortest_length_m": 800.0, "travel_time_s": 120.0, **health} for i in range(n)]
+             "shortest_length_m": 800.0, "travel_time_s": 120.0, "task_index": i, **health} for i in range(n)]
 
 
 @pytest.fixture
@@ -126,5 +126,29 @@ def test_budget_table_and_plateau_statement():
     b = study_tables.budget_table(results.per_run(pd.DataFrame(rows)))
     assert b["budget_episodes"].tolist() == [1000, 3000, 10_000, 30_000]
     assert (b["n_runs"] == 3).all()
+    # a snapshot's runs carry their full run's health: not this budget's, so no such column
+    assert not {"n_collapsed", "n_converged", "convergence_episodes"} & set(b.columns)
     assert study_tables.plateau_statement(b)["proposed"].startswith("still improving at 30,000")  # +3.3 > 2 points
     assert "plateaus by 10,000" in study_tables.plateau_statement(b, tolerance_pct=4.0)["proposed"]
+
+
+def test_intervals_say_what_they_cover(episodes, runs, tmp_path):
+    runs_only = study_tables.table6(runs).set_index("method")
+    both = study_tables.table6(runs, episodes=episodes).set_index("method")
+    assert runs_only.loc["proposed", "ci_covers"].startswith("runs within city only (excludes task sampling")
+    assert both.loc["proposed", "ci_covers"] == "runs within city and tasks (two-level bootstrap)"
+    assert both.loc["proposed", "success_rate_pct"] == runs_only.loc["proposed", "success_rate_pct"]
+    # the tasks add spread: the interval resampling them too is wider
+    width = both["success_rate_pct_hi"] - both["success_rate_pct_lo"]
+    assert width["proposed"] > (runs_only["success_rate_pct_hi"] - runs_only["success_rate_pct_lo"])["proposed"]
+    assert both.loc["astar", "seeds"] == "episode seeds only (planners are not trained)"
+    assert both.loc["proposed", "seeds"] == "training seeds (each trains its own model)"
+    # ppo has one run per city: no interval, and the row says why
+    assert math.isnan(both.loc["ppo", "success_rate_pct_lo"]) and both.loc["ppo", "ci_covers"].startswith("none")
+    assert math.isnan(both.loc["ppo", "p_proposed_better_lo"]) and both.loc["ppo", "p_proposed_better"] == 1.0
+    # path length drops runs without a success, and says how many it kept
+    assert both.loc["ppo_lstm", "n_runs"] == 4 and both.loc["ppo_lstm", "n_path_length_m"] == 3
+    t6 = study_tables.table6(runs, episodes=episodes)
+    _, md = save_table(t6, "table6_baselines", tmp_path)
+    head = md.read_text(encoding="utf-8").split("| method |")[0]
+    assert "averaged over cities with equal weight" in head and "different cities per method" in head

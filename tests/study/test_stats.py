@@ -170,3 +170,19 @@ def test_bad_bootstrap_settings_are_rejected():
         stratified_bootstrap_ci([1.0], confidence=1.5)
     with pytest.raises(ValueError, match="n_boot=0"):
         performance_profile([1.0], [0.5], n_boot=0)
+
+
+def test_two_level_bootstrap_adds_the_spread_of_the_tasks():
+    from unav_core.study.stats import two_level_bootstrap_ci
+    # three identical runs per city: resampling runs alone shows no spread; the tasks they drove do
+    city = np.tile(np.r_[np.full(6, 100.0), np.zeros(4)], (3, 1))  # each run: 60 % of 10 tasks
+    ci = two_level_bootstrap_ci({"a": city, "b": city}, n_boot=500)
+    assert ci.point == pytest.approx(60.0) and ci.n == 6
+    assert ci.low < 50.0 and ci.high > 70.0
+    flat = stratified_bootstrap_ci({"a": city.mean(axis=1), "b": city.mean(axis=1)}, n_boot=500)
+    assert flat.low == flat.high == 60.0
+    # tasks every run solves (or fails) add nothing
+    sure = two_level_bootstrap_ci({"a": np.full((2, 5), 100.0)}, n_boot=100)
+    assert (sure.low, sure.high) == (100.0, 100.0)
+    with pytest.raises(ValueError, match="stratum 'a' must be a finite"):
+        two_level_bootstrap_ci({"a": np.ones(3)})

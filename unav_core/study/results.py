@@ -31,7 +31,7 @@ from .estimate import estimate_training
 from .evaluate import episode_metrics
 from .grid import load_results, run_grid
 from .runs import generalization_specs, run_spec, study_specs, with_aliases
-from .stats import iqm, stratified_bootstrap_ci
+from .stats import iqm, stratified_bootstrap_ci, two_level_bootstrap_ci
 from .worlds import Study, get_study
 
 METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio")
@@ -91,25 +91,51 @@ def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+TASK_OUTCOMES = {"success_rate_pct": "success", "collision_rate_pct": "collision"}
+"""Metrics that are a run's mean per-task outcome (×100), and the episode column of that outcome:
+their intervals can resample the tasks too (:func:`unav_core.study.stats.two_level_bootstrap_ci`)."""
+MAY_DROP = ("path_length_m", "path_ratio", "travel_time_s")
+"""Metrics a run may lack (no successful episode): each gets its own ``n_<metric>``."""
+COVERS_RUNS_AND_TASKS = "runs within city and tasks (two-level bootstrap)"
+COVERS_RUNS = "runs within city only (excludes task sampling: every run of a city drives the same tasks)"
+COVERS_NOTHING = "none: one run per city, so resampling cannot show spread"
+
+
 def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = METRICS, *,
-              strata: str = "city") -> pd.DataFrame:
+              strata: str = "city", episodes: pd.DataFrame | None = None) -> pd.DataFrame:
     """IQM over runs with stratified-bootstrap 95 % CIs per group ``by``.
 
-    Per metric: ``<metric>`` (IQM), ``<metric>_lo``, ``<metric>_hi``; per group ``n_runs``,
-    ``n_collapsed`` and ``n_converged`` (learned methods; NaN for planners) and
-    ``convergence_episodes`` (IQM over converged runs, NaN if none converged).
+    Per metric: ``<metric>`` (IQM), ``<metric>_lo``, ``<metric>_hi`` (and ``n_<metric>`` for the
+    metrics of :data:`MAY_DROP`: the runs that have a value); per group ``n_runs``,
+    ``n_collapsed`` and ``n_converged`` (learned methods; NaN for planners),
+    ``convergence_episodes`` (IQM over converged runs, NaN if none converged) and ``ci_covers``:
+    what the success and collision intervals resample. With ``episodes`` (the runs' evaluation
+    episodes, with ``task_index``) those intervals are two-level (runs, then tasks); without, they
+    resample runs only. A group with one run per stratum gets no interval (blank bounds).
     """
     rows = []
     for key, grp in runs.groupby(list(by), sort=False, dropna=False):
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
         row["n_runs"] = len(grp)
+        single = int(grp.groupby(strata).size().max()) == 1
+        covers = COVERS_NOTHING if single else COVERS_RUNS
         for m in metrics:
             ok = grp[np.isfinite(grp[m].to_numpy(dtype=float))]
-            if len(ok):
-                ci = stratified_bootstrap_ci({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)})
-                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = ci.point, ci.low, ci.high
-            else:
+            if m in MAY_DROP:
+                row[f"n_{m}"] = len(ok)
+            if not len(ok):
                 row[m] = row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
+                continue
+            tasks = task_outcomes(ok, episodes, m, strata) if m in TASK_OUTCOMES and not single else None
+            if tasks is not None:
+                ci = two_level_bootstrap_ci(tasks)
+                covers = COVERS_RUNS_AND_TASKS
+            else:
+                ci = stratified_bootstrap_ci({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)})
+            row[m], row[f"{m}_lo"], row[f"{m}_hi"] = ci.point, ci.low, ci.high
+            if int(ok.groupby(strata).size().max()) == 1:
+                row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
+        row["ci_covers"] = covers
         learned = "collapsed" in grp and grp["collapsed"].notna().all()
         row["n_collapsed"] = int(grp["collapsed"].astype(bool).sum()) if learned else float("nan")
         row["n_converged"] = int(grp["converged"].astype(bool).sum()) if learned else float("nan")
@@ -118,6 +144,29 @@ def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = ME
         row["convergence_episodes"] = float(iqm(conv)) if len(conv) else float("nan")
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def task_outcomes(runs: pd.DataFrame, episodes: pd.DataFrame | None, metric: str, strata: str = "city"
+                  ) -> dict[str, np.ndarray] | None:
+    """Stratum -> ``(n_runs, n_tasks)`` per-task outcomes (×100) of ``runs``'s evaluation episodes.
+
+    None when there are no episodes, they lack ``task_index``, or the runs of a stratum did not
+    all drive the same tasks once each (then only runs can be resampled).
+    """
+    if episodes is None or "task_index" not in episodes:
+        return None
+    keys = [k for k in RUN_KEYS if k in runs and k in episodes]
+    mine = episodes.merge(runs[keys].drop_duplicates(), on=keys)
+    out = {}
+    for stratum, grp in mine.groupby(strata, sort=False):
+        if grp.duplicated([*keys, "task_index"]).any():
+            return None
+        wide = grp.pivot_table(index=keys, columns="task_index", values=TASK_OUTCOMES[metric], aggfunc="mean")
+        if wide.isna().to_numpy().any():
+            return None
+        out[stratum] = 100.0 * wide.to_numpy(dtype=float)
+    n_runs = sum(len(m) for m in out.values())
+    return out if n_runs == len(runs) else None
 
 
 def own_city_runs(runs: pd.DataFrame, methods: Sequence[str], *, mode: str = "greedy") -> pd.DataFrame:

@@ -132,6 +132,52 @@ def stratified_bootstrap_ci(scores_by_task: Scores, statistic: Statistic = iqm, 
     return Interval(float(statistic(pooled, axis=-1)), float(low), float(high), int(pooled.size))
 
 
+def two_level_bootstrap_ci(outcomes_by_task: Mapping[Hashable, ArrayLike], statistic: Statistic = iqm, *,
+                           n_boot: int = 2000, confidence: float = 0.95, seed: int = 0) -> Interval:
+    """Statistic of the pooled runs with a two-level bootstrap CI: runs, then the tasks they drove.
+
+    Each stratum (city) holds an ``(n_runs, n_tasks)`` matrix of per-task outcomes (e.g. 100 for
+    a success, 0 for a failure); a run's score is its row mean. Every bootstrap sample draws the
+    stratum's runs with replacement *and* its tasks with replacement, one task draw shared by all
+    runs of the stratum, because they all drove the same tasks: a new task sample moves them
+    together. The interval so covers run-to-run spread and the sampling of the tasks.
+
+    Parameters
+    ----------
+    outcomes_by_task
+        Stratum -> ``(n_runs, n_tasks)`` outcomes (the tasks in the same order for every run).
+    statistic, n_boot, confidence, seed
+        As in :func:`stratified_bootstrap_ci`.
+
+    Returns
+    -------
+    Interval
+        ``point`` = statistic of the runs' scores, ``n`` = number of runs over all strata.
+    """
+    _check_bootstrap_args(n_boot, confidence, "two_level_bootstrap_ci")
+    if not outcomes_by_task:
+        raise ValueError("two_level_bootstrap_ci: no strata given (expected stratum -> (n_runs, n_tasks) outcomes)")
+    rng = np.random.default_rng(seed)
+    scores, boot = [], []
+    for key, raw in outcomes_by_task.items():
+        m = np.asarray(raw, dtype=float)
+        if m.ndim != 2 or 0 in m.shape or not np.all(np.isfinite(m)):
+            raise ValueError(f"two_level_bootstrap_ci: stratum {key!r} must be a finite (n_runs, n_tasks) matrix "
+                             f"with at least one run and task, got shape {m.shape}")
+        n_runs, n_tasks = m.shape
+        run_draw = rng.integers(0, n_runs, size=(n_boot, n_runs))
+        task_draw = rng.integers(0, n_tasks, size=(n_boot, n_tasks))
+        counts = np.zeros((n_boot, n_tasks))
+        np.add.at(counts, (np.arange(n_boot)[:, None], task_draw), 1.0)
+        per_run = counts @ m.T / n_tasks  # (n_boot, n_runs): every run's score on the drawn tasks
+        boot.append(np.take_along_axis(per_run, run_draw, axis=1))
+        scores.append(m.mean(axis=1))
+    pooled = np.concatenate(scores)
+    stats = np.asarray(statistic(np.concatenate(boot, axis=1), axis=-1), dtype=float)
+    low, high = _percentile_bounds(stats, confidence)
+    return Interval(float(statistic(pooled, axis=-1)), float(low), float(high), int(pooled.size))
+
+
 def bootstrap_distribution(scores_by_task: Scores, statistic: Statistic = iqm, *, n_boot: int = 2000,
                            rng: np.random.Generator, allow_nan: bool = False) -> np.ndarray:
     """The statistic of ``n_boot`` stratified resamples of the runs (runs drawn within each stratum).

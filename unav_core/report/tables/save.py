@@ -25,7 +25,7 @@ ODBL_ATTRIBUTION = "Road data © OpenStreetMap contributors, ODbL 1.0"
 
 
 def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str | None = None,
-               digits: int = 2, profile: str | None = None) -> tuple[Path, Path]:
+               header: str | None = None, digits: int = 2, profile: str | None = None) -> tuple[Path, Path]:
     """Write ``df`` to ``<out_dir>/paper_tables/<name>.csv`` and ``.md`` atomically, with provenance.
 
     Parameters
@@ -38,6 +38,9 @@ def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str 
         Repository root (or any output root); the files go to its ``paper_tables`` folder.
     footer
         Line written under the Markdown table (not into the CSV), e.g. :data:`ODBL_ATTRIBUTION`.
+    header
+        Text written above the Markdown table (what its columns mean, how its intervals were
+        computed); ``df.attrs["header"]`` (set by the table builders) when None.
     digits
         Decimals shown for floats in the Markdown table (the CSV keeps full precision).
     profile
@@ -64,7 +67,9 @@ def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str 
         df.to_csv(tmp, index=False)
     record = provenance(profile)
     notes = [line for line in (footer, provenance_line(record)) if line]
-    atomic_write_text(md_path, to_markdown(df, digits=digits) + "".join(f"\n{line}\n" for line in notes))
+    header = header if header is not None else df.attrs.get("header")
+    top = f"{header}\n\n" if header else ""
+    atomic_write_text(md_path, top + to_markdown(df, digits=digits) + "".join(f"\n{line}\n" for line in notes))
     record_outputs([csv_path, md_path], record)
     return csv_path, md_path
 

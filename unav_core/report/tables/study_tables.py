@@ -28,22 +28,45 @@ def _order(df: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
     return df.set_index("method").reindex([m for m in methods if m in present]).reset_index()
 
 
+INTERVALS_HEADER = (
+    "IQM over runs with 95 % CIs (city-stratified bootstrap); rows pooled over cities take the IQM over all "
+    "their runs, so its middle half may come from different cities per method (success rates share one 0-100 "
+    "scale, so no per-city normalisation is applied). `ci_covers` says what the success and collision intervals "
+    "resample; path-length intervals resample runs only, over the runs with a successful episode "
+    "(`n_path_length_m`). Rows with one run per city have no interval. `seeds` says what a run's seed varies.")
+"""The header line of every table over runs (written above the Markdown table by ``save_table``)."""
+P_BETTER_HEADER = (
+    "`p_proposed_better`: probability that a run of the proposed method has a higher held-out success than a "
+    "run of the row's method, P(X > Y) with ties counted 1/2 (Mann-Whitney U / nm), computed within each city "
+    "over all pairs of the two methods' runs and averaged over cities with equal weight (not pooled over all "
+    "pairs across cities); its CI resamples both methods' runs within city.")
+"""Table 6's header line for :func:`~unav_core.study.stats.probability_of_improvement`."""
+LEARNED_SEEDS = "training seeds (each trains its own model)"
+PLANNER_SEEDS = "episode seeds only (planners are not trained)"
+
+
 def _labels(df: pd.DataFrame, table: str) -> pd.DataFrame:
-    df.insert(df.columns.get_loc("method") + 1, "label", [method_label(m, table=table) for m in df["method"]])
+    at = df.columns.get_loc("method") + 1
+    df.insert(at, "label", [method_label(m, table=table) for m in df["method"]])
+    df.insert(at + 1, "seeds", [LEARNED_SEEDS if get_method(m).learned else PLANNER_SEEDS for m in df["method"]])
+    df.attrs["header"] = INTERVALS_HEADER
     return df
 
 
-def table5(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
-    """Table 5: the proposed method per city (SR, CR, path length, convergence episodes)."""
-    df = aggregate(own_city_runs(runs, ["proposed"]), ["city"])
-    return complete_cities(df, reasons)
+def table5(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Table 5: the proposed method per city (SR, CR, path length, convergence episodes); with
+    ``episodes`` the success and collision CIs also resample tasks (:func:`aggregate`)."""
+    df = complete_cities(aggregate(own_city_runs(runs, ["proposed"]), ["city"], episodes=episodes), reasons)
+    df.attrs["header"] = INTERVALS_HEADER
+    return df
 
 
-def table6(runs: pd.DataFrame) -> pd.DataFrame:
+def table6(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table 6: every method pooled over the available cities (IQM over runs, strata = cities), the
-    stochastic-policy success (sensitivity) and P(proposed run > method run) with its CI."""
+    stochastic-policy success (sensitivity) and P(proposed run > method run) with its CI (blank
+    where the method has one run per city)."""
     methods = methods_in("table6")
-    df = _order(aggregate(own_city_runs(runs, methods), ["method"]), methods)
+    df = _order(aggregate(own_city_runs(runs, methods), ["method"], episodes=episodes), methods)
     stoch = aggregate(own_city_runs(runs, methods, mode="stochastic"), ["method"], ["success_rate_pct"])
     df = df.merge(stoch[["method", "success_rate_pct", "n_runs"]].rename(
         columns={"success_rate_pct": "success_rate_pct_stochastic", "n_runs": "n_runs_stochastic"}),
@@ -58,25 +81,28 @@ def table6(runs: pd.DataFrame) -> pd.DataFrame:
             poi.append((float("nan"),) * 3)
             continue
         ci = probability_of_improvement({c: prop[c] for c in common}, {c: other[c] for c in common})
-        poi.append((ci.point, ci.low, ci.high))
+        single = max(len(other[c]) for c in common) == 1
+        poi.append((ci.point, float("nan"), float("nan")) if single else (ci.point, ci.low, ci.high))
     df["p_proposed_better"], df["p_proposed_better_lo"], df["p_proposed_better_hi"] = zip(*poi)
-    return _labels(df, "table6")
+    df = _labels(df, "table6")
+    df.attrs["header"] = f"{INTERVALS_HEADER}\n\n{P_BETTER_HEADER}"
+    return df
 
 
-def table7(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+def table7(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table 7: per city and method, SR (and CR, path length)."""
     methods = methods_in("table7")
-    df = aggregate(own_city_runs(runs, methods), ["city", "method"])
+    df = aggregate(own_city_runs(runs, methods), ["city", "method"], episodes=episodes)
     order = {m: i for i, m in enumerate(methods)}
     df = df.sort_values("method", key=lambda s: s.map(order), kind="stable")
     df = complete_cities(df, reasons, per={"method": list(methods)})
     return _labels(df, "table7")
 
 
-def table8(runs: pd.DataFrame) -> pd.DataFrame:
+def table8(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table 8: the full model and its ablations, pooled over the available cities."""
     methods = methods_in("table8")
-    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"]), methods), "table8")
+    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"], episodes=episodes), methods), "table8")
 
 
 def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
@@ -171,9 +197,12 @@ def transfer_matrix(runs: pd.DataFrame) -> pd.DataFrame:
 
 def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
     """Held-out success against training episodes per method (IQM over seeds, CI, n), from the snapshots
-    of the budget runs, with ``gain_pct``: the change from the previous budget."""
+    of the budget runs, with ``gain_pct``: the change from the previous budget. Collapse and
+    convergence columns are left out: a snapshot's run records them for its full training only."""
     b = runs[runs["eval_set"] == "held_out"].dropna(subset=["budget_episodes"])
     df = aggregate(b, ["method", "budget_episodes"], ("success_rate_pct", "collision_rate_pct"))
+    # a snapshot's runs carry their full run's training health: not this budget's, so left out
+    df = df.drop(columns=["n_collapsed", "n_converged", "convergence_episodes"])
     df = df.sort_values(["method", "budget_episodes"], kind="stable").reset_index(drop=True)
     df["gain_pct"] = df.groupby("method")["success_rate_pct"].diff()
     return _labels(df, "table6")
