@@ -45,9 +45,30 @@ def episodes() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+NEVER = float("nan")
+COMMON = {("proposed", "baghdad", 0): 500.0, ("proposed", "baghdad", 1): 1000.0, ("proposed", "mosul", 0): 1000.0,
+          ("proposed", "mosul", 1): 1500.0, ("proposed", "erbil", 0): NEVER, ("proposed", "erbil", 1): 2500.0,
+          ("ppo", "baghdad", 0): 500.0, ("ppo", "mosul", 0): 500.0, ("ppo", "erbil", 0): 500.0,
+          ("ppo_lstm", "baghdad", 0): 2000.0, ("ppo_lstm", "mosul", 0): 2000.0, ("ppo_lstm", "erbil", 0): 2000.0,
+          ("ppo_lstm", "mosul", 1): NEVER}
+"""First evaluation (training episodes) at >= 50 % held-out success on the common yardstick, per run.
+PPO-LSTM converges at 700 episodes on its own training tasks but at 2,000 on the common ones."""
+
+
 @pytest.fixture
-def runs(episodes) -> pd.DataFrame:
-    return results.per_run(episodes)
+def evaluations() -> pd.DataFrame:
+    """Greedy evaluations every 500 episodes: 30 % success before the run's common convergence, 60 % from it."""
+    rows = []
+    for (method, city, seed), conv in COMMON.items():
+        rows += [{"method": method, "city": city, "seed": seed, "episodes": ep, "env_steps": 20 * ep,
+                  "updates": ep // 10, "success_rate": 0.6 if ep >= conv else 0.3, "collision_rate": 0.02,
+                  "n_tasks": 60} for ep in range(0, 3001, 500)]
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture
+def runs(episodes, evaluations) -> pd.DataFrame:
+    return results.with_common_convergence(results.per_run(episodes), evaluations)
 
 
 def test_per_run_has_one_row_per_run_and_evaluation(runs):
@@ -63,16 +84,42 @@ def test_table5_lists_every_city_with_the_iqm_over_seeds(runs):
     assert erbil["success_rate_pct"] == pytest.approx(80.0)  # IQM of 2 runs = their mean: (90 + 70) / 2
     assert erbil["collision_rate_pct"] == pytest.approx(5.0)
     assert erbil["n_runs"] == 2 and erbil["n_converged"] == 1
-    assert erbil["convergence_episodes"] == pytest.approx(2000.0)  # the one converged run; never its own plateau
+    assert erbil["convergence_episodes"] == pytest.approx(2500.0)  # the one converged run; never its own plateau
     assert t5.set_index("city").loc["basra", "status"] == "no data"
 
 
 def test_convergence_pools_every_city_and_counts_runs_that_never_converged(runs):
     t6 = study_tables.table6(runs).set_index("method")
-    # Converged runs 400, 600, 1000, 1200, 2000 (Erbil seed 0 never converged): the IQM trims one run
-    # from each end (25 % of 5) and averages 600, 1000, 1200.
-    assert t6.loc["proposed", "convergence_episodes"] == pytest.approx((600 + 1000 + 1200) / 3)
+    # Common-yardstick convergence 500, 1000, 1000, 1500, 2500 (Erbil seed 0 never converged): the IQM
+    # trims one run from each end (25 % of 5) and averages 1000, 1000, 1500.
+    assert t6.loc["proposed", "convergence_episodes"] == pytest.approx((1000 + 1000 + 1500) / 3)
     assert t6.loc["proposed", "n_converged"] == 5 and t6.loc["proposed", "n_runs"] == 6
+    assert t6.loc["proposed", "convergence_yardstick"] == "common held-out evaluation"
+
+
+def test_the_common_yardstick_not_the_training_tasks_decides_convergence(episodes, runs):
+    # on their own training tasks PPO-LSTM (700) converges before the proposed method (IQM 933);
+    # on the common held-out evaluations it is the other way round (2,000 against 1,167)
+    t6 = study_tables.table6(runs).set_index("method")
+    assert t6.loc["ppo_lstm", "convergence_episodes"] == pytest.approx(2000.0)
+    assert t6.loc["proposed", "convergence_episodes"] < t6.loc["ppo_lstm", "convergence_episodes"]
+    train = runs[(runs.method == "ppo_lstm") & runs.train_converged.astype(bool)]["train_convergence_episodes"]
+    assert set(train) == {700.0}  # kept for diagnosis, never in a table
+    # runs without evaluations.csv: the table says so and reports no convergence
+    bare = study_tables.table6(results.per_run(episodes)).set_index("method")
+    assert bare.loc["proposed", "convergence_yardstick"] == "no common evaluation"
+    assert math.isnan(bare.loc["proposed", "convergence_episodes"]) and math.isnan(bare.loc["proposed", "n_converged"])
+    assert math.isnan(bare.loc["astar", "convergence_episodes"]) and bare.loc["astar", "convergence_yardstick"] == ""
+
+
+def test_common_convergence_is_the_first_evaluation_at_the_target():
+    from unav_core.study.run_health import common_convergence
+    ev = pd.DataFrame({"episodes": [0, 300, 600, 900], "env_steps": [0, 9, 18, 27], "updates": [0, 1, 2, 3],
+                       "success_rate": [0.1, 0.49, 0.5, 0.9], "collision_rate": 0.0, "n_tasks": 100})
+    assert common_convergence(ev) == 600.0  # 0.49 < 0.5 (the documented target) <= 0.5
+    assert math.isnan(common_convergence(ev.assign(success_rate=0.3)))
+    with pytest.raises(ValueError, match="must lie in \\[0, 1\\]"):
+        common_convergence(ev.assign(success_rate=50.0))
 
 
 def test_table6_orders_methods_and_reports_n_collapses_and_the_stochastic_column(runs):

@@ -122,37 +122,6 @@ def level_examples_figure(graph: RoadGraph, tasks, *, per_level: int = 3, seed: 
     return fig
 
 
-def learning_curves_figure(logs, *, labels: dict[str, str], window: int = 100) -> plt.Figure:
-    """Figure 3: rolling training success rate per method (mean over cities and seeds, band = min–max),
-    and the curriculum level over training for the methods with a curriculum.
-
-    ``logs`` is :func:`unav_core.study.runs.training_logs`'s frame.
-    """
-    fig, (ax, axl) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [2, 1]})
-    for method, grp in logs.groupby("method", sort=False):
-        curves = [g["success"].astype(float).rolling(window, min_periods=1).mean().to_numpy() * 100
-                  for _, g in grp.groupby(["city", "seed"])]
-        n = min(len(c) for c in curves)
-        stack = np.vstack([c[:n] for c in curves])
-        x = np.arange(1, n + 1)
-        (line,) = ax.plot(x, stack.mean(axis=0), lw=1.4, label=labels.get(method, method))
-        ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), color=line.get_color(), alpha=0.12)
-        if (grp["curriculum_level"] >= 0).any():
-            lv = np.vstack([g["curriculum_level"].to_numpy()[:n] for _, g in grp.groupby(["city", "seed"])])
-            axl.plot(x, lv.mean(axis=0) + 1, lw=1.2, color=line.get_color(), label=labels.get(method, method))
-    ax.set_xlabel("training episode")
-    ax.set_ylabel(f"success rate, last {window} episodes (%)")
-    ax.set_ylim(0, 100)
-    ax.legend(fontsize=8, ncol=2)
-    ax.set_title("Training success (mean over cities and seeds; band: min–max)")
-    axl.set_xlabel("training episode")
-    axl.set_ylabel("curriculum level (mean)")
-    axl.set_title("Curriculum level")
-    axl.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
 def scenario_bars_figure(table) -> plt.Figure:
     """Figure 2: success rate per scenario type (groups) and method (bars), with 95 % CI whiskers.
 

@@ -1,4 +1,5 @@
-"""Figures over runs: performance profiles (Agarwal et al. 2021) and the training-budget curve."""
+"""Figures over runs: learning curves on the common yardstick (Figure 3), performance profiles
+(Agarwal et al. 2021) and the training-budget curve."""
 
 from __future__ import annotations
 
@@ -6,7 +7,69 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+from ..study.stats import stratified_bootstrap_ci  # noqa: E402
+
+LINE_STYLES = ("-", "--", "-.", ":")
+"""Cycled per method, so that curves lying on one another stay distinguishable."""
+
+
+def learning_curves_figure(evaluations: pd.DataFrame, *, labels: dict[str, str],
+                           aliases: dict[str, str] | None = None) -> plt.Figure:
+    """Figure 3: held-out success of the periodic greedy evaluations on the common task set, per method.
+
+    Left against training episodes, right against environment steps (mean over the runs at each
+    evaluation). Lines: IQM over runs; bands: its 95 % CI (runs resampled within city). A method
+    that is an alias of another (its runs are the other's, e.g. "without curriculum" = PPO-LSTM)
+    is drawn once, labelled with both names, so that neither hides under the other.
+
+    Parameters
+    ----------
+    evaluations
+        :func:`unav_core.study.results.evaluation_logs`'s frame (``method``, ``city``, ``seed``,
+        ``episodes``, ``env_steps``, ``success_rate`` in [0, 1], ...).
+    labels
+        Method key -> legend label.
+    aliases
+        Alias key -> the method whose runs it reuses (:func:`unav_core.study.methods.aliases`).
+    """
+    fig, (ax_ep, ax_st) = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    if evaluations.empty:
+        for ax in (ax_ep, ax_st):
+            ax.text(0.5, 0.5, "no common evaluation\n(no run has evaluations.csv)", ha="center", va="center",
+                    transform=ax.transAxes)
+        return fig
+    names = dict(labels)
+    present = set(evaluations["method"])
+    for alias, source in (aliases or {}).items():
+        if alias in present and source in present:
+            names[source] = f"{labels.get(source, source)} = {labels.get(alias, alias)}"
+            present.discard(alias)
+    for i, (method, grp) in enumerate((m, g) for m, g in evaluations.groupby("method", sort=False) if m in present):
+        rows = []
+        for episodes, point in grp.groupby("episodes"):
+            ci = stratified_bootstrap_ci({c: 100 * g["success_rate"].to_numpy(dtype=float)
+                                          for c, g in point.groupby("city")}, n_boot=1000)
+            rows.append((episodes, float(point["env_steps"].mean()), ci.point, ci.low, ci.high))
+        ep, steps, mid, low, high = np.array(rows).T
+        n_runs = grp.groupby(["city", "seed"]).ngroups
+        style = LINE_STYLES[i % len(LINE_STYLES)]
+        for ax, x in ((ax_ep, ep), (ax_st, steps)):
+            (line,) = ax.plot(x, mid, lw=1.4, linestyle=style, marker="o", markersize=2.5,
+                              label=f"{names.get(method, method)} (n={n_runs})", color=f"C{i % 10}")
+            ax.fill_between(x, low, high, color=line.get_color(), alpha=0.12, linewidth=0)
+    ax_ep.set_xlabel("training episodes")
+    ax_st.set_xlabel("environment steps (mean over runs at each evaluation)")
+    ax_ep.set_ylabel("held-out success, common task set (%)")
+    ax_ep.set_ylim(0, 100)
+    for ax in (ax_ep, ax_st):
+        ax.grid(alpha=0.3)
+    ax_ep.set_title("Greedy evaluations: IQM over runs, band 95 % CI")
+    ax_st.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig
 
 
 def performance_profile_figure(profiles: pd.DataFrame, *, title: str = "Performance profiles") -> plt.Figure:

@@ -11,8 +11,10 @@ over runs with a stratified-bootstrap 95 % CI (runs resampled within each city,
 :mod:`unav_core.study.stats`), with ``n_runs``, ``n_collapsed`` (training collapses,
 :mod:`unav_core.study.run_health`) and ``n_converged`` beside it. Collapsed runs are counted
 and kept. Convergence episodes are the IQM over the runs that converged, shown with
-``n_converged`` of ``n_runs``. Table 6 adds the probability that a proposed-method run beats a
-run of each baseline, and the stochastic-policy success as a sensitivity column.
+``n_converged`` of ``n_runs``, all read off the runs' periodic greedy evaluations on one fixed
+held-out task set (``evaluations.csv``; :func:`with_common_convergence`,
+:func:`unav_core.study.run_health.common_convergence`): a group with a run that has no such
+evaluations reports "no common evaluation" and no convergence, never a training-task value.
 
 Every per-city table lists all six cities; those without data are "no data" rows with the
 reason. The column names follow :mod:`unav_core.report.check`'s schema.
@@ -29,8 +31,9 @@ import pandas as pd
 
 from .estimate import estimate_training
 from .evaluate import episode_metrics
-from .grid import load_results, run_grid
-from .runs import generalization_specs, run_spec, study_specs, with_aliases
+from .grid import RunSpec, load_results, run_grid
+from .run_health import EVALUATION_COLUMNS, check_evaluations, common_convergence
+from .runs import generalization_specs, run_spec, study_specs, train_dir, with_aliases
 from .stats import iqm, stratified_bootstrap_ci, two_level_bootstrap_ci
 from .worlds import Study, get_study
 
@@ -39,6 +42,13 @@ RUN_KEYS = ("method", "city", "seed", "eval_city", "eval_set", "action_mode")
 """What identifies one run's evaluation (a run evaluated on several cities or modes has one row each)."""
 HEALTH = ("convergence_episodes", "converged", "final_train_success", "wait_fraction", "timeout_fraction",
           "collapsed", "train_episodes", "budget_episodes")
+TRAIN_TASK_HEALTH = {"convergence_episodes": "train_convergence_episodes", "converged": "train_converged"}
+"""Training-task convergence (each method on its own training distribution): renamed by :func:`per_run`
+so that no table mistakes it for the common yardstick."""
+EVALUATIONS_FILE = "evaluations.csv"
+"""A learned run's periodic greedy evaluations, in its training folder (:func:`unav_core.study.runs.train_dir`)."""
+COMMON_YARDSTICK = "common held-out evaluation"
+NO_COMMON_EVALUATION = "no common evaluation"
 
 
 @dataclass
@@ -48,6 +58,8 @@ class StudyResults:
     study: Study
     episodes: pd.DataFrame
     runs: pd.DataFrame
+    evaluations: pd.DataFrame
+    """The learned runs' ``evaluations.csv`` rows (``method``, ``city``, ``seed`` added; :func:`evaluation_logs`)."""
 
     @property
     def reasons(self) -> dict[str, str]:
@@ -74,11 +86,52 @@ def study_results(profile: str, *, workers: int | None = None, executor: str = "
               + estimate_training(specs, workers=workers or study.profile.workers, progress=progress).summary())
     run_grid(specs, run_spec, workers=workers, progress=progress, executor=executor, address=address)
     episodes = with_aliases(load_results(specs))
-    return StudyResults(study, episodes, per_run(episodes))
+    evaluations = evaluation_logs(specs)
+    return StudyResults(study, episodes, with_common_convergence(per_run(episodes), evaluations), evaluations)
+
+
+def evaluation_logs(specs: Sequence[RunSpec]) -> pd.DataFrame:
+    """The ``evaluations.csv`` of every finished ``train_eval`` run of ``specs`` (``method``, ``city``,
+    ``seed`` added, aliases repeated under their own names); runs without one are left out.
+
+    Raises
+    ------
+    ValueError
+        If a file lacks a column or holds a rate outside [0, 1].
+    """
+    frames = []
+    for spec in specs:
+        path = train_dir(spec) / EVALUATIONS_FILE
+        if spec.kind == "train_eval" and path.is_file():
+            ev = check_evaluations(pd.read_csv(path), str(path))
+            frames.append(ev.assign(method=spec.method, city=spec.city, seed=spec.seed))
+    if not frames:
+        return pd.DataFrame(columns=["method", "city", "seed", *EVALUATION_COLUMNS])
+    return with_aliases(pd.concat(frames, ignore_index=True))
+
+
+def with_common_convergence(runs: pd.DataFrame, evaluations: pd.DataFrame) -> pd.DataFrame:
+    """``runs`` with ``convergence_episodes`` and ``converged`` read off each learned run's common
+    evaluations (:func:`~unav_core.study.run_health.common_convergence`) and ``convergence_yardstick``
+    saying whether it had them (:data:`COMMON_YARDSTICK`) or not (:data:`NO_COMMON_EVALUATION`:
+    both left empty). Planners' rows stay empty.
+    """
+    out = runs.copy()
+    by_run = {key: common_convergence(g) for key, g in evaluations.groupby(["method", "city", "seed"])}
+    learned = out["collapsed"].notna() if "collapsed" in out else pd.Series(False, index=out.index)
+    keys = list(zip(out["method"], out["city"], out["seed"]))
+    has = np.array([k in by_run for k in keys]) & learned.to_numpy()
+    conv = np.array([by_run.get(k, np.nan) for k in keys], dtype=float)
+    out["convergence_episodes"] = np.where(has, conv, np.nan)
+    out["converged"] = pd.array([bool(np.isfinite(c)) if h else pd.NA for c, h in zip(conv, has)], dtype="boolean")
+    out["convergence_yardstick"] = np.where(has, COMMON_YARDSTICK, np.where(learned, NO_COMMON_EVALUATION, ""))
+    return out
 
 
 def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
-    """One row per run and evaluation (:data:`RUN_KEYS`): its metrics and training health."""
+    """One row per run and evaluation (:data:`RUN_KEYS`): its metrics and training health (its
+    training-task convergence as ``train_convergence_episodes`` / ``train_converged``; the tables'
+    convergence comes from :func:`with_common_convergence`)."""
     keys = [k for k in RUN_KEYS if k in episodes] + (["budget_episodes"] if "budget_episodes" in episodes else [])
     rows = []
     for key, grp in episodes.groupby(keys, sort=False, dropna=False):
@@ -86,7 +139,7 @@ def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
         row.update(episode_metrics(grp))
         for h in HEALTH:  # constant within a run
             if h in grp and h not in row:
-                row[h] = grp[h].iloc[0]
+                row[TRAIN_TASK_HEALTH.get(h, h)] = grp[h].iloc[0]
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -138,12 +191,24 @@ def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = ME
         row["ci_covers"] = covers
         learned = "collapsed" in grp and grp["collapsed"].notna().all()
         row["n_collapsed"] = int(grp["collapsed"].astype(bool).sum()) if learned else float("nan")
-        row["n_converged"] = int(grp["converged"].astype(bool).sum()) if learned else float("nan")
-        conv = grp["convergence_episodes"].to_numpy(dtype=float) if learned else np.array([])
-        conv = conv[np.isfinite(conv)]
-        row["convergence_episodes"] = float(iqm(conv)) if len(conv) else float("nan")
+        row.update(convergence_summary(grp) if learned else {"n_converged": float("nan"),
+                                                      "convergence_episodes": float("nan"),
+                                                      "convergence_yardstick": ""})
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
+    """``n_converged``, ``convergence_episodes`` (IQM over converged runs) and ``convergence_yardstick``
+    of a group of learned runs: empty, saying so, unless every run has its common evaluations."""
+    common = "convergence_yardstick" in grp and (grp["convergence_yardstick"] == COMMON_YARDSTICK).all()
+    if not common:
+        return {"n_converged": float("nan"), "convergence_episodes": float("nan"),
+                "convergence_yardstick": NO_COMMON_EVALUATION}
+    conv = grp["convergence_episodes"].to_numpy(dtype=float)
+    conv = conv[np.isfinite(conv)]
+    return {"n_converged": len(conv), "convergence_episodes": float(iqm(conv)) if len(conv) else float("nan"),
+            "convergence_yardstick": COMMON_YARDSTICK}
 
 
 def task_outcomes(runs: pd.DataFrame, episodes: pd.DataFrame | None, metric: str, strata: str = "city"

@@ -4,11 +4,16 @@ Both rules are fixed in advance and absolute, so they mean the same for every me
 city, and a run that never learns is counted as such — never dropped, never "converged at
 its own plateau".
 
-Convergence episodes (Tables 5, 6, 8)
-    The first episode (1-based count) at which the success rate over the last
-    :data:`CONVERGENCE_WINDOW` training episodes reaches :data:`CONVERGENCE_TARGET`; a run
-    that never reaches it has no convergence episode (NaN) and is reported in ``n_converged``
-    of ``n`` runs.
+Convergence episodes (Tables 5, 6, 8): one yardstick for every method
+    The training episodes finished at the first periodic greedy evaluation on the run's fixed
+    held-out task set (``evaluations.csv``, the same tasks for every method of a city) whose
+    success rate reaches :data:`CONVERGENCE_TARGET` (:func:`common_convergence`); a run that
+    never reaches it has no convergence episode (NaN) and is reported in ``n_converged`` of
+    ``n`` runs. A curriculum run's own training success is measured on its current (easier)
+    level and a uniform run's on the full mix, so training-task convergence
+    (:func:`convergence_episode`: the first episode whose rolling success over the last
+    :data:`CONVERGENCE_WINDOW` training episodes reaches the target) compares different
+    yardsticks; it is kept as ``train_convergence_episodes`` for diagnosis only.
 Collapse
     A run is *collapsed* when its final training success — the success rate over the last
     :data:`FINAL_FRACTION` of its episodes (at least :data:`CONVERGENCE_WINDOW`) — is below
@@ -43,6 +48,40 @@ def convergence_episode(success: np.ndarray, *, target: float = CONVERGENCE_TARG
     rolling = np.convolve(s, np.ones(window) / window, mode="valid")  # rolling[j]: episodes j .. j+window-1
     hit = np.flatnonzero(rolling >= target - 1e-12)
     return float(hit[0] + window) if len(hit) else float("nan")
+
+
+EVALUATION_COLUMNS = ("episodes", "env_steps", "updates", "success_rate", "collision_rate", "n_tasks")
+"""Columns of a run's ``evaluations.csv`` (rates in [0, 1]), one row per periodic greedy evaluation."""
+
+
+def check_evaluations(evaluations: pd.DataFrame, source: str) -> pd.DataFrame:
+    """Return ``evaluations`` sorted by ``episodes`` after checking its columns and rates.
+
+    Raises
+    ------
+    ValueError
+        If a column of :data:`EVALUATION_COLUMNS` is missing or a rate lies outside [0, 1]
+        (``source`` names the file in the message).
+    """
+    missing = [c for c in EVALUATION_COLUMNS if c not in evaluations]
+    if missing:
+        raise ValueError(f"{source}: columns {missing} missing; evaluations need {list(EVALUATION_COLUMNS)}")
+    for rate in ("success_rate", "collision_rate"):
+        values = evaluations[rate].to_numpy(dtype=float)
+        if not np.all((values >= 0) & (values <= 1)):
+            raise ValueError(f"{source}: {rate} must lie in [0, 1] (a fraction, not a percentage); "
+                             f"got {values[(values < 0) | (values > 1)][:3].tolist()}")
+    return evaluations.sort_values("episodes", kind="stable").reset_index(drop=True)
+
+
+def common_convergence(evaluations: pd.DataFrame, *, target: float = CONVERGENCE_TARGET) -> float:
+    """Training episodes at the first evaluation whose held-out success reaches ``target`` (NaN: never).
+
+    ``evaluations`` is one run's ``evaluations.csv`` (:data:`EVALUATION_COLUMNS`).
+    """
+    ev = check_evaluations(evaluations, "evaluations")
+    hit = np.flatnonzero(ev["success_rate"].to_numpy(dtype=float) >= target - 1e-12)
+    return float(ev["episodes"].iloc[hit[0]]) if len(hit) else float("nan")
 
 
 def final_window(log: pd.DataFrame) -> pd.DataFrame:

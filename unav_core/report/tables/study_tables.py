@@ -18,7 +18,7 @@ import pandas as pd
 from ...maps.city_rows import complete_cities
 from ...study.evaluate import generalization_score
 from ...study.methods import get_method, method_label, methods_in
-from ...study.results import aggregate, own_city_runs, per_run, seen_city_runs, unseen_city_runs
+from ...study.results import aggregate, convergence_summary, own_city_runs, per_run, seen_city_runs, unseen_city_runs
 from ...study.stats import iqm, performance_profile, probability_of_improvement
 from ...tasks.scenario_types import SCENARIOS
 
@@ -106,14 +106,16 @@ def table8(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None) -> pd.Da
 
 
 def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per learned method: runs, collapsed runs (final training success < 5 %), converged runs,
-    and the median wait fraction and timeout fraction at the end of training."""
+    """Per learned method: runs, collapsed runs (final training success < 5 %), converged runs (on the
+    common evaluations, or "no common evaluation"), and the median wait and timeout fractions at
+    the end of training."""
     main = own_city_runs(runs, [m for m in methods_in("table6") + methods_in("table8") if get_method(m).learned])
     rows = []
     for m, g in main.groupby("method", sort=False):
+        conv = convergence_summary(g)
         rows.append({"method": m, "label": method_label(m), "n_runs": len(g),
                      "n_collapsed": int(g["collapsed"].astype(bool).sum()),
-                     "n_converged": int(g["converged"].astype(bool).sum()),
+                     "n_converged": conv["n_converged"], "convergence_yardstick": conv["convergence_yardstick"],
                      "median_final_train_success_pct": 100 * float(g["final_train_success"].median()),
                      "median_wait_fraction_pct": 100 * float(g["wait_fraction"].median()),
                      "median_timeout_fraction_pct": 100 * float(g["timeout_fraction"].median())})
