@@ -156,13 +156,47 @@ def _padded_extent(x: np.ndarray, y: np.ndarray, *, pad: float, min_aspect: floa
     return (x0 - grow_w / 2, x1 + grow_w / 2), (y0 - grow_h / 2, y1 + grow_h / 2)
 
 
+ROUTE_OFFSET_M = 18.0
+"""Sideways distance between the routes of Figure 4 (metres on the map)."""
+ROUTE_DASHES = ("-", "--", ":", "-.")
+"""Dash pattern of Figure 4's first, second, ... route."""
+
+
+def offset_polyline(x: np.ndarray, y: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The polyline ``(x, y)`` moved ``distance`` metres to its left (negative: right).
+
+    Each vertex moves along the bisector of its two segments' normals, by ``distance`` divided by
+    the cosine of half the turn (a mitre, capped at 3× for hairpins), so every segment stays
+    parallel to its road and polylines offset by different distances never overlap where they
+    share one.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if len(x) < 2 or distance == 0:
+        return x, y
+    dx, dy = np.diff(x), np.diff(y)
+    norm = np.hypot(dx, dy)
+    norm[norm == 0] = 1.0
+    nx_, ny_ = -dy / norm, dx / norm  # left unit normal of each segment
+    vx = np.r_[nx_[0], (nx_[:-1] + nx_[1:]) / 2, nx_[-1]]
+    vy = np.r_[ny_[0], (ny_[:-1] + ny_[1:]) / 2, ny_[-1]]
+    length = np.hypot(vx, vy)
+    length[length == 0] = 1.0
+    vx, vy = vx / length, vy / length
+    seg_x, seg_y = np.r_[nx_, nx_[-1]], np.r_[ny_, ny_[-1]]  # the normal of the segment leaving each vertex
+    mitre = 1.0 / np.maximum(vx * seg_x + vy * seg_y, 1.0 / 3.0)
+    return x + distance * mitre * vx, y + distance * mitre * vy
+
+
 def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, start: int, goal: int,
                            obstacle_edges: np.ndarray, closed_edges: np.ndarray, title: str,
                            width_in: float = 7.5) -> plt.Figure:
     """Figure 4: routes (node sequences) of several methods on the same task, with events drawn.
 
-    The figure is sized to the map's extent (no blank canvas) and the legend sits below the
-    map, outside it.
+    Routes that share roads would hide one another, so each is drawn beside the road by its own
+    offset (:data:`ROUTE_OFFSET_M` apart, perpendicular to the road), with its own dash pattern and
+    a width that shrinks from the first route to the last: every route stays visible along its
+    whole length. The figure is sized to the map's extent (no blank canvas) and the legend sits
+    below the map, outside it.
     """
     nodes = np.concatenate([np.asarray(r) for r in routes.values()] + [[start, goal]])
     (x0, x1), (y0, y1) = _padded_extent(graph.x[nodes], graph.y[nodes], pad=250.0, min_aspect=0.45,
@@ -175,9 +209,12 @@ def path_comparison_figure(graph: RoadGraph, routes: dict[str, np.ndarray], *, s
     plot_network(ax, graph, title=title)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
-    for label, route in routes.items():
+    k = len(routes)
+    for i, (label, route) in enumerate(routes.items()):
         route = np.asarray(route)
-        ax.plot(graph.x[route], graph.y[route], lw=3, alpha=0.8, label=label)
+        x, y = offset_polyline(graph.x[route], graph.y[route], (i - (k - 1) / 2) * ROUTE_OFFSET_M)
+        ax.plot(x, y, lw=4.5 - 2.5 * i / max(k - 1, 1), alpha=0.85, label=label,
+                linestyle=ROUTE_DASHES[i % len(ROUTE_DASHES)], solid_capstyle="butt", zorder=3 + i)
     for edges, colour, name in ((obstacle_edges, "#8e44ad", "obstacle"), (closed_edges, "black", "closure")):
         if len(edges):
             mid = [seg[len(seg) // 2] for seg in edge_segments(graph, np.asarray(edges))]
