@@ -16,7 +16,7 @@ import pandas as pd
 import yaml
 
 from ...maps.cities import CITIES
-from ...maps.city_rows import STATUS_NO_DATA
+from ...maps.city_rows import STATUS_NO_DATA, portable_text
 from ...study.methods import METHODS
 
 GENERATED_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -193,7 +193,7 @@ def lookup(table: pd.DataFrame | None, name: str, where: dict[str, str],
     row = table[mask].iloc[0]
     if str(row.get("status", "")).strip() == STATUS_NO_DATA:
         reason = row.get("reason")
-        return None, str(reason) if isinstance(reason, str) and reason else f"row {label} marked no data"
+        return None, portable_text(reason) if isinstance(reason, str) and reason else f"row {label} marked no data"
     if column not in table:
         return None, f"no column {column!r} in {file}"
     value = pd.to_numeric(row[column], errors="coerce")

@@ -66,8 +66,11 @@ def _portability(absolute: list[PathHit]) -> str:
     by_file: dict[str, list[PathHit]] = {}
     for hit in absolute:
         by_file.setdefault(hit.file, []).append(hit)
-    listed = "; ".join(f"`{f}` lines {', '.join(str(h.line) for h in hits[:5])}{' ...' if len(hits) > 5 else ''}"
-                       f" ({len(hits)}, under `{hits[0].root}`)" for f, hits in by_file.items())
+    def lines(hits: list[PathHit]) -> str:
+        numbers = list(dict.fromkeys(h.line for h in hits))
+        return ", ".join(map(str, numbers[:5])) + (" ..." if len(numbers) > 5 else "")
+    listed = "; ".join(f"`{f}` lines {lines(hits)} ({len(hits)}, under `{hits[0].root}`)"
+                       for f, hits in by_file.items())
     return (f"{len(absolute)} absolute paths in {len(by_file)} output files (they differ on every machine; "
             f"regenerate the outputs): {listed}.")
 
