@@ -102,3 +102,49 @@ def test_bad_inputs_and_too_few_tasks(erbil_crop, tasks):
     n_test = len(spatial_split(erbil_crop, tasks, seed=0).test)
     with pytest.raises(ValueError, match=rf"leaves {n_test} test tasks .* fewer than min_tasks={n_test + 1}"):
         spatial_split(erbil_crop, tasks, seed=0, min_tasks=n_test + 1)
+
+
+def test_training_graph_drops_the_held_out_roads_and_keeps_the_largest_connected_part():
+    from hand_graphs import hand_graph
+
+    from unav_core.tasks.holdout import training_graph
+    # a row 0-1-2-3-4 and a spur 5-6 hanging off node 4; holding out node 4 leaves {0..3} and {5, 6}
+    g = hand_graph({i: (100.0 * i, 0.0) for i in range(5)} | {5: (400.0, 100.0), 6: (400.0, 200.0)},
+                   [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6)])
+    held = np.zeros(g.n_nodes, dtype=bool)
+    held[4] = True
+    sub, kept = training_graph(g, held)
+    assert kept.tolist() == [0, 1, 2, 3]
+    assert sub.n_nodes == 4 and sub.n_edges == 6  # three two-way roads
+    assert sub.x.tolist() == [0.0, 100.0, 200.0, 300.0]
+    assert sub.edge_length.sum() == pytest.approx(600.0)
+    with pytest.raises(ValueError, match="bool array of shape"):
+        training_graph(g, np.zeros(3, dtype=bool))
+
+
+def test_the_outer_area_lies_outside_the_circle_where_the_roads_are():
+    from unav_core.tasks.holdout import outer_area
+    rng = np.random.default_rng(0)
+    r, phi = 5000.0 * np.sqrt(rng.uniform(0, 1, 2000)), rng.uniform(0, 2 * np.pi, 2000)
+    inside = np.c_[r * np.cos(phi), r * np.sin(phi)]  # the study circle's own roads do not count
+    north = np.c_[rng.normal(0, 300, 300), rng.normal(6000, 300, 300)]  # a town just north of the circle
+    east = np.c_[rng.normal(6000, 300, 100), rng.normal(0, 300, 100)]
+    pts = np.vstack([inside, north, east])
+    area = outer_area(pts[:, 0], pts[:, 1], centre=(0.0, 0.0), study_radius_m=5000.0)
+    assert area.direction_deg == 90.0 and (area.x, area.y) == pytest.approx((0.0, 6000.0))
+    assert not area.contains(inside[:, 0], inside[:, 1]).any()
+    assert np.hypot(area.x, area.y) - area.radius_m >= 5000.0
+    with pytest.raises(ValueError, match="does not reach beyond the study circle"):
+        outer_area(inside[:, 0], inside[:, 1], centre=(0.0, 0.0), study_radius_m=5000.0)
+
+
+def test_training_graph_on_a_real_crop_never_touches_the_held_out_area(erbil_crop, tasks):
+    import networkx as nx
+
+    from unav_core.tasks.holdout import training_graph
+    s = spatial_split(erbil_crop, tasks, seed=0)
+    sub, kept = training_graph(erbil_crop, s.held_out_nodes)
+    assert not s.held_out_nodes[kept].any()
+    assert sub.n_nodes == len(kept) and 0.5 * erbil_crop.n_nodes < sub.n_nodes < 0.76 * erbil_crop.n_nodes
+    assert np.allclose(sub.x, erbil_crop.x[kept]) and np.allclose(sub.y, erbil_crop.y[kept])
+    assert nx.is_strongly_connected(sub.to_networkx())

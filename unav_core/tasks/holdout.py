@@ -25,17 +25,33 @@ split also pairs each test task with a seen-area task of the same scenario and d
 (``test_matched``, ``seen_matched``, equal length, pair i = element i of both; where no seen
 task of that scenario and level is left, one of the same level, else any, see
 :func:`match_by_difficulty`).
+
+An unseen area must also be unseen in training: :func:`training_graph` is the city graph with
+every road that touches the held-out area removed, reduced to its largest strongly connected
+part (the roads a vehicle can drive between any two of its nodes). A second test area lies
+outside the study circle altogether (:func:`outer_area`): of :data:`OUTER_DIRECTIONS` evenly
+spaced candidate discs just beyond the circle, the one holding the most road nodes, a choice
+made from the road file alone, never from results.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import networkx as nx
 import numpy as np
 
-from ..maps.graph import RoadGraph
+from ..maps.graph import RoadGraph, graph_from_networkx
 from ..maps.routes import check_nodes
+from ..maps.sources import ROAD_CLASSES
 from .tasksets import TaskSet
+
+OUTER_DIRECTIONS = 16
+"""Candidate directions of the outer test area (every 22.5°, starting east)."""
+OUTER_RADIUS_M = 750.0
+"""Radius of the outer test area (a 1.5-km disc)."""
+OUTER_MARGIN_M = 250.0
+"""Gap between the study circle and the outer test area."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,3 +166,91 @@ def spatial_split(graph: RoadGraph, tasks: TaskSet, *, held_out_fraction: float 
     test_matched, seen_matched = match_by_difficulty(tasks, test, seen)
     return SpatialSplit(direction_deg=float(direction_deg), cut_m=cut, held_out_nodes=held,
                         train=train, test=test, seen=seen, test_matched=test_matched, seen_matched=seen_matched)
+
+
+def training_graph(graph: RoadGraph, held_out_nodes: np.ndarray) -> tuple[RoadGraph, np.ndarray]:
+    """``graph`` without the held-out area's roads: what a spatial hold-out may train on.
+
+    Every edge with an end in ``held_out_nodes`` is removed, then the largest strongly connected
+    part of the rest is kept (ties: the part holding the lowest node).
+
+    Returns
+    -------
+    tuple
+        The new graph and ``kept``: for each of its nodes, the node's index in ``graph``.
+
+    Raises
+    ------
+    ValueError
+        If ``held_out_nodes`` is not one bool per node, or fewer than two nodes stay connected.
+    """
+    held = np.asarray(held_out_nodes)
+    if held.shape != (graph.n_nodes,) or held.dtype != bool:
+        raise ValueError(f"held_out_nodes must be a bool array of shape ({graph.n_nodes},), got "
+                         f"{held.dtype} {held.shape}")
+    keep = ~held[graph.edge_u] & ~held[graph.edge_v]
+    G = nx.MultiDiGraph(crs=graph.crs)
+    G.add_nodes_from((int(i), {"x": float(graph.x[i]), "y": float(graph.y[i]), "lon": float(graph.lon[i]),
+                                "lat": float(graph.lat[i])}) for i in np.flatnonzero(~held))
+    for e in np.flatnonzero(keep):
+        G.add_edge(int(graph.edge_u[e]), int(graph.edge_v[e]), **_edge_attributes(graph, int(e)))
+    parts = sorted(nx.strongly_connected_components(G), key=lambda c: (-len(c), min(c)))
+    if not parts or len(parts[0]) < 2:
+        raise ValueError(f"{graph.city}: removing the held-out area's roads leaves no two connected nodes; "
+                         "hold out a smaller share")
+    kept = np.array(sorted(parts[0]), dtype=np.int64)
+    sub = G.subgraph(kept.tolist()).copy()
+    return graph_from_networkx(sub, city=graph.city, source_digest=graph.source_digest), kept
+
+
+def _edge_attributes(graph: RoadGraph, e: int) -> dict:
+    """An edge of ``graph`` as :func:`~unav_core.maps.graph.graph_from_networkx` reads it back."""
+    from shapely.geometry import LineString
+
+    a, b = graph.geom_offsets[e], graph.geom_offsets[e + 1]
+    return {"length": float(graph.edge_length[e]), "road_class": ROAD_CLASSES[int(graph.edge_class[e])],
+            "bridge": bool(graph.edge_bridge[e]), "tunnel": bool(graph.edge_tunnel[e]),
+            "name": str(graph.edge_name[e]), "geometry": LineString(np.c_[graph.geom_x[a:b], graph.geom_y[a:b]])}
+
+
+@dataclass(frozen=True)
+class OuterArea:
+    """A test area outside the study circle: centre (metres, the graph's CRS), radius, and the
+    direction (degrees, 0 = east, counter-clockwise) it lies in from the circle's centre."""
+
+    x: float
+    y: float
+    radius_m: float
+    direction_deg: float
+    n_nodes: int
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether each point lies in the area."""
+        return np.hypot(np.asarray(x) - self.x, np.asarray(y) - self.y) <= self.radius_m
+
+
+def outer_area(x: np.ndarray, y: np.ndarray, *, centre: tuple[float, float], study_radius_m: float,
+               radius_m: float = OUTER_RADIUS_M, margin_m: float = OUTER_MARGIN_M,
+               n_directions: int = OUTER_DIRECTIONS) -> OuterArea:
+    """Choose the outer test area from the road nodes ``(x, y)`` of a road file wider than the study circle.
+
+    Candidates are discs of ``radius_m`` centred ``study_radius_m + margin_m + radius_m`` from
+    ``centre`` (so they lie wholly outside the circle) in ``n_directions`` evenly spaced
+    directions starting east; the one with the most nodes wins (ties: the first direction).
+
+    Raises
+    ------
+    ValueError
+        If no candidate holds a node (the road file does not reach beyond the circle).
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    distance = study_radius_m + margin_m + radius_m
+    angles = np.arange(n_directions) * 360.0 / n_directions
+    cx = centre[0] + distance * np.cos(np.deg2rad(angles))
+    cy = centre[1] + distance * np.sin(np.deg2rad(angles))
+    counts = [int((np.hypot(x - a, y - b) <= radius_m).sum()) for a, b in zip(cx, cy)]
+    best = int(np.argmax(counts))
+    if counts[best] == 0:
+        raise ValueError(f"no road node lies {study_radius_m + margin_m:.0f}-{distance + radius_m:.0f} m from the "
+                         "centre: the road file does not reach beyond the study circle")
+    return OuterArea(float(cx[best]), float(cy[best]), float(radius_m), float(angles[best]), counts[best])
