@@ -103,6 +103,8 @@ def test_the_common_yardstick_not_the_training_tasks_decides_convergence(episode
     t6 = study_tables.table6(runs).set_index("method")
     assert t6.loc["ppo_lstm", "convergence_episodes"] == pytest.approx(2000.0)
     assert t6.loc["proposed", "convergence_episodes"] < t6.loc["ppo_lstm", "convergence_episodes"]
+    loco = runs[(runs.method == "proposed") & (runs.eval_set == "unseen_city")]  # another training: not matched
+    assert set(loco["convergence_yardstick"]) == {"no common evaluation"} and loco["convergence_episodes"].isna().all()
     train = runs[(runs.method == "ppo_lstm") & runs.train_converged.astype(bool)]["train_convergence_episodes"]
     assert set(train) == {700.0}  # kept for diagnosis, never in a table
     # runs without evaluations.csv: the table says so and reports no convergence

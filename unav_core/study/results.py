@@ -100,9 +100,9 @@ def evaluation_logs(specs: Sequence[RunSpec]) -> pd.DataFrame:
         If a file lacks a column or holds a rate outside [0, 1].
     """
     frames = []
-    for spec in specs:
+    for spec in (s for s in specs if s.kind == "train_eval"):
         path = train_dir(spec) / EVALUATIONS_FILE
-        if spec.kind == "train_eval" and path.is_file():
+        if path.is_file():
             ev = check_evaluations(pd.read_csv(path), str(path))
             frames.append(ev.assign(method=spec.method, city=spec.city, seed=spec.seed))
     if not frames:
@@ -114,13 +114,16 @@ def with_common_convergence(runs: pd.DataFrame, evaluations: pd.DataFrame) -> pd
     """``runs`` with ``convergence_episodes`` and ``converged`` read off each learned run's common
     evaluations (:func:`~unav_core.study.run_health.common_convergence`) and ``convergence_yardstick``
     saying whether it had them (:data:`COMMON_YARDSTICK`) or not (:data:`NO_COMMON_EVALUATION`:
-    both left empty). Planners' rows stay empty.
+    both left empty). Only the rows of the main training runs (``eval_set`` ``held_out``, on any
+    city) are matched: the leave-one-city-out and spatial hold-out rows share a method, city and
+    seed with a main run but come from trainings of their own. Planners' rows stay empty.
     """
     out = runs.copy()
     by_run = {key: common_convergence(g) for key, g in evaluations.groupby(["method", "city", "seed"])}
     learned = out["collapsed"].notna() if "collapsed" in out else pd.Series(False, index=out.index)
+    main = (out["eval_set"] == "held_out").to_numpy() if "eval_set" in out else np.ones(len(out), dtype=bool)
     keys = list(zip(out["method"], out["city"], out["seed"]))
-    has = np.array([k in by_run for k in keys]) & learned.to_numpy()
+    has = np.array([k in by_run for k in keys], dtype=bool) & learned.to_numpy() & main
     conv = np.array([by_run.get(k, np.nan) for k in keys], dtype=float)
     out["convergence_episodes"] = np.where(has, conv, np.nan)
     out["converged"] = pd.array([bool(np.isfinite(c)) if h else pd.NA for c, h in zip(conv, has)], dtype="boolean")
