@@ -16,8 +16,8 @@ from typing import Any, Literal
 import pandas as pd
 
 from .grid import grid_workers, load_results, run_grid
-from .methods import get_method
-from .results import StudyResults, budget_table, per_run, table6
+from .methods import get_method, methods_in
+from .results import StudyResults, aggregate, own_city_runs, per_run
 from .runs import PROPOSED_METHOD, budget_specs, run_spec
 from .spec import RunSpec
 
@@ -25,22 +25,24 @@ BUDGET_BASELINES = 2
 """Learned baselines on the budget curve beside the proposed method: the strongest of Table 6."""
 
 
-def budget_methods(table: pd.DataFrame, *, baselines: int = BUDGET_BASELINES) -> list[str]:
-    """The proposed method and the ``baselines`` learned methods of Table 6 (``table``, as
-    :func:`~unav_core.study.results.table6` gives it) with the highest IQM held-out success."""
-    learned = table[table["method"].map(lambda m: get_method(m).learned) & (table["method"] != PROPOSED_METHOD)]
-    strongest = learned.sort_values("success_rate_pct", ascending=False, kind="stable")["method"].head(baselines)
+def budget_methods(runs: pd.DataFrame, *, baselines: int = BUDGET_BASELINES) -> list[str]:
+    """The proposed method and the ``baselines`` learned methods of Table 6 with the highest IQM
+    held-out success over their own-city greedy runs (``runs``: :func:`~unav_core.study.results.per_run`)."""
+    learned = [m for m in methods_in("table6") if get_method(m).learned and m != PROPOSED_METHOD]
+    table = aggregate(own_city_runs(runs, learned), by=["method"], metrics=("success_rate_pct",))
+    strongest = table.sort_values("success_rate_pct", ascending=False, kind="stable")["method"].head(baselines)
     return [PROPOSED_METHOD, *strongest.tolist()]
 
 
 @dataclass(frozen=True)
 class BudgetCurve:
-    """The budget curve of a study: its methods, runs and table."""
+    """The budget curve of a study: its methods, run specs and per-run results."""
 
     methods: list[str]
     specs: list[RunSpec]
-    table: pd.DataFrame
-    """:func:`~unav_core.study.results.budget_table`: one row per method and budget."""
+    runs: pd.DataFrame
+    """:func:`~unav_core.study.results.per_run` of the budget runs (the table is
+    :func:`unav_core.report.tables.study_tables.budget_table` of it)."""
 
     @property
     def city(self) -> str:
@@ -59,8 +61,8 @@ def budget_curve(res: StudyResults, *, workers: int | None = None, executor: Lit
     unav_core.study.grid.GridError
         If a run failed (its error is recorded and printed; the next call retries it).
     """
-    methods = budget_methods(table6(res.runs))
+    methods = budget_methods(res.runs)
     specs = budget_specs(res.study, methods, overrides=overrides)
     run_grid(specs, run_spec, workers=grid_workers(res.study.profile, workers, executor), executor=executor,
              address=address, progress=progress)
-    return BudgetCurve(methods, specs, budget_table(per_run(load_results(specs))))
+    return BudgetCurve(methods, specs, per_run(load_results(specs)))

@@ -1,4 +1,6 @@
-"""From the study's runs to the paper's tables (5, 6, 7, 8, Figure 2, generalization, budget).
+"""From the study's evaluation episodes to runs, and from runs to aggregates (IQM, CIs, counts).
+
+The paper's tables are built from these in :mod:`unav_core.report.tables.study_tables`.
 
 Statistics (Agarwal et al. 2021)
 --------------------------------
@@ -9,8 +11,10 @@ over runs with a stratified-bootstrap 95 % CI (runs resampled within each city,
 :mod:`unav_core.study.stats`), with ``n_runs``, ``n_collapsed`` (training collapses,
 :mod:`unav_core.study.run_health`) and ``n_converged`` beside it. Collapsed runs are counted
 and kept. Convergence episodes are the IQM over the runs that converged, shown with
-``n_converged`` of ``n_runs``. Table 6 adds the probability that a proposed-method run beats a
-run of each baseline, and the stochastic-policy success as a sensitivity column.
+``n_converged`` of ``n_runs``, all read off the runs' periodic greedy evaluations on one fixed
+held-out task set (``evaluations.csv``; :func:`with_common_convergence`,
+:func:`unav_core.study.run_health.common_convergence`): a group with a run that has no such
+evaluations reports "no common evaluation" and no convergence, never a training-task value.
 
 Every per-city table lists all six cities; those without data are "no data" rows with the
 reason. The column names follow :mod:`unav_core.report.check`'s schema.
@@ -25,14 +29,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..maps.city_rows import complete_cities
-from ..tasks.scenario_types import SCENARIOS
 from .estimate import estimate_training
-from .evaluate import episode_metrics, generalization_score
-from .grid import grid_workers, load_results, run_grid
-from .methods import get_method, method_label, methods_in
-from .runs import generalization_specs, run_spec, study_specs, with_aliases
-from .stats import iqm, performance_profile, probability_of_improvement, stratified_bootstrap_ci
+from .evaluate import episode_metrics
+from .grid import RunSpec, grid_workers, load_results, run_grid
+from .run_health import EVALUATION_COLUMNS, check_evaluations, common_convergence
+from .runs import generalization_specs, run_spec, study_specs, train_dir, with_aliases
+from .stats import iqm, stratified_bootstrap_ci, two_level_bootstrap_ci
 from .worlds import Study, get_study
 
 METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio")
@@ -40,6 +42,13 @@ RUN_KEYS = ("method", "city", "seed", "eval_city", "eval_set", "action_mode")
 """What identifies one run's evaluation (a run evaluated on several cities or modes has one row each)."""
 HEALTH = ("convergence_episodes", "converged", "final_train_success", "wait_fraction", "timeout_fraction",
           "collapsed", "train_episodes", "budget_episodes")
+TRAIN_TASK_HEALTH = {"convergence_episodes": "train_convergence_episodes", "converged": "train_converged"}
+"""Training-task convergence (each method on its own training distribution): renamed by :func:`per_run`
+so that no table mistakes it for the common yardstick."""
+EVALUATIONS_FILE = "evaluations.csv"
+"""A learned run's periodic greedy evaluations, in its training folder (:func:`unav_core.study.runs.train_dir`)."""
+COMMON_YARDSTICK = "common held-out evaluation"
+NO_COMMON_EVALUATION = "no common evaluation"
 
 
 @dataclass
@@ -49,6 +58,8 @@ class StudyResults:
     study: Study
     episodes: pd.DataFrame
     runs: pd.DataFrame
+    evaluations: pd.DataFrame
+    """The learned runs' ``evaluations.csv`` rows (``method``, ``city``, ``seed`` added; :func:`evaluation_logs`)."""
 
     @property
     def reasons(self) -> dict[str, str]:
@@ -74,11 +85,55 @@ def study_results(profile: str, *, workers: int | None = None, executor: str = "
               + estimate_training(specs, workers=workers or study.profile.workers, progress=progress).summary())
     run_grid(specs, run_spec, workers=workers, progress=progress, executor=executor, address=address)
     episodes = with_aliases(load_results(specs))
-    return StudyResults(study, episodes, per_run(episodes))
+    evaluations = evaluation_logs(specs)
+    return StudyResults(study, episodes, with_common_convergence(per_run(episodes), evaluations), evaluations)
+
+
+def evaluation_logs(specs: Sequence[RunSpec]) -> pd.DataFrame:
+    """The ``evaluations.csv`` of every finished ``train_eval`` run of ``specs`` (``method``, ``city``,
+    ``seed`` added, aliases repeated under their own names); runs without one are left out.
+
+    Raises
+    ------
+    ValueError
+        If a file lacks a column or holds a rate outside [0, 1].
+    """
+    frames = []
+    for spec in (s for s in specs if s.kind == "train_eval"):
+        path = train_dir(spec) / EVALUATIONS_FILE
+        if path.is_file():
+            ev = check_evaluations(pd.read_csv(path), str(path))
+            frames.append(ev.assign(method=spec.method, city=spec.city, seed=spec.seed))
+    if not frames:
+        return pd.DataFrame(columns=["method", "city", "seed", *EVALUATION_COLUMNS])
+    return with_aliases(pd.concat(frames, ignore_index=True))
+
+
+def with_common_convergence(runs: pd.DataFrame, evaluations: pd.DataFrame) -> pd.DataFrame:
+    """``runs`` with ``convergence_episodes`` and ``converged`` read off each learned run's common
+    evaluations (:func:`~unav_core.study.run_health.common_convergence`) and ``convergence_yardstick``
+    saying whether it had them (:data:`COMMON_YARDSTICK`) or not (:data:`NO_COMMON_EVALUATION`:
+    both left empty). Only the rows of the main training runs (``eval_set`` ``held_out``, on any
+    city) are matched: the leave-one-city-out and spatial hold-out rows share a method, city and
+    seed with a main run but come from trainings of their own. Planners' rows stay empty.
+    """
+    out = runs.copy()
+    by_run = {key: common_convergence(g) for key, g in evaluations.groupby(["method", "city", "seed"])}
+    learned = out["collapsed"].notna() if "collapsed" in out else pd.Series(False, index=out.index)
+    main = (out["eval_set"] == "held_out").to_numpy() if "eval_set" in out else np.ones(len(out), dtype=bool)
+    keys = list(zip(out["method"], out["city"], out["seed"]))
+    has = np.array([k in by_run for k in keys], dtype=bool) & learned.to_numpy() & main
+    conv = np.array([by_run.get(k, np.nan) for k in keys], dtype=float)
+    out["convergence_episodes"] = np.where(has, conv, np.nan)
+    out["converged"] = pd.array([bool(np.isfinite(c)) if h else pd.NA for c, h in zip(conv, has)], dtype="boolean")
+    out["convergence_yardstick"] = np.where(has, COMMON_YARDSTICK, np.where(learned, NO_COMMON_EVALUATION, ""))
+    return out
 
 
 def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
-    """One row per run and evaluation (:data:`RUN_KEYS`): its metrics and training health."""
+    """One row per run and evaluation (:data:`RUN_KEYS`): its metrics and training health (its
+    training-task convergence as ``train_convergence_episodes`` / ``train_converged``; the tables'
+    convergence comes from :func:`with_common_convergence`)."""
     keys = [k for k in RUN_KEYS if k in episodes] + (["budget_episodes"] if "budget_episodes" in episodes else [])
     rows = []
     for key, grp in episodes.groupby(keys, sort=False, dropna=False):
@@ -86,38 +141,99 @@ def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
         row.update(episode_metrics(grp))
         for h in HEALTH:  # constant within a run
             if h in grp and h not in row:
-                row[h] = grp[h].iloc[0]
+                row[TRAIN_TASK_HEALTH.get(h, h)] = grp[h].iloc[0]
         rows.append(row)
     return pd.DataFrame(rows)
 
 
+TASK_OUTCOMES = {"success_rate_pct": "success", "collision_rate_pct": "collision"}
+"""Metrics that are a run's mean per-task outcome (×100), and the episode column of that outcome:
+their intervals can resample the tasks too (:func:`unav_core.study.stats.two_level_bootstrap_ci`)."""
+MAY_DROP = ("path_length_m", "path_ratio", "travel_time_s")
+"""Metrics a run may lack (no successful episode): each gets its own ``n_<metric>``."""
+COVERS_RUNS_AND_TASKS = "runs within city and tasks (two-level bootstrap)"
+COVERS_RUNS = "runs within city only (excludes task sampling: every run of a city drives the same tasks)"
+COVERS_NOTHING = "none: one run per city, so resampling cannot show spread"
+
+
 def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = METRICS, *,
-              strata: str = "city") -> pd.DataFrame:
+              strata: str = "city", episodes: pd.DataFrame | None = None) -> pd.DataFrame:
     """IQM over runs with stratified-bootstrap 95 % CIs per group ``by``.
 
-    Per metric: ``<metric>`` (IQM), ``<metric>_lo``, ``<metric>_hi``; per group ``n_runs``,
-    ``n_collapsed`` and ``n_converged`` (learned methods; NaN for planners) and
-    ``convergence_episodes`` (IQM over converged runs, NaN if none converged).
+    Per metric: ``<metric>`` (IQM), ``<metric>_lo``, ``<metric>_hi`` (and ``n_<metric>`` for the
+    metrics of :data:`MAY_DROP`: the runs that have a value); per group ``n_runs``,
+    ``n_collapsed`` and ``n_converged`` (learned methods; NaN for planners),
+    ``convergence_episodes`` (IQM over converged runs, NaN if none converged) and ``ci_covers``:
+    what the success and collision intervals resample. With ``episodes`` (the runs' evaluation
+    episodes, with ``task_index``) those intervals are two-level (runs, then tasks); without, they
+    resample runs only. A group with one run per stratum gets no interval (blank bounds).
     """
     rows = []
     for key, grp in runs.groupby(list(by), sort=False, dropna=False):
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
         row["n_runs"] = len(grp)
+        single = int(grp.groupby(strata).size().max()) == 1
+        covers = COVERS_NOTHING if single else COVERS_RUNS
         for m in metrics:
             ok = grp[np.isfinite(grp[m].to_numpy(dtype=float))]
-            if len(ok):
-                ci = stratified_bootstrap_ci({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)})
-                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = ci.point, ci.low, ci.high
-            else:
+            if m in MAY_DROP:
+                row[f"n_{m}"] = len(ok)
+            if not len(ok):
                 row[m] = row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
+                continue
+            tasks = task_outcomes(ok, episodes, m, strata) if m in TASK_OUTCOMES and not single else None
+            if tasks is not None:
+                ci = two_level_bootstrap_ci(tasks)
+                covers = COVERS_RUNS_AND_TASKS
+            else:
+                ci = stratified_bootstrap_ci({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)})
+            row[m], row[f"{m}_lo"], row[f"{m}_hi"] = ci.point, ci.low, ci.high
+            if int(ok.groupby(strata).size().max()) == 1:
+                row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
+        row["ci_covers"] = covers
         learned = "collapsed" in grp and grp["collapsed"].notna().all()
         row["n_collapsed"] = int(grp["collapsed"].astype(bool).sum()) if learned else float("nan")
-        row["n_converged"] = int(grp["converged"].astype(bool).sum()) if learned else float("nan")
-        conv = grp["convergence_episodes"].to_numpy(dtype=float) if learned else np.array([])
-        conv = conv[np.isfinite(conv)]
-        row["convergence_episodes"] = float(iqm(conv)) if len(conv) else float("nan")
+        row.update(convergence_summary(grp) if learned else {"n_converged": float("nan"),
+                                                      "convergence_episodes": float("nan"),
+                                                      "convergence_yardstick": ""})
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
+    """``n_converged``, ``convergence_episodes`` (IQM over converged runs) and ``convergence_yardstick``
+    of a group of learned runs: empty, saying so, unless every run has its common evaluations."""
+    common = "convergence_yardstick" in grp and (grp["convergence_yardstick"] == COMMON_YARDSTICK).all()
+    if not common:
+        return {"n_converged": float("nan"), "convergence_episodes": float("nan"),
+                "convergence_yardstick": NO_COMMON_EVALUATION}
+    conv = grp["convergence_episodes"].to_numpy(dtype=float)
+    conv = conv[np.isfinite(conv)]
+    return {"n_converged": len(conv), "convergence_episodes": float(iqm(conv)) if len(conv) else float("nan"),
+            "convergence_yardstick": COMMON_YARDSTICK}
+
+
+def task_outcomes(runs: pd.DataFrame, episodes: pd.DataFrame | None, metric: str, strata: str = "city"
+                  ) -> dict[str, np.ndarray] | None:
+    """Stratum -> ``(n_runs, n_tasks)`` per-task outcomes (×100) of ``runs``'s evaluation episodes.
+
+    None when there are no episodes, they lack ``task_index``, or the runs of a stratum did not
+    all drive the same tasks once each (then only runs can be resampled).
+    """
+    if episodes is None or "task_index" not in episodes:
+        return None
+    keys = [k for k in RUN_KEYS if k in runs and k in episodes]
+    mine = episodes.merge(runs[keys].drop_duplicates(), on=keys)
+    out = {}
+    for stratum, grp in mine.groupby(strata, sort=False):
+        if grp.duplicated([*keys, "task_index"]).any():
+            return None
+        wide = grp.pivot_table(index=keys, columns="task_index", values=TASK_OUTCOMES[metric], aggfunc="mean")
+        if wide.isna().to_numpy().any():
+            return None
+        out[stratum] = 100.0 * wide.to_numpy(dtype=float)
+    n_runs = sum(len(m) for m in out.values())
+    return out if n_runs == len(runs) else None
 
 
 def own_city_runs(runs: pd.DataFrame, methods: Sequence[str], *, mode: str = "greedy") -> pd.DataFrame:
@@ -127,192 +243,12 @@ def own_city_runs(runs: pd.DataFrame, methods: Sequence[str], *, mode: str = "gr
     return sel
 
 
-def _order(df: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
-    present = set(df["method"])
-    return df.set_index("method").reindex([m for m in methods if m in present]).reset_index()
+def seen_city_runs(runs: pd.DataFrame, city: str) -> pd.DataFrame:
+    """Greedy runs of the proposed method trained on ``city`` and evaluated on its held-out tasks."""
+    return own_city_runs(runs[runs["city"] == city], ["proposed"])
 
 
-def _labels(df: pd.DataFrame, table: str) -> pd.DataFrame:
-    df.insert(df.columns.get_loc("method") + 1, "label", [method_label(m, table=table) for m in df["method"]])
-    return df
-
-
-def table5(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
-    """Table 5: the proposed method per city (SR, CR, path length, convergence episodes)."""
-    df = aggregate(own_city_runs(runs, ["proposed"]), ["city"])
-    return complete_cities(df, reasons)
-
-
-def table6(runs: pd.DataFrame) -> pd.DataFrame:
-    """Table 6: every method pooled over the available cities (IQM over runs, strata = cities), the
-    stochastic-policy success (sensitivity) and P(proposed run > method run) with its CI."""
-    methods = methods_in("table6")
-    df = _order(aggregate(own_city_runs(runs, methods), ["method"]), methods)
-    stoch = aggregate(own_city_runs(runs, methods, mode="stochastic"), ["method"], ["success_rate_pct"])
-    df = df.merge(stoch[["method", "success_rate_pct", "n_runs"]].rename(
-        columns={"success_rate_pct": "success_rate_pct_stochastic", "n_runs": "n_runs_stochastic"}),
-        on="method", how="left")
-    main = own_city_runs(runs, methods)
-    prop = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == "proposed"].groupby("city")}
-    poi = []
-    for m in df["method"]:
-        other = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == m].groupby("city")}
-        common = sorted(set(prop) & set(other))
-        if m == "proposed" or not common:
-            poi.append((float("nan"),) * 3)
-            continue
-        ci = probability_of_improvement({c: prop[c] for c in common}, {c: other[c] for c in common})
-        poi.append((ci.point, ci.low, ci.high))
-    df["p_proposed_better"], df["p_proposed_better_lo"], df["p_proposed_better_hi"] = zip(*poi)
-    return _labels(df, "table6")
-
-
-def table7(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
-    """Table 7: per city and method, SR (and CR, path length)."""
-    methods = methods_in("table7")
-    df = aggregate(own_city_runs(runs, methods), ["city", "method"])
-    order = {m: i for i, m in enumerate(methods)}
-    df = df.sort_values("method", key=lambda s: s.map(order), kind="stable")
-    df = complete_cities(df, reasons, per={"method": list(methods)})
-    return _labels(df, "table7")
-
-
-def table8(runs: pd.DataFrame) -> pd.DataFrame:
-    """Table 8: the full model and its ablations, pooled over the available cities."""
-    methods = methods_in("table8")
-    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"]), methods), "table8")
-
-
-def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per learned method: runs, collapsed runs (final training success < 5 %), converged runs,
-    and the median wait fraction and timeout fraction at the end of training."""
-    main = own_city_runs(runs, [m for m in methods_in("table6") + methods_in("table8") if get_method(m).learned])
-    rows = []
-    for m, g in main.groupby("method", sort=False):
-        rows.append({"method": m, "label": method_label(m), "n_runs": len(g),
-                     "n_collapsed": int(g["collapsed"].astype(bool).sum()),
-                     "n_converged": int(g["converged"].astype(bool).sum()),
-                     "median_final_train_success_pct": 100 * float(g["final_train_success"].median()),
-                     "median_wait_fraction_pct": 100 * float(g["wait_fraction"].median()),
-                     "median_timeout_fraction_pct": 100 * float(g["timeout_fraction"].median())})
-    return pd.DataFrame(rows)
-
-
-def convergence_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Convergence episodes (IQM over converged runs, ``n_converged`` of ``n_runs``) and held-out
-    success per learned method and city."""
-    learned = [m for m in dict.fromkeys(methods_in("table6") + methods_in("table8")) if get_method(m).learned]
-    df = aggregate(own_city_runs(runs, learned), ["method", "city"], ("success_rate_pct",))
-    return _labels(df, "table6")
-
-
-def scenario_table(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Figure 2's data: success and collision rate per scenario type and Table-6 method, pooled over cities
-    (one run's episodes of a scenario make that run's value for the scenario)."""
-    methods = methods_in("table6")
-    own = episodes[episodes["method"].isin(methods) & (episodes["eval_city"] == episodes["city"])
-                   & (episodes["eval_set"] == "held_out") & (episodes["action_mode"] == "greedy")]
-    runs = pd.concat([per_run(g).assign(scenario_key=k) for k, g in own.groupby("scenario_key", sort=False)],
-                     ignore_index=True)
-    df = aggregate(runs, ["scenario_key", "method"], ("success_rate_pct", "collision_rate_pct"))
-    names = {s.key: s.name for s in SCENARIOS}
-    df.insert(1, "scenario", df["scenario_key"].map(names))
-    return _labels(df, "table6")
-
-
-def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
-    """Leave-one-city-out generalization of the proposed method, per held-out city.
-
-    ``seen_success_rate_pct``: the runs trained on the city itself (IQM, CI); ``success_rate_pct``:
-    the runs of ONE model trained on all other available cities, evaluated on this one;
-    ``generalization_score`` = unseen ÷ seen (IQMs).
-    """
-    prop = runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy")]
-    rows = []
-    for city in sorted(set(prop["city"]) | set(prop["eval_city"])):
-        seen = prop[(prop["city"] == city) & (prop["eval_city"] == city) & (prop["eval_set"] == "held_out")]
-        unseen = prop[(prop["eval_city"] == city) & (prop["eval_set"] == "unseen_city")]
-        if not len(seen):
-            continue
-        s = aggregate(seen, ["eval_city"], ("success_rate_pct", "collision_rate_pct")).iloc[0]
-        row = {"city": city, "seen_success_rate_pct": s["success_rate_pct"],
-               "seen_success_rate_pct_lo": s["success_rate_pct_lo"],
-               "seen_success_rate_pct_hi": s["success_rate_pct_hi"], "n_runs_seen": s["n_runs"]}
-        if len(unseen):
-            u = aggregate(unseen, ["eval_city"], ("success_rate_pct", "collision_rate_pct"), strata="eval_city").iloc[0]
-            row.update(trained_on=",".join(sorted(c for c in set(prop["eval_city"]) if c != city)),
-                       success_rate_pct=u["success_rate_pct"], success_rate_pct_lo=u["success_rate_pct_lo"],
-                       success_rate_pct_hi=u["success_rate_pct_hi"], collision_rate_pct=u["collision_rate_pct"],
-                       n_runs=u["n_runs"], n_collapsed=u["n_collapsed"],
-                       generalization_score=generalization_score(u["success_rate_pct"], s["success_rate_pct"]))
-        rows.append(row)
-    return complete_cities(pd.DataFrame(rows), reasons)
-
-
-def spatial_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
-    """Spatial hold-out inside each city: success on held-out tasks in the training area (seen)
-    and in the held-out area (unseen), IQM over runs with CIs, and the mean shortest-route length
-    of each set's tasks (``_route_m``: the seen tasks are matched to the unseen ones)."""
-    sp = runs[(runs["method"] == "proposed") & runs["eval_set"].isin(["seen_area", "unseen_area"])]
-    if not len(sp):
-        return complete_cities(pd.DataFrame(columns=["city"]), reasons)
-    df = aggregate(sp, ["city", "eval_set"], ("success_rate_pct", "collision_rate_pct"))
-    wide = df.pivot(index="city", columns="eval_set")
-    route = sp.groupby(["city", "eval_set"])["route_m"].mean().unstack("eval_set").reindex(wide.index)
-    out = pd.DataFrame({"city": wide.index})
-    for part in ("seen_area", "unseen_area"):
-        for col in ("success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi", "n_runs", "n_collapsed"):
-            out[f"{part}_{col}"] = wide[(col, part)].to_numpy() if (col, part) in wide else np.nan
-        out[f"{part}_route_m"] = route[part].to_numpy() if part in route else np.nan
-    return complete_cities(out.reset_index(drop=True), reasons)
-
-
-def transfer_matrix(runs: pd.DataFrame) -> pd.DataFrame:
-    """Success rate (%, IQM over seeds) of the proposed method: rows = training city, columns = evaluation city."""
-    prop = runs[(runs["method"] == "proposed") & (runs["eval_set"] == "held_out") & (runs["action_mode"] == "greedy")]
-    m = prop.groupby(["city", "eval_city"])["success_rate_pct"].agg(lambda x: float(iqm(x.to_numpy())))
-    return m.unstack("eval_city")
-
-
-def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Held-out success against training episodes per method (IQM over seeds, CI, n), from the snapshots
-    of the budget runs, with ``gain_pct``: the change from the previous budget."""
-    b = runs[runs["eval_set"] == "held_out"].dropna(subset=["budget_episodes"])
-    df = aggregate(b, ["method", "budget_episodes"], ("success_rate_pct", "collision_rate_pct"))
-    df = df.sort_values(["method", "budget_episodes"], kind="stable").reset_index(drop=True)
-    df["gain_pct"] = df.groupby("method")["success_rate_pct"].diff()
-    return _labels(df, "table6")
-
-
-def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> dict[str, str]:
-    """Per method, where its held-out success stops improving: the first budget after which no later
-    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one."""
-    out = {}
-    for m, g in budget.groupby("method", sort=False):
-        eps, sr = g["budget_episodes"].to_numpy(), g["success_rate_pct"].to_numpy()
-        at = next((int(eps[i]) for i in range(len(sr)) if np.all(sr[i + 1:] - sr[i] <= tolerance_pct)), None)
-        out[m] = (f"plateaus by {at:,} episodes ({sr[list(eps).index(at)]:.1f} % held-out success)"
-                  if at is not None and at != int(eps[-1]) else
-                  f"still improving at {int(eps[-1]):,} episodes ({sr[-1]:.1f} %)")
-    return out
-
-
-def performance_profiles(runs: pd.DataFrame, methods: Sequence[str], thresholds: np.ndarray) -> pd.DataFrame:
-    """Fraction of runs (and its stratified-bootstrap CI) whose held-out success exceeds each threshold."""
-    main = own_city_runs(runs, methods)
-    rows = []
-    for m, g in main.groupby("method", sort=False):
-        band = performance_profile({c: x["success_rate_pct"].to_numpy() for c, x in g.groupby("city")}, thresholds)
-        rows += [{"method": m, "label": method_label(m), "threshold_pct": t, "fraction": p, "lo": lo, "hi": hi,
-                  "n_runs": band.n} for t, p, lo, hi in zip(band.thresholds, band.point, band.low, band.high)]
-    return pd.DataFrame(rows)
-
-
-def headline(table6_df: pd.DataFrame) -> str:
-    """One line per method: success and collision rate (IQM over runs) with the CI and n."""
-    lines = []
-    for _, r in table6_df.iterrows():
-        lines.append(f"{r['label']:32s} success {r['success_rate_pct']:5.1f}% "
-                     f"[{r['success_rate_pct_lo']:.1f}, {r['success_rate_pct_hi']:.1f}] (n={int(r['n_runs'])})  "
-                     f"collision {r['collision_rate_pct']:5.1f}%")
-    return "\n".join(lines)
+def unseen_city_runs(runs: pd.DataFrame, city: str) -> pd.DataFrame:
+    """Greedy runs of the leave-one-city-out model that never saw ``city``, evaluated on it."""
+    return runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy") & (runs["eval_city"] == city)
+                & (runs["eval_set"] == "unseen_city")]
