@@ -67,7 +67,7 @@ def test_sac_stores_truncation_as_terminal(nav_world):
     sac.start(obs)
     sac.collect(env)
     done = np.concatenate([(t | u) for _, t, u in env.steps])
-    stored = sac.replay.state_dict()["rows"][:, -1].numpy()  # the last column of a row is its done flag
+    stored = sac.replay.state_dict()["rows"][0, :, -1].numpy()  # member 0; a row's last column is its done flag
     assert done.sum() > 10
     np.testing.assert_array_equal(stored, done.astype(np.float32))
     # and a done transition's target is its reward alone

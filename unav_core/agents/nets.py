@@ -288,8 +288,8 @@ class GoalConditionedMLP(nn.Module):
     """[φ(s), ψ(g)] → tanh layer → ``n_out`` outputs (SAC's actor logits or Q-value per action).
 
     With ``members`` > 0 it holds that many independent networks of this shape (SAC's twin
-    critics) evaluated together, one batched matmul per layer; the output is then
-    ``(members, B, n_out)``.
+    critics, a population's members) evaluated together, one batched matmul per layer; the
+    output is then ``(members, B, n_out)``.
     """
 
     def __init__(self, shapes: ObsShapes, cfg: NetConfig, n_out: int, *, out_std: float, members: int = 0):
@@ -300,8 +300,10 @@ class GoalConditionedMLP(nn.Module):
         self.core = nn.Sequential(_layer(cfg.state_dim + cfg.goal_dim, cfg.core_dim, members=members), nn.Tanh())
         self.out = _layer(cfg.core_dim, n_out, std=out_std, members=members)
 
-    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        if self.members:  # every member sees the same observation
+    def forward(self, obs: dict[str, torch.Tensor], *, per_member: bool = False) -> torch.Tensor:
+        """Outputs ``(B, n_out)``, or ``(members, B, n_out)`` with members; ``per_member``: the
+        observation fields already carry a leading member axis (each member its own states)."""
+        if self.members and not per_member:  # every member sees the same observation
             obs = {k: v.expand(self.members, *v.shape) for k, v in obs.items()}
         return self.out(self.core(torch.cat([self.phi(obs), self.psi(obs)], dim=-1)))
 

@@ -16,11 +16,20 @@ invalid actions have probability 0 (masked logits) and drop out of every sum.
   the target and falls otherwise. States with a single valid action have H̄ = 0 = H.
 
 Goals are sampled uniformly (the caller builds the env with a ``UniformSampler``), as in the paper.
+
+Population
+----------
+``SAC(..., seed=(s_0, …, s_{S−1}))`` trains S independent members at once (see
+:mod:`unav_core.agents.population`): the env's ``N`` rows are the members' ``N / S`` rows
+each, in member order; every network, the temperature, the replay buffer and the random
+streams carry a member axis, and each loss is the sum of the members' own losses. A single
+seed is a population of one, so the solo learner and a population member run the same code.
 """
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +50,7 @@ from .nets import (
     to_tensors,
 )
 from .optim import FlatAdam, flatten_parameters, optimizer_step
+from .population import by_member, member_flat, member_seeds, member_slice, stack_members
 
 
 @dataclass(frozen=True)
@@ -122,28 +132,31 @@ def soft_target(reward: torch.Tensor, terminated: torch.Tensor, next_logits: tor
 
 def actor_loss(logits: torch.Tensor, q1: torch.Tensor, q2: torch.Tensor, *, alpha: torch.Tensor | float
                ) -> torch.Tensor:
-    """E_s Σ_a π(a|s)[α log π(a|s) − min Q(s, a)] over the valid actions."""
+    """E_s Σ_a π(a|s)[α log π(a|s) − min Q(s, a)] over the valid actions; states on the
+    second-to-last axis, summed over any leading member axis (each member's own mean)."""
     p, logp = _probs_logp(logits)
-    return (p * (alpha * logp - torch.min(q1, q2))).sum(-1).mean()
+    return (p * (alpha * logp - torch.min(q1, q2))).sum(-1).mean(-1).sum()
 
 
 def alpha_loss(log_alpha: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor, *, scale: float
                ) -> torch.Tensor:
-    """α · E_s[H(π(·|s)) − H̄(s)] with the per-state target of :func:`target_entropy`."""
+    """α · E_s[H(π(·|s)) − H̄(s)] with the per-state target of :func:`target_entropy`; ``log_alpha``
+    is a scalar or one per member (``(S,)`` against states ``(S, B)``), summed over members."""
     gap = (masked_entropy(logits) - target_entropy(mask, scale)).detach()
-    return (log_alpha.exp() * gap).mean()
+    return (log_alpha.exp()[..., None] * gap).mean(-1).sum()
 
 
 class _Replay:
-    """Circular buffer of transitions, one float32 row each: observation fields, next-observation
-    fields, action, reward, terminated (so a sampled batch is one gather)."""
+    """One circular buffer of transitions per member, one float32 row each: observation fields,
+    next-observation fields, action, reward, terminated (so a sampled batch is one gather).
+    Every member adds the same number of rows per step, so they share position and size."""
 
-    def __init__(self, shapes: ObsShapes, capacity: int):
-        self.shapes, self.capacity = shapes, capacity
+    def __init__(self, shapes: ObsShapes, capacity: int, *, members: int = 1):
+        self.shapes, self.capacity, self.members = shapes, capacity, members
         self.dims = {"roads": (shapes.n_slots, shapes.road_features), "ego": (shapes.ego_features,),
                      "goal": (shapes.goal_features,), "action_mask": (shapes.n_actions,)}
         self.obs_width = sum(int(np.prod(d)) for d in self.dims.values())
-        self.rows = torch.zeros((capacity, 2 * self.obs_width + 3))
+        self.rows = torch.zeros((members, capacity, 2 * self.obs_width + 3))
         self.pos = 0
         self.size = 0
 
@@ -152,37 +165,44 @@ class _Replay:
 
     def add(self, obs: dict[str, np.ndarray], next_obs: dict[str, np.ndarray], action: np.ndarray,
             reward: np.ndarray, terminated: np.ndarray) -> None:
+        """Add the env's ``S·N`` transitions, rows ``m·N:(m+1)·N`` to member ``m``'s buffer."""
         n = action.shape[0]
         block = np.concatenate([*self._flat(obs, n), *self._flat(next_obs, n), action.reshape(n, 1),
                                 reward.reshape(n, 1), terminated.reshape(n, 1)], axis=1, dtype=np.float32)
-        idx = (self.pos + np.arange(n)) % self.capacity
-        self.rows.numpy()[idx] = block
-        self.pos = (self.pos + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
+        per = n // self.members
+        idx = (self.pos + np.arange(per)) % self.capacity
+        self.rows.numpy()[:, idx] = block.reshape(self.members, per, -1)
+        self.pos = (self.pos + per) % self.capacity
+        self.size = min(self.size + per, self.capacity)
 
     def _fields(self, block: torch.Tensor) -> dict[str, torch.Tensor]:
         out, lo = {}, 0
         for k, d in self.dims.items():
             width = int(np.prod(d))
-            out[k] = block[:, lo:lo + width].view(-1, *d)
+            out[k] = block[..., lo:lo + width].reshape(*block.shape[:-1], *d)
             lo += width
         return out
 
-    def sample(self, rng: np.random.Generator, n: int, batches: int = 1) -> list[tuple]:
-        """``batches`` batches of ``n`` transitions drawn uniformly with replacement, in one gather
-        (the same draws as ``batches`` calls of one batch each)."""
-        rows = self.rows[torch.from_numpy(rng.integers(0, self.size, size=batches * n))]
+    def sample(self, rngs: Sequence[np.random.Generator], n: int, batches: int = 1) -> list[tuple]:
+        """``batches`` batches of ``n`` transitions per member, drawn uniformly with replacement by
+        member ``m``'s own ``rngs[m]``, in one gather (the same draws as ``batches`` calls of one
+        batch each); every field has the leading member axis ``(S, n, ...)``."""
+        draws = np.stack([rng.integers(0, self.size, size=batches * n) for rng in rngs])
+        rows = self.rows[torch.arange(self.members)[:, None], torch.from_numpy(draws)]
         w = self.obs_width
-        return [(self._fields(b[:, :w]), self._fields(b[:, w:2 * w]), b[:, 2 * w].long(), b[:, 2 * w + 1],
-                 b[:, 2 * w + 2]) for b in rows.view(batches, n, -1).unbind(0)]
+        return [(self._fields(b[..., :w]), self._fields(b[..., w:2 * w]), b[..., 2 * w].long(), b[..., 2 * w + 1],
+                 b[..., 2 * w + 2]) for b in rows.view(self.members, batches, n, -1).unbind(1)]
 
     def state_dict(self) -> dict[str, Any]:
-        return {"pos": self.pos, "size": self.size, "rows": self.rows[:self.size].clone()}
+        return {"pos": self.pos, "size": self.size, "rows": self.rows[:, :self.size].clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state["rows"].shape[0] != self.members:
+            raise ValueError(f"replay checkpoint holds {state['rows'].shape[0]} members, this learner has "
+                             f"{self.members}")
         n = self.size = state["size"]
         self.pos = state["pos"]
-        self.rows[:n] = state["rows"]
+        self.rows[:, :n] = state["rows"]
 
 
 class SAC:
@@ -193,33 +213,57 @@ class SAC:
     observation_space
         The env's single-env ``Dict`` observation space.
     num_envs
-        N, the batch size of the env.
+        N, the batch size of the env (``N / S`` per member).
     config
         Hyperparameters.
     seed
-        Seeds initialisation, action sampling and replay sampling.
+        Seeds initialisation, action sampling and replay sampling; a sequence of S seeds makes
+        a population of S members (module docstring).
+
+    Raises
+    ------
+    ValueError
+        If ``num_envs`` is not a multiple of the number of members.
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, num_envs: int, *, config: SACConfig = SACConfig(),
-                 seed: int = 0):
-        self.config, self.num_envs = config, int(num_envs)
+                 seed: int | Sequence[int] = 0):
+        self.observation_space, self.config, self.num_envs = observation_space, config, int(num_envs)
+        self.seeds = member_seeds(seed)
+        S = self.members = len(self.seeds)
+        if self.num_envs % S:
+            raise ValueError(f"num_envs ({self.num_envs}) must be a multiple of the population size ({S})")
         self.shapes = ObsShapes.from_space(observation_space)
-        torch.manual_seed(seed)
         n_a = self.shapes.n_actions
-        self.actor = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=0.01)
-        self.q = GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0, members=2)  # Q_1, Q_2 at once
+        actors, critics = [], []
+        for s in self.seeds:  # member m is initialised as a learner of seed s_m alone would be
+            torch.manual_seed(s)
+            actors.append(GoalConditionedMLP(self.shapes, config.net, n_a, out_std=0.01, members=1))
+            critics.append(GoalConditionedMLP(self.shapes, config.net, n_a, out_std=1.0, members=2))  # Q_1, Q_2
+        self.actor = stack_members(actors)  # S members
+        self.q = stack_members(critics)  # 2S members: (Q_1, Q_2) of member 0, then of member 1, ...
         self.q_target = copy.deepcopy(self.q)
-        self.log_alpha = torch.tensor(float(np.log(config.initial_alpha)), requires_grad=True)
+        self.log_alpha = torch.full((S,), float(np.log(config.initial_alpha)), requires_grad=True)
         lr = config.learning_rate
         self.actor_opt = FlatAdam(self.actor.parameters(), lr=lr)
         self.q_opt = FlatAdam(self.q.parameters(), lr=lr)
         self.alpha_opt = FlatAdam([self.log_alpha], lr=lr)
         # Target critics in one flat buffer laid out as q_opt's, so the soft update is one lerp.
         self.target_flat = flatten_parameters(list(self.q_target.parameters()))
-        self.replay = _Replay(self.shapes, config.buffer_size)
-        self.generator = torch.Generator().manual_seed(seed)
-        self.rng = np.random.default_rng(seed)
+        self.replay = _Replay(self.shapes, config.buffer_size, members=S)
+        self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
+        self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self._obs: dict[str, np.ndarray] | None = None
+
+    def _by_member(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {k: by_member(v, self.members) for k, v in obs.items()}
+
+    def _critics(self, q: GoalConditionedMLP, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Both critics of every member on that member's states ``(S, B, ...)``: ``(S, 2, B, |A|)``."""
+        S = self.members
+        twin = {k: v.unsqueeze(1).expand(S, 2, *v.shape[1:]).reshape(2 * S, *v.shape[1:]) for k, v in obs.items()}
+        out = q(twin, per_member=True)
+        return out.view(S, 2, *out.shape[1:])
 
     def start(self, obs: dict[str, np.ndarray]) -> None:
         """Begin from the env's reset observation."""
@@ -237,9 +281,10 @@ class SAC:
             raise RuntimeError("call start(obs) with the env's reset observation before collect()")
         finished = []
         for _ in range(self.config.rollout_steps):
-            obs = to_tensors(self._obs)
+            obs = self._by_member(to_tensors(self._obs))
             with torch.no_grad():
-                action = sample_actions(masked_logits(self.actor(obs), obs["action_mask"]), self.generator).numpy()
+                logits = masked_logits(self.actor(obs, per_member=True), obs["action_mask"])  # (S, N/S, |A|)
+                action = torch.cat([sample_actions(lg, gen) for lg, gen in zip(logits, self.generators)]).numpy()
             next_obs, reward, terminated, truncated, info = env.step(action)
             check_finite_reward(reward)
             done = np.logical_or(terminated, truncated)
@@ -257,6 +302,9 @@ class SAC:
     def update(self) -> dict[str, float]:
         """``gradient_steps`` SAC steps (none before ``learning_starts``); returns mean losses.
 
+        Each loss below is the sum over members of that member's loss; the members' parameters
+        are disjoint, so every member gets its own gradient.
+
         Raises
         ------
         NonFiniteError
@@ -266,23 +314,24 @@ class SAC:
         if self.replay.size < cfg.learning_starts:
             return {}
         sums = torch.zeros(4)
-        for obs, next_obs, action, reward, terminated in self.replay.sample(self.rng, cfg.batch_size,
+        for obs, next_obs, action, reward, terminated in self.replay.sample(self.rngs, cfg.batch_size,
                                                                             cfg.gradient_steps):
-            mask, next_mask = obs["action_mask"], next_obs["action_mask"]
-            alpha = self.log_alpha.exp().detach()
+            mask, next_mask = obs["action_mask"], next_obs["action_mask"]  # (S, B, |A|)
+            alpha = self.log_alpha.exp().detach()[:, None, None]  # α per member
             with torch.no_grad():
-                next_q = self.q_target(next_obs)
-                target = soft_target(reward, terminated, masked_logits(self.actor(next_obs), next_mask),
-                                     next_q[0], next_q[1], alpha=alpha, gamma=cfg.gamma)
-            a = action.unsqueeze(-1)
-            q_taken = self.q(obs).gather(-1, a.expand(2, -1, -1)).squeeze(-1)  # (2, B): Q_j(s, a)
-            q_loss = ((q_taken - target) ** 2).mean(-1).sum()  # Σ_j E[(Q_j(s, a) − y)²]
+                next_q = self._critics(self.q_target, next_obs)
+                next_logits = masked_logits(self.actor(next_obs, per_member=True), next_mask)
+                target = soft_target(reward, terminated, next_logits, next_q[:, 0], next_q[:, 1], alpha=alpha,
+                                     gamma=cfg.gamma)  # (S, B)
+            a = action[:, None, :, None].expand(-1, 2, -1, -1)
+            q_taken = self._critics(self.q, obs).gather(-1, a).squeeze(-1)  # (S, 2, B): Q_j(s, a)
+            q_loss = ((q_taken - target[:, None]) ** 2).mean(-1).sum()  # Σ_members Σ_j E[(Q_j(s, a) − y)²]
             optimizer_step(q_loss, self.q_opt, max_grad_norm=None, what="SAC critic loss")
 
-            logits = masked_logits(self.actor(obs), mask)
+            logits = masked_logits(self.actor(obs, per_member=True), mask)
             with torch.no_grad():
-                q1, q2 = self.q(obs)
-            pi_loss = actor_loss(logits, q1, q2, alpha=alpha)
+                q = self._critics(self.q, obs)
+            pi_loss = actor_loss(logits, q[:, 0], q[:, 1], alpha=alpha)
             optimizer_step(pi_loss, self.actor_opt, max_grad_norm=None, what="SAC actor loss")
 
             a_loss = alpha_loss(self.log_alpha, logits.detach(), mask, scale=cfg.target_entropy_scale)
@@ -290,14 +339,15 @@ class SAC:
 
             with torch.no_grad():
                 self.target_flat.lerp_(self.q_opt.flat, cfg.tau)  # θ̄ ← θ̄ + τ(θ − θ̄), both critics
-            sums += torch.stack([q_loss, pi_loss, a_loss, alpha]).detach()
+            sums += torch.stack([q_loss, pi_loss, a_loss, alpha.sum()]).detach() / self.members
         return dict(zip(("q", "actor", "alpha_loss", "alpha"), (sums / cfg.gradient_steps).tolist()))
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue training bit-for-bit (nets, optimisers, RNGs, replay, obs)."""
         nets = ("actor", "q", "q_target", "actor_opt", "q_opt", "alpha_opt", "replay")
         return {**{k: getattr(self, k).state_dict() for k in nets}, "log_alpha": self.log_alpha.detach().clone(),
-                "generator": self.generator.get_state(), "rng": self.rng.bit_generator.state, "obs": self._obs}
+                "generators": [g.get_state() for g in self.generators],
+                "rngs": [rng.bit_generator.state for rng in self.rngs], "obs": self._obs}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`."""
@@ -305,20 +355,52 @@ class SAC:
             getattr(self, k).load_state_dict(state[k])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
-        self.generator.set_state(state["generator"])
-        self.rng.bit_generator.state = state["rng"]
+        for gen, saved in zip(self.generators, state["generators"], strict=True):
+            gen.set_state(saved)
+        for rng, saved in zip(self.rngs, state["rngs"], strict=True):
+            rng.bit_generator.state = saved
         self._obs = state["obs"]
 
-    def policy(self, *, greedy: bool = False, seed: int = 0) -> SACPolicy:
-        """A frozen copy of the actor for evaluation (``act(obs, env)``)."""
-        return SACPolicy(self.actor, greedy=greedy, seed=seed)
+    def member(self, m: int) -> SAC:
+        """Member ``m`` as a learner of its own (population of one) in exactly its current state:
+        continuing it alone continues that member, and its :meth:`state_dict` is the checkpoint a
+        solo run of the same seed would have written."""
+        if not 0 <= m < self.members:
+            raise ValueError(f"member must be in [0, {self.members}), got {m}")
+        n = self.num_envs // self.members
+        solo = SAC(self.observation_space, n, config=self.config, seed=self.seeds[m])
+
+        def rows(module: torch.nn.Module, k: int) -> dict[str, torch.Tensor]:
+            return {name: t[k * m:k * (m + 1)].clone() for name, t in module.state_dict().items()}
+
+        def moments(opt: FlatAdam, k: int) -> dict[str, Any]:
+            return {"steps": opt.steps, **{key: member_flat(getattr(opt, key), opt.params, k * m, k * (m + 1))
+                                           for key in ("exp_avg", "exp_avg_sq")}}
+
+        size = self.replay.size
+        solo.load_state_dict({
+            "actor": rows(self.actor, 1), "q": rows(self.q, 2), "q_target": rows(self.q_target, 2),
+            "actor_opt": moments(self.actor_opt, 1), "q_opt": moments(self.q_opt, 2),
+            "alpha_opt": moments(self.alpha_opt, 1),
+            "replay": {"pos": self.replay.pos, "size": size, "rows": self.replay.rows[m:m + 1, :size].clone()},
+            "log_alpha": self.log_alpha.detach()[m:m + 1].clone(),
+            "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
+            "obs": None if self._obs is None else {k: v[m * n:(m + 1) * n].copy() for k, v in self._obs.items()},
+        })
+        return solo
+
+    def policy(self, *, greedy: bool = False, seed: int = 0, member: int = 0) -> SACPolicy:
+        """A frozen copy of member ``member``'s actor for evaluation (``act(obs, env)``)."""
+        if not 0 <= member < self.members:
+            raise ValueError(f"member must be in [0, {self.members}), got {member}")
+        return SACPolicy(member_slice(self.actor, member, member + 1), greedy=greedy, seed=seed)
 
 
 class SACPolicy:
     """Acts with a trained SAC actor (memoryless: ``reset``/``observe`` keep the common interface)."""
 
     def __init__(self, actor: GoalConditionedMLP, *, greedy: bool = False, seed: int = 0):
-        self.actor = copy.deepcopy(actor).eval()
+        self.actor = copy.deepcopy(actor).eval()  # one member: outputs (1, B, |A|)
         self.greedy = greedy
         self.generator = torch.Generator().manual_seed(seed)
 
@@ -329,7 +411,7 @@ class SACPolicy:
         """Actions for all envs over the valid actions."""
         t = to_tensors(obs)
         with torch.no_grad():
-            logits = masked_logits(self.actor(t), t["action_mask"])
+            logits = masked_logits(self.actor(t)[0], t["action_mask"])
             action = logits.argmax(-1) if self.greedy else sample_actions(logits, self.generator)
         return action.numpy()
 

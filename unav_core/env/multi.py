@@ -65,10 +65,25 @@ class MultiWorldVectorEnv(VectorEnv):
         """``(Σ N_i, K+1)`` bool: the actions each vehicle allows now."""
         return np.concatenate([env.action_masks() for env in self.envs])
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Reset every part; part ``i`` is seeded from ``(seed, i)`` so parts differ and runs repeat."""
-        seeds = ([int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(len(self.envs))]
-                 if seed is not None else [None] * len(self.envs))
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        """Reset every part. With one ``seed`` part ``i`` is seeded from ``(seed, i)``, so parts
+        differ and runs repeat; with one seed per part (gymnasium's list form), part ``i`` is reset
+        with ``seed[i]`` exactly as it would be alone (a population's members, see
+        :mod:`unav_core.agents.population`).
+
+        Raises
+        ------
+        ValueError
+            If a seed list does not have one seed per part.
+        """
+        if isinstance(seed, Sequence):
+            if len(seed) != len(self.envs):
+                raise ValueError(f"reset got {len(seed)} seeds for {len(self.envs)} parts")
+            seeds = [int(s) for s in seed]
+        elif seed is not None:
+            seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(len(self.envs))]
+        else:
+            seeds = [None] * len(self.envs)
         results = [env.reset(seed=s, options=options) for env, s in zip(self.envs, seeds)]
         return _cat([r[0] for r in results]), {"action_mask": self.action_masks()}
 
