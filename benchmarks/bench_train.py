@@ -79,12 +79,12 @@ def matmul_probe_gflops(repeats: int = 30) -> float:
 
 def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
     """G elements/s of one thread for the elementwise ops the learners are full of, on LSTM-gate-sized
-    tensors: ``tanh`` and a product of two tensors, at one step's (64 x 512) and one minibatch's
+    tensors: ``tanh``, ``sigmoid`` and a product of two tensors, at one step's (64 x 512) and one minibatch's
     (512 x 512) size. With the matmul probe this is the two-line roofline of this machine."""
     out = {}
     for rows in (64, 512):
         a, b = torch.randn(rows, 512), torch.randn(rows, 512)
-        for name, fn, args in (("tanh", torch.tanh, (a,)), ("mul", torch.mul, (a, b))):
+        for name, fn, args in (("tanh", torch.tanh, (a,)), ("sigmoid", torch.sigmoid, (a,)), ("mul", torch.mul, (a, b))):
             out[f"{name}_{rows}x512"] = rows * 512 / seconds_per_call(fn, *args, repeats=repeats) / 1e9
     return out
 

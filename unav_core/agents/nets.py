@@ -200,6 +200,12 @@ class _MaskedLSTM(torch.autograd.Function):
     that step), ``w_ih (4H, I)``, ``w_hh (4H, H)``, ``bias (4H,)`` (= b_ih + b_hh); gate order
     i, f, g, o as in ``nn.LSTM``. Returns the hidden states ``(L, B, H)``. No gradient flows
     to ``h0``, ``c0`` (truncated BPTT: the stored state is a constant) or ``keep``.
+
+    Both tanh of Eq. 15 and 17 are computed as tanh(z) = 2σ(2z) − 1, since ``torch.sigmoid``
+    costs half of ``torch.tanh`` or less on CPUs (``benchmarks/bench_lstm.py``): the candidate's
+    pre-activation is doubled in the weights, so one sigmoid covers all four gates, and the cell
+    state is carried doubled (c̃ = 2C, exact in floating point), so tanh(C_t) = 2σ(c̃_t) − 1.
+    The results equal ``nn.LSTM``'s to float32 rounding (tested to 1e-5).
     """
 
     @staticmethod
@@ -207,22 +213,27 @@ class _MaskedLSTM(torch.autograd.Function):
         L, B, _ = x.shape
         H = h0.shape[-1]
         x_proj = torch.addmm(bias, x.reshape(L * B, -1), w_ih.T).view(L, B, 4 * H)  # x_t W_ih + b, all steps
+        x_proj[..., 2 * H:3 * H] *= 2  # g's pre-activation doubled: σ(2z) gives tanh(z) below
+        w_hh_scaled = w_hh.clone()
+        w_hh_scaled[2 * H:3 * H] *= 2
         gates = torch.empty(L, B, 4 * H)  # activated i, f, g, o per step
-        state_in = torch.empty(L, B, 2, H)  # (h_{t−1}, C_{t−1}) entering step t, after the reset
-        state_out = torch.empty(L, B, 2, H)  # (h_t, C_t)
+        state_in = torch.empty(L, B, 2, H)  # (h_{t−1}, 2C_{t−1}) entering step t, after the reset
+        state_out = torch.empty(L, B, 2, H)  # (h_t, 2C_t)
         tanh_c = torch.empty(L, B, H)
         pre = torch.empty(B, 4 * H)
-        state = torch.stack([h0, c0], dim=1)
+        minus_one = torch.tensor(-1.0)
+        state = torch.stack([h0, 2 * c0], dim=1)
         steps = zip(keep.unsqueeze(-1).unbind(0), x_proj.unbind(0), state_in.unbind(0), gates.unbind(0),
                     state_out.unbind(0), tanh_c.unbind(0))  # per-step views, made once
         for keep_t, x_t, s_in, act, s_out, tanh_c_t in steps:
             torch.mul(state, keep_t, out=s_in)
-            torch.addmm(x_t, s_in[:, 0], w_hh.T, out=pre)  # pre-activations of i, f, g, o
-            torch.sigmoid(pre, out=act)  # Eq. 12–14: i_t, f_t, o_t (g's slot overwritten next)
+            torch.addmm(x_t, s_in[:, 0], w_hh_scaled.T, out=pre)  # pre-activations of i, f, 2·g, o
+            torch.sigmoid(pre, out=act)  # Eq. 12–14: i_t, f_t, o_t; σ(2z_g) in g's slot
             i, f, g, o = act.chunk(4, dim=-1)
-            torch.tanh(pre[:, 2 * H:3 * H], out=g)  # Eq. 15: candidate memory C̃_t
-            c = torch.mul(f, s_in[:, 1], out=s_out[:, 1]).addcmul_(i, g)  # Eq. 16: C_t = f_t ⊙ C_{t−1} + i_t ⊙ C̃_t
-            torch.mul(o, torch.tanh(c, out=tanh_c_t), out=s_out[:, 0])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
+            torch.add(minus_one, g, alpha=2, out=g)  # Eq. 15: C̃_t = tanh(z_g) = 2σ(2z_g) − 1
+            c2 = torch.mul(f, s_in[:, 1], out=s_out[:, 1]).addcmul_(i, g, value=2)  # Eq. 16, doubled: 2C_t
+            torch.add(minus_one, torch.sigmoid(c2, out=tanh_c_t), alpha=2, out=tanh_c_t)  # tanh(C_t)
+            torch.mul(o, tanh_c_t, out=s_out[:, 0])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
             state = s_out
         ctx.save_for_backward(x, keep, w_ih, w_hh)
         ctx.intermediates = gates, state_in, tanh_c
@@ -234,12 +245,13 @@ class _MaskedLSTM(torch.autograd.Function):
         gates, state_in, tanh_c = ctx.intermediates
         L, B, H = tanh_c.shape
         i, f, g, o = gates.chunk(4, dim=-1)
-        # σ' = σ(1 − σ) for i, f, o; tanh' = 1 − tanh² for g; all steps at once.
+        # σ' = σ(1 − σ) for i, f, o; tanh' = 1 − tanh² for g; all steps at once, from the forward's values.
         act_grad = gates * (1 - gates)
         act_grad[..., 2 * H:3 * H] = 1 - g * g
         act_grad = act_grad.view(L, B, 4, H)
         # ∂C_t/∂(i, f, g)_t = (C̃_t, C_{t−1}, i_t), times the activation derivative: d pre = dC ⊙ this.
         via_c = torch.stack([g, state_in[:, :, 1], i], dim=2).mul_(act_grad[:, :, :3])
+        via_c[:, :, 1] *= 0.5  # the carried cell state is 2C_{t−1}
         via_h = tanh_c * act_grad[:, :, 3]  # ∂h_t/∂o_t ⊙ σ'
         dh_dc = o * (1 - tanh_c * tanh_c)  # ∂h_t/∂C_t
         forget = f * keep  # ∂C_t/∂C_{t−1} through f_t, zero across a reset
