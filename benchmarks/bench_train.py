@@ -84,7 +84,8 @@ def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
     out = {}
     for rows in (64, 512):
         a, b = torch.randn(rows, 512), torch.randn(rows, 512)
-        for name, fn, args in (("tanh", torch.tanh, (a,)), ("sigmoid", torch.sigmoid, (a,)), ("mul", torch.mul, (a, b))):
+        ops = (("tanh", torch.tanh, (a,)), ("sigmoid", torch.sigmoid, (a,)), ("mul", torch.mul, (a, b)))
+        for name, fn, args in ops:
             out[f"{name}_{rows}x512"] = rows * 512 / seconds_per_call(fn, *args, repeats=repeats) / 1e9
     return out
 
