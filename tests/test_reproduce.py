@@ -14,7 +14,7 @@ import psutil
 import pytest
 
 from unav_core.cli import main
-from unav_core.reproduce import NotebookError, notebooks, reproduce
+from unav_core.reproduce import NotebookError, eta_seconds, notebooks, reproduce
 
 STUDY_TESTS = Path(__file__).resolve().parent / "study"
 sys.path.insert(0, str(STUDY_TESTS))
@@ -147,7 +147,7 @@ def test_stopping_reproduce_leaves_nothing_behind_and_a_rerun_resumes(tmp_path, 
     monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("PYTHONPATH", str(STUDY_TESTS))  # Ray workers import the run function
     cli = subprocess.Popen([sys.executable, "-c", CLI, str(books), str(repo), "reproduce", "--profile", "smoke",
-                            "--out-dir", str(tmp_path / "out"), "--executor", executor],
+                            "--no-estimate", "--out-dir", str(tmp_path / "out"), "--executor", executor],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         workers = worker_pids(tmp_path, [2, 3], driver=cli, timeout_s=150)
@@ -188,3 +188,46 @@ def test_executor_choice_is_checked():
         reproduce("smoke", executor="dask")
     with pytest.raises(ValueError, match="needs executor 'ray'"):
         reproduce("smoke", address="auto")
+
+
+def test_time_to_go_sums_the_last_timings_and_falls_back_on_the_training_estimate():
+    last = {"01_a.ipynb": 60.0, "02_b.ipynb": 600.0}
+    assert eta_seconds(["01_a.ipynb", "02_b.ipynb"], last, None) == 660.0
+    assert eta_seconds([], {}, None) == 0.0
+    # 03 was never timed: the training still to do (900 s) is added once to the 600 s of 02
+    assert eta_seconds(["02_b.ipynb", "03_c.ipynb"], last, 900.0) == 1500.0
+    assert eta_seconds(["02_b.ipynb", "03_c.ipynb"], last, -50.0) == 600.0  # training past its estimate
+    assert eta_seconds(["03_c.ipynb"], last, None) is None
+
+
+def test_notebooks_get_only_declared_parameters_over_an_encrypted_kernel(tmp_path, monkeypatch, capfd, caplog):
+    """No "Passed unknown parameter" for a notebook without ``executor``/``address``, no plain-TCP kernel
+    warning; the progress line and ``timings.json`` name each notebook, and a skipped one as skipped."""
+    import json
+
+    import nbformat
+
+    import unav_core.reproduce as rep
+
+    book = nbformat.v4.new_notebook()
+    book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    params = nbformat.v4.new_code_cell('profile = "quick"\nout_dir = ".."')
+    params.metadata["tags"] = ["parameters"]
+    book.cells = [params, nbformat.v4.new_code_cell("print(sorted(k for k in dir() if not k.startswith('_')))")]
+    folder = tmp_path / "nbs"
+    folder.mkdir()
+    nbformat.write(book, folder / "01_quiet.ipynb")
+    monkeypatch.setattr(rep, "NOTEBOOK_DIR", folder)
+    logs: list[str] = []
+    caplog.set_level("INFO")
+    reproduce("smoke", out_dir=tmp_path, runs_dir=tmp_path / "runs", log=logs.append)
+    err = capfd.readouterr().err + caplog.text
+    assert "unknown parameter" not in err and "without encryption" not in err, err
+    executed = nbformat.read(tmp_path / "runs" / "01_quiet.ipynb", as_version=4)
+    injected = next(c for c in executed.cells if "injected-parameters" in c.metadata.get("tags", []))
+    assert "profile" in injected.source and "executor" not in injected.source and "address" not in injected.source
+    assert logs[1].startswith("[1/1] 01_quiet.ipynb done in ") and "min elapsed, about 0 min to go" in logs[1]
+    timings = json.loads((tmp_path / "runs" / "timings.json").read_text())
+    assert list(timings["notebooks_s"]) == ["01_quiet.ipynb"] and timings["skipped"] == []
+    reproduce("smoke", out_dir=tmp_path, runs_dir=tmp_path / "runs", log=logs.append)
+    assert json.loads((tmp_path / "runs" / "timings.json").read_text())["skipped"] == ["01_quiet.ipynb"]

@@ -55,7 +55,7 @@ def _reproduce(args) -> int:
 
     try:
         reproduce(args.profile, out_dir=args.out_dir, only=args.only, force=args.force,
-                  executor=args.executor, address=args.address)
+                  executor=args.executor, address=args.address, estimate=args.estimate)
     except NotebookError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -66,15 +66,11 @@ def _reproduce(args) -> int:
 
 
 def _estimate(args) -> int:
-    from .study.estimate import estimate_training
-    from .study.runs import budget_specs, generalization_specs, study_specs
-    from .study.worlds import get_study
+    from .study.estimate import estimate_profile
 
-    study = get_study(args.profile)
-    specs = study_specs(study) + generalization_specs(study) + budget_specs(study, args.budget_methods)
-    study.prepare()
-    workers = args.workers or study.profile.workers
-    print(estimate_training(specs, workers=workers, probe_episodes=args.probe_episodes).summary())
+    methods = {} if args.budget_methods is None else {"budget_methods": args.budget_methods}
+    print(estimate_profile(args.profile, workers=args.workers, probe_episodes=args.probe_episodes,
+                           **methods).summary())
     return 0
 
 
@@ -120,13 +116,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--address", default=None,
                    help="Ray cluster to join with --executor ray ('auto': the one `ray start` runs here; "
                         "default: a private Ray on this machine)")
+    r.add_argument("--no-estimate", dest="estimate", action="store_false",
+                   help="skip the training estimate printed before the first notebook (short probe runs)")
     r.set_defaults(fn=_reproduce)
     add_train_subcommands(sub)
     e = sub.add_parser("estimate", help="measured estimate of a profile's training time (short probe runs)")
     e.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     e.add_argument("--probe-episodes", type=int, default=300, help="episodes of each method's probe run")
     e.add_argument("--workers", type=int, default=None, help="runs trained at once (default: the profile's)")
-    e.add_argument("--budget-methods", nargs="*", default=["proposed", "ppo_lstm", "ppo"],
+    e.add_argument("--budget-methods", nargs="*", default=None,
                    help="methods of notebook 13's budget runs (it picks the proposed method and the two "
                         "strongest baselines of Table 6; default: the quick profile's pick)")
     e.set_defaults(fn=_estimate)

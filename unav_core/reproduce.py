@@ -11,6 +11,14 @@ with its process group (the local grid workers; they also die with the kernel if
 killed outright, see :func:`unav_core.study.executors.exit_with_parent`), and
 :class:`ReproductionInterruptedError` says where it stopped. Running the same command again resumes:
 finished notebooks are skipped and finished grid runs are read from the cache.
+
+With ``estimate=True`` (the ``unav reproduce`` default) the measured training estimate of
+:mod:`unav_core.study.estimate` is printed before the first notebook; after each notebook a
+line gives the time elapsed and the time still to go (:func:`eta_seconds`). Per-notebook wall
+times and the estimate go to ``runs/<profile>/timings.json``, rewritten after every notebook.
+
+Each notebook receives only the parameters its ``parameters`` cell declares, and its kernel
+talks to papermill over CurveZMQ-encrypted sockets (``transport_encryption = "required"``).
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from functools import cache
 from pathlib import Path
 
 from .cache import REPO_ROOT, atomic_write_text
@@ -51,6 +60,50 @@ def notebooks(selection: list[str] | None = None) -> list[Path]:
     return books
 
 
+def eta_seconds(remaining: list[str], last_timings: dict[str, float], training_left_s: float | None
+                ) -> float | None:
+    """Seconds still to go for the ``remaining`` notebooks.
+
+    Each remaining notebook counts its time in the last recorded run (``last_timings``, by
+    name); where any has none, the training estimate still to do (``training_left_s``) is added
+    once for them all. ``None`` when a notebook has no recorded time and there is no estimate.
+    """
+    known = sum(last_timings[b] for b in remaining if b in last_timings)
+    if all(b in last_timings for b in remaining):
+        return known
+    return None if training_left_s is None else known + max(training_left_s, 0.0)
+
+
+def _last_timings(runs_dir: Path) -> dict[str, float]:
+    """Per-notebook seconds of the last recorded run in ``runs_dir`` (notebooks that ran, not skipped)."""
+    path = runs_dir / "timings.json"
+    if not path.exists():
+        return {}
+    recorded = json.loads(path.read_text())
+    return {name: s for name, s in recorded.get("notebooks_s", {}).items()
+            if name not in recorded.get("skipped", [])}
+
+
+@cache
+def _encrypted_kernel_manager() -> type:
+    """papermill's kernel manager with CurveZMQ transport encryption required (no plain-TCP kernel)."""
+    from jupyter_client.manager import AsyncKernelManager
+    from traitlets import default
+
+    class EncryptedKernelManager(AsyncKernelManager):
+        @default("transport_encryption")
+        def _transport_encryption_default(self) -> str:
+            return "required"
+
+    return EncryptedKernelManager
+
+
+def declared_parameters(pm, book: Path, parameters: dict) -> dict:
+    """The entries of ``parameters`` that ``book``'s ``parameters`` cell declares."""
+    names = pm.inspect_notebook(str(book))
+    return {k: v for k, v in parameters.items() if k in names}
+
+
 def _stamp(book: Path, parameters: dict) -> str:
     payload = json.dumps({"nb": hashlib.sha256(book.read_bytes()).hexdigest(), "code": code_version(),
                           "params": parameters}, sort_keys=True)
@@ -77,7 +130,7 @@ def _stop_signals_interrupt() -> Iterator[None]:
 
 def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: Path | None = None,
               only: list[str] | None = None, force: bool = False, executor: str = "local",
-              address: str | None = None, log=print) -> list[Path]:
+              address: str | None = None, estimate: bool = False, log=print) -> list[Path]:
     """Execute the notebooks with papermill for ``profile``.
 
     Parameters
@@ -94,8 +147,12 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
         Re-run even notebooks whose inputs are unchanged.
     executor, address
         Where the experiment grid runs (``"local"`` or ``"ray"``, and the Ray cluster's address),
-        passed to the notebooks as parameters. They change where runs execute, not their results,
-        so they are not part of a notebook's skip stamp.
+        passed to the notebooks that declare them. They change where runs execute, not their
+        results, so they are not part of a notebook's skip stamp.
+    estimate
+        First measure and print the training estimate
+        (:func:`~unav_core.study.estimate.estimate_profile`; it builds the worlds, which the
+        notebooks then read from the cache).
 
     Returns
     -------
@@ -121,28 +178,46 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
     parameters = {"profile": profile, "out_dir": str(out_dir)}
     placement = {"executor": executor, "address": address}
     books = notebooks(only)
-    done: list[Path] = []
-    timings: dict[str, float] = {}
+    last = _last_timings(runs_dir)
+    record: dict = {"profile": profile, "notebooks_s": {}, "skipped": []}
     start = time.perf_counter()
+    if estimate:
+        from .study.estimate import estimate_profile
+
+        training = estimate_profile(profile)
+        log(f"training estimate, measured before the start:\n{training.summary()}")
+        record["estimate"] = training.record()
+    to_run = [b.name for b in books if force or not _up_to_date(b, parameters, runs_dir)]
+    done: list[Path] = []
     with _stop_signals_interrupt(), _PeakMemory() as memory:
         for i, book in enumerate(books, 1):
             t0 = time.perf_counter()
             try:
                 done.append(_run_notebook(pm, book, i, len(books), parameters, placement, runs_dir,
-                                          force=force, log=log))
-                timings[book.name] = round(time.perf_counter() - t0, 1)
+                                          run=book.name in to_run, log=log))
             except KeyboardInterrupt:
                 (runs_dir / f".{book.stem}.stamp").unlink(missing_ok=True)
                 raise ReproductionInterruptedError(
                     f"stopped during {book.name} (notebook {i} of {len(books)}; {len(done)} finished before "
                     f"it): its kernel and grid workers are stopped. Run the same command again to resume "
                     f"(finished notebooks are skipped, finished grid runs come from the cache)") from None
+            record["notebooks_s"][book.name] = round(time.perf_counter() - t0, 1)
+            if book.name not in to_run:
+                record["skipped"].append(book.name)
+                continue
+            elapsed = time.perf_counter() - start
+            training_left = record["estimate"]["wall_s"] - elapsed if estimate else None
+            eta = eta_seconds([b.name for b in books[i:] if b.name in to_run], last, training_left)
+            log(f"[{i}/{len(books)}] {book.name} done in {record['notebooks_s'][book.name]:.0f} s; "
+                f"{elapsed / 60:.1f} min elapsed, " + ("time to go unknown (no earlier timings, no estimate)"
+                                                        if eta is None else f"about {eta / 60:.0f} min to go"))
+            atomic_write_text(runs_dir / "timings.json", json.dumps(record, indent=2) + "\n")
     total = time.perf_counter() - start
     log(f"all {len(books)} notebooks in {total / 60:.1f} min; peak memory of the process tree "
         f"{memory.peak_bytes / 2**30:.2f} GiB")
-    atomic_write_text(runs_dir / "timings.json", json.dumps(
-        {"profile": profile, "notebooks_s": timings, "total_s": round(total, 1),
-         "peak_memory_gib": round(memory.peak_bytes / 2**30, 2), "code_version": code_version()}, indent=2) + "\n")
+    record.update(total_s=round(total, 1), peak_memory_gib=round(memory.peak_bytes / 2**30, 2),
+                  code_version=code_version())
+    atomic_write_text(runs_dir / "timings.json", json.dumps(record, indent=2) + "\n")
     return done
 
 
@@ -173,25 +248,31 @@ class _PeakMemory:
         self._thread.join()
 
 
+def _up_to_date(book: Path, parameters: dict, runs_dir: Path) -> bool:
+    """Whether ``book``'s executed copy is current: its stamp matches and it is not always run."""
+    target, stamp_file = runs_dir / book.name, runs_dir / f".{book.stem}.stamp"
+    always = json.loads(book.read_text(encoding="utf-8")).get("metadata", {}).get("unav", {}).get("always_run")
+    return (not always and target.exists() and stamp_file.exists()
+            and stamp_file.read_text() == _stamp(book, parameters))
+
+
 def _run_notebook(pm, book: Path, i: int, n: int, parameters: dict, placement: dict, runs_dir: Path, *,
-                  force: bool, log) -> Path:
-    """Execute one notebook unless its stamp says its inputs are unchanged; return its executed copy."""
+                  run: bool, log) -> Path:
+    """Execute one notebook (unless ``run`` is false: its inputs are unchanged); return its executed copy."""
     target = runs_dir / book.name
     stamp_file = runs_dir / f".{book.stem}.stamp"
-    stamp = _stamp(book, parameters)
-    always = json.loads(book.read_text(encoding="utf-8")).get("metadata", {}).get("unav", {}).get("always_run")
-    if not force and not always and target.exists() and stamp_file.exists() and stamp_file.read_text() == stamp:
+    if not run:
         log(f"[{i}/{n}] {book.name}: inputs unchanged since the last successful run, skipped")
         return target
     log(f"[{i}/{n}] {book.name} (profile {parameters['profile']}) ...")
-    t0 = time.perf_counter()
     try:
-        pm.execute_notebook(str(book), str(target), parameters={**parameters, **placement},
-                            cwd=str(NOTEBOOK_DIR), kernel_name="python3", progress_bar=True, log_output=False)
+        pm.execute_notebook(str(book), str(target), parameters=declared_parameters(pm, book, {**parameters,
+                                                                                             **placement}),
+                            cwd=str(NOTEBOOK_DIR), kernel_name="python3", progress_bar=True, log_output=False,
+                            kernel_manager_class=_encrypted_kernel_manager())
     except pm.PapermillExecutionError as exc:
         stamp_file.unlink(missing_ok=True)
         raise NotebookError(f"{book.name} failed in cell {exc.exec_count}: {exc.ename}: {exc.evalue}"
                              f"\n(executed copy with the traceback: {target})") from None
-    atomic_write_text(stamp_file, stamp)
-    log(f"[{i}/{n}] {book.name} done in {time.perf_counter() - t0:.0f} s")
+    atomic_write_text(stamp_file, _stamp(book, parameters))
     return target

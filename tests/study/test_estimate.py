@@ -1,10 +1,18 @@
-"""The measured training-time estimate: the schedule by hand, the probes on the tiny real study."""
+"""The measured training-time estimate: schedule, core sharing and episode scaling by hand; probes on the tiny study."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
-from unav_core.study.estimate import GROUP_COLUMNS, estimate_training, schedule_seconds
+from unav_core.study.estimate import (
+    GROUP_COLUMNS,
+    estimate_training,
+    run_seconds,
+    schedule_seconds,
+    sharing_copies,
+)
 from unav_core.study.grid import RunSpec, run_grid
 from unav_core.study.runs import run_spec
 
@@ -19,6 +27,17 @@ def test_schedule_puts_the_longest_runs_first_on_the_worker_that_frees_up_first(
         schedule_seconds([1.0], 0)
 
 
+def test_probe_copies_are_the_workers_that_share_the_cores():
+    assert sharing_copies(2, cores=2) == 2
+    assert sharing_copies(8, cores=2) == 2  # at most one copy per core
+    assert sharing_copies(1, cores=16) == 1
+
+
+def test_a_run_costs_its_episodes_times_steps_per_episode_times_seconds_per_step():
+    assert run_seconds(0.002, 40.0, 10_000) == pytest.approx(800.0)  # 400,000 env steps at 2 ms
+    assert run_seconds(0.002, 96.0, 10_000) == pytest.approx(1920.0)  # every episode at a 96-step limit
+
+
 def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     def spec(kind, method, seed=0):
         return RunSpec(kind, method, "erbil", seed, ("congestion",), "tiny")
@@ -27,17 +46,23 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     assert not run_grid([finished], run_spec, workers=1, progress=False).failed
     specs = [finished, spec("train_eval", "proposed", 1), spec("train_eval", "sac"), spec("plan_eval", "astar"),
              spec("budget", "ppo")]
-    est = estimate_training(specs, workers=2, probe_episodes=20, progress=False)
+    est = estimate_training(specs, workers=2, cores=2, probe_episodes=20, progress=False)
     g = est.groups.set_index(["kind", "method"])
     assert list(est.groups.columns) == list(GROUP_COLUMNS)
     assert set(g.index) == {("train_eval", "proposed"), ("train_eval", "sac"), ("budget", "ppo")}  # planners free
     assert g.loc[("train_eval", "proposed"), ["runs", "to_run"]].tolist() == [2, 1]
     assert g["episodes"].tolist() == [40, 40, 60]  # the profile's train_episodes; budget_episodes
-    assert (g["s_per_episode"] > 0).all() and (g["probe_episodes"] == 20).all()
+    assert (g["s_per_env_step"] > 0).all() and (g["probe_episodes"] == 20).all() and est.copies == 2
+    assert (g["steps_per_episode"] >= 1).all() and (g["limit_steps_per_episode"] >= g["steps_per_episode"]).all()
+    assert g["s_per_episode"].tolist() == pytest.approx((g["s_per_env_step"] * g["steps_per_episode"]).tolist())
     run_s = g["s_per_episode"] * g["episodes"]
+    limit_s = g["s_per_env_step"] * g["limit_steps_per_episode"] * g["episodes"]
     assert g["worker_s"].tolist() == pytest.approx((run_s * g["to_run"]).tolist())
+    assert g["worker_s_at_limit"].tolist() == pytest.approx((limit_s * g["to_run"]).tolist())
     assert est.worker_s == pytest.approx(run_s.sum())
     assert est.wall_s == pytest.approx(schedule_seconds(run_s.tolist(), 2))
-    assert "on 2 worker(s)" in est.summary()
+    assert est.wall_s_at_limit == pytest.approx(schedule_seconds(limit_s.tolist(), 2))
+    assert "on 2 worker(s)" in est.summary() and "2 side by side" in est.summary()
+    assert json.loads(json.dumps(est.record()))["groups"][0]["kind"] == "train_eval"
     with pytest.raises(ValueError, match="probe_episodes must be at least 1, got 0"):
         estimate_training(specs, workers=2, probe_episodes=0)

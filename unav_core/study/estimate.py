@@ -1,30 +1,46 @@
 """Measured estimate of a profile's training time, before it runs.
 
 Runs that train alike — one method, one run kind (``train_eval``, ``loco``, ``spatial``,
-``budget``) — cost about the same per training episode; methods do not (a discrete-SAC episode
-costs several times a PPO one: it takes gradient steps every env step). :func:`estimate_training`
-therefore trains one short probe per such group, on the training env of the group's first
-run (its real world, sampler, reward and learner; nothing is written to the cache), and
-scales the probe's seconds per episode by the episodes of a run and by the group's runs that
-have no stored result yet (finished runs are skipped by the grid, so they cost nothing). The
-wall time on W workers is the longest-first greedy schedule of those runs
-(:func:`schedule_seconds`).
+``budget``) — cost about the same per env step; methods do not (a discrete-SAC step costs
+several PPO steps: it takes gradient steps every env step). :func:`estimate_training` trains
+one short probe per such group, on the training env of the group's first run still to do (its
+real world, sampler, reward and learner; nothing is written to the cache), and predicts a
+run's time as
 
-Not counted: planners, held-out evaluation, building the worlds (SUMO traffic, task sets), and
-the slow-down when workers share the cores. A probe's cost per episode is that of an early,
-untrained policy; later episodes get shorter or longer as the policy learns, so the estimate
-is only as good as a short probe: ``unav estimate`` prints every group's probe so a reader
-can judge.
+    run seconds = episodes × steps per episode × seconds per env step.
+
+* **Seconds per env step** are measured in the probe's second half (start-up and SAC's replay
+  warm-up fall in the first), with ``min(workers, cores)`` copies of the probe training side
+  by side in forked processes (:func:`sharing_copies`), as the grid's workers share the cores
+  of one machine: the mean over the copies carries the slow-down of shared caches and memory
+  bandwidth. Seconds per env step hardly change over training (a PPO update follows every
+  ``rollout_steps × N`` env steps, SAC takes a fixed number of gradient steps per env step).
+* **Steps per episode** come from the probe's second half too. They may change over a run:
+  a policy that learns reaches goals sooner, one that collapses into waiting runs every
+  episode to its step limit (as some SAC runs do). The estimate therefore also gives an upper
+  bound, every episode at the mean step limit of the tasks the run trains on
+  (``limit_steps_per_episode``; the env's sampler pool: a uniform sampler's ``indices``, else
+  each world's training split).
+
+A group's runs are skipped where a stored result exists (the grid skips them too). The wall
+time on W workers is the longest-first greedy schedule of those runs (:func:`schedule_seconds`).
+
+Not counted: planners, held-out evaluation and building the worlds (SUMO traffic, task sets).
+``unav estimate`` prints every group's probe so a reader can judge, and ``unav reproduce``
+records the estimate in ``timings.json`` beside the measured times.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
+import multiprocessing
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
@@ -32,7 +48,8 @@ from ..agents.train import train
 from .grid import RunSpec, result_path, run_key
 from .runs import run_configs, training_env
 
-GROUP_COLUMNS = ("kind", "method", "runs", "to_run", "episodes", "probe_episodes", "s_per_episode", "worker_s")
+GROUP_COLUMNS = ("kind", "method", "runs", "to_run", "episodes", "probe_episodes", "s_per_env_step",
+                 "steps_per_episode", "limit_steps_per_episode", "s_per_episode", "worker_s", "worker_s_at_limit")
 """Columns of :attr:`TrainingEstimate.groups`, one row per (kind, method) group."""
 
 
@@ -52,6 +69,77 @@ def schedule_seconds(durations: Sequence[float], workers: int) -> float:
     return max(loads)
 
 
+def sharing_copies(workers: int, cores: int | None = None) -> int:
+    """Probe copies run side by side: the grid's workers that share this machine's cores at once."""
+    return max(1, min(workers, cores or os.cpu_count() or 1))
+
+
+def run_seconds(s_per_env_step: float, steps_per_episode: float, episodes: int) -> float:
+    """Seconds of one run: ``episodes × steps_per_episode × s_per_env_step``."""
+    return episodes * steps_per_episode * s_per_env_step
+
+
+@dataclass(frozen=True)
+class Probe:
+    """What one probe measured."""
+
+    s_per_env_step: float
+    """Wall seconds per env step in the probe's second half (mean over the copies run side by side)."""
+    steps_per_episode: float
+    """Mean steps of the episodes finished in the probe's second half."""
+    limit_steps_per_episode: float
+    """Mean step limit of the tasks the run trains on."""
+
+
+def _mean_step_limit(env, configs) -> float:
+    """Mean step limit of the tasks ``env``'s samplers draw from."""
+    limits = []
+    for sub in getattr(env, "envs", [env]):  # a multi-world env holds one env per world
+        idx = getattr(sub.sampler, "indices", None)
+        idx = sub.tasks.indices(split="train") if idx is None else idx
+        limits.append(configs.env.step_limit(sub.tasks.hops[idx]))
+    return float(np.concatenate(limits).mean())
+
+
+def _probe_once(spec: RunSpec, episodes: int) -> tuple[float, float, float]:
+    """One probe run: seconds per env step and steps per episode in its second half, the mean step limit."""
+    configs = run_configs(spec)
+    env = training_env(spec, configs)
+    finished_at = {}  # update count -> time the update ended
+    probe = train(env, configs.learner,
+                  config=replace(configs.train, total_episodes=episodes, snapshot_episodes=(), progress=False),
+                  callback=lambda update, _: finished_at.setdefault(update, time.perf_counter()))
+    log = probe.log
+    collected_in = log["update"].to_numpy()  # the update (0-based) each episode finished in
+    half = int(collected_in[len(collected_in) // 2])
+    later = log[collected_in > half]
+    if later.empty:  # the whole probe finished within one update
+        later = log
+        s_per_step = probe.wall_s / max(probe.env_steps, 1)
+    else:  # updates half + 2 .. updates (1-based) collected the later episodes; each takes the same env steps
+        later_steps = (probe.updates - half - 1) * probe.env_steps / probe.updates
+        s_per_step = (finished_at[probe.updates] - finished_at[half + 1]) / later_steps
+    return s_per_step, float(later["steps"].mean()), _mean_step_limit(env, configs)
+
+
+def _probe_copy(args: tuple[RunSpec, int]) -> tuple[float, float, float]:
+    return _probe_once(*args)
+
+
+def probe_run(spec: RunSpec, *, episodes: int, copies: int = 1) -> Probe:
+    """Probe ``spec``'s training for ``episodes`` episodes, ``copies`` copies side by side.
+
+    The copies are the same run (same seed, the same episodes), forked once this process has
+    built the run's world, so they start together on warm caches.
+    """
+    if copies == 1:
+        return Probe(*_probe_once(spec, episodes))
+    training_env(spec, run_configs(spec))  # builds the world once, in the study's cache the forks inherit
+    with multiprocessing.get_context("fork").Pool(copies) as pool:
+        results = pool.map(_probe_copy, [(spec, episodes)] * copies)
+    return Probe(float(np.mean([r[0] for r in results])), *results[0][1:])  # the copies' episodes are identical
+
+
 @dataclass(frozen=True)
 class TrainingEstimate:
     """What :func:`estimate_training` measured and extrapolated."""
@@ -59,8 +147,12 @@ class TrainingEstimate:
     groups: pd.DataFrame
     """One row per (kind, method) group: :data:`GROUP_COLUMNS`."""
     workers: int
+    copies: int
+    """Probe copies run side by side (:func:`sharing_copies`)."""
     wall_s: float
     """Makespan of the runs still to do on ``workers`` workers (:func:`schedule_seconds`)."""
+    wall_s_at_limit: float
+    """The same if every episode ran to its step limit (the upper bound)."""
 
     @property
     def worker_s(self) -> float:
@@ -69,33 +161,25 @@ class TrainingEstimate:
 
     def summary(self) -> str:
         """The per-group table and the totals, as printed by ``unav estimate``."""
-        table = self.groups.assign(s_per_episode=self.groups["s_per_episode"].round(4),
-                                   worker_s=self.groups["worker_s"].round(0))
-        return (f"{table.to_string(index=False)}\n"
+        g = self.groups
+        table = g.assign(s_per_env_step=(g["s_per_env_step"] * 1e6).round(1), s_per_episode=g["s_per_episode"].round(4),
+                         **{c: g[c].round(1) for c in ("steps_per_episode", "limit_steps_per_episode")},
+                         **{c: g[c].round(0) for c in ("worker_s", "worker_s_at_limit")})
+        return (f"{table.rename(columns={'s_per_env_step': 'us_per_env_step'}).to_string(index=False)}\n"
                 f"training still to do: {self.worker_s / 3600:.2f} worker-hours, about {self.wall_s / 3600:.2f} h "
-                f"on {self.workers} worker(s) (probes of {int(self.groups['probe_episodes'].max())} episodes; "
+                f"on {self.workers} worker(s); at most {self.wall_s_at_limit / 3600:.2f} h if every episode ran to "
+                f"its step limit (probes of {int(g['probe_episodes'].max())} episodes, {self.copies} side by side; "
                 f"planners, evaluation and world building not counted)")
 
-
-def probe_seconds_per_episode(spec: RunSpec, *, episodes: int) -> float:
-    """Wall seconds per training episode in the second half of a fresh ``episodes``-episode run of
-    ``spec``'s training: start-up and SAC's replay warm-up (no gradient steps before
-    ``learning_starts``) fall in the first half and are not counted."""
-    configs = run_configs(spec)
-    finished_at = {}  # update count -> time the update ended
-    probe = train(training_env(spec, configs), configs.learner,
-                  config=replace(configs.train, total_episodes=episodes, snapshot_episodes=(), progress=False),
-                  callback=lambda update, _: finished_at.setdefault(update, time.perf_counter()))
-    collected_in = probe.log["update"].to_numpy()  # the update (0-based) each episode finished in
-    half = int(collected_in[len(collected_in) // 2])
-    later = int((collected_in > half).sum())
-    if later == 0:  # the whole probe finished within one update
-        return probe.wall_s / max(probe.episodes, 1)
-    return (finished_at[probe.updates] - finished_at[half + 1]) / later
+    def record(self) -> dict:
+        """The estimate as plain JSON values (``unav reproduce`` keeps it in ``timings.json``)."""
+        return {"workers": self.workers, "copies": self.copies, "wall_s": round(self.wall_s, 1),
+                "wall_s_at_limit": round(self.wall_s_at_limit, 1), "worker_s": round(self.worker_s, 1),
+                "groups": self.groups.replace({math.nan: None}).to_dict(orient="records")}
 
 
 def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes: int = 300,
-                      progress: bool = True) -> TrainingEstimate:
+                      cores: int | None = None, progress: bool = True) -> TrainingEstimate:
     """Estimate the training time of the learned runs among ``specs`` (planner runs are free).
 
     Parameters
@@ -107,6 +191,8 @@ def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes:
         Runs trained at once.
     probe_episodes
         Episodes of each group's probe run.
+    cores
+        Cores of the machine the workers share (default: ``os.cpu_count()``).
     progress
         Show a progress bar over the probes.
 
@@ -119,18 +205,46 @@ def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes:
         raise ValueError(f"probe_episodes must be at least 1, got {probe_episodes}")
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
+    copies = sharing_copies(workers, cores)
     groups: dict[tuple[str, str], list[RunSpec]] = {}
     for spec in dict.fromkeys(specs):
         if spec.kind != "plan_eval":
             groups.setdefault((spec.kind, spec.method), []).append(spec)
-    rows, durations = [], []
+    rows, durations, at_limit = [], [], []
     for (kind, method), members in tqdm(groups.items(), desc="probes", disable=not progress):
         to_run = [s for s in members if not result_path(run_key(s)).exists()]
         episodes = run_configs(members[0]).train.total_episodes
-        per_episode = probe_seconds_per_episode(to_run[0], episodes=probe_episodes) if to_run else math.nan
-        run_s = per_episode * episodes if to_run else 0.0
+        probe = probe_run(to_run[0], episodes=probe_episodes, copies=copies) if to_run else Probe(*[math.nan] * 3)
+        limit_steps = max(probe.limit_steps_per_episode, probe.steps_per_episode)
+        run_s, limit_s = (run_seconds(probe.s_per_env_step, steps, episodes) if to_run else 0.0
+                          for steps in (probe.steps_per_episode, limit_steps))
         durations += [run_s] * len(to_run)
+        at_limit += [limit_s] * len(to_run)
         rows.append(dict(zip(GROUP_COLUMNS, (kind, method, len(members), len(to_run), episodes, probe_episodes,
-                                             per_episode, run_s * len(to_run)))))
+                                             probe.s_per_env_step, probe.steps_per_episode, limit_steps,
+                                             probe.s_per_env_step * probe.steps_per_episode, run_s * len(to_run),
+                                             limit_s * len(to_run)))))
     table = pd.DataFrame(rows, columns=list(GROUP_COLUMNS))
-    return TrainingEstimate(table, workers, schedule_seconds(durations, workers))
+    return TrainingEstimate(table, workers, copies, schedule_seconds(durations, workers),
+                            schedule_seconds(at_limit, workers))
+
+
+DEFAULT_BUDGET_METHODS = ("proposed", "ppo_lstm", "ppo")
+"""Methods of notebook 13's budget runs assumed by :func:`estimate_profile` (the quick profile's pick:
+the proposed method and the two strongest baselines of Table 6)."""
+
+
+def estimate_profile(profile: str, *, workers: int | None = None, probe_episodes: int = 300,
+                     budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS, progress: bool = True
+                     ) -> TrainingEstimate:
+    """:func:`estimate_training` of a profile's whole study: the main grid, the generalization runs
+    and the budget runs of ``budget_methods``, on ``workers`` (default: the profile's). Builds the
+    profile's worlds first (cached, so the reproduction then reads them)."""
+    from .runs import budget_specs, generalization_specs, study_specs
+    from .worlds import get_study
+
+    study = get_study(profile)
+    specs = study_specs(study) + generalization_specs(study) + budget_specs(study, list(budget_methods))
+    study.prepare()
+    return estimate_training(specs, workers=workers or study.profile.workers, probe_episodes=probe_episodes,
+                             progress=progress)
