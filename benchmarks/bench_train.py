@@ -201,6 +201,7 @@ def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
     """env-steps/s of sb3-contrib RecurrentPPO on the same env, LSTM-128, T = 32, 4 epochs."""
     try:
         from sb3_contrib import RecurrentPPO
+        from stable_baselines3.common.logger import Logger
 
         from unav_core.env.sb3 import SB3VecEnv
     except ImportError as err:
@@ -212,6 +213,7 @@ def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
                          policy_kwargs=dict(lstm_hidden_size=128, n_lstm_layers=1, shared_lstm=True,
                                             enable_critic_lstm=False, net_arch=[]),
                          seed=0, device="cpu", verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-<date> log folder in the system temp
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     rate = model.num_timesteps / (time.perf_counter() - t0)

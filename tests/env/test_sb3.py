@@ -14,6 +14,14 @@ from unav_core.env import NavVectorEnv
 from unav_core.env.sb3 import SB3VecEnv
 
 
+@pytest.fixture(autouse=True)
+def sb3_logs_in_tmp_path(tmp_path, monkeypatch):
+    """SB3 makes a log folder on every ``learn``, by default ``SB3-<date>`` in the system temp folder:
+    ``SB3_LOGDIR`` puts it in the test's own."""
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))
+    return tmp_path / "sb3"
+
+
 def _success_rate(world, choose) -> float:
     """Success over every held-out task of ``world``, one episode each, with ``choose(obs, env) -> action``."""
     env = gym.make("IraqiUNav-v0", world=world)
@@ -82,13 +90,14 @@ def test_adapter_replaces_a_masked_action_by_wait(nav_world):
     np.testing.assert_array_equal(a[1], b[1])
 
 
-def test_sb3_learners_run_through_the_adapter(nav_world):
+def test_sb3_learners_run_through_the_adapter(nav_world, sb3_logs_in_tmp_path):
     torch.set_num_threads(1)
     for algo in (PPO, MaskablePPO):
         vec = SB3VecEnv(NavVectorEnv(8, world=nav_world), seed=0)
         model = algo("MultiInputPolicy", vec, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
         model.learn(512)
         assert model.num_timesteps >= 512
+        assert model.logger.dir == str(sb3_logs_in_tmp_path)  # not a SB3-<date> folder in the system temp
 
 
 def test_adapter_rejects_other_envs(nav_world):
