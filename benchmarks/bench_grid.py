@@ -9,7 +9,7 @@ idle slots; and the CPU seconds each run got, which fall below its wall seconds 
 are busy with other work. Ray's start-up (``ray.init``) is timed apart: a cluster pays it
 once, not per grid.
 
-Targets (issue 13): Ray with 2 workers >= 1.8x Ray with 1; overhead per run <= 1 s. The
+Targets: Ray with 2 workers >= 1.8x Ray with 1; overhead per run <= 1 s. The
 machine may be shared: the load average at the start is recorded with the results.
 
 Writes ``benchmarks/results/bench_grid.json`` (commit, date, CPU model, cores, load, rows).

@@ -9,7 +9,7 @@ vehicles running, vehicles inserted, teleports, network speed ratio and travel-t
 (the calibration figures of :class:`~unav_core.traffic.TrafficConfig`). By default a fresh
 cache folder is used so everything is really built and simulated; ``--keep-cache`` reuses
 the normal cache (then cached entries report the timings of the run that built them).
-Target (issue 3): a city's traffic data in <= 5 minutes on one core.
+Target: a city's traffic data in <= 5 minutes on one core.
 """
 
 from __future__ import annotations

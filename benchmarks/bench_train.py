@@ -11,7 +11,7 @@ rollout); two worker processes training side by side against one (aggregate env-
 the wall time of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the
 compiled arrays against networkx ``astar_path`` with identical costs and heuristic.
 
-Targets (issue 11): Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
+Targets: Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
 PPO (MLP) >= 60k, discrete SAC >= 20k, two workers >= 1.8x one. The machine is shared:
 compare the ratios measured within one run (the load average is recorded). All figures go
 to ``benchmarks/results/bench_train.json`` (commit, date, CPU model, cores).
