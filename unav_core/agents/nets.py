@@ -201,10 +201,12 @@ class _MaskedLSTM(torch.autograd.Function):
     i, f, g, o as in ``nn.LSTM``. Returns the hidden states ``(L, B, H)``. No gradient flows
     to ``h0``, ``c0`` (truncated BPTT: the stored state is a constant) or ``keep``.
 
-    Both tanh of Eq. 15 and 17 are computed as tanh(z) = 2σ(2z) − 1, since ``torch.sigmoid``
-    costs half of ``torch.tanh`` or less on CPUs (``benchmarks/bench_lstm.py``): the candidate's
-    pre-activation is doubled in the weights, so one sigmoid covers all four gates, and the cell
-    state is carried doubled (c̃ = 2C, exact in floating point), so tanh(C_t) = 2σ(c̃_t) − 1.
+    Both tanh of Eq. 15 and 17 are computed as tanh(z) = 2σ(2z) − 1: on AVX2 CPUs
+    ``torch.sigmoid`` runs 2–3× faster than ``torch.tanh`` (``benchmarks/bench_lstm.py``,
+    ``benchmarks/README.md``). The candidate's pre-activation is doubled in the weights, so one
+    sigmoid covers all four gates, and the cell state is carried doubled (c̃ = 2C, exact in
+    floating point), so tanh(C_t) = 2σ(c̃_t) − 1 costs a sigmoid and one fused multiply-add;
+    where tanh is as fast as sigmoid (AVX-512) that is one elementwise call more per step.
     The results equal ``nn.LSTM``'s to float32 rounding (tested to 1e-5).
     """
 
