@@ -65,8 +65,10 @@ def eta_seconds(remaining: list[str], last_timings: dict[str, float], training_l
     """Seconds still to go for the ``remaining`` notebooks.
 
     Each remaining notebook counts its time in the last recorded run (``last_timings``, by
-    name); where any has none, the training estimate still to do (``training_left_s``) is added
+    name); where any has none, the training estimate still to do (``training_left_s``: the
+    estimate less the time the notebooks without a recorded time have taken so far) is added
     once for them all. ``None`` when a notebook has no recorded time and there is no estimate.
+    The estimate counts training only, so on a first run the time to go is a lower bound.
     """
     known = sum(last_timings[b] for b in remaining if b in last_timings)
     if all(b in last_timings for b in remaining):
@@ -130,7 +132,8 @@ def _stop_signals_interrupt() -> Iterator[None]:
 
 def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: Path | None = None,
               only: list[str] | None = None, force: bool = False, executor: str = "local",
-              address: str | None = None, estimate: bool = False, log=print) -> list[Path]:
+              address: str | None = None, estimate: bool = False, probe_episodes: int = 300,
+              log=print) -> list[Path]:
     """Execute the notebooks with papermill for ``profile``.
 
     Parameters
@@ -153,6 +156,8 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
         First measure and print the training estimate
         (:func:`~unav_core.study.estimate.estimate_profile`; it builds the worlds, which the
         notebooks then read from the cache).
+    probe_episodes
+        Episodes of each probe of the estimate.
 
     Returns
     -------
@@ -184,7 +189,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
     if estimate:
         from .study.estimate import estimate_profile
 
-        training = estimate_profile(profile)
+        training = estimate_profile(profile, probe_episodes=probe_episodes)
         log(f"training estimate, measured before the start:\n{training.summary()}")
         record["estimate"] = training.record()
     to_run = [b.name for b in books if force or not _up_to_date(b, parameters, runs_dir)]
@@ -206,7 +211,8 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
                 record["skipped"].append(book.name)
                 continue
             elapsed = time.perf_counter() - start
-            training_left = record["estimate"]["wall_s"] - elapsed if estimate else None
+            untimed_s = sum(t for name, t in record["notebooks_s"].items() if name not in last)  # vs the estimate
+            training_left = record["estimate"]["wall_s"] - untimed_s if estimate else None
             eta = eta_seconds([b.name for b in books[i:] if b.name in to_run], last, training_left)
             log(f"[{i}/{len(books)}] {book.name} done in {record['notebooks_s'][book.name]:.0f} s; "
                 f"{elapsed / 60:.1f} min elapsed, " + ("time to go unknown (no earlier timings, no estimate)"

@@ -66,3 +66,29 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     assert json.loads(json.dumps(est.record()))["groups"][0]["kind"] == "train_eval"
     with pytest.raises(ValueError, match="probe_episodes must be at least 1, got 0"):
         estimate_training(specs, workers=2, probe_episodes=0)
+
+
+def test_reproduce_prints_the_estimate_first_and_records_it(tiny, tmp_path, monkeypatch):
+    import nbformat
+
+    import unav_core.reproduce as rep
+
+    folder = tmp_path / "nbs"
+    folder.mkdir()
+    for name in ("01_a", "02_b"):
+        book = nbformat.v4.new_notebook()
+        book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        params = nbformat.v4.new_code_cell('profile = "quick"\nout_dir = ".."')
+        params.metadata["tags"] = ["parameters"]
+        book.cells = [params, nbformat.v4.new_code_cell("assert profile == 'tiny'")]
+        nbformat.write(book, folder / f"{name}.ipynb")
+    monkeypatch.setattr(rep, "NOTEBOOK_DIR", folder)
+    logs: list[str] = []
+    rep.reproduce("tiny", out_dir=tmp_path, runs_dir=tmp_path / "runs", estimate=True, probe_episodes=10,
+                  log=logs.append)
+    assert logs[0].startswith("training estimate, measured before the start:") and "worker-hours" in logs[0]
+    assert logs[1].startswith("[1/2] 01_a.ipynb")
+    # no earlier timings: the time to go after 01 is the training estimate less the time taken so far
+    assert logs[2].startswith("[1/2] 01_a.ipynb done in ") and "min to go" in logs[2]
+    recorded = json.loads((tmp_path / "runs" / "timings.json").read_text())
+    assert recorded["estimate"]["wall_s"] > 0 and {g["kind"] for g in recorded["estimate"]["groups"]} >= {"budget"}
