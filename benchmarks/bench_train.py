@@ -11,7 +11,7 @@ rollout); two worker processes training side by side against one (aggregate env-
 the wall time of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the
 compiled arrays against networkx ``astar_path`` with identical costs and heuristic.
 
-Targets (issue 11): Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
+Targets: Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
 PPO (MLP) >= 60k, discrete SAC >= 20k, two workers >= 1.8x one. The machine is shared:
 compare the ratios measured within one run (the load average is recorded). All figures go
 to ``benchmarks/results/bench_train.json`` (commit, date, CPU model, cores).
@@ -79,12 +79,13 @@ def matmul_probe_gflops(repeats: int = 30) -> float:
 
 def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
     """G elements/s of one thread for the elementwise ops the learners are full of, on LSTM-gate-sized
-    tensors: ``tanh`` and a product of two tensors, at one step's (64 x 512) and one minibatch's
+    tensors: ``tanh``, ``sigmoid`` and a product of two tensors, at one step's (64 x 512) and one minibatch's
     (512 x 512) size. With the matmul probe this is the two-line roofline of this machine."""
     out = {}
     for rows in (64, 512):
         a, b = torch.randn(rows, 512), torch.randn(rows, 512)
-        for name, fn, args in (("tanh", torch.tanh, (a,)), ("mul", torch.mul, (a, b))):
+        ops = (("tanh", torch.tanh, (a,)), ("sigmoid", torch.sigmoid, (a,)), ("mul", torch.mul, (a, b)))
+        for name, fn, args in ops:
             out[f"{name}_{rows}x512"] = rows * 512 / seconds_per_call(fn, *args, repeats=repeats) / 1e9
     return out
 
@@ -200,6 +201,7 @@ def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
     """env-steps/s of sb3-contrib RecurrentPPO on the same env, LSTM-128, T = 32, 4 epochs."""
     try:
         from sb3_contrib import RecurrentPPO
+        from stable_baselines3.common.logger import Logger
 
         from unav_core.env.sb3 import SB3VecEnv
     except ImportError as err:
@@ -211,6 +213,7 @@ def bench_recurrent_ppo(world, n_envs: int, steps: int) -> float | None:
                          policy_kwargs=dict(lstm_hidden_size=128, n_lstm_layers=1, shared_lstm=True,
                                             enable_critic_lstm=False, net_arch=[]),
                          seed=0, device="cpu", verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-<date> log folder in the system temp
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     rate = model.num_timesteps / (time.perf_counter() - t0)

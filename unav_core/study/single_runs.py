@@ -25,7 +25,7 @@ from ..tasks.scenario_types import SCENARIOS
 from .evaluate import evaluate_scenarios, path_ratios
 from .methods import METHODS, get_method
 from .overrides import RunConfigs
-from .runs import run_configs, train_dir, training_env
+from .runs import run_configs, train_dir, training_env, training_evaluations
 from .spec import RunSpec
 from .stats import format_interval, proportion_ci, stratified_bootstrap_ci
 from .worlds import get_study
@@ -106,8 +106,9 @@ def trained_learner(folder: Path, spec: RunSpec, configs: RunConfigs) -> Learner
     if done < configs.train.total_episodes:
         raise ValueError(f"run {folder} has {done} of {configs.train.total_episodes} training episodes: finish it "
                          f"with `unav train` and the same arguments first")
-    return train(training_env(spec, configs), configs.learner, config=configs.train, out_dir=folder,
-                 resume=True).learner  # finished: loads at once
+    env = training_env(spec, configs)
+    return train(env, configs.learner, config=configs.train, out_dir=folder, resume=True,
+                 evaluations=training_evaluations(spec, configs, env)).learner  # finished: loads at once
 
 
 def check_scenarios(names: Sequence[str]) -> list[str]:
