@@ -75,6 +75,7 @@ from .ppo_episodes import (
     EpisodeStore,
     episode_replay,
     observation,
+    observation_fields,
     pack,
     row_layout,
     transition_columns,
@@ -272,9 +273,7 @@ class PPO:
 
     def _alloc(self) -> None:
         T, N = self.config.rollout_steps, self.num_envs
-        spaces = {"roads": (self.shapes.n_slots, self.shapes.road_features), "ego": (self.shapes.ego_features,),
-                  "goal": (self.shapes.goal_features,), "action_mask": (self.shapes.n_actions,)}
-        self.buf_obs = {k: torch.zeros((T, N, *spaces[k])) for k in OBS_KEYS}
+        self.buf_obs = {k: torch.zeros((T, N, *shape)) for k, shape in observation_fields(self.shapes).items()}
         self.buf_prev_action = torch.zeros((T, N), dtype=torch.int64)
         self.buf_prev_reward = torch.zeros((T, N))
         self.buf_starts = np.zeros((T, N), dtype=bool)

@@ -25,6 +25,12 @@ import torch
 from .nets import OBS_KEYS, ObsShapes
 
 
+def observation_fields(shapes: ObsShapes) -> dict[str, tuple[int, ...]]:
+    """Shape of one env's value of each observation field the learner stores (:data:`OBS_KEYS`)."""
+    return {"roads": (shapes.n_slots, shapes.road_features), "ego": (shapes.ego_features,),
+            "goal": (shapes.goal_features,), "action_mask": (shapes.n_actions,)}
+
+
 def pack(columns: dict[str, torch.Tensor], lead: int) -> tuple[torch.Tensor, dict[str, tuple[int, int]]]:
     """Concatenate float columns ``(*lead dims, width)`` along the last axis: ``(data, name → (start, stop))``.
 
@@ -39,7 +45,9 @@ def pack(columns: dict[str, torch.Tensor], lead: int) -> tuple[torch.Tensor, dic
 def unpack(rows: torch.Tensor, layout: dict[str, tuple[int, int]], shapes: ObsShapes) -> dict[str, torch.Tensor]:
     """Columns of ``rows (n, F)``: width-1 columns as ``(n,)``, the observation fields in their shapes."""
     col = {name: rows[:, a] if b == a + 1 else rows[:, a:b] for name, (a, b) in layout.items()}
-    col["roads"] = col["roads"].view(-1, shapes.n_slots, shapes.road_features)
+    for name, shape in observation_fields(shapes).items():
+        if len(shape) > 1:
+            col[name] = col[name].view(-1, *shape)
     return col
 
 
@@ -56,8 +64,7 @@ def transition_columns(step: dict[str, Any]) -> dict[str, torch.Tensor]:
 
 def row_layout(shapes: ObsShapes) -> dict[str, tuple[int, int]]:
     """Column name → (start, stop) of a transition row (:func:`transition_columns` packed)."""
-    obs = {"roads": torch.zeros(1, shapes.n_slots, shapes.road_features), "ego": torch.zeros(1, shapes.ego_features),
-           "goal": torch.zeros(1, shapes.goal_features), "action_mask": torch.zeros(1, shapes.n_actions)}
+    obs = {k: torch.zeros(1, *shape) for k, shape in observation_fields(shapes).items()}
     scalars = ("prev_action", "prev_reward", "action", "logp", "value", "reward")
     return pack(transition_columns({"obs": obs, **{k: torch.zeros(1) for k in scalars}}), 1)[1]
 
