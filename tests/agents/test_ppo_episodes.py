@@ -158,3 +158,20 @@ def test_schedule_and_memory_config_errors_are_clear():
         PPOConfig(bptt_steps=5)
     assert PPOConfig().schedule == "rollout" and PPOConfig().bptt_steps == 8 and PPOConfig().episode_minibatch == 64
 
+
+
+@pytest.mark.parametrize("bptt_steps", [8, 0])
+def test_replayed_episodes_reproduce_the_acting_log_probs(nav_world, bptt_steps):
+    env = _env(nav_world, 8)
+    cfg = PPOConfig(schedule="episode", bptt_steps=bptt_steps, learning_rate=1e-12, update_epochs=1)
+    ppo = PPO(env.single_observation_space, 8, config=cfg, seed=0)
+    with torch.no_grad():  # a non-uniform policy, so that a replay mismatch would show
+        for p in ppo.net.parameters():
+            p.add_(torch.randn_like(p) * 0.3)
+    ppo.start(env.reset(seed=0)[0])
+    lengths = []
+    while max(lengths, default=0) <= 2 * 8:  # until an episode longer than two BPTT windows was replayed
+        ppo.collect(env)
+        lengths += [len(e) for e in ppo._finished]
+        metrics = ppo.update()
+        assert metrics["approx_kl"] < 1e-7 and metrics["clip_fraction"] == 0.0
