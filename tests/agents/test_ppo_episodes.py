@@ -97,13 +97,13 @@ def test_replay_layout_cuts_an_episode_into_sequences_from_their_stored_states()
     T, L = 11, 4
     states = torch.arange(T, dtype=torch.float32).view(T, 1, 1).expand(T, 2, 1).clone()
     ep = Episode(torch.arange(T, dtype=torch.float32).unsqueeze(1), states)
-    r = episode_replay(ep, L)
+    r = episode_replay(ep, L, 1)
     assert r.keep.shape == (4, 3)
     np.testing.assert_array_equal(r.rows[r.position, 0].numpy(), np.arange(T))  # position[t] is step t's row
     np.testing.assert_array_equal(r.h0[0][:, 0].numpy(), [0, 4, 8])  # each sequence from the state at its start
     np.testing.assert_array_equal(r.rows[:, 0].view(L, 3).T.numpy(), [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 10]])
-    whole = episode_replay(ep, 0)
-    assert whole.keep.shape == (T, 1) and float(whole.h0[0][0, 0]) == 0.0
+    whole = episode_replay(Episode(ep.rows, torch.zeros(T, 2, 0)), 0, 3)  # whole-episode memory keeps no states
+    assert whole.keep.shape == (T, 1) and torch.equal(whole.h0[0], torch.zeros(1, 3))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -119,7 +119,7 @@ def _late_step_gradient_at_step_0(nav_world, bptt_steps: int) -> tuple[float, in
         ppo.collect(env)
         episode = next((e for e in ppo._finished if len(e) > 17), None)
         ppo._finished = []
-    replay = episode_replay(episode, bptt_steps)
+    replay = episode_replay(episode, bptt_steps, ppo._state_size)
     rows = replay.rows.clone().requires_grad_(True)
     col = unpack(rows, ppo._layout, ppo.shapes)
     logits, _ = ppo.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"], replay.keep,

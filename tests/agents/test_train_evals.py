@@ -37,7 +37,7 @@ def test_yardstick_is_a_fixed_uniform_mix_of_the_scenarios_held_out_tasks(nav_wo
 
 
 def test_evaluations_csv_rows_resume_and_leave_training_unchanged(nav_world, tmp_path):
-    cfg = TrainConfig(total_episodes=90, eval_every_episodes=30, checkpoint_every=2, seed=4)
+    cfg = TrainConfig(total_episodes=100, eval_every_episodes=30, checkpoint_every=2, seed=4)
     plain = train(_env(nav_world), PPOConfig(), config=cfg)
     full = train(_env(nav_world), PPOConfig(), config=cfg, out_dir=tmp_path / "full",
                  evaluations=_evaluations(nav_world))
@@ -45,9 +45,9 @@ def test_evaluations_csv_rows_resume_and_leave_training_unchanged(nav_world, tmp
     rows = pd.read_csv(tmp_path / "full" / "evaluations.csv")
     assert tuple(rows.columns) == EVALUATION_COLUMNS
     assert rows["episodes"].iloc[0] == 0 and rows["updates"].iloc[0] == 0  # the policy before training
-    # one row at the first update boundary at or past each multiple of 30 episodes
+    # one row at the first update boundary at or past each multiple of 30 episodes, and one at the end
     boundaries = full.log.groupby("update")["episode"].max().to_numpy() + 1
-    expected = [0] + [int(boundaries[boundaries >= k][0]) for k in (30, 60, 90)]
+    expected = [0] + sorted({int(boundaries[boundaries >= k][0]) for k in (30, 60, 90)} | {len(full.log)})
     assert rows["episodes"].tolist() == expected
     assert rows["success_rate"].between(0, 1).all() and rows["collision_rate"].between(0, 1).all()
     assert (rows["n_tasks"] == 12).all() and rows["env_steps"].is_monotonic_increasing

@@ -266,7 +266,8 @@ class PPO:
         if config.schedule == "episode":
             self._layout = row_layout(self.shapes)
             width = max(b for _, b in self._layout.values())
-            self.store = EpisodeStore(self.num_envs, width, config.net.core_dim if config.use_lstm else 0)
+            self._state_size = config.net.core_dim if config.use_lstm else 0
+            self.store = EpisodeStore(self.num_envs, width, self._state_size if config.bptt_steps else 0)
             self._finished: list[Episode] = []
         else:
             self._alloc()
@@ -439,7 +440,7 @@ class PPO:
         if cfg.norm_adv:
             advantages = (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-8)
         targets = {"action": col["action"], "logp": col["logp"], "ret": returns}
-        replay = episode_replay(episode, cfg.bptt_steps)
+        replay = episode_replay(episode, cfg.bptt_steps, self._state_size)
         rcol = unpack(replay.rows, self._layout, self.shapes)
         sums, n_mb = torch.zeros(6), 0
         for _ in range(cfg.update_epochs):

@@ -76,7 +76,7 @@ class Episode:
     rows: torch.Tensor
     """``(T, F)``: step t's observation, previous action and reward, action, log-prob, value, reward."""
     states: torch.Tensor
-    """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` without an LSTM)."""
+    """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` where none are kept)."""
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
@@ -92,7 +92,7 @@ class EpisodeStore:
     width
         F, floats per transition row.
     state_size
-        H, the LSTM state size (0 without an LSTM: no states are kept).
+        H, the LSTM state size (0 keeps no states: no LSTM, or whole-episode memory, which replays from zeros).
     """
 
     def __init__(self, num_envs: int, width: int, state_size: int, *, capacity: int = 64):
@@ -149,13 +149,15 @@ class EpisodeReplay:
     position: torch.Tensor
 
 
-def episode_replay(episode: Episode, bptt_steps: int) -> EpisodeReplay:
-    """Cut ``episode`` into sequences of ``bptt_steps`` steps (0: one sequence, the whole episode)."""
+def episode_replay(episode: Episode, bptt_steps: int, state_size: int) -> EpisodeReplay:
+    """Cut ``episode`` into sequences of ``bptt_steps`` steps, each from the state stored at its start
+    (0: one sequence, the whole episode, from the zero state of size ``state_size``: no states need be stored)."""
     T = len(episode)
     L = T if bptt_steps == 0 else min(bptt_steps, T)
     C = math.ceil(T / L)
     step = torch.arange(C * L).clamp(max=T - 1)  # padding repeats the last step
     rows = episode.rows[step.view(C, L).T.reshape(-1)]  # time-major: row l·C + c = step c·L + l
     t = torch.arange(T)
-    starts = episode.states[::L]  # (C, 2, H): the state stored at each sequence's first step
+    # (C, 2, H): the state stored at each sequence's first step; zeros at the episode's start
+    starts = episode.states[::L] if bptt_steps else torch.zeros(1, 2, state_size)
     return EpisodeReplay(rows, torch.ones(L, C), (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)

@@ -103,8 +103,8 @@ class TrainConfig:
         (the training-budget curve), evaluated afterwards with :func:`load_snapshot`.
     eval_every_episodes
         Training episodes between two greedy evaluations on the run's fixed yardstick
-        (``evaluations.csv``, :mod:`unav_core.agents.train_evals`): 500, twenty points of a
-        learning curve over the paper's 10,000 episodes; 0 = off. Needs ``train(...,
+        (``evaluations.csv``, :mod:`unav_core.agents.train_evals`; also before training and at its
+        end): 500, twenty points of a learning curve over the paper's 10,000 episodes; 0 = off. Needs ``train(...,
         evaluations=...)`` with a yardstick (the study passes one; a bare call evaluates nothing).
     eval_tasks
         Tasks in the yardstick: 100, the six scenarios in turn.
@@ -242,7 +242,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
                             steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
             done = len(log) >= config.total_episodes
             if evals.after_iteration(learner, episodes=len(log), env_steps=env_steps, updates=updates,
-                                     seed=config.seed) and evals_path:
+                                     seed=config.seed, final=done) and evals_path:
                 evals.write(evals_path)
             for n in config.snapshot_episodes:
                 if out is not None and before < n <= len(log):

@@ -3,7 +3,7 @@
 Yardstick (``evaluations.csv``)
 -------------------------------
 Every ``TrainConfig.eval_every_episodes`` training episodes (at the first iteration boundary at
-or past each multiple, and once before training), the current policy drives, greedily, once
+or past each multiple, once before training and at its end), the current policy drives, greedily, once
 through a fixed held-out task set — :func:`yardstick_tasks`: ``TrainConfig.eval_tasks`` tasks of
 the held-out split, the six scenarios in turn, the same set for every method of a city — and a
 row is appended to ``evaluations.csv``: ``episodes`` (training episodes finished), ``env_steps``,
@@ -118,14 +118,17 @@ class TrainingEvaluations:
     def yardstick_on(self) -> bool:
         return self.every > 0 and self.evaluations is not None and self.evaluations.yardstick is not None
 
-    def after_iteration(self, learner: Any, *, episodes: int, env_steps: int, updates: int, seed: int) -> bool:
-        """Run the curriculum rounds and the yardstick evaluation that are due; returns whether a row was added."""
+    def after_iteration(self, learner: Any, *, episodes: int, env_steps: int, updates: int, seed: int,
+                        final: bool = False) -> bool:
+        """Run the curriculum rounds and the yardstick evaluation that are due (also at the ``final``
+        iteration, if its episodes have no row yet); returns whether a row was added."""
         for sampler, runner in zip(self.samplers, self.evaluations.runners if self.evaluations else ()):
             if isinstance(sampler, CurriculumSampler) and sampler.evaluation_due():
                 tasks = sampler.evaluation_tasks(self.rng)
                 driven = runner(learner.policy(greedy=True, seed=seed), tasks)
                 sampler.record_evaluation(tasks, driven["success"].to_numpy())
-        if not self.yardstick_on or episodes // self.every <= self._done:
+        at_end = final and (not self.rows or self.rows[-1]["episodes"] != episodes)
+        if not self.yardstick_on or (episodes // self.every <= self._done and not at_end):
             return False
         self._done = episodes // self.every
         tasks = self.evaluations.yardstick
