@@ -98,12 +98,12 @@ def test_replay_layout_cuts_an_episode_into_sequences_from_their_stored_states()
     states = torch.arange(T, dtype=torch.float32).view(T, 1, 1).expand(T, 2, 1).clone()
     ep = Episode(torch.arange(T, dtype=torch.float32).unsqueeze(1), states)
     r = episode_replay(ep, L, 1)
-    assert r.keep.shape == (4, 3)
+    assert r.rows.shape[0] == 4 * 3 and r.h0[0].shape == (3, 1)
     np.testing.assert_array_equal(r.rows[r.position, 0].numpy(), np.arange(T))  # position[t] is step t's row
     np.testing.assert_array_equal(r.h0[0][:, 0].numpy(), [0, 4, 8])  # each sequence from the state at its start
     np.testing.assert_array_equal(r.rows[:, 0].view(L, 3).T.numpy(), [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 10]])
     whole = episode_replay(Episode(ep.rows, torch.zeros(T, 2, 0)), 0, 3)  # whole-episode memory keeps no states
-    assert whole.keep.shape == (T, 1) and torch.equal(whole.h0[0], torch.zeros(1, 3))
+    assert whole.rows.shape[0] == T and torch.equal(whole.h0[0], torch.zeros(1, 3))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -122,8 +122,7 @@ def _late_step_gradient_at_step_0(nav_world, bptt_steps: int) -> tuple[float, in
     replay = episode_replay(episode, bptt_steps, ppo._state_size)
     rows = replay.rows.clone().requires_grad_(True)
     col = unpack(rows, ppo._layout, ppo.shapes)
-    logits, _ = ppo.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"], replay.keep,
-                               replay.h0)
+    logits, _ = ppo.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"], None, replay.h0)
     last = replay.position[len(episode) - 1]
     torch.log_softmax(logits[last], -1).max().backward()  # a loss at the episode's last step
     first = replay.position[0]
@@ -175,3 +174,26 @@ def test_replayed_episodes_reproduce_the_acting_log_probs(nav_world, bptt_steps)
         lengths += [len(e) for e in ppo._finished]
         metrics = ppo.update()
         assert metrics["approx_kl"] < 1e-7 and metrics["clip_fraction"] == 0.0
+
+
+def test_replay_without_resets_equals_the_masked_lstm_replay():
+    from unav_core.agents.nets import ActorCritic, NetConfig, ObsShapes
+
+    shapes, L, B = ObsShapes(n_slots=3, road_features=4, ego_features=2, goal_features=2), 9, 3
+    torch.manual_seed(0)
+    net = ActorCritic(shapes, NetConfig(road_hidden=6, state_dim=8, goal_dim=3, core_dim=5), use_lstm=True)
+    gen = torch.Generator().manual_seed(1)
+    obs = {"roads": torch.randn(L * B, 3, 4, generator=gen), "ego": torch.randn(L * B, 2, generator=gen),
+           "goal": torch.randn(L * B, 2, generator=gen), "action_mask": torch.ones(L * B, 4)}
+    prev_a, prev_r = torch.randint(-1, 4, (L * B,), generator=gen), torch.randn(L * B, generator=gen)
+    h0 = (torch.randn(B, 5, generator=gen), torch.randn(B, 5, generator=gen))
+    results = []
+    for keep in (torch.ones(L, B), None):
+        logits, values = net.replay(obs, prev_a, prev_r, keep, h0)
+        loss = logits.pow(2).mean() + values.pow(2).mean()
+        results.append((logits, values, torch.autograd.grad(loss, list(net.parameters()))))
+    (la, va, ga), (lb, vb, gb) = results
+    torch.testing.assert_close(lb, la, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(vb, va, atol=1e-5, rtol=1e-5)
+    for x, y in zip(ga, gb):
+        torch.testing.assert_close(y, x, atol=1e-5, rtol=1e-5)

@@ -376,8 +376,8 @@ class ActorCritic(nn.Module):
         return logits, value, state
 
     def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
-               keep: torch.Tensor, h0: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits and values of a minibatch of B sequences of L steps, the LSTM in one :func:`masked_lstm` call.
+               keep: torch.Tensor | None, h0: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits and values of a minibatch of B sequences of L steps, the LSTM in one call.
 
         Parameters
         ----------
@@ -386,13 +386,19 @@ class ActorCritic(nn.Module):
             sequence ``b``.
         keep
             ``(L, B)`` float: 0 where an episode starts inside a sequence (the state is reset
-            there, as in the rollout), else 1; row 0 is 1 (each sequence continues its stored state).
+            there, as in the rollout), else 1; row 0 is 1 (each sequence continues its stored
+            state); replayed by :func:`masked_lstm`. ``None``: no episode starts inside any
+            sequence (whole episodes, or pieces of one), replayed by ``nn.LSTM``'s own loop over
+            the same weights (several times faster on long sequences of a small batch).
         h0
             ``(B, H)`` hidden and cell states stored at each sequence's first step (truncated BPTT).
         """
         if not self.use_lstm:
             return self.step(obs, prev_action, prev_reward, h0)[:2]
-        L, B = keep.shape
-        x = self.lstm_input(obs, prev_action, prev_reward)
-        core = masked_lstm(self.lstm, x.view(L, B, -1), h0, keep).view(L * B, -1)
-        return self.heads(core, obs["action_mask"])
+        B = h0[0].shape[0]
+        x = self.lstm_input(obs, prev_action, prev_reward).view(-1, B, self.lstm.input_size)
+        if keep is None:
+            core = self.lstm(x, (h0[0].detach().unsqueeze(0), h0[1].detach().unsqueeze(0)))[0]
+        else:
+            core = masked_lstm(self.lstm, x, h0, keep)
+        return self.heads(core.reshape(x.shape[0] * B, -1), obs["action_mask"])

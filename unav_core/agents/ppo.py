@@ -449,7 +449,7 @@ class PPO:
                 steps = torch.from_numpy(np.sort(order[lo:lo + cfg.episode_minibatch]))
                 # the whole episode replayed (the memory's gradient spans it), the loss on the minibatch's steps
                 logits, values = self.net.replay(observation(rcol), rcol["prev_action"].long(), rcol["prev_reward"],
-                                                 replay.keep, replay.h0)
+                                                 None, replay.h0)
                 rows = replay.position[steps]
                 mb_targets = {k: v[steps] for k, v in targets.items()}
                 sums += self._gradient_step(logits[rows], values[rows], mb_targets, advantages[steps])

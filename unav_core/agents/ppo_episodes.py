@@ -135,15 +135,14 @@ class EpisodeStore:
 
 @dataclass
 class EpisodeReplay:
-    """An episode laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call.
+    """An episode laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call (no episode
+    starts inside its sequences: sequence 0 starts from the zero state).
 
     ``rows`` are time-major over C sequences of L steps (row ``l·C + c`` is step ``c·L + l``,
     the last sequence padded); ``position[t]`` is the row of step t.
     """
 
     rows: torch.Tensor
-    keep: torch.Tensor
-    """``(L, C)`` ones: no episode starts inside (sequence 0 starts from the zero state)."""
     h0: tuple[torch.Tensor, torch.Tensor]
     """``(C, H)`` hidden and cell states entering each sequence's first step."""
     position: torch.Tensor
@@ -160,4 +159,4 @@ def episode_replay(episode: Episode, bptt_steps: int, state_size: int) -> Episod
     t = torch.arange(T)
     # (C, 2, H): the state stored at each sequence's first step; zeros at the episode's start
     starts = episode.states[::L] if bptt_steps else torch.zeros(1, 2, state_size)
-    return EpisodeReplay(rows, torch.ones(L, C), (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)
+    return EpisodeReplay(rows, (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)
