@@ -10,7 +10,8 @@ starting from the LSTM state stored at its first step (zeros for the first: Algo
 the last one padded by repeating the final step (padded outputs never enter a loss, and a step's
 output depends only on earlier steps); with whole-episode memory (``bptt_steps = 0``) the episode
 is one sequence of T steps from the zero state, so the gradient of any step's loss reaches every
-earlier step of the episode.
+earlier step of the episode. No episode starts inside these sequences, so they are replayed by
+``nn.LSTM``'s own loop (``ActorCritic.replay`` with ``keep=None``).
 """
 
 from __future__ import annotations
