@@ -75,6 +75,7 @@ from .ppo_episodes import (
     EpisodeStore,
     episode_replay,
     observation,
+    observation_fields,
     pack,
     row_layout,
     transition_columns,
@@ -265,16 +266,15 @@ class PPO:
         if config.schedule == "episode":
             self._layout = row_layout(self.shapes)
             width = max(b for _, b in self._layout.values())
-            self.store = EpisodeStore(self.num_envs, width, config.net.core_dim if config.use_lstm else 0)
+            self._state_size = config.net.core_dim if config.use_lstm else 0
+            self.store = EpisodeStore(self.num_envs, width, self._state_size if config.bptt_steps else 0)
             self._finished: list[Episode] = []
         else:
             self._alloc()
 
     def _alloc(self) -> None:
         T, N = self.config.rollout_steps, self.num_envs
-        spaces = {"roads": (self.shapes.n_slots, self.shapes.road_features), "ego": (self.shapes.ego_features,),
-                  "goal": (self.shapes.goal_features,), "action_mask": (self.shapes.n_actions,)}
-        self.buf_obs = {k: torch.zeros((T, N, *spaces[k])) for k in OBS_KEYS}
+        self.buf_obs = {k: torch.zeros((T, N, *shape)) for k, shape in observation_fields(self.shapes).items()}
         self.buf_prev_action = torch.zeros((T, N), dtype=torch.int64)
         self.buf_prev_reward = torch.zeros((T, N))
         self.buf_starts = np.zeros((T, N), dtype=bool)
@@ -440,7 +440,7 @@ class PPO:
         if cfg.norm_adv:
             advantages = (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-8)
         targets = {"action": col["action"], "logp": col["logp"], "ret": returns}
-        replay = episode_replay(episode, cfg.bptt_steps)
+        replay = episode_replay(episode, cfg.bptt_steps, self._state_size)
         rcol = unpack(replay.rows, self._layout, self.shapes)
         sums, n_mb = torch.zeros(6), 0
         for _ in range(cfg.update_epochs):
@@ -449,7 +449,7 @@ class PPO:
                 steps = torch.from_numpy(np.sort(order[lo:lo + cfg.episode_minibatch]))
                 # the whole episode replayed (the memory's gradient spans it), the loss on the minibatch's steps
                 logits, values = self.net.replay(observation(rcol), rcol["prev_action"].long(), rcol["prev_reward"],
-                                                 replay.keep, replay.h0)
+                                                 None, replay.h0)
                 rows = replay.position[steps]
                 mb_targets = {k: v[steps] for k, v in targets.items()}
                 sums += self._gradient_step(logits[rows], values[rows], mb_targets, advantages[steps])
