@@ -1,6 +1,6 @@
 """What a planner may ask of the world it drives in: the contract between planners and the two
 places they drive — the graph env (:class:`~unav_core.env.NavVectorEnv`) and a live SUMO
-simulation (:class:`unav_core.sumo_eval.ego.EgoView`)."""
+simulation (:class:`unav_core.sumo_eval.ego_view.EgoView`)."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from .closed_loop import ClosedLoopError, Policies, PolicyFactory, demand_routes, evaluate_closed_loop
 from .config import EPISODE_COLUMNS, REASONS, ClosedLoopConfig
-from .ego import EgoView
+from .ego_view import EgoView
 
 __all__ = ["EPISODE_COLUMNS", "REASONS", "ClosedLoopConfig", "ClosedLoopError", "EgoView", "Policies", "PolicyFactory",
            "demand_routes", "evaluate_closed_loop"]

@@ -5,8 +5,9 @@ Tasks are grouped into batches by the traffic series and event timeline their sc
 time, under the same event realisation, drawn per batch from ``seed``). Several policies passed
 together share the runs: each drives every task of the batch in the same simulation, the copies
 of one task spread in time by :attr:`ClosedLoopConfig.ego_spacing_s` (so a study of ``P``
-methods costs one SUMO run per batch, not ``P``). Each batch runs in a
-fresh ``python -m unav_core.sumo_eval`` process (libsumo allows one simulation per process);
+methods costs one SUMO run per batch, not ``P``). Each batch (a
+:class:`~unav_core.sumo_eval.batch.BatchJob`) runs in a fresh interpreter
+(:func:`unav_core.traffic.isolation.run_isolated`; libsumo allows one simulation per process);
 ``workers`` batches run at a time.
 
 Faults: an episode that SUMO ends (teleport, removal, insertion impossible, TraCI error) is a
@@ -23,23 +24,20 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import pickle
 import shutil
-import sys
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from ..cache import atomic_path, cache_dir, config_key
 from ..env import EnvConfig, NavWorld, RewardConfig
-from ..maps.graph import RoadGraph
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.tasksets import GoalPool
 from ..traffic import (
@@ -51,11 +49,10 @@ from ..traffic import (
     sumo_network,
     write_demand,
 )
+from ..traffic.isolation import run_isolated
+from .batch import BatchJob, main
 from .config import EPISODE_COLUMNS, ClosedLoopConfig
-from .ego import Task
-
-PolicyFactory = Callable[[RoadGraph], Any]
-"""Builds a fresh policy for one episode from the graph (called in the SUMO child process)."""
+from .episode import PolicyFactory, Task
 
 Policies = PolicyFactory | Mapping[str, PolicyFactory]
 """One policy factory, or several by name (they share the SUMO runs)."""
@@ -195,7 +192,7 @@ def demand_routes(net: SumoNetwork, series: TrafficSeries, *, config: TrafficCon
 
 def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factories: dict[str, PolicyFactory], *,
              seed: int, config: ClosedLoopConfig, env_config: EnvConfig, reward: RewardConfig,
-             traffic_config: TrafficConfig) -> list[dict]:
+             traffic_config: TrafficConfig) -> list[BatchJob]:
     """One job per (traffic series, event timeline) used by the tasks, keyed by everything it runs
     (network, demand, events, tasks, settings and the pickled policy factories); every policy drives
     every task of the job, policy ``p`` on the ``j``-th task of ``idx`` starting
@@ -225,14 +222,13 @@ def _batches(world: NavWorld, net: SumoNetwork, idx: np.ndarray, factories: dict
         for arr in (events.obstacle[r], events.closed[r], t.start[m], t.goal[m], t.traffic_time_s[m]):
             content.update(np.ascontiguousarray(arr).tobytes())
         key = config_key(net.key, str(routes), sumo_seed, r, seed, m, config, env_config, reward, content.hexdigest())
-        jobs.append({
-            "key": key, "city": world.graph.city, "graph": world.graph, "net_file": str(net.net_file),
-            "graph_to_sumo": net.graph_to_sumo, "sumo_length": net.sumo_length,
-            "routes": str(routes) if routes else "", "seed": sumo_seed, "event_seed": seed,
-            "begin_s": max(0.0, math.floor(min(k.start_s for k in tasks) - offset)), "t_offset_s": offset,
-            "interval_s": world.interval_s, "obstacle": np.asarray(events.obstacle[r]),
-            "closed": np.asarray(events.closed[r]), "tasks": tasks, "goals": goals, "config": config,
-            "env_config": env_config, "reward": reward, "n_levels": t.n_levels, "factories": factories})
+        jobs.append(BatchJob(
+            key=key, city=world.graph.city, graph=world.graph, net_file=str(net.net_file),
+            graph_to_sumo=net.graph_to_sumo, sumo_length=net.sumo_length, routes=str(routes) if routes else "",
+            seed=sumo_seed, event_seed=seed, begin_s=max(0.0, math.floor(min(k.start_s for k in tasks) - offset)),
+            t_offset_s=offset, interval_s=world.interval_s, obstacle=np.asarray(events.obstacle[r]),
+            closed=np.asarray(events.closed[r]), tasks=tuple(tasks), goals=goals, config=config,
+            env_config=env_config, reward=reward, n_levels=t.n_levels, factories=factories))
     return jobs
 
 
@@ -251,20 +247,20 @@ def _task(world: NavWorld, i: int, goal_row: int, *, offset: float, horizon: flo
                 closure_steps=closures, realisation=realisation, policy=policy)
 
 
-def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], dict]:
+def _run_job(job: BatchJob, folder: Path, max_restarts: int) -> tuple[list[dict], dict]:
     """Run one batch (restarting after crashes); returns its episode rows and run statistics."""
-    log = folder / f"batch-{job['key']}.jsonl"
-    tasks = {(k.policy, k.index): k for k in job["tasks"]}
+    log = folder / f"batch-{job.key}.jsonl"
+    tasks = {(k.policy, k.index): k for k in job.tasks}
     records = _read_lines(log)
     done, stats = _episodes(records, tasks), _last_stats(records)
     message, attempts = "", 0
     while len(done) < len(tasks) and attempts <= max_restarts:
-        rc, stderr = _run_child({**job, "tasks": [k for i, k in tasks.items() if i not in done]}, log)
+        rc, stderr = _run_child(replace(job, tasks=tuple(k for i, k in tasks.items() if i not in done)), log)
         new = _read_lines(log)[len(records):]
         records += new
         error = next((r for r in new if r["kind"] == "error"), None)
         if error is not None:
-            raise ClosedLoopError(f"{job['city']}: the policy or the closed-loop evaluator failed inside the SUMO "
+            raise ClosedLoopError(f"{job.city}: the policy or the closed-loop evaluator failed inside the SUMO "
                                   f"run:\n{error['message']}")
         done.update(_episodes(new, tasks))
         stats = _last_stats(records)
@@ -284,20 +280,11 @@ def _run_job(job: dict, folder: Path, max_restarts: int) -> tuple[list[dict], di
     return [done[i] for i in tasks], stats
 
 
-def _run_child(job: dict, log: Path) -> tuple[int, str]:
-    """Run ``job`` in a fresh spawned process appending to ``log``; returns its exit code."""
-    from .batch import main
-
-    environ = libsumo_env()
+def _run_child(job: BatchJob, log: Path) -> tuple[int, str]:
+    """Run ``job`` in a fresh interpreter appending to ``log``; returns its exit code and stderr."""
     _append(log, [])
-    proc = multiprocessing.get_context("spawn").Process(target=_exit_with, args=(main, job, str(log), environ))
-    proc.start()
-    proc.join()
-    return proc.exitcode, ""
-
-
-def _exit_with(fn, *args) -> None:
-    sys.exit(fn(*args))
+    run = run_isolated(main, job, str(log), folder=log.parent, env=libsumo_env())
+    return run.returncode, run.stderr
 
 
 def _append(log: Path, records: list[dict]) -> None:

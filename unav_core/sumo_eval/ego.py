@@ -39,68 +39,27 @@ the road now, closure seen = the road's lanes are closed now (or it turned the e
 missed by the sensor with the env's ``sensor_miss_rate`` per (road, interval). Ego speed = mean
 speed since the previous decision (decisions are one road apart), 0 after a hold and at the start.
 
-(Over 450 lines on purpose: :class:`Ego` is one state machine — graph state, SUMO route, holds,
-take-backs — whose transitions read and write the same fields; split across modules they would
-have to share that state through a wider interface.)
+What an ego shares with its SUMO run (:class:`~unav_core.sumo_eval.episode.World`, the
+:class:`~unav_core.sumo_eval.episode.Task` it drives, the run's
+:class:`~unav_core.sumo_eval.episode.StepEvents`) is in :mod:`unav_core.sumo_eval.episode`; its planner
+view for planners is :class:`~unav_core.sumo_eval.ego_view.EgoView`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..env import EnvConfig, RewardConfig
-from ..env.observation import ObservationBuilder
-from ..maps.graph import RoadGraph
 from ..maps.routes import route_edges
-from ..tasks.tasksets import GoalPool
-from .config import ClosedLoopConfig
-from .live import EGO_PREFIX, EventRealiser, LiveNetwork
+from .ego_view import EgoView
+from .episode import EGO_TYPE, Outcome, StepEvents, Task, World
+from .live import EGO_PREFIX
 
-EGO_TYPE = "unav_ego"
 _HOLD_S = 1e9  # stop duration; holds are ended by vehicle.resume
-
-
-@dataclass
-class World:
-    """What every ego of one SUMO run shares."""
-
-    ts: Any
-    graph: RoadGraph
-    live: LiveNetwork
-    events: EventRealiser
-    builder: ObservationBuilder
-    goals: GoalPool
-    env: EnvConfig
-    reward: RewardConfig
-    config: ClosedLoopConfig
-    interval_s: float
-    t_offset_s: float
-    n_levels: int
-    seed: int
-
-
-@dataclass
-class Task:
-    """One closed-loop episode to run (a row of the task set, times on the SUMO clock)."""
-
-    index: int
-    start: int
-    goal: int
-    goal_row: int
-    hops: int
-    limit: int
-    level: int
-    scenario: int
-    shortest_m: float
-    start_s: float
-    closure_steps: tuple[int, ...] = ()
-    realisation: int = 0
-    policy: str = ""
 
 
 @dataclass
@@ -123,28 +82,6 @@ class _Hold:
     kind: str  # "wait" or "turnback"
     duration: float
     since: float | None = None  # SUMO time the vehicle stood still (None: not yet)
-
-
-@dataclass
-class StepEvents:
-    """What SUMO reported in one simulation step (read once for all egos)."""
-
-    pending: set[str]  # added, waiting for SUMO to insert them (read only while an ego waits)
-    departed: set[str]
-    arrived: set[str]
-    teleported: set[str]
-    collided: dict[str, str]  # vehicle id -> "<type of the other vehicle> (<SUMO collision type>)"
-    newly_closed: set[int]
-    egos: int = 1  # ego episodes under way
-
-
-@dataclass
-class Outcome:
-    success: bool = False
-    collision: bool = False
-    truncated: bool = False
-    failed: bool = False
-    reason: str = ""
 
 
 class Ego:
@@ -553,58 +490,3 @@ class Ego:
                 "ego_follow_s": self.follow_s,
                 "start_s": self.task.start_s, "end_s": self.end_s,
                 "graph_edges": [int(e) for e in self.entered], "trace_lonlat": [list(p) for p in self.trace]}
-
-
-@dataclass
-class EgoView:
-    """The graph env's planner view (CONTRACTS: ``planner_state``, ``sensed_edge_cost``,
-    ``free_flow_cost``) of one ego, computed from the live simulation; a batch of one env."""
-
-    ego: Ego
-    num_envs: int = field(default=1, init=False)
-
-    @property
-    def graph(self) -> RoadGraph:
-        return self.ego.w.graph
-
-    @property
-    def vehicle_id(self) -> str:
-        """The ego's SUMO vehicle id."""
-        return self.ego.vid
-
-    def planner_state(self) -> dict[str, np.ndarray]:
-        """``node``, ``goal`` and ``time_s`` (on the traffic series' clock) of the ego."""
-        ego = self.ego
-        t = ego.w.ts.simulation.getTime() - ego.w.t_offset_s
-        return {"node": np.array([ego.node]), "goal": np.array([ego.task.goal]), "time_s": np.array([t])}
-
-    def sensed_edge_cost(self, i: int = 0) -> np.ndarray:
-        """``(m,)`` live travel seconds (``length / max(live speed, min_speed)``), inf on the roads
-        within ``sensor_range_m`` of the node (and its out-roads) where the ego senses an obstacle
-        or a closure, and on roads that turned it back at this node."""
-        self._check(i)
-        ego = self.ego
-        w, g = ego.w, ego.w.graph
-        cost = g.edge_length / np.maximum(w.live.all_speeds(), w.env.min_speed_mps)
-        x0, y0 = g.x[ego.node], g.y[ego.node]
-        tail = g.edge_u
-        near = np.flatnonzero(np.hypot(g.x[tail] - x0, g.y[tail] - y0) <= w.env.sensor_range_m)
-        slots = ego.slot_edges[ego.slot_edges < g.n_edges]
-        near = np.union1d(near, slots)
-        obstacle, closed = ego._events_seen(near, w.ts.simulation.getTime())
-        cost[near[obstacle | closed]] = np.inf
-        cost[ego.slot_edges[ego.forced & (ego.slot_edges < g.n_edges)]] = np.inf
-        return cost
-
-    def free_flow_cost(self) -> np.ndarray:
-        """``(m,)`` free-flow travel seconds."""
-        return self.ego.w.graph.free_flow_time()
-
-    def true_edge_cost(self, i: int, t_s: float, *, obstacles: bool = False) -> np.ndarray:
-        """Not available: a live simulation does not know future travel times (the oracle needs them)."""
-        raise NotImplementedError("true_edge_cost: the closed-loop SUMO run does not know future travel times; "
-                                  "the oracle planner can only run in the graph env")
-
-    def _check(self, i: int) -> None:
-        if int(i) != 0:
-            raise IndexError(f"the closed-loop view holds one ego (env 0), got env {i}")

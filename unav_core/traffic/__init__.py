@@ -7,9 +7,10 @@ Pipeline, one direction, every step cached by the content of its inputs:
 2. :mod:`~unav_core.traffic.demand`: :func:`write_demand` draws trips per lane-km with
    ``randomTrips.py`` (``--insertion-density``, see :class:`TrafficConfig`) and routes them with
    ``duarouter``; unroutable trips are dropped.
-3. :mod:`~unav_core.traffic.simulation`: ``libsumo`` runs warm-up plus recorded seconds in a fresh
-   Python process per run (libsumo allows one instance per process) with an ``edgeData`` output
-   per :attr:`TrafficConfig.interval_s`.
+3. :mod:`~unav_core.traffic.simulation`: ``libsumo`` runs warm-up plus recorded seconds (a
+   :class:`~unav_core.traffic.simulation.SimulationJob`) in a fresh Python process per run
+   (:func:`~unav_core.traffic.isolation.run_isolated`: libsumo allows one instance per process)
+   with an ``edgeData`` output per :attr:`TrafficConfig.interval_s`.
 4. :mod:`~unav_core.traffic.series`: :func:`load_traffic` aggregates the recording onto graph
    edges and caches it as an ``.npz`` :class:`TrafficSeries` (several cities in parallel:
    :func:`load_traffic_many`); :mod:`~unav_core.traffic.metrics` summarises a series.

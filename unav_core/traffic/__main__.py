@@ -1,19 +1,10 @@
-"""The child process of :func:`unav_core.traffic.simulation.run_isolated`: ``python -m unav_core.traffic
-spec.json`` runs one libsumo simulation (libsumo allows one instance per process) and writes its result."""
+"""The child process of :func:`unav_core.traffic.isolation.run_isolated`: ``python -m unav_core.traffic CALL``
+runs the pickled call in the file ``CALL`` and exits with its status (libsumo allows one
+simulation per process)."""
 
-import json
 import sys
-from pathlib import Path
 
-from ..cache import atomic_write_text
-from .simulation import simulate
-from .tools import SumoError
+from .isolation import call_from_file
 
 if __name__ == "__main__":
-    spec = json.loads(Path(sys.argv[1]).read_text(encoding="utf-8"))
-    try:
-        result = simulate(spec)
-    except SumoError as exc:
-        print(exc, file=sys.stderr)
-        sys.exit(1)
-    atomic_write_text(Path(spec["result"]), json.dumps(result))
+    sys.exit(call_from_file(sys.argv[1]))

@@ -19,7 +19,7 @@ from ..maps.graph import RoadGraph
 from .config import DEFAULT_TRAFFIC_CONFIG, LEVELS, TRAFFIC_VERSION, TrafficConfig
 from .demand import write_demand
 from .network import SumoNetwork, sumo_network
-from .simulation import run_isolated
+from .simulation import SimulationJob, record_traffic
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,12 +181,11 @@ def _simulate_to(target: Path, graph: RoadGraph, net: SumoNetwork, level: str, *
         routes, n_vehicles = write_demand(net, level, folder, config=config, sim_seconds=sim_seconds, seed=seed)
         demand_s = time.perf_counter() - t0
         edgedata = folder / "edgedata.parquet"
-        stats = run_isolated({
-            "city": graph.city, "folder": str(folder), "net_file": str(net.net_file), "routes": str(routes),
-            "edgedata": str(edgedata), "interval_s": config.interval_s, "warmup_s": config.warmup_s,
-            "end_s": config.warmup_s + sim_seconds, "seed": seed, "step_length_s": config.step_length_s,
-            "time_to_teleport_s": config.time_to_teleport_s, "mesoscopic": config.mesoscopic,
-            "internal_links": config.internal_links})
+        stats = record_traffic(SimulationJob(
+            city=graph.city, folder=folder, net_file=Path(net.net_file), routes=Path(routes), edgedata=edgedata,
+            interval_s=config.interval_s, warmup_s=config.warmup_s, end_s=config.warmup_s + sim_seconds, seed=seed,
+            step_length_s=config.step_length_s, time_to_teleport_s=config.time_to_teleport_s,
+            mesoscopic=config.mesoscopic, internal_links=config.internal_links))
         speed, density, count = _aggregate(graph, net, edgedata, n_intervals=n_intervals, config=config)
     meta = {"routed_vehicles": n_vehicles, "demand_veh_h_lane_km": config.demand(level),
             "lane_km": net.lane_km, "demand_s": demand_s, "sim_seconds": sim_seconds,
