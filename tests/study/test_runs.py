@@ -61,10 +61,12 @@ def test_budget_points_are_the_main_runs_snapshots_and_only_the_rest_is_trained(
     # the main run trains 40 episodes; the budget curve asks for 20, 40 (within it) and 60 (beyond it)
     monkeypatch.setitem(config.PROFILES, "tiny", replace(tiny.profile, budget_checkpoints=(20, 40, 60)))
     get_study.cache_clear()
-    main = RunSpec("train_eval", "ppo", "erbil", 0, ("congestion",), "tiny")
-    spec = RunSpec("budget", "ppo", "erbil", 0, ("congestion",), "tiny")
-    assert runs.main_run(spec) == main
+    study = get_study("tiny")
+    spec = runs.budget_specs(study, ["ppo"])[0]
+    main = RunSpec("train_eval", "ppo", "mosul", 0, study.scenario_keys, "tiny")
+    assert runs.budget_city(study) == "mosul" and runs.main_run(spec) == main  # no Baghdad here: the first city
     assert runs.run_configs(main).train.snapshot_episodes == (20, 40)
+    assert runs.run_configs(replace(main, city="erbil")).train.snapshot_episodes == ()  # only what the curve uses
     assert runs.own_training_episodes(spec) == 20  # 40 -> 60; the first 40 are the main run's
     own = runs.run_spec(main)
     main_ckpt = runs.train_dir(main) / "checkpoint.pt"

@@ -6,7 +6,8 @@ Run kinds (:data:`~unav_core.study.spec.RunKind`; one function each in :data:`RU
     Train a learned method (:mod:`unav_core.study.methods`) on one city's training tasks, then
     evaluate it on the held-out tasks of every scenario of that city; the methods of
     :data:`TRANSFER_METHODS` are also evaluated on every other available city (the transfer
-    matrix). The run keeps snapshots at the profile's ``budget_checkpoints`` within its budget.
+    matrix). On the budget curve's city and seeds the run keeps snapshots at the profile's
+    ``budget_checkpoints`` within its length.
 ``plan_eval``
     Evaluate a planner on the city's held-out tasks.
 ``loco``
@@ -112,9 +113,18 @@ def budget_specs(study: Study, methods: Sequence[str], *, overrides: Mapping[str
     planners = [m for m in methods if not get_method(m).learned]
     if planners:
         raise ValueError(f"budget runs train a learned method; {', '.join(planners)} is a planner")
-    city = study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0]
-    return [RunSpec("budget", m, city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
-            for m in methods for s in study.profile.seeds[:study.profile.budget_seeds]]
+    return [RunSpec("budget", m, budget_city(study), int(s), study.scenario_keys, study.name, dict(overrides or {}))
+            for m in methods for s in budget_seeds(study)]
+
+
+def budget_city(study: Study) -> str:
+    """The city of the budget curve: the profile's ``budget_city``, or the first available city."""
+    return study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0]
+
+
+def budget_seeds(study: Study) -> tuple[int, ...]:
+    """The seeds of the budget curve: the profile's first ``budget_seeds``."""
+    return tuple(study.profile.seeds[:study.profile.budget_seeds])
 
 
 def main_run(spec: RunSpec) -> RunSpec:
@@ -125,12 +135,14 @@ def main_run(spec: RunSpec) -> RunSpec:
 # ---------------------------------------------------------------------- building
 def run_configs(spec: RunSpec) -> RunConfigs:
     """The configs of ``spec``: its method's settings and its overrides on the paper's defaults;
-    ``train_eval`` runs keep snapshots at the budget checkpoints within their length, ``budget``
-    runs continue them to ``budget_episodes`` (snapshots at the checkpoints beyond)."""
-    prof = get_study(spec.profile).profile
+    the ``train_eval`` runs a budget curve reuses (its city and seeds) keep snapshots at the budget
+    checkpoints within their length, ``budget`` runs continue them to ``budget_episodes``
+    (snapshots at the checkpoints beyond)."""
+    study = get_study(spec.profile)
+    prof = study.profile
     configs = build_configs(get_method(spec.method), prof, seed=spec.seed, overrides=spec.overrides)
     main_episodes = configs.train.total_episodes
-    if spec.kind == "train_eval":
+    if spec.kind == "train_eval" and spec.city == budget_city(study) and spec.seed in budget_seeds(study):
         return _with_train(configs, snapshot_episodes=tuple(n for n in prof.budget_checkpoints if n <= main_episodes))
     if spec.kind == "budget":
         return _with_train(configs, total_episodes=max(prof.budget_episodes, main_episodes),
@@ -280,7 +292,9 @@ def _budget(run: _Run) -> RunOutput:
         path = train_dir(main if n in main_configs.train.snapshot_episodes else spec) / f"snapshot_{n}.pt"
         if not path.exists():
             raise FileNotFoundError(f"{path}: no snapshot at {n:,} episodes for {spec.method} seed {spec.seed} "
-                                    f"(budget_checkpoints must not exceed budget_episodes)")
+                                    f"(main runs keep snapshots on the budget city {budget_city(run.study)!r} and "
+                                    f"seeds {budget_seeds(run.study)}; budget_checkpoints must not exceed "
+                                    "budget_episodes)")
         snapshot = load_snapshot(path, configs.learner, env, seed=spec.seed)
         frames.append(run.evaluate(spec.city, run.greedy(snapshot)).assign(budget_episodes=n))
     return frames, result
