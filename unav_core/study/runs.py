@@ -119,7 +119,8 @@ def budget_specs(study: Study, methods: Sequence[str], *, overrides: Mapping[str
 
 def budget_city(study: Study) -> str:
     """The city of the budget curve: the profile's ``budget_city``, or the first available city."""
-    return study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0]
+    wanted = study.profile.budget_city
+    return wanted if wanted in study.cities or not study.cities else study.cities[0]
 
 
 def budget_seeds(study: Study) -> tuple[int, ...]:
