@@ -1,10 +1,13 @@
-"""Which methods the budget curve follows."""
+"""The budget curve: which methods it follows, and its points from the main runs' snapshots."""
 
 from __future__ import annotations
 
 import pandas as pd
 
+from unav_core.report.tables import study_tables
+from unav_core.study import budget
 from unav_core.study.budget import budget_methods
+from unav_core.study.results import StudyResults
 
 
 def _runs(success: dict[str, list[float]]) -> pd.DataFrame:
@@ -20,3 +23,14 @@ def test_budget_methods_are_the_proposed_and_the_strongest_learned_baselines():
                   "proposed": [70.0] * 3, "oracle": [99.0] * 3})
     assert budget_methods(runs) == ["proposed", "sac", "ppo_lstm"]  # planners never, the proposed method always
     assert budget_methods(runs, baselines=1) == ["proposed", "sac"]
+
+
+def test_budget_curve_reads_the_main_runs_snapshots_and_trains_only_beyond(tiny, monkeypatch):
+    # The main grid's results pick the methods; here they are given (the study's own grid is not run)
+    monkeypatch.setattr(budget, "budget_methods", lambda runs: ["proposed", "ppo"])
+    res = StudyResults(tiny, pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
+    curve = budget.budget_curve(res, workers=1, progress=False)
+    table = study_tables.budget_table(curve.runs)
+    assert curve.methods == ["proposed", "ppo"] and curve.city == "mosul"  # the tiny study has no Baghdad
+    assert sorted(table["budget_episodes"].unique()) == [20, 60]  # 20 within the main runs, 60 beyond
+    assert (table["n_runs"] == 1).all() and table["success_rate_pct"].between(0, 100).all()
