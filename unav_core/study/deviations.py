@@ -184,8 +184,11 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "One PPO update per 64 envs × 32 steps = 2,048-transition rollout (about 250 updates in 10,000 "
         "episodes), 4 epochs of 4 minibatches.",
         "Vectorised rollouts are CleanRL's standard form and what makes 10,000 episodes fit the 2-core "
-        f"budget. ppo.schedule='episode' updates once per finished episode on its transitions, minibatches "
-        f"of ppo.episode_minibatch = 64 transitions; {_SWITCHED_ON}.",
+        "budget. ppo.schedule='episode' updates once per finished episode on its transitions, minibatches "
+        "of ppo.episode_minibatch = 64 transitions; vectorised, the N envs step together and each episode "
+        "that ends gets its update before the next step, so updates and gradient steps per episode equal "
+        "Algorithm 1's (only the policy lag of episodes in flight differs, agents/ppo.py); "
+        f"{_SWITCHED_ON}.",
         {"ppo.schedule": "episode"}, config_keys=("ppo.schedule",), one_switch=True),
     Deviation(
         "batch_size_reading", "Reading of 'Batch Size: 64'",
@@ -209,7 +212,9 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "step 21: 'Evaluate recent success rate SR_k'.",
         "SR_k over the most recent N training episodes played at the current level.",
         "Training episodes cost nothing extra. curriculum.signal='evaluation' computes SR_k over the most "
-        f"recent N evaluation episodes; {_SWITCHED_ON}.",
+        "recent N greedy evaluation episodes (not trained on), curriculum.eval_episodes = 25 every "
+        "curriculum.eval_every_episodes = 100 training episodes, on the current level's training tasks (no "
+        f"held-out task decides the curriculum); {_SWITCHED_ON}.",
         {"curriculum.signal": "evaluation"}, config_keys=("curriculum.signal",), one_switch=True),
     Deviation(
         "shaping_form", "Distance shaping: potential vs literal Eq. 5",
