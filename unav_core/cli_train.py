@@ -120,7 +120,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """``unav evaluate``: held-out metrics of a trained run, per scenario, with 95% CIs."""
     from .agents.train import train
-    from .study.runs import run_configs, training_env
+    from .study.runs import run_configs, training_env, training_evaluations
     from .study.worlds import get_study
 
     folder, spec = find_run(args.run)
@@ -133,8 +133,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scenarios = _check_scenarios(args.scenario or list(spec.scenarios))
     study = get_study(spec.profile)
     # the run in `folder` itself (train_dir(spec) moves on when the library's code changes); finished: loads at once
-    learner = train(training_env(spec, configs), configs.learner, config=configs.train, out_dir=folder,
-                    resume=True).learner
+    env = training_env(spec, configs)
+    learner = train(env, configs.learner, config=configs.train, out_dir=folder, resume=True,
+                    evaluations=training_evaluations(spec, configs, env)).learner
     print(f"{spec.method} on {spec.city}, seed {spec.seed} ({folder.name}); greedy policy, held-out tasks")
     print(evaluation_table(study.world(args.city or spec.city), learner.policy(greedy=True, seed=spec.seed),
                            scenarios, max_tasks=args.tasks or study.profile.n_eval_tasks, seed=spec.seed,
