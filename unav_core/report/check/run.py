@@ -258,7 +258,8 @@ def main_check(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--report", type=Path, default=None,
                         help="report path (default: TABLES/check_report.md)")
     parser.add_argument("--strict", action="store_true",
-                        help="exit 1 if anything is not reproduced, or a table is missing or not current")
+                        help="exit 1 if a value or claim is contradicted or inconclusive, a table is missing or not "
+                        "current, or an output holds an absolute path")
     args = parser.parse_args(argv)
     try:
         report = run_check(args.tables, args.expected, strict=args.strict, report_path=args.report,
