@@ -10,7 +10,8 @@ starting from the LSTM state stored at its first step (zeros for the first: Algo
 the last one padded by repeating the final step (padded outputs never enter a loss, and a step's
 output depends only on earlier steps); with whole-episode memory (``bptt_steps = 0``) the episode
 is one sequence of T steps from the zero state, so the gradient of any step's loss reaches every
-earlier step of the episode.
+earlier step of the episode. No episode starts inside these sequences, so they are replayed by
+``nn.LSTM``'s own loop (``ActorCritic.replay`` with ``keep=None``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,12 @@ import numpy as np
 import torch
 
 from .nets import OBS_KEYS, ObsShapes
+
+
+def observation_fields(shapes: ObsShapes) -> dict[str, tuple[int, ...]]:
+    """Shape of one env's value of each observation field the learner stores (:data:`OBS_KEYS`)."""
+    return {"roads": (shapes.n_slots, shapes.road_features), "ego": (shapes.ego_features,),
+            "goal": (shapes.goal_features,), "action_mask": (shapes.n_actions,)}
 
 
 def pack(columns: dict[str, torch.Tensor], lead: int) -> tuple[torch.Tensor, dict[str, tuple[int, int]]]:
@@ -39,7 +46,9 @@ def pack(columns: dict[str, torch.Tensor], lead: int) -> tuple[torch.Tensor, dic
 def unpack(rows: torch.Tensor, layout: dict[str, tuple[int, int]], shapes: ObsShapes) -> dict[str, torch.Tensor]:
     """Columns of ``rows (n, F)``: width-1 columns as ``(n,)``, the observation fields in their shapes."""
     col = {name: rows[:, a] if b == a + 1 else rows[:, a:b] for name, (a, b) in layout.items()}
-    col["roads"] = col["roads"].view(-1, shapes.n_slots, shapes.road_features)
+    for name, shape in observation_fields(shapes).items():
+        if len(shape) > 1:
+            col[name] = col[name].view(-1, *shape)
     return col
 
 
@@ -56,8 +65,7 @@ def transition_columns(step: dict[str, Any]) -> dict[str, torch.Tensor]:
 
 def row_layout(shapes: ObsShapes) -> dict[str, tuple[int, int]]:
     """Column name → (start, stop) of a transition row (:func:`transition_columns` packed)."""
-    obs = {"roads": torch.zeros(1, shapes.n_slots, shapes.road_features), "ego": torch.zeros(1, shapes.ego_features),
-           "goal": torch.zeros(1, shapes.goal_features), "action_mask": torch.zeros(1, shapes.n_actions)}
+    obs = {k: torch.zeros(1, *shape) for k, shape in observation_fields(shapes).items()}
     scalars = ("prev_action", "prev_reward", "action", "logp", "value", "reward")
     return pack(transition_columns({"obs": obs, **{k: torch.zeros(1) for k in scalars}}), 1)[1]
 
@@ -69,7 +77,7 @@ class Episode:
     rows: torch.Tensor
     """``(T, F)``: step t's observation, previous action and reward, action, log-prob, value, reward."""
     states: torch.Tensor
-    """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` without an LSTM)."""
+    """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` where none are kept)."""
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
@@ -85,7 +93,7 @@ class EpisodeStore:
     width
         F, floats per transition row.
     state_size
-        H, the LSTM state size (0 without an LSTM: no states are kept).
+        H, the LSTM state size (0 keeps no states: no LSTM, or whole-episode memory, which replays from zeros).
     """
 
     def __init__(self, num_envs: int, width: int, state_size: int, *, capacity: int = 64):
@@ -128,27 +136,28 @@ class EpisodeStore:
 
 @dataclass
 class EpisodeReplay:
-    """An episode laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call.
+    """An episode laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call (no episode
+    starts inside its sequences: sequence 0 starts from the zero state).
 
     ``rows`` are time-major over C sequences of L steps (row ``l·C + c`` is step ``c·L + l``,
     the last sequence padded); ``position[t]`` is the row of step t.
     """
 
     rows: torch.Tensor
-    keep: torch.Tensor
-    """``(L, C)`` ones: no episode starts inside (sequence 0 starts from the zero state)."""
     h0: tuple[torch.Tensor, torch.Tensor]
     """``(C, H)`` hidden and cell states entering each sequence's first step."""
     position: torch.Tensor
 
 
-def episode_replay(episode: Episode, bptt_steps: int) -> EpisodeReplay:
-    """Cut ``episode`` into sequences of ``bptt_steps`` steps (0: one sequence, the whole episode)."""
+def episode_replay(episode: Episode, bptt_steps: int, state_size: int) -> EpisodeReplay:
+    """Cut ``episode`` into sequences of ``bptt_steps`` steps, each from the state stored at its start
+    (0: one sequence, the whole episode, from the zero state of size ``state_size``: no states need be stored)."""
     T = len(episode)
     L = T if bptt_steps == 0 else min(bptt_steps, T)
     C = math.ceil(T / L)
     step = torch.arange(C * L).clamp(max=T - 1)  # padding repeats the last step
     rows = episode.rows[step.view(C, L).T.reshape(-1)]  # time-major: row l·C + c = step c·L + l
     t = torch.arange(T)
-    starts = episode.states[::L]  # (C, 2, H): the state stored at each sequence's first step
-    return EpisodeReplay(rows, torch.ones(L, C), (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)
+    # (C, 2, H): the state stored at each sequence's first step; zeros at the episode's start
+    starts = episode.states[::L] if bptt_steps else torch.zeros(1, 2, state_size)
+    return EpisodeReplay(rows, (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)
