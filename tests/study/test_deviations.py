@@ -130,6 +130,8 @@ def test_deviation_specs_flip_one_switch_at_a_time():
     assert len({run_key(s) for s in specs}) == len(specs)
     with pytest.raises(ValueError, match="at least 3 seeds"):
         deviation_specs(study, seeds=(0, 1))
+    smoke = Study(get_profile("smoke"), ("baghdad",), {})  # one seed: the CI-sized profile runs with all it has
+    assert len(deviation_specs(smoke, seeds=(0,))) == 1 + len(one_switch_deviations())
     with pytest.raises(ValueError, match="city 'mosul' has no data"):
         deviation_specs(study, city="mosul")
 

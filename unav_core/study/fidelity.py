@@ -119,6 +119,10 @@ def uncovered_paper_values(values: Sequence[PaperValue] = PAPER_VALUES,
 
 
 # ------------------------------------------------------------------------------ one-switch study
+MIN_SWITCH_SEEDS = 3
+"""Seeds per condition of the one-switch study (issue: one city × at least 3 seeds)."""
+
+
 def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[int] | None = None) -> list[RunSpec]:
     """The one-switch study: the engineered model and, for each one-switch deviation, the
     engineered model with that deviation's restoring overrides alone, on ``city`` (default: the
@@ -127,15 +131,17 @@ def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[in
     Raises
     ------
     ValueError
-        If the city has no data in the study or fewer than 3 seeds are given.
+        If the city has no data in the study or fewer than :data:`MIN_SWITCH_SEEDS` seeds are
+        given (a profile with fewer seeds, the CI-sized smoke profile, runs with all of its own).
     """
     city = city or (study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0])
     if city not in study.cities:
         raise ValueError(f"deviation_specs: city {city!r} has no data in the {study.name!r} study "
                          f"(available: {', '.join(study.cities)})")
     seeds = tuple(int(s) for s in (study.profile.seeds if seeds is None else seeds))
-    if len(seeds) < 3:
-        raise ValueError(f"deviation_specs: the one-switch study needs at least 3 seeds, got {list(seeds)}")
+    if len(seeds) < min(MIN_SWITCH_SEEDS, len(study.profile.seeds)):
+        raise ValueError(f"deviation_specs: the one-switch study needs at least {MIN_SWITCH_SEEDS} seeds (or all "
+                         f"of a profile with fewer, e.g. smoke's), got {list(seeds)}")
     variants = [{}] + [d.restore for d in one_switch_deviations()]
     return [RunSpec("train_eval", ENGINEERED, city, s, study.scenario_keys, study.name, dict(o))
             for o in variants for s in seeds]
