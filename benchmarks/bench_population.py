@@ -28,8 +28,8 @@ from unav_core.agents.sac import SAC, SACConfig
 from unav_core.cache import atomic_path
 from unav_core.env import NavVectorEnv
 from unav_core.env.multi import MultiWorldVectorEnv
-from unav_core.world_building import load_world
 from unav_core.tasks.curriculum import UniformSampler
+from unav_core.world_building import load_world
 
 RESULTS = Path(__file__).parent / "results" / "bench_population.json"
 
