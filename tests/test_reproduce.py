@@ -12,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
+from hand_notebooks import write_notebook
 
 from unav_core.cli import main
 from unav_core.reproduce import NotebookError, eta_seconds, notebooks, reproduce
@@ -78,18 +79,11 @@ def test_smoke_profile_end_to_end(tmp_path):
 
 
 def test_failing_notebook_names_itself(tmp_path, monkeypatch):
-    import nbformat
 
     import unav_core.reproduce as rep
 
-    book = nbformat.v4.new_notebook()
-    book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    params = nbformat.v4.new_code_cell('profile = "quick"\nout_dir = ".."')
-    params.metadata["tags"] = ["parameters"]
-    book.cells = [params, nbformat.v4.new_code_cell("raise ValueError('broken on purpose')")]
     folder = tmp_path / "nbs"
-    folder.mkdir()
-    nbformat.write(book, folder / "01_broken.ipynb")
+    write_notebook(folder / "01_broken.ipynb", "raise ValueError('broken on purpose')")
     monkeypatch.setattr(rep, "NOTEBOOK_DIR", folder)
     with pytest.raises(NotebookError, match=r"01_broken.ipynb failed in cell .*ValueError: broken on purpose"):
         reproduce("smoke", out_dir=tmp_path, runs_dir=tmp_path / "runs")
@@ -121,15 +115,9 @@ sys.exit(main(sys.argv[3:]))"""
 
 def _grid_notebook(folder: Path, tmp: Path) -> None:
     """``01_grid.ipynb``: a real grid of four runs (two fast, two that wait for a flag file)."""
-    import nbformat
 
-    book = nbformat.v4.new_notebook()
-    book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    params = nbformat.v4.new_code_cell('profile = "smoke"\nout_dir = ".."\nexecutor = "local"\naddress = None')
-    params.metadata["tags"] = ["parameters"]
-    book.cells = [params, nbformat.v4.new_code_cell(GRID_CELL.format(tests=str(STUDY_TESTS), tmp=str(tmp)))]
-    folder.mkdir()
-    nbformat.write(book, folder / "01_grid.ipynb")
+    write_notebook(folder / "01_grid.ipynb", GRID_CELL.format(tests=str(STUDY_TESTS), tmp=str(tmp)),
+                   parameters='profile = "smoke"\nout_dir = ".."\nexecutor = "local"\naddress = None')
 
 
 @pytest.mark.parametrize(("executor", "sig"), [("local", signal.SIGINT), ("local", signal.SIGKILL),
@@ -209,14 +197,8 @@ def test_notebooks_get_only_declared_parameters_over_an_encrypted_kernel(tmp_pat
 
     import unav_core.reproduce as rep
 
-    book = nbformat.v4.new_notebook()
-    book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    params = nbformat.v4.new_code_cell('profile = "quick"\nout_dir = ".."')
-    params.metadata["tags"] = ["parameters"]
-    book.cells = [params, nbformat.v4.new_code_cell("print(sorted(k for k in dir() if not k.startswith('_')))")]
     folder = tmp_path / "nbs"
-    folder.mkdir()
-    nbformat.write(book, folder / "01_quiet.ipynb")
+    write_notebook(folder / "01_quiet.ipynb", "print(sorted(k for k in dir() if not k.startswith('_')))")
     monkeypatch.setattr(rep, "NOTEBOOK_DIR", folder)
     logs: list[str] = []
     caplog.set_level("INFO")

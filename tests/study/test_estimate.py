@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from hand_notebooks import write_notebook
 
 from unav_core.study.estimate import (
     GROUP_COLUMNS,
@@ -69,19 +70,12 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
 
 
 def test_reproduce_prints_the_estimate_first_and_records_it(tiny, tmp_path, monkeypatch):
-    import nbformat
 
     import unav_core.reproduce as rep
 
     folder = tmp_path / "nbs"
-    folder.mkdir()
     for name in ("01_a", "02_b"):
-        book = nbformat.v4.new_notebook()
-        book.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-        params = nbformat.v4.new_code_cell('profile = "quick"\nout_dir = ".."')
-        params.metadata["tags"] = ["parameters"]
-        book.cells = [params, nbformat.v4.new_code_cell("assert profile == 'tiny'")]
-        nbformat.write(book, folder / f"{name}.ipynb")
+        write_notebook(folder / f"{name}.ipynb", "assert profile == 'tiny'")
     monkeypatch.setattr(rep, "NOTEBOOK_DIR", folder)
     logs: list[str] = []
     rep.reproduce("tiny", out_dir=tmp_path, runs_dir=tmp_path / "runs", estimate=True, probe_episodes=10,
