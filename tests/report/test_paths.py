@@ -31,7 +31,8 @@ def test_no_data_rows_carry_relative_reasons_and_the_scan_finds_what_is_left(tmp
     assert "no file in ../shared/osm and none in data/fetched" in (folder / "table5_cities.csv").read_text()
 
     (tmp_path / "figures").mkdir()
-    (tmp_path / "figures" / "fig.json").write_text('{"source": "/home/someone/osm/basra.osm"}\n')
+    (tmp_path / "figures" / "fig.json").write_text('{"source": "/home/someone/osm/basra.osm"}\n'
+                                                   '{"error": "Max retries exceeded with url: /api/interpreter"}\n')
     hits = absolute_paths([folder, tmp_path / "figures"], base=tmp_path)
     assert [(h.file, h.line, h.path, h.root) for h in hits] == [
         ("figures/fig.json", 1, "/home/someone/osm/basra.osm", "/home")]

@@ -17,6 +17,15 @@ from ...maps.city_rows import ABSOLUTE_PATH
 
 TEXT_SUFFIXES = (".csv", ".md", ".json", ".txt", ".yaml")
 """Files that are scanned (images and binaries are not)."""
+FILESYSTEM_ROOTS = ("home", "Users", "root", "tmp", "work", "mnt", "opt", "srv", "var", "data", "scratch")
+"""First components that make a match a file path even where this machine lacks the folder; a match
+under another first component counts only if that folder exists here (so the path part of a URL
+in an error message, ``url: /api/interpreter``, is not taken for a file)."""
+
+
+def _is_file_path(path: str) -> bool:
+    first = path.strip("/").split("/", 1)[0]
+    return first in FILESYSTEM_ROOTS or Path("/", first).is_dir()
 
 
 @dataclass(frozen=True)
@@ -57,5 +66,6 @@ def absolute_paths(folders: Iterable[str | Path], *, base: str | Path | None = N
             name = str(path.relative_to(base)) if base is not None and path.is_relative_to(base) else str(path)
             text = path.read_text(encoding="utf-8", errors="replace")
             for number, line in enumerate(text.splitlines(), start=1):
-                hits += [PathHit(name, number, m.group(0)) for m in re.finditer(ABSOLUTE_PATH, line)]
+                hits += [PathHit(name, number, m.group(0)) for m in re.finditer(ABSOLUTE_PATH, line)
+                         if _is_file_path(m.group(0))]
     return hits
