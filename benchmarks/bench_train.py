@@ -56,7 +56,8 @@ def _env(world, n, *, curriculum):
     return NavVectorEnv(n, world=world, sampler=sampler)
 
 
-RESULTS = Path(__file__).parent / "results" / "bench_train.json"
+REPO = Path(__file__).resolve().parent.parent
+RESULTS = REPO / "benchmarks" / "results" / "bench_train.json"
 LEARNERS = (("Curriculum LSTM-PPO", PPOConfig(), True), ("LSTM-PPO, 32-step seq", PPOConfig(bptt_steps=32), True),
             ("PPO (MLP)", PPOConfig(use_lstm=False), False), ("discrete SAC", SACConfig(), False))
 
@@ -251,13 +252,19 @@ def bench_astar(city: str, n_queries: int) -> tuple[float, float]:
     return n_queries / t_ours, n_queries / t_nx
 
 
+def _portable(value: object) -> str:
+    """An argument as recorded in the results: paths inside the repository relative to it."""
+    if isinstance(value, Path) and value.resolve().is_relative_to(REPO):
+        return str(value.resolve().relative_to(REPO))
+    return str(value)
+
+
 def machine() -> dict[str, object]:
     """Commit (and whether the code differs from it), date, CPU model, cores and load of this run."""
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor())
-    repo = Path(__file__).resolve().parent.parent
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=repo).stdout.strip()
-    modified = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "unav_core", "benchmarks"], cwd=repo).returncode
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
+    modified = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "unav_core", "benchmarks"], cwd=REPO).returncode
     return {"commit": commit, "code_modified_since_commit": modified != 0,
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "cpu": cpu, "cores": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
@@ -290,7 +297,7 @@ def main() -> None:
     breakdown = phase_breakdown(world, args.num_envs)
     print("Curriculum LSTM-PPO, ms per rollout + update: "
           + ", ".join(f"{k} {v:.0f}" for k, v in breakdown.items()), flush=True)
-    results = {"machine": info, "args": {k: str(v) for k, v in vars(args).items()}, "matmul_probe_gflops": probe,
+    results = {"machine": info, "args": {k: _portable(v) for k, v in vars(args).items()}, "matmul_probe_gflops": probe,
                "elementwise_probe_gelems": elementwise, "phase_breakdown_ms": breakdown,
                "learners": bench_learners(world, args.num_envs, args.episodes, probe)}
     rates = {name: r["env_steps_per_s"] for name, r in results["learners"].items()}

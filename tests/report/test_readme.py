@@ -5,7 +5,15 @@ from unav_core.cli import main as cli_main
 from unav_core.report.check import DEFAULT_EXPECTED_DIR, DEFAULT_TABLES_DIR, compare_tables
 from unav_core.report.check.verdicts import verdict_summary
 from unav_core.report.provenance import provenance_line, read_provenance
-from unav_core.report.readme import DEFAULT_README, END, START, current_block, results_block, update_readme
+from unav_core.report.readme import (
+    DEFAULT_README,
+    END,
+    START,
+    compact_table,
+    current_block,
+    results_block,
+    update_readme,
+)
 from unav_core.report.tables import ODBL_ATTRIBUTION, save_table
 
 INTRO = "# IraqiUNav\n\nSome text a person wrote.\n\n"
@@ -31,13 +39,23 @@ def test_block_holds_both_tables_the_check_counts_and_the_provenance(tmp_path):
     tables = _tables(tmp_path)
     block = results_block(tables, DEFAULT_EXPECTED_DIR)
     for name in ("table6_baselines", "table8_ablation"):
-        assert (tables / f"{name}.md").read_text(encoding="utf-8").rstrip("\n") in block
+        assert compact_table(pd.read_csv(tables / f"{name}.csv")) in block and f"({tables.name}/{name}.md)" in block
     values, claims, _, _ = compare_tables(tables, DEFAULT_EXPECTED_DIR)
     assert f"**Reproduction check** (`unav check`): {verdict_summary(values, claims)}." in block
     assert "Not generated: `table2_dataset.csv`" in block
     record = read_provenance(tables)["table6_baselines.csv"]
     assert f"{provenance_line(record)} (4 of 4 files in `paper_tables/PROVENANCE.json`)" in block
     assert "profile quick" in block
+
+
+def test_compact_table_shows_intervals_runs_and_collapses_by_hand():
+    table = pd.DataFrame({"label": ["A*", "PPO"], "n_runs": [15, 15], "n_collapsed": [float("nan"), 2.0],
+                          "success_rate_pct": [87.61, 73.19], "success_rate_pct_lo": [86.76, float("nan")],
+                          "success_rate_pct_hi": [88.43, float("nan")], "collision_rate_pct": [10.81, 1.52],
+                          "collision_rate_pct_lo": [10.06, 1.2], "collision_rate_pct_hi": [11.5, 1.76]})
+    lines = compact_table(table).splitlines()
+    assert lines[2] == "| A* | 87.6 [86.8, 88.4] | 10.8 [10.1, 11.5] | 15 |  |"
+    assert lines[3] == "| PPO | 73.2 | 1.5 [1.2, 1.8] | 15 | 2 |"  # no interval: the point alone
 
 
 def test_update_rewrites_only_the_block_and_is_idempotent(tmp_path):

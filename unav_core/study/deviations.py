@@ -338,6 +338,25 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "The standard LSTM (f_t ⊙ C_{t−1}), TD residual (γ V(s_{t+1})) and GAE (sum from l = 0).",
         "As printed the equations are not the methods they name (LSTM, GAE).",
         not_restorable="typos: the printed forms are not the named methods"),
+    Deviation(
+        "convergence_criterion", "Convergence: the first common evaluation at 50 % success",
+        "Tables 5, 6 and 8: convergence in episodes ('420 episodes') or as 'Fast' / 'Medium' — no criterion "
+        "and no task set named.",
+        "Convergence is the first greedy evaluation on the city's fixed held-out yardstick (100 tasks, the six "
+        "scenarios in turn, every train.eval_every_episodes = 500 training episodes) at or above 50 % "
+        "success, the same for every method (study.run_health.common_convergence); convergence on each "
+        "run's own training tasks is kept beside it for diagnosis only.",
+        "A curriculum trains on easier tasks than a uniform sampler: only a common yardstick compares methods.",
+        not_restorable="the paper names no criterion to restore"),
+    Deviation(
+        "tolerance_bands", "Tolerance bands of the paper's values",
+        "Results: rates printed to one or two decimals; the number of evaluation episodes is not stated.",
+        "A value reproduces when its 95 % interval lies inside the paper's band: the Wilson 95 % interval of "
+        "the paper's rate at an assumed n = 100 evaluation episodes, widened by the printed rounding "
+        "(paper_tables/expected/claims.yaml); contradicted when it lies entirely outside.",
+        "The paper states no n and its digits bound it only from below (91.4 % needs n >= 35); our own noise "
+        "enters through our interval, not the band.",
+        not_restorable="the paper states no n to restore"),
 )
 """Every deviation, the paper's explicit reading (``one_switch``) first."""
 
