@@ -87,3 +87,16 @@ def member_flat(flat: torch.Tensor, params: Sequence[torch.Tensor], start: int, 
         parts.append(flat[offset:offset + p.numel()].view(p.shape)[start:stop].reshape(-1))
         offset += p.numel()
     return torch.cat(parts)
+
+
+def stack_flats(flats: Sequence[torch.Tensor], params: Sequence[torch.Tensor]) -> torch.Tensor:
+    """The inverse of :func:`member_flat`: one flat buffer laid out as the stacked ``params`` from
+    the members' own flat buffers (each laid out as its share of every parameter, in order)."""
+    members = len(flats)
+    parts, offsets = [], [0] * members
+    for p in params:
+        share = p.numel() // members
+        for m, flat in enumerate(flats):
+            parts.append(flat[offsets[m]:offsets[m] + share])
+            offsets[m] += share
+    return torch.cat(parts)

@@ -50,7 +50,7 @@ from .nets import (
     to_tensors,
 )
 from .optim import FlatAdam, flatten_parameters, optimizer_step
-from .population import by_member, member_flat, member_seeds, member_slice, stack_members
+from .population import by_member, member_flat, member_seeds, member_slice, stack_flats, stack_members
 
 
 @dataclass(frozen=True)
@@ -363,12 +363,16 @@ class SAC:
 
     def member(self, m: int) -> SAC:
         """Member ``m`` as a learner of its own (population of one) in exactly its current state:
-        continuing it alone continues that member, and its :meth:`state_dict` is the checkpoint a
-        solo run of the same seed would have written."""
+        continuing it alone continues that member."""
+        solo = SAC(self.observation_space, self.num_envs // self.members, config=self.config, seed=self.seeds[m])
+        solo.load_state_dict(self.member_state_dict(m))
+        return solo
+
+    def member_state_dict(self, m: int) -> dict[str, Any]:
+        """Member ``m``'s part of :meth:`state_dict`: the checkpoint a solo run of its seed would have written."""
         if not 0 <= m < self.members:
             raise ValueError(f"member must be in [0, {self.members}), got {m}")
         n = self.num_envs // self.members
-        solo = SAC(self.observation_space, n, config=self.config, seed=self.seeds[m])
 
         def rows(module: torch.nn.Module, k: int) -> dict[str, torch.Tensor]:
             return {name: t[k * m:k * (m + 1)].clone() for name, t in module.state_dict().items()}
@@ -378,7 +382,7 @@ class SAC:
                                            for key in ("exp_avg", "exp_avg_sq")}}
 
         size = self.replay.size
-        solo.load_state_dict({
+        return {
             "actor": rows(self.actor, 1), "q": rows(self.q, 2), "q_target": rows(self.q_target, 2),
             "actor_opt": moments(self.actor_opt, 1), "q_opt": moments(self.q_opt, 2),
             "alpha_opt": moments(self.alpha_opt, 1),
@@ -386,8 +390,44 @@ class SAC:
             "log_alpha": self.log_alpha.detach()[m:m + 1].clone(),
             "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
             "obs": None if self._obs is None else {k: v[m * n:(m + 1) * n].copy() for k, v in self._obs.items()},
-        })
-        return solo
+        }
+
+    def load_member_state_dicts(self, states: Sequence[dict[str, Any]]) -> None:
+        """Load every member from a solo learner's :meth:`state_dict` (e.g. its run's checkpoint), in
+        member order: the inverse of :meth:`member_state_dict`.
+
+        Raises
+        ------
+        ValueError
+            If the number of states is not the population's, or the members are at different points
+            of training (replay position or optimiser steps differ: they cannot step together).
+        """
+        if len(states) != self.members:
+            raise ValueError(f"got {len(states)} member states for a population of {self.members}")
+        points = {(s["replay"]["pos"], s["replay"]["size"], s["actor_opt"]["steps"]) for s in states}
+        if len(points) > 1:
+            raise ValueError(f"members are at different points of training (replay position, size, optimiser "
+                             f"steps: {sorted(points)}); train them in separate populations")
+
+        def cat(*path: str) -> torch.Tensor:
+            return torch.cat([_at(s, path) for s in states])
+
+        def modules(name: str) -> dict[str, torch.Tensor]:
+            return {k: cat(name, k) for k in states[0][name]}
+
+        def moments(name: str, opt: FlatAdam) -> dict[str, Any]:
+            flats = {key: stack_flats([s[name][key] for s in states], opt.params) for key in ("exp_avg", "exp_avg_sq")}
+            return {"steps": states[0][name]["steps"], **flats}
+
+        replay = states[0]["replay"]
+        obs = None if states[0]["obs"] is None else \
+            {k: np.concatenate([s["obs"][k] for s in states]) for k in states[0]["obs"]}
+        self.load_state_dict({
+            **{k: modules(k) for k in ("actor", "q", "q_target")},
+            **{k: moments(k, getattr(self, k)) for k in ("actor_opt", "q_opt", "alpha_opt")},
+            "replay": {"pos": replay["pos"], "size": replay["size"], "rows": cat("replay", "rows")},
+            "log_alpha": cat("log_alpha"), "generators": [g for s in states for g in s["generators"]],
+            "rngs": [r for s in states for r in s["rngs"]], "obs": obs})
 
     def policy(self, *, greedy: bool = False, seed: int = 0, member: int = 0) -> SACPolicy:
         """A frozen copy of member ``member``'s actor for evaluation (``act(obs, env)``)."""
@@ -417,3 +457,9 @@ class SACPolicy:
 
     def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
         """Memoryless."""
+
+
+def _at(state: dict[str, Any], path: Sequence[str]) -> Any:
+    for key in path:
+        state = state[key]
+    return state

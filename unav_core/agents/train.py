@@ -56,8 +56,8 @@ Read off the log by :mod:`unav_core.study.run_health` (one fixed, absolute defin
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -67,12 +67,15 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from ..cache import atomic_path, config_key
+from ..cache import config_key
+from ..env.multi import MultiWorldVectorEnv
 from ..validation import check_fields
 from .nets import NonFiniteError
+from .population import member_seeds
 from .ppo import PPO, PPOConfig
 from .sac import SAC, SACConfig
 from .train_evals import Evaluations, TrainingEvaluations
+from .train_state import EpisodeLog, load_checkpoint, save_checkpoint, save_snapshot
 
 Learner = PPO | SAC
 LearnerConfig = PPOConfig | SACConfig
@@ -152,20 +155,41 @@ class TrainResult:
         return len(self.log)
 
 
-def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int) -> Learner:
-    """Build the learner a config describes for ``env``'s spaces and number of envs."""
-    if isinstance(config, PPOConfig):
-        return PPO(env.single_observation_space, env.num_envs, config=config, seed=seed)
-    if isinstance(config, SACConfig):
-        return SAC(env.single_observation_space, env.num_envs, config=config, seed=seed)
-    raise TypeError(f"learner config must be a PPOConfig or SACConfig, got {type(config).__name__}")
+def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int | Sequence[int]) -> Learner:
+    """Build the learner a config describes for ``env``'s spaces and number of envs (a sequence of
+    seeds: a population, :func:`trains_as_population` learners only)."""
+    _check_learner_config(config)
+    learner = PPO if isinstance(config, PPOConfig) else SAC
+    return learner(env.single_observation_space, env.num_envs, config=config, seed=seed)
+
+
+def _check_learner_config(config: Any) -> None:
+    if not isinstance(config, PPOConfig | SACConfig):
+        raise TypeError(f"learner config must be a PPOConfig or SACConfig, got {type(config).__name__}")
+
+
+def trains_as_population(config: LearnerConfig) -> bool:
+    """Whether runs of this learner that differ only by seed can train together (:func:`train_population`)."""
+    return isinstance(config, SACConfig)
+
+
+@dataclass(frozen=True)
+class Member:
+    """One run of a population: what :func:`train` takes besides the learner config (same meanings)."""
+
+    env: gym.vector.VectorEnv
+    config: TrainConfig
+    out_dir: str | Path | None = None
+    start_from: str | Path | None = None
+    evaluations: Evaluations | None = None
 
 
 def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: TrainConfig = TrainConfig(),
           out_dir: str | Path | None = None, resume: bool = False, start_from: str | Path | None = None,
           callback: Callable[[int, dict[str, float]], None] | None = None,
           evaluations: Evaluations | None = None) -> TrainResult:
-    """Train a learner on ``env`` until ``config.total_episodes`` episodes have finished.
+    """Train a learner on ``env`` until ``config.total_episodes`` episodes have finished: a population
+    of one (:func:`train_population`).
 
     Parameters
     ----------
@@ -185,7 +209,7 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         fresh learner: a run of ``config.schedule_episodes`` episodes (same learner config, seed
         and number of envs), continued to ``config.total_episodes`` (its episodes are not trained again).
     callback
-        Called as ``callback(update, metrics)`` after every update (and checkpoint).
+        Called as ``callback(update, metrics)`` after every iteration (and its checkpoint).
     evaluations
         Episode runners (one per world of ``env``) and the yardstick for the greedy evaluations
         during training (:mod:`unav_core.agents.train_evals`); needed by an evaluation-signal curriculum.
@@ -198,81 +222,253 @@ def train(env: gym.vector.VectorEnv, learner_config: LearnerConfig, *, config: T
         If the checkpoint to resume or start from was written for another configuration or env size,
         or a curriculum needs evaluation episodes and ``evaluations`` has no runner for its world.
     """
-    out = Path(out_dir) if out_dir is not None else None
-    ckpt = out / "checkpoint.pt" if out is not None else None
-    log_path = out / "episodes.parquet" if out is not None else None
-    evals_path = out / "evaluations.csv" if out is not None else None
+    member = Member(env, config, out_dir, start_from, evaluations)
+    return train_population([member], learner_config, resume=resume, callback=callback)[0]
+
+
+def train_population(members: Sequence[Member], learner_config: LearnerConfig, *, resume: bool = False,
+                     callback: Callable[[int, dict[str, float]], None] | None = None) -> list[TrainResult]:
+    """Train several runs that differ only by seed in one process, as one learner with a member
+    per run (:mod:`unav_core.agents.population`), stepping one env of all their envs.
+
+    Every member is the run :func:`train` would make of it alone: its own env (seed, sampler,
+    curriculum, world), shaping progress, ``out_dir`` (log, ``checkpoint.pt`` in the solo format,
+    snapshots, ``evaluations.csv``) and its own stop at the first update boundary at or past its
+    ``total_episodes``. A finished member's outputs are frozen there and it leaves the population:
+    the others continue as a population of one member fewer (restacked from their states), so no
+    compute is spent on it afterwards. Members resumed from checkpoints at different points of
+    training (e.g. killed between two members' checkpoint writes) train as separate populations,
+    one after the other.
+
+    Parameters
+    ----------
+    members
+        The runs, with equal ``TrainConfig`` apart from ``seed`` (distinct) and equal ``num_envs``.
+    learner_config
+        One learner config for all; more than one member needs :func:`trains_as_population`.
+    resume, callback
+        As in :func:`train`; ``callback(update, metrics)`` gets the members' update count (equal
+        within a population) and the learner's metrics (means over the members).
+
+    Returns
+    -------
+    list of TrainResult
+        One per member, in order, each with the member as a learner of its own.
+
+    Raises
+    ------
+    ValueError
+        If the members differ in more than their seeds, or several members have a learner that
+        does not train as a population; and as :func:`train`.
+    """
+    _check_learner_config(learner_config)
+    if not members:
+        raise ValueError("train_population needs at least one member")
+    seeds = member_seeds([m.config.seed for m in members])
+    if len({replace(m.config, seed=0) for m in members}) > 1 or len({m.env.num_envs for m in members}) > 1:
+        raise ValueError("population members must differ only by seed (TrainConfig and num_envs equal)")
+    if len(seeds) > 1 and not trains_as_population(learner_config):
+        raise ValueError(f"{type(learner_config).__name__} does not train as a population; train its seeds "
+                         "one by one")
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(members[0].config.torch_threads)
     _set_deterministic_algorithms(True)
     try:
-        learner = make_learner(learner_config, env, seed=config.seed)
-        schedule = config.schedule_episodes or config.total_episodes
+        runs = [_Run(member, learner_config, resume=resume) for member in members]
+        groups: dict[Any, list[_Run]] = {}
+        for run in runs:
+            if not run.finished:
+                groups.setdefault(run.start_point, []).append(run)
+        for group in groups.values():
+            _train_together(group, learner_config, callback)
+        return [run.result() for run in runs]
+    finally:
+        torch.set_num_threads(prev_threads)
+        _set_deterministic_algorithms(prev_det)
 
-        def key(episodes: int, *extra: int) -> str:
-            return config_key(type(learner_config).__name__, asdict(learner_config), config.seed, episodes,
-                              env.num_envs, *extra)
 
-        run_key = key(config.total_episodes, *([schedule] if schedule != config.total_episodes else []))
-        log = _EpisodeLog()
-        evals = TrainingEvaluations(evaluations, [part.sampler for part in getattr(env, "envs", [env])],
-                                    every=config.eval_every_episodes, seed=config.seed)
-        updates = env_steps = 0
-        start = (ckpt, run_key) if resume and ckpt is not None and ckpt.exists() else \
-            (Path(start_from), key(schedule)) if start_from is not None else None
+class _Run:
+    """One member's run: its files, log, evaluations and counters (restored from its checkpoint)."""
+
+    def __init__(self, member: Member, learner_config: LearnerConfig, *, resume: bool):
+        self.env, self.config, self.learner_config = member.env, member.config, learner_config
+        self.out = Path(member.out_dir) if member.out_dir is not None else None
+        self.ckpt = self.out / "checkpoint.pt" if self.out is not None else None
+        self.log_path = self.out / "episodes.parquet" if self.out is not None else None
+        self.evals_path = self.out / "evaluations.csv" if self.out is not None else None
+        config = self.config
+        self.schedule = config.schedule_episodes or config.total_episodes
+        self.run_key = self._key(config.total_episodes,
+                                 *([self.schedule] if self.schedule != config.total_episodes else []))
+        self.log = EpisodeLog()
+        self.evals = TrainingEvaluations(member.evaluations, [p.sampler for p in getattr(self.env, "envs", [self.env])],
+                                         every=config.eval_every_episodes, seed=config.seed)
+        self.updates = self.env_steps = 0
+        self.wall_s = 0.0
+        self.learner: Learner | None = None  # the member alone, once finished
+        self.learner_state: dict[str, Any] | None = None  # where training starts (None: a fresh learner)
+        start = (self.ckpt, self.run_key) if resume and self.ckpt is not None and self.ckpt.exists() else \
+            (Path(member.start_from), self._key(self.schedule)) if member.start_from is not None else None
         if start is not None:
             state = load_checkpoint(start[0])
             if state["run_key"] != start[1]:
                 raise ValueError(f"{start[0]}: checkpoint belongs to another run (learner config, seed, episodes or "
                                  "number of envs differ); use another out_dir or resume=False")
-            learner.load_state_dict(state["learner"])
-            env.load_state_dict(state["env"])
-            log.load(state["log"])
-            evals.load_state_dict(state["evaluations"])
-            updates, env_steps = state["updates"], state["env_steps"]
+            self.learner_state = state["learner"]
+            self.env.load_state_dict(state["env"])
+            self.log.load(state["log"])
+            self.evals.load_state_dict(state["evaluations"])
+            self.updates, self.env_steps = state["updates"], state["env_steps"]
+            if self.finished:
+                self.learner = make_learner(learner_config, self.env, seed=config.seed)
+                self.learner.load_state_dict(self.learner_state)
+
+    def _key(self, episodes: int, *extra: int) -> str:
+        cfg = self.learner_config
+        return config_key(type(cfg).__name__, asdict(cfg), self.config.seed, episodes, self.env.num_envs, *extra)
+
+    @property
+    def finished(self) -> bool:
+        return len(self.log) >= self.config.total_episodes
+
+    @property
+    def start_point(self) -> tuple[int, int] | None:
+        """Where this run's training starts (members starting at one point can train together)."""
+        return None if self.learner_state is None else (self.updates, self.env_steps)
+
+    def begin(self, member: _MemberOf) -> None:
+        """After the env's reset: the policy before training is evaluated."""
+        if self.evals.after_iteration(member, episodes=0, env_steps=0, updates=0, seed=self.config.seed) \
+                and self.evals_path:
+            self.evals.write(self.evals_path)
+
+    def set_progress(self) -> None:
+        if hasattr(self.env, "set_progress"):
+            self.env.set_progress(min(len(self.log) / self.schedule, 1.0))
+
+    def record(self, infos: list[dict[str, np.ndarray]], vector_steps: int, updates: int, member: _MemberOf) -> None:
+        """One iteration: its finished episodes, counters, due evaluation, snapshots and checkpoint."""
+        before, updates_before = len(self.log), self.updates
+        for info in infos:
+            self.log.add(info, update=self.updates, env_step=self.env_steps, sampler=getattr(self.env, "sampler", None))
+        self.env_steps += vector_steps * self.env.num_envs
+        self.updates += updates
+        done = self.finished
+        if self.evals.after_iteration(member, episodes=len(self.log), env_steps=self.env_steps,
+                                      updates=self.updates, seed=self.config.seed, final=done) and self.evals_path:
+            self.evals.write(self.evals_path)
+        for n in self.config.snapshot_episodes:
+            if self.out is not None and before < n <= len(self.log):
+                save_snapshot(self.out / f"snapshot_{n}.pt", member.state(), n)
+        every = self.config.checkpoint_every
+        if self.ckpt is not None and (self.updates // every > updates_before // every or done):
+            save_checkpoint(self.ckpt, self.log_path, member.state(), self.env, self.log, self.evals, self.updates,
+                            self.env_steps, self.run_key)
+
+    def result(self) -> TrainResult:
+        return TrainResult(self.learner, self.log.frame(), self.updates, self.env_steps, self.wall_s, self.log_path,
+                           self.ckpt)
+
+
+class _MemberOf:
+    """Member ``m`` of a learner with ``members`` members: its greedy policy and its solo learner state."""
+
+    def __init__(self, learner: Learner, m: int, members: int):
+        self.learner, self.m, self.members = learner, m, members
+
+    def policy(self, *, greedy: bool = False, seed: int = 0):
+        member = {} if self.members == 1 else {"member": self.m}
+        return self.learner.policy(greedy=greedy, seed=seed, **member)
+
+    def state(self) -> dict[str, Any]:
+        return self.learner.state_dict() if self.members == 1 else self.learner.member_state_dict(self.m)
+
+
+def _train_together(runs: list[_Run], learner_config: LearnerConfig,
+                    callback: Callable[[int, dict[str, float]], None] | None) -> None:
+    """Train ``runs`` (all at one start point) as one population until each has finished."""
+    env, learner = _population(runs, learner_config, [r.learner_state for r in runs])
+    if runs[0].learner_state is None:
+        obs = [r.env.reset(seed=r.config.seed)[0] for r in runs]
+        learner.start(obs[0] if len(runs) == 1 else {k: np.concatenate([o[k] for o in obs]) for k in obs[0]})
+        for m, run in enumerate(runs):
+            run.begin(_MemberOf(learner, m, len(runs)))
+    for run in runs:
+        run.learner_state = None  # loaded
+    t0 = time.perf_counter()
+    bar = tqdm(total=sum(r.config.total_episodes for r in runs), initial=sum(len(r.log) for r in runs),
+               unit="ep", disable=not runs[0].config.progress, desc=type(learner).__name__)
+    while runs:
+        for run in runs:
+            run.set_progress()
+        before = sum(len(r.log) for r in runs)
+        try:
+            infos = learner.collect(env)
+            metrics = learner.update()
+        except NonFiniteError as err:
+            kept = [str(r.ckpt) for r in runs if r.ckpt is not None and r.ckpt.exists()]
+            raise TrainingDivergedError(f"update {runs[0].updates + 1}: {err}; " + (
+                f"the last good checkpoint is {', '.join(kept)}" if kept else "no checkpoint was written yet")) from err
+        updates, steps = int(metrics.pop("updates", 1)), _collected_steps(learner)
+        for m, run in enumerate(runs):
+            mine = infos if len(runs) == 1 else _member_episodes(infos, runs, m)
+            run.record(mine, steps, updates, _MemberOf(learner, m, len(runs)))
+        bar.update(sum(len(r.log) for r in runs) - before)
+        bar.set_postfix(success=f"{np.mean([r.log.recent_success() for r in runs]):.2f}")
+        if callback is not None:
+            callback(runs[0].updates, metrics)
+        if any(r.finished for r in runs):
+            states = [_MemberOf(learner, m, len(runs)).state() for m in range(len(runs))]
+            for run, state in zip(runs, states):
+                if run.finished:
+                    run.wall_s = time.perf_counter() - t0
+                    run.learner = learner if len(runs) == 1 else _solo(learner_config, run, state)
+            states = [s for r, s in zip(runs, states) if not r.finished]
+            runs = [r for r in runs if not r.finished]
+            if runs:
+                env, learner = _population(runs, learner_config, states)
+    bar.close()
+
+
+def _population(runs: list[_Run], learner_config: LearnerConfig,
+                states: list[dict[str, Any] | None]) -> tuple[gym.vector.VectorEnv, Learner]:
+    """One env of the runs' envs (their worlds side by side) and one learner with a member per run,
+    each member loaded from its state (``None``: fresh)."""
+    if len(runs) == 1:
+        env = runs[0].env
+        learner = make_learner(learner_config, env, seed=runs[0].config.seed)
+        if states[0] is not None:
+            learner.load_state_dict(states[0])
+        return env, learner
+    env = MultiWorldVectorEnv([part for r in runs for part in getattr(r.env, "envs", [r.env])])
+    learner = make_learner(learner_config, env, seed=[r.config.seed for r in runs])
+    if states[0] is not None:
+        learner.load_member_state_dicts(states)
+    return env, learner
+
+
+def _solo(learner_config: LearnerConfig, run: _Run, state: dict[str, Any]) -> Learner:
+    learner = make_learner(learner_config, run.env, seed=run.config.seed)
+    learner.load_state_dict(state)
+    return learner
+
+
+def _member_episodes(infos: list[dict[str, np.ndarray]], runs: list[_Run], m: int) -> list[dict[str, np.ndarray]]:
+    """Member ``m``'s rows of the population env's ``info["episode"]`` records, as its own env gives
+    them: the ``world`` column counts its own worlds (and is absent for a single-world env)."""
+    lo = sum(r.env.num_envs for r in runs[:m])
+    first_part = sum(len(getattr(r.env, "envs", [r.env])) for r in runs[:m])
+    own = []
+    for info in infos:
+        rows = {k: v[lo:lo + runs[m].env.num_envs] for k, v in info.items()}
+        if not rows["done"].any():
+            continue
+        if hasattr(runs[m].env, "envs"):
+            rows["world"] = rows["world"] - first_part
         else:
-            obs, _ = env.reset(seed=config.seed)
-            learner.start(obs)
-            if evals.after_iteration(learner, episodes=0, env_steps=0, updates=0, seed=config.seed) and evals_path:
-                evals.write(evals_path)  # the policy before training
-        t0 = time.perf_counter()
-        steps0 = env_steps
-        bar = tqdm(total=config.total_episodes, initial=min(len(log), config.total_episodes), unit="ep",
-                   disable=not config.progress, desc=type(learner).__name__)
-        while len(log) < config.total_episodes:
-            if hasattr(env, "set_progress"):
-                env.set_progress(min(len(log) / schedule, 1.0))
-            before, updates_before = len(log), updates
-            try:
-                for info in learner.collect(env):
-                    log.add(info, update=updates, env_step=env_steps, sampler=getattr(env, "sampler", None))
-                env_steps += _collected_steps(learner) * env.num_envs
-                metrics = learner.update()
-            except NonFiniteError as err:
-                kept = f"the last good checkpoint is {ckpt}" if ckpt is not None and ckpt.exists() else \
-                    "no checkpoint was written yet"
-                raise TrainingDivergedError(f"update {updates + 1}: {err}; {kept}") from err
-            updates += int(metrics.pop("updates", 1))
-            bar.update(min(len(log), config.total_episodes) - min(before, config.total_episodes))
-            bar.set_postfix(success=f"{log.recent_success():.2f}",
-                            steps_s=f"{(env_steps - steps0) / max(time.perf_counter() - t0, 1e-9):.0f}")
-            done = len(log) >= config.total_episodes
-            if evals.after_iteration(learner, episodes=len(log), env_steps=env_steps, updates=updates,
-                                     seed=config.seed, final=done) and evals_path:
-                evals.write(evals_path)
-            for n in config.snapshot_episodes:
-                if out is not None and before < n <= len(log):
-                    _save_snapshot(out / f"snapshot_{n}.pt", learner, n)
-            if ckpt is not None and (updates // config.checkpoint_every > updates_before // config.checkpoint_every
-                                     or done):
-                _save(ckpt, log_path, learner, env, log, evals, updates, env_steps, run_key)
-            if callback is not None:
-                callback(updates, metrics)
-        bar.close()
-        return TrainResult(learner, log.frame(), updates, env_steps, time.perf_counter() - t0, log_path, ckpt)
-    finally:
-        torch.set_num_threads(prev_threads)
-        _set_deterministic_algorithms(prev_det)
+            del rows["world"]
+        own.append(rows)
+    return own
 
 
 def _collected_steps(learner: Learner) -> int:
@@ -287,70 +483,6 @@ def _set_deterministic_algorithms(mode: bool) -> None:
     torch._C._set_deterministic_algorithms(mode)
 
 
-class _EpisodeLog:
-    """Columns of finished episodes, appended per vector step."""
-
-    def __init__(self):
-        self.cols: dict[str, list[np.ndarray]] = {}
-        self.n = 0
-        self._recent: list[float] = []
-
-    def add(self, info: dict[str, np.ndarray], *, update: int, env_step: int, sampler: Any) -> None:
-        done = np.asarray(info["done"], dtype=bool)
-        k = int(done.sum())
-        row = {"episode": np.arange(self.n, self.n + k), "update": np.full(k, update),
-               "env_step": np.full(k, env_step)}
-        row |= {key: np.asarray(v)[done] for key, v in info.items() if key != "done"}
-        row["curriculum_level"] = np.full(k, int(getattr(sampler, "level", -1)))
-        for key, v in row.items():
-            self.cols.setdefault(key, []).append(v)
-        self.n += k
-        self._recent = (self._recent + row["success"].astype(float).tolist())[-100:]
-
-    def recent_success(self) -> float:
-        return float(np.mean(self._recent)) if self._recent else 0.0
-
-    def __len__(self) -> int:
-        return self.n
-
-    def frame(self) -> pd.DataFrame:
-        return pd.DataFrame({k: np.concatenate(v) for k, v in self.cols.items()})
-
-    def state(self) -> dict[str, Any]:
-        return {"cols": {k: np.concatenate(v) for k, v in self.cols.items()}, "recent": self._recent}
-
-    def load(self, state: dict[str, Any]) -> None:
-        self.cols = {k: [v] for k, v in state["cols"].items()}
-        self.n = len(next(iter(state["cols"].values()))) if state["cols"] else 0
-        self._recent = list(state["recent"])
-
-
-def _checkpoint_globals() -> list:
-    """The only non-tensor types a checkpoint may hold: numpy arrays and RNG states, and the
-    task samplers (their state is part of the run); anything else refuses to load."""
-    import numpy.random._pickle as np_pickle
-    from numpy.random import PCG64, SeedSequence, bit_generator
-
-    from ..tasks.curriculum import CurriculumConfig, CurriculumSampler, FixedSampler, UniformSampler
-
-    dtypes = [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
-    return [np.ndarray, np.dtype, *dtypes, np._core.multiarray._reconstruct, np._core.multiarray.scalar, PCG64,
-            SeedSequence, np_pickle.__generator_ctor, np_pickle.__bit_generator_ctor,
-            bit_generator.__pyx_unpickle_SeedSequence, CurriculumSampler, CurriculumConfig,
-            UniformSampler, FixedSampler]
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`train` with ``weights_only=True`` (no arbitrary code)."""
-    with torch.serialization.safe_globals(_checkpoint_globals()):
-        return torch.load(path, weights_only=True)
-
-
-def _save_snapshot(path: Path, learner: Learner, episodes: int) -> None:
-    with atomic_path(path) as tmp:
-        torch.save({"learner": learner.state_dict(), "episodes": episodes}, tmp)
-
-
 def load_snapshot(path: Path, learner_config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int = 0) -> Learner:
     """The learner kept by ``TrainConfig.snapshot_episodes`` at ``path`` (loaded with ``weights_only``)."""
     learner = make_learner(learner_config, env, seed=seed)
@@ -358,11 +490,3 @@ def load_snapshot(path: Path, learner_config: LearnerConfig, env: gym.vector.Vec
     return learner
 
 
-def _save(ckpt: Path, log_path: Path, learner: Learner, env, log: _EpisodeLog, evals: TrainingEvaluations,
-          updates: int, env_steps: int, run_key: str) -> None:
-    state = {"run_key": run_key, "learner": learner.state_dict(), "env": env.state_dict(), "log": log.state(),
-             "evaluations": evals.state_dict(), "updates": updates, "env_steps": env_steps}
-    with atomic_path(log_path) as tmp:
-        log.frame().to_parquet(tmp, index=False)
-    with atomic_path(ckpt) as tmp:
-        torch.save(state, tmp)
