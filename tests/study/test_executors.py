@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
-from test_grid import PINNED_CODE, _calls, _specs, random_walk_run
+from test_grid import PINNED_CODE, WALK_POPULATIONS, _calls, _populations, _specs, random_walk_run
 
 from unav_core.study import grid, versioning
 from unav_core.study.grid import error_path, load_results, run_grid, run_key
@@ -95,6 +95,14 @@ def test_ray_gives_the_local_executors_results(tmp_path, monkeypatch, local_ray)
     again = run_grid(specs, random_walk_run, executor="ray", progress=False)
     assert len(again.cached) == 6 and not again.computed
     assert _calls(tmp_path) == {s: 2 for s in range(6)}  # once per executor, none on the cached call
+
+
+def test_ray_runs_populations_as_one_task_each(tmp_path, local_ray):
+    specs = _specs(tmp_path, range(5), alone_seeds=[4])
+    report = run_grid(specs, random_walk_run, executor="ray", progress=False, populations=WALK_POPULATIONS)
+    assert report.ok and len(report.computed) == 5
+    assert _populations(tmp_path) == ["0_1", "2_3"]
+    assert load_results(specs)["return_steps"].tolist() == [random_walk_run(s)["return_steps"].item() for s in specs]
 
 
 def test_ray_retries_a_task_whose_worker_is_killed(tmp_path, local_ray):

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import uuid
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import pandas as pd
 import pytest
 
 from unav_core.study import versioning
+from unav_core.study.executors import Populations
 from unav_core.study.grid import (
     GridError,
     RunSpec,
@@ -45,6 +47,27 @@ def random_walk_run(spec: RunSpec) -> pd.DataFrame:
         steps += 1
         if node == 0:
             return pd.DataFrame({"episode": [0], "return_steps": [steps]})
+
+
+def walks_together(specs) -> list[pd.DataFrame]:
+    """A population unit of random walks: leaves ``<tmp>/populations/<seeds>-<id>``, then each walk."""
+    folder = Path(specs[0].overrides["calls_dir"]).parent / "populations"
+    folder.mkdir(exist_ok=True)
+    (folder / f"{'_'.join(str(s.seed) for s in specs)}-{uuid.uuid4().hex}").touch()
+    return [random_walk_run(s) for s in specs]
+
+
+def _walk_population(spec: RunSpec):
+    return None if spec.seed in spec.overrides.get("alone_seeds", ()) else replace(spec, seed=0)
+
+
+WALK_POPULATIONS = Populations(_walk_population, lambda spec: 2, walks_together)
+"""Walks differing only by seed go in populations of two (but the ``alone_seeds``)."""
+
+
+def _populations(tmp_path) -> list[str]:
+    folder = tmp_path / "populations"
+    return sorted(p.name.split("-")[0] for p in folder.iterdir()) if folder.exists() else []
 
 
 def _specs(tmp_path, seeds, **extra):
@@ -95,6 +118,21 @@ def test_failed_run_is_recorded_and_only_it_is_recomputed(tmp_path):
     assert (results["method"] == "proposed").all() and (results["scenarios"] == "dense").all()
     again = [random_walk_run(s)["return_steps"].item() for s in specs]  # same seed, same result
     assert results["return_steps"].tolist() == again
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_runs_that_differ_by_seed_run_as_populations_and_stay_runs_of_their_own(tmp_path, workers):
+    specs = _specs(tmp_path, range(5), alone_seeds=[4])
+    report = run_grid(specs, random_walk_run, workers=workers, progress=False, populations=WALK_POPULATIONS)
+    assert report.ok and sorted(report.computed) == sorted(run_key(s) for s in specs)
+    assert _populations(tmp_path) == ["0_1", "2_3"]  # populations of up to two; seed 4 alone
+    results = load_results(specs)  # one result per run, its own key and row, as if run alone
+    assert results["return_steps"].tolist() == [random_walk_run(s)["return_steps"].item() for s in specs]
+    result_path(run_key(specs[1])).unlink()  # a member without its result: only it runs again, alone
+    again = run_grid(specs, random_walk_run, workers=workers, progress=False, populations=WALK_POPULATIONS)
+    assert again.computed == [run_key(specs[1])] and len(again.cached) == 4
+    assert _populations(tmp_path) == ["0_1", "2_3"] and _calls(tmp_path)[1] == 3
+    pd.testing.assert_frame_equal(load_results(specs), results)
 
 
 def test_grid_resumes_after_a_worker_process_is_killed(tmp_path):

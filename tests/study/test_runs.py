@@ -10,10 +10,11 @@ import pandas as pd
 import pytest
 
 from unav_core import config
-from unav_core.study import runs
-from unav_core.study.grid import RunSpec
+from unav_core.agents.train import train, train_population
+from unav_core.study import runs, versioning
+from unav_core.study.grid import RunSpec, load_results, run_grid
 from unav_core.study.methods import PLANNER_KINDS, get_method
-from unav_core.study.spec import RUN_KINDS
+from unav_core.study.spec import RUN_KINDS, SPEC_COLUMNS
 from unav_core.study.worlds import get_study
 
 
@@ -89,3 +90,33 @@ def test_every_run_kind_has_one_function_and_every_planner_a_class():
     assert {get_method(m).builder for m in runs.planner_methods()} <= set(runs.PLANNER_CLASSES)
     with pytest.raises(ValueError, match="RunSpec.kind must be one of train_eval, plan_eval, loco, spatial, budget"):
         RunSpec("evaluate", "ppo", "erbil", 0)
+
+
+def test_sac_seeds_train_as_one_population_and_each_stays_its_own_run(tiny, tmp_path, monkeypatch):
+    monkeypatch.setattr(versioning, "code_version", lambda: f"population-test-{tmp_path.name}")  # fresh run keys
+    overrides = {"sac.learning_starts": 64, "sac.batch_size": 16}  # gradient steps within the tiny runs
+    specs = [RunSpec("train_eval", "sac", "erbil", s, ("congestion",), "tiny", overrides) for s in tiny.profile.seeds]
+    assert runs.population_key(specs[0]) == runs.population_key(specs[1]) is not None
+    assert runs.population_key(replace(specs[0], method="proposed", overrides={})) is None  # PPO trains alone
+    assert runs.population_key(replace(specs[0], kind="budget")) is None
+    populations = []
+    monkeypatch.setattr(runs, "train_population", lambda members, *a, **k: populations.append(len(members)) or
+                        train_population(members, *a, **k))
+    report = run_grid(specs, runs.run_spec, workers=1, progress=False)
+    assert report.ok and len(report.computed) == 2 and populations == [2]  # one unit: both seeds in one process
+    stored = load_results(specs)
+    for spec in specs:
+        configs = runs.run_configs(spec)
+        env = runs.training_env(spec, configs)
+        alone = train(env, configs.learner, config=configs.train, out_dir=tmp_path / str(spec.seed),
+                      evaluations=runs.training_evaluations(spec, configs, env))
+        assert alone.updates > 1 and len(alone.log.groupby("update")) > 1
+        member_dir = runs.train_dir(spec)
+        pd.testing.assert_frame_equal(pd.read_parquet(member_dir / "episodes.parquet"), alone.log, check_exact=True)
+        pd.testing.assert_frame_equal(pd.read_csv(member_dir / "evaluations.csv"),
+                                      pd.read_csv(tmp_path / str(spec.seed) / "evaluations.csv"), check_exact=True)
+        # its result row is the one the run gives alone; its finished checkpoint is not trained again
+        solo = runs.run_spec(spec)
+        assert (solo["train_wall_s"] == 0).all()
+        row = stored[stored["seed"] == spec.seed].drop(columns=[*SPEC_COLUMNS, "train_wall_s"]).reset_index(drop=True)
+        pd.testing.assert_frame_equal(row, solo.drop(columns="train_wall_s"), check_exact=True)

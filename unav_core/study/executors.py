@@ -1,7 +1,8 @@
 """Where the runs of the grid execute: a local process pool or a Ray cluster.
 
-Both executors do the same thing with a run: a worker calls :func:`compute` (the run function,
-its error caught) and sends the :class:`Outcome` back to the driver, which stores it
+Both executors do the same thing with a unit of work — one run, or a population of runs that
+train together (:class:`Populations`): a worker calls :func:`compute_unit` (the run function, its
+error caught) and sends one :class:`Outcome` per run back to the driver, which stores it
 (:func:`unav_core.study.grid.run_grid` writes the content-keyed result store). Only the driver
 writes results, so resume, failure records and the skip-what-is-done logic do not depend on the
 executor, and a cluster needs no shared result folder.
@@ -26,7 +27,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -88,9 +89,9 @@ class Progress:
         self.running = 0
         self.failed = 0
 
-    def started(self) -> None:
-        """A run was handed to a worker."""
-        self.running += 1
+    def started(self, runs: int = 1) -> None:
+        """``runs`` runs were handed to a worker."""
+        self.running += runs
         self._show()
 
     def finished(self, *, failed: bool) -> None:
@@ -102,6 +103,43 @@ class Progress:
 
     def _show(self) -> None:
         self.bar.set_postfix(running=self.running, failed=self.failed, refresh=False)
+
+
+@dataclass(frozen=True)
+class Populations:
+    """How a run function trains runs that differ only by seed as one population (one unit of work).
+
+    Parameters
+    ----------
+    key
+        ``key(spec)``: runs with equal keys train together; ``None``: the run trains alone.
+    size
+        ``size(spec)``: at most this many runs in one population.
+    run
+        ``run(specs)``: the run function's results of ``specs`` (one each, in order), trained together.
+    """
+
+    key: Callable[[RunSpec], Any]
+    size: Callable[[RunSpec], int]
+    run: Callable[[Sequence[RunSpec]], list[Any]]
+
+
+Unit = tuple[tuple[str, RunSpec], ...]
+"""One unit of work: the (key, spec) of each run in it (one run, or a population)."""
+
+
+def units_of(todo: Mapping[str, RunSpec], populations: Populations | None) -> list[Unit]:
+    """``todo`` cut into units: the runs of one population key, in ``todo``'s order, in chunks of at
+    most its size; every other run alone."""
+    groups: dict[Any, list[tuple[str, RunSpec]]] = {}
+    for key, spec in todo.items():
+        group = populations.key(spec) if populations is not None else None
+        groups.setdefault(("alone", key) if group is None else ("population", group), []).append((key, spec))
+    units = []
+    for runs in groups.values():
+        size = max(1, populations.size(runs[0][1])) if populations is not None else 1
+        units += [tuple(runs[i:i + size]) for i in range(0, len(runs), size)]
+    return units
 
 
 Record = Callable[[str, "Outcome | str"], None]
@@ -121,6 +159,24 @@ def compute(spec: RunSpec, fn: Callable[[RunSpec], Any]) -> Outcome:
     except Exception as exc:
         return Outcome(None, f"{type(exc).__name__}: {exc}", traceback.format_exc(),
                        time.perf_counter() - t0, versioning.code_version())
+
+
+def compute_unit(unit: Unit, fn: Callable[[RunSpec], Any], together: Callable[[Sequence[RunSpec]], list[Any]] | None
+                 ) -> list[tuple[str, Outcome]]:
+    """:func:`compute` for a unit: a single run by ``fn``, a population by ``together`` (each run's
+    ``seconds`` its share of the population's wall time; an error fails every run of it)."""
+    if len(unit) == 1 or together is None:
+        return [(key, compute(spec, fn)) for key, spec in unit]
+    t0 = time.perf_counter()
+    try:
+        frames = [as_frame(result) for result in together([spec for _, spec in unit])]
+        seconds = (time.perf_counter() - t0) / len(unit)
+        return [(key, Outcome(frame, None, "", seconds, versioning.code_version()))
+                for (key, _), frame in zip(unit, frames, strict=True)]
+    except Exception as exc:
+        failed = Outcome(None, f"{type(exc).__name__}: {exc}", traceback.format_exc(), time.perf_counter() - t0,
+                         versioning.code_version())
+        return [(key, failed) for key, _ in unit]
 
 
 def as_frame(result: pd.DataFrame | Mapping[str, Any]) -> pd.DataFrame:
@@ -170,13 +226,13 @@ def _init_local_worker(threads: int, parent_pid: int) -> None:
     limit_threads(threads)
 
 
-def run_local(todo: Mapping[str, RunSpec], fn: Callable, record: Record, progress: Progress, *,
-              workers: int) -> None:
-    """Run ``todo`` (key -> spec) in ``workers`` spawned processes, calling ``record`` per run.
+def run_local(units: Sequence[Unit], fn: Callable, record: Record, progress: Progress, *,
+              workers: int, together: Callable | None = None) -> None:
+    """Run ``units`` in ``workers`` spawned processes (a population by ``together``), calling ``record`` per run.
 
-    At most ``workers`` runs are in flight, so the bar's running count is exact. A worker that
-    dies fails the runs in flight (the pool cannot tell whose run killed it) and the rest go to
-    a fresh pool. Ctrl-C (or any exception in the driver) kills the workers before it propagates.
+    At most ``workers`` units are in flight. A worker that dies fails the runs in flight (the pool
+    cannot tell whose run killed it) and the rest go to a fresh pool. Ctrl-C (or any exception in
+    the driver) kills the workers before it propagates.
     """
     threads = max(1, (os.cpu_count() or 1) // workers)
     context = multiprocessing.get_context("spawn")
@@ -186,25 +242,26 @@ def run_local(todo: Mapping[str, RunSpec], fn: Callable, record: Record, progres
                                    initargs=(threads, os.getpid()))
 
     pool, broken = new_pool(), False
-    pending = iter(todo.items())
-    in_flight: dict[Future, str] = {}
+    pending = iter(units)
+    in_flight: dict[Future, Unit] = {}
     try:
         while True:
-            while not broken and len(in_flight) < workers and (item := next(pending, None)) is not None:
-                in_flight[pool.submit(compute, item[1], fn)] = item[0]
-                progress.started()
+            while not broken and len(in_flight) < workers and (unit := next(pending, None)) is not None:
+                in_flight[pool.submit(compute_unit, unit, fn, together)] = unit
+                progress.started(len(unit))
             if not in_flight:
                 break
             done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             for future in done:
-                key = in_flight.pop(future)
+                unit = in_flight.pop(future)
                 try:
-                    outcome: Outcome | str = future.result()
+                    outcomes: list[tuple[str, Outcome | str]] = future.result()
                 except BrokenProcessPool as exc:
                     broken = True
-                    outcome = (f"worker process died ({exc}) before this run was stored; "
-                               "run the grid again to resume")
-                record(key, outcome)
+                    outcomes = [(key, f"worker process died ({exc}) before this run was stored; "
+                                      "run the grid again to resume") for key, _ in unit]
+                for key, outcome in outcomes:
+                    record(key, outcome)
             if broken and not in_flight:
                 pool.shutdown(wait=True)
                 pool, broken = new_pool(), False
@@ -231,17 +288,18 @@ def driver_environment() -> dict[str, str]:
     return {**settings, "UNAV_CACHE_DIR": str(cache_dir())}
 
 
-def _ray_task(spec: RunSpec, fn: Callable, environment: Mapping[str, str]) -> Outcome:
-    """One run in a Ray worker: the driver's ``UNAV_*`` settings, one torch thread, :func:`compute`."""
+def _ray_task(unit: Unit, fn: Callable, together: Callable | None, environment: Mapping[str, str]
+              ) -> list[tuple[str, Outcome]]:
+    """One unit in a Ray worker: the driver's ``UNAV_*`` settings, one torch thread, :func:`compute_unit`."""
     os.environ.update(environment)
     limit_threads(1)
-    return compute(spec, fn)
+    return compute_unit(unit, fn, together)
 
 
-def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
+def run_ray(units: Sequence[Unit], fn: Callable, record: Record,
             progress: Progress, *, address: str | None, workers: int | None,
-            max_retries: int = RAY_MAX_RETRIES) -> None:
-    """Run ``todo`` (key -> spec) as Ray tasks (one CPU each), calling ``record`` per run.
+            max_retries: int = RAY_MAX_RETRIES, together: Callable | None = None) -> None:
+    """Run ``units`` as Ray tasks (one CPU each; a population by ``together``), calling ``record`` per run.
 
     Every task gets :func:`driver_environment`: it opens the road data and the cache (worlds,
     training checkpoints) at the driver's paths, which must exist on every node, as shared
@@ -254,7 +312,7 @@ def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
         starts a private local Ray with every core, stopped again at the end. An already
         initialised Ray (``ray.init`` by the caller) is used as it is.
     workers
-        At most this many runs in flight; ``None``: as many as the cluster has CPUs (re-read as
+        At most this many units in flight; ``None``: as many as the cluster has CPUs (re-read as
         nodes join).
     max_retries
         Times a run whose worker died is resubmitted; a run that raises is recorded, not retried.
@@ -270,20 +328,21 @@ def run_ray(todo: Mapping[str, RunSpec], fn: Callable, record: Record,
             guardian = guard([p for p in psutil.Process().children(recursive=True) if p.pid not in before])
     task = ray.remote(num_cpus=1, max_retries=max_retries)(_ray_task)
     environment = driver_environment()
-    pending = iter(todo.items())
-    in_flight: dict[Any, str] = {}
+    pending = iter(units)
+    in_flight: dict[Any, Unit] = {}
     try:
         while True:
             capacity = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-            while len(in_flight) < capacity and (item := next(pending, None)) is not None:
-                in_flight[task.remote(item[1], fn, environment)] = item[0]
-                progress.started()
+            while len(in_flight) < capacity and (unit := next(pending, None)) is not None:
+                in_flight[task.remote(unit, fn, together, environment)] = unit
+                progress.started(len(unit))
             if not in_flight:
                 break
             done, _ = ray.wait(list(in_flight), num_returns=1)
             for ref in done:
-                key = in_flight.pop(ref)
-                record(key, _ray_outcome(ray, ref, max_retries))
+                unit = in_flight.pop(ref)
+                for key, outcome in _ray_outcomes(ray, ref, unit, max_retries):
+                    record(key, outcome)
     except BaseException:
         for ref in in_flight:
             ray.cancel(ref, force=True)
@@ -320,21 +379,22 @@ def _guardian() -> None:
             pass
 
 
-def _ray_outcome(ray, ref, max_retries: int) -> Outcome | str:
-    """The outcome of a finished task, or why it has none: Ray could not start the run function
-    (e.g. it is not importable there), its worker died on every try, or the worker runs other code
-    than the driver."""
+def _ray_outcomes(ray, ref, unit: Unit, max_retries: int) -> list[tuple[str, Outcome | str]]:
+    """The outcomes of a finished task's runs, or why they have none: Ray could not start the run
+    function (e.g. it is not importable there), its worker died on every try, or the worker runs
+    other code than the driver."""
     try:
-        outcome: Outcome = ray.get(ref)
+        outcomes: list[tuple[str, Outcome]] = ray.get(ref)
     except ray.exceptions.RayTaskError as exc:  # raised outside the run function: not retried
         lines = [line for line in str(exc).splitlines() if line.strip()]
-        return f"Ray could not run the task on its worker: {lines[-1] if lines else type(exc).__name__}"
+        why = f"Ray could not run the task on its worker: {lines[-1] if lines else type(exc).__name__}"
+        return [(key, why) for key, _ in unit]
     except ray.exceptions.RayError as exc:  # the worker or its node died on every try
         lines = str(exc).splitlines()
-        return (f"Ray task lost after {max_retries} retries ({type(exc).__name__}: "
-                f"{lines[0] if lines else ''}); run the grid again to resume")
+        why = (f"Ray task lost after {max_retries} retries ({type(exc).__name__}: "
+               f"{lines[0] if lines else ''}); run the grid again to resume")
+        return [(key, why) for key, _ in unit]
     driver_code = versioning.code_version()
-    if outcome.code != driver_code:
-        return (f"the worker runs unav_core code version {outcome.code}, the driver "
-                f"{driver_code}: install the same code on every node of the cluster")
-    return outcome
+    return [(key, outcome if outcome.code == driver_code else
+             f"the worker runs unav_core code version {outcome.code}, the driver "
+             f"{driver_code}: install the same code on every node of the cluster") for key, outcome in outcomes]

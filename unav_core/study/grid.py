@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 from ..cache import atomic_path, atomic_write_text, cache_dir, config_key
 from ..config import Profile
 from . import versioning
-from .executors import EXECUTORS, Outcome, Progress, compute, run_local, run_ray
+from .executors import EXECUTORS, Outcome, Populations, Progress, compute_unit, run_local, run_ray, units_of
 from .spec import SPEC_COLUMNS, RunSpec
 
 
@@ -128,6 +128,7 @@ def run_grid(
     progress: bool = True,
     executor: Literal["local", "ray"] = "local",
     address: str | None = None,
+    populations: Populations | None = None,
 ) -> GridReport:
     """Compute every run of ``specs`` that has no stored result, in parallel workers.
 
@@ -149,6 +150,12 @@ def run_grid(
     address
         Ray only: the cluster to join (``"auto"``: the one ``ray start`` runs here); ``None``
         starts a private Ray on this machine for the call.
+    populations
+        How runs that differ only by seed train together as one unit of work (one worker, one
+        process), on either executor; default ``fn.populations`` if ``fn`` has one (the study's
+        :func:`~unav_core.study.runs.run_spec` does), else every run alone. Per run nothing
+        changes: its key, result file and failure record are its own; only runs without a stored
+        result join a population.
 
     Returns
     -------
@@ -186,17 +193,20 @@ def run_grid(
 
     if todo:
         _check_picklable(fn)
+    populations = populations if populations is not None else getattr(fn, "populations", None)
+    units, together = units_of(todo, populations), populations.run if populations is not None else None
     try:
-        if executor == "ray" and todo:
-            run_ray(todo, fn, record, tracker, address=address, workers=workers)
-        elif todo:
+        if executor == "ray" and units:
+            run_ray(units, fn, record, tracker, address=address, workers=workers, together=together)
+        elif units:
             workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
-            if workers == 1 or len(todo) == 1:
-                for key, spec in todo.items():
-                    tracker.started()
-                    record(key, compute(spec, fn))
+            if workers == 1 or len(units) == 1:
+                for unit in units:
+                    tracker.started(len(unit))
+                    for key, outcome in compute_unit(unit, fn, together):
+                        record(key, outcome)
             else:
-                run_local(todo, fn, record, tracker, workers=min(workers, len(todo)))
+                run_local(units, fn, record, tracker, workers=min(workers, len(units)), together=together)
     finally:
         bar.close()
     report.seconds = time.perf_counter() - start

@@ -49,7 +49,7 @@ import numpy as np
 import pandas as pd
 
 from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
-from ..agents.train import TrainResult, load_snapshot, train
+from ..agents.train import Member, TrainResult, load_snapshot, train, train_population, trains_as_population
 from ..agents.train_evals import Evaluations, yardstick_tasks
 from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
@@ -57,6 +57,7 @@ from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
 from ..tasks.scenario_types import SCENARIOS
 from .evaluate import evaluate_scenarios, run_episodes
+from .executors import Populations
 from .grid import RunSpec, run_key
 from .methods import aliases, get_method, planner_methods, trained_methods
 from .overrides import RunConfigs, build_configs
@@ -228,6 +229,14 @@ class _Run:
     spec: RunSpec
     study: Study
     configs: RunConfigs
+    trained: TrainResult | None = None
+    """Its training, done already (as a member of a population, :func:`run_population`)."""
+
+    def train(self) -> TrainResult:
+        """The run's training: :attr:`trained`, else trained now (resuming its checkpoint)."""
+        if self.trained is not None:
+            return self.trained
+        return _train(self.spec, self.configs, training_env(self.spec, self.configs))
 
     def evaluate(self, city: str, policy, *, mode: str = "greedy", eval_set: str = "held_out",
                  tasks: np.ndarray | None = None) -> pd.DataFrame:
@@ -257,7 +266,7 @@ def _plan_eval(run: _Run) -> RunOutput:
 
 def _train_eval(run: _Run) -> RunOutput:
     spec = run.spec
-    result = _train(spec, run.configs, training_env(spec, run.configs))
+    result = run.train()
     frames = [run.evaluate(spec.city, run.greedy(result.learner)),
               run.evaluate(spec.city, result.learner.policy(greedy=False, seed=spec.seed), mode="stochastic")]
     if spec.method in TRANSFER_METHODS:
@@ -266,13 +275,13 @@ def _train_eval(run: _Run) -> RunOutput:
 
 
 def _loco(run: _Run) -> RunOutput:
-    result = _train(run.spec, run.configs, training_env(run.spec, run.configs))
+    result = run.train()
     return [run.evaluate(run.spec.city, run.greedy(result.learner), eval_set="unseen_city")], result
 
 
 def _spatial(run: _Run) -> RunOutput:
     spec = run.spec
-    result = _train(spec, run.configs, training_env(spec, run.configs))
+    result = run.train()
     split = run.study.spatial_split(spec.city)
     n_tasks = run.study.profile.n_eval_tasks * len(SCENARIOS)  # as many as the held-out evaluation of every scenario
     return [run.evaluate(spec.city, run.greedy(result.learner), eval_set=eval_set, tasks=tasks[:n_tasks])
@@ -310,8 +319,43 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
 
     Columns: the env's episode fields, ``scenario_key``, ``eval_city``, ``eval_set``,
     ``action_mode``, and for learned runs the run's health (:func:`run_health`) and training size.
+    Its ``populations`` attribute (:class:`~unav_core.study.executors.Populations`) lets the grid train
+    runs that differ only by seed together (:func:`run_population`).
     """
-    frames, result = RUN_KIND_FUNCTIONS[spec.kind](_Run(spec, get_study(spec.profile), run_configs(spec)))
+    return _rows(*RUN_KIND_FUNCTIONS[spec.kind](_Run(spec, get_study(spec.profile), run_configs(spec))))
+
+
+def population_key(spec: RunSpec) -> RunSpec | None:
+    """Runs with the same key train as one population (:func:`run_population`): one kind that trains
+    and evaluates, method, city, scenarios, profile and overrides, with a learner that trains as a
+    population (:func:`~unav_core.agents.train.trains_as_population`); ``None``: the run trains alone."""
+    if spec.kind not in ("train_eval", "loco", "spatial") or not trains_as_population(run_configs(spec).learner):
+        return None
+    return replace(spec, seed=0)
+
+
+def run_population(specs: Sequence[RunSpec]) -> list[pd.DataFrame]:
+    """The grid's run function for runs of one :func:`population_key`: their training as one
+    population (:func:`~unav_core.agents.train.train_population`, each member in its own
+    :func:`train_dir`, resuming its own checkpoint), then each evaluated as :func:`run_spec` would."""
+    members = [_Run(spec, get_study(spec.profile), run_configs(spec)) for spec in specs]
+    envs = [training_env(run.spec, run.configs) for run in members]
+    trained = train_population([Member(env, run.configs.train, train_dir(run.spec),
+                                       evaluations=training_evaluations(run.spec, run.configs, env))
+                                for run, env in zip(members, envs)], members[0].configs.learner, resume=True)
+    return [_rows(*RUN_KIND_FUNCTIONS[run.spec.kind](replace(run, trained=result)))
+            for run, result in zip(members, trained)]
+
+
+def _population_size(spec: RunSpec) -> int:
+    return len(get_study(spec.profile).profile.seeds)
+
+
+run_spec.populations = Populations(population_key, _population_size, run_population)  # type: ignore[attr-defined]
+
+
+def _rows(frames: list[pd.DataFrame], result: TrainResult | None) -> pd.DataFrame:
+    """One run's result rows: its evaluation frames and, for learned runs, its health and training size."""
     out = pd.concat(frames, ignore_index=True)
     if result is not None:
         health = run_health(result.log)
