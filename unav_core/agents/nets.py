@@ -86,8 +86,8 @@ class ObsShapes:
         if space["action_mask"].shape != (k + 1,):
             raise ValueError(f"action_mask has shape {space['action_mask'].shape}, expected ({k + 1},) "
                              f"for {k} road slots plus wait")
-        extra = int(f_road) - len(ROAD_FEATURES)
-        if extra < 0 or extra % len(LOCAL_MAP_FEATURES):
+        extra = int(f_road) - len(ROAD_FEATURES)  # optional one-hop columns (< 10: ``visited``), then the local map
+        if extra < 0:
             raise ValueError(f"roads has {f_road} columns per slot: expected {len(ROAD_FEATURES)} one-hop features "
                              f"plus a multiple of {len(LOCAL_MAP_FEATURES)} local-map features")
         return cls(int(k), int(f_road), int(space["ego"].shape[0]), int(space["goal"].shape[0]),

@@ -19,6 +19,9 @@ LOCAL_MAP_FEATURES = ("rel_cos", "rel_sin", "length", "congestion", "obstacle_se
                       "end_goal_dist", "depth", "valid")
 """Features of each road of the local map (``EnvConfig.local_map``), see :mod:`unav_core.env.local_map`."""
 LOCAL_MAPS = ("none", "ego_graph")
+VISITED_FEATURE = "visited"
+"""One-hop column appended after :data:`ROAD_FEATURES` with ``EnvConfig.observe_visited``."""
+SENSOR_MISS_REDRAWS = ("interval", "step")
 GOAL_FEATURES = ("dx", "dy", "dist")
 EPISODE_KEYS = ("done", "success", "collision", "truncated", "return", "steps", "waits", "path_length_m",
                 "shortest_length_m", "travel_time_s", "task_index", "level", "scenario", "episode_id")
@@ -38,6 +41,11 @@ class EnvConfig:
         current node are always sensed. 150 m: typical automotive camera/LiDAR range.
     sensor_miss_rate
         Probability of missing an obstacle/closure on a sensed road (per road and interval).
+    sensor_miss_redraw
+        When a miss is drawn again: ``"interval"`` (default; a hash of episode, road and 60-s
+        traffic interval, so looking again within the interval gives the same miss) or
+        ``"step"`` (a hash of episode, road and step: independent at every step, so looking
+        again can see what the last look missed). Mechanism issue 21, memory ladder.
     closure_turnback_s
         Seconds lost when the vehicle enters an unsensed closed road and must turn back.
     min_speed_mps
@@ -61,6 +69,15 @@ class EnvConfig:
         beyond it, :mod:`unav_core.env.local_map`; deviation ``local_map``).
     local_map_hops
         Depth of the ego graph (>= 2): per slot ``K + K² + ... + K^(hops−1)`` roads.
+    observe_visited
+        Append a one-hop column ``visited`` (:data:`VISITED_FEATURE`): 1 where the slot road's end
+        node was already visited in this episode (the start node counts). The memory ladder's
+        upper bound for a memoryless policy (issue 21); not the paper's state, off by default.
+    privileged_route_length
+        Replace the value of the ``end_goal_dist`` column (straight-line distance from the slot
+        road's end to the goal) by the graph shortest-path distance from that end to the goal,
+        ignoring events (the precomputed d_geo). Privileged map knowledge: the information
+        ladder's upper bound (issues 19, 21); must never become a default.
     start_time
         ``"task"``: an episode starts at its task's ``traffic_time_s`` (reproducible
         evaluation); ``"random"``: uniform over the recorded horizon, drawn per episode from
@@ -70,6 +87,7 @@ class EnvConfig:
     max_actions_roads: int = 8
     sensor_range_m: float = 150.0
     sensor_miss_rate: float = 0.05
+    sensor_miss_redraw: str = "interval"
     closure_turnback_s: float = 30.0
     min_speed_mps: float = 1.0
     step_limit_factor: float = 3.0
@@ -84,6 +102,8 @@ class EnvConfig:
     observe_position: bool = False
     local_map: str = "none"
     local_map_hops: int = 2
+    observe_visited: bool = False
+    privileged_route_length: bool = False
     start_time: str = "task"
 
     def __post_init__(self) -> None:
@@ -91,7 +111,8 @@ class EnvConfig:
                                      "speed_scale_mps", "obs_clip", "route_closure_s"),
                      non_negative=("sensor_range_m", "closure_turnback_s"), unit=("sensor_miss_rate",),
                      at_least={"max_actions_roads": 1, "min_step_limit": 1, "local_map_hops": 2},
-                     choices={"start_time": ("task", "random"), "local_map": LOCAL_MAPS})
+                     choices={"start_time": ("task", "random"), "local_map": LOCAL_MAPS,
+                              "sensor_miss_redraw": SENSOR_MISS_REDRAWS})
         if any(not 0.0 <= f <= 1.0 for f in self.route_closure_at):
             raise ValueError(f"EnvConfig.route_closure_at must be fractions in [0, 1], got {self.route_closure_at!r}")
 
@@ -103,8 +124,13 @@ class EnvConfig:
 
     @property
     def road_columns(self) -> int:
-        """Columns of the ``roads`` observation: the one-hop features, then the slot's local map."""
-        return len(ROAD_FEATURES) + self.local_map_roads * len(LOCAL_MAP_FEATURES)
+        """Columns of the ``roads`` observation: the one-hop features (and ``visited``), then the slot's local map."""
+        return self.one_hop_columns + self.local_map_roads * len(LOCAL_MAP_FEATURES)
+
+    @property
+    def one_hop_columns(self) -> int:
+        """Columns of a slot's row before its local map: :data:`ROAD_FEATURES`, then ``visited`` if observed."""
+        return len(ROAD_FEATURES) + int(self.observe_visited)
 
     @property
     def ego_features(self) -> tuple[str, ...]:
@@ -158,6 +184,9 @@ class RewardConfig:
         ``"level"`` (w = (level+1)/K of the task's curriculum level).
     schedule_start, schedule_ramp
         Start weight and the progress fraction at which the ramp reaches 1.
+    time_cost_per_s
+        Cost per simulated second of the step (travel, turn-back or wait), so congestion enters
+        the return (issue 21, dynamics ladder; the paper's reward has no time term). 0 by default.
     """
 
     goal_bonus: float = 10.0
@@ -173,21 +202,26 @@ class RewardConfig:
     schedule: str = "progress"
     schedule_start: float = 0.0
     schedule_ramp: float = 0.3
+    time_cost_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_fields(self, non_negative=("goal_bonus", "step_cost", "wait_cost", "collision_penalty", "shaping_tau",
-                                         "turn_weight", "uturn_weight", "stop_go_weight", "schedule_start"),
+                                         "turn_weight", "uturn_weight", "stop_go_weight", "schedule_start",
+                                         "time_cost_per_s"),
                      choices={"shaping_mode": ("potential", "paper"), "schedule": ("constant", "progress", "level")})
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"RewardConfig.gamma must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.schedule_ramp <= 1.0:
             raise ValueError(f"RewardConfig.schedule_ramp must be in (0, 1], got {self.schedule_ramp!r}")
 
-    def reward(self, *, success, collision, d_old, d_new, terminated, weight, cos_turn, uturn, stop_go, wait):
+    def reward(self, *, success, collision, d_old, d_new, terminated, weight, cos_turn, uturn, stop_go, wait,
+               dt_s=0.0):
         """Eq. 5–6 reward of a step from its terms (numpy arrays or scalars, broadcast together).
 
         ``d_old``/``d_new``: d_geo before/after the step (m); ``weight``: the schedule's ``w``;
         ``wait``: 0/1, the step was the wait action;
+        ``dt_s``: seconds the step took (charged ``time_cost_per_s`` each; callers that leave it 0
+        charge no time cost);
         ``cos_turn``: cos of the heading change between the previous and the new road (1 where
         no turn counts: no move, first road, U-turn); ``uturn``/``stop_go``: 0/1 flags.
         Shared by the graph env and the closed-loop SUMO evaluation.
@@ -199,9 +233,12 @@ class RewardConfig:
             shaping = -w * d_new
         turn = 0.5 - 0.5 * cos_turn
         # Eq. 6: R_total = R (goal, step, collision) + R_shaping + R_smooth.
-        return (self.goal_bonus * success - self.collision_penalty * collision - self.step_cost
-                - self.wait_cost * wait + shaping
-                - self.turn_weight * turn - self.uturn_weight * uturn - self.stop_go_weight * stop_go)
+        total = (self.goal_bonus * success - self.collision_penalty * collision - self.step_cost
+                 - self.wait_cost * wait + shaping
+                 - self.turn_weight * turn - self.uturn_weight * uturn - self.stop_go_weight * stop_go)
+        if self.time_cost_per_s:  # beyond the paper: the step's seconds (issue 21)
+            total = total - self.time_cost_per_s * dt_s
+        return total
 
     def shaping_weight(self, progress: float, level: np.ndarray, n_levels: int) -> np.ndarray | float:
         """The schedule's weight ``w`` for training ``progress`` and per-env task ``level``."""

@@ -75,7 +75,8 @@ class NavCore:
         self.sampler = sampler if sampler is not None else UniformSampler(world.tasks.indices(split="train"))
         self.tables: CoreTables = core_tables(world, config)
         self.builder = self.tables.builder
-        self.vehicles = Vehicles.zeros(self.num_envs, self.n_slots, self.n_closures, self.tables.pad_edge)
+        self.vehicles = Vehicles.zeros(self.num_envs, self.n_slots, self.n_closures, self.tables.pad_edge,
+                                       visited_nodes=self.graph.n_nodes if config.observe_visited else 0)
         self.horizon_s = self.tables.n_intervals * world.interval_s
         self.all_rows = np.arange(self.num_envs)
         self.rng = np.random.default_rng()
@@ -133,6 +134,9 @@ class NavCore:
         v.goal_distance_m[envs] = t.dist_to_goal[t.goal_index[task_idx], t.start[task_idx]]
         if self.any_turned_back:
             v.turned_back[envs] = False
+        if self.cfg.observe_visited:
+            v.visited[envs] = False
+            v.visited[envs, v.node[envs]] = True
 
     def _interval(self, t: np.ndarray) -> np.ndarray:
         """Traffic interval of simulated times ``t`` (the last interval holds after the horizon)."""
@@ -142,8 +146,14 @@ class NavCore:
         v = self.vehicles
         return self.tables.event_row(v.event_timeline[rows], v.realisation[rows], interval)
 
+    def _miss_clock(self, rows, interval: np.ndarray) -> np.ndarray:
+        """What a sensor miss is redrawn on (``EnvConfig.sensor_miss_redraw``): the traffic
+        ``interval``, or the episode's step count of ``rows``."""
+        return self.vehicles.steps[rows] if self.cfg.sensor_miss_redraw == "step" else interval
+
     def _missed(self, episode_id: np.ndarray, e: np.ndarray, interval: np.ndarray) -> np.ndarray:
-        """Sensor misses, a deterministic hash of (episode, edge, interval) — same in obs and planner view."""
+        """Sensor misses, a deterministic hash of (episode, edge, ``interval``: the miss clock of
+        :meth:`_miss_clock`) — the same in obs and planner view."""
         if self.cfg.sensor_miss_rate == 0:
             return np.zeros(np.broadcast_shapes(np.shape(episode_id), np.shape(e), np.shape(interval)), dtype=bool)
         z = (np.asarray(episode_id).astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
@@ -173,26 +183,44 @@ class NavCore:
         event_row = self._event_row(rows, interval)
         traffic_row = tab.traffic_row(v.traffic_series[rows], interval)
         v.event_row[rows], v.traffic_row[rows] = event_row, traffic_row
-        obstacle_seen, closure_seen = self._sensed(ridx, rows, slot_edge, event_row, interval)
+        clock = self._miss_clock(rows, interval)
+        obstacle_seen, closure_seen = self._sensed(ridx, rows, slot_edge, event_row, clock)
         if self.any_turned_back:
             closure_seen |= v.turned_back[rows]
         local_map = None
         if self.builder.ego_graph is not None:
-            local_map = self._local_map(ridx, rows, node, slot_edge, event_row, traffic_row, interval)
+            local_map = self._local_map(ridx, rows, node, slot_edge, event_row, traffic_row, clock)
         obs, mask = self.builder.build(
             node, v.goal[rows], v.prev_node[rows], congestion=tab.congestion.take(traffic_row[:, None] + slot_edge),
             obstacle_seen=obstacle_seen, closure_seen=closure_seen, speed=v.speed_mps[rows],
             heading_cos=v.heading_cos[rows], heading_sin=v.heading_sin[rows],
-            time_frac=v.steps[rows] / v.step_limit[rows], last_wait=v.last_wait[rows], local_map=local_map)
+            time_frac=v.steps[rows] / v.step_limit[rows], last_wait=v.last_wait[rows], local_map=local_map,
+            **self._beyond_paper_views(rows, slot_edge))
         v.slot_edge[rows] = slot_edge
         v.action_mask[rows] = mask
         return obs
 
-    def _sensed(self, ridx: np.ndarray, rows, edges: np.ndarray, event_row: np.ndarray, interval: np.ndarray,
+    def _beyond_paper_views(self, rows, slot_edge: np.ndarray) -> dict[str, np.ndarray]:
+        """The mechanism ladders' extra views (issue 21), where switched on: ``visited`` (the slot
+        road's end node visited in the episode) and ``route_length_m`` (d_geo from its end)."""
+        v, tab, out = self.vehicles, self.tables, {}
+        if not (self.cfg.observe_visited or self.cfg.privileged_route_length):
+            return out
+        end = tab.edge_end.take(slot_edge)
+        real = end >= 0  # the padding edge ends at −2
+        end = np.where(real, end, 0)
+        if self.cfg.observe_visited:
+            out["visited"] = np.take_along_axis(v.visited[rows], end, axis=1) & real
+        if self.cfg.privileged_route_length:
+            out["route_length_m"] = np.where(
+                real, tab.goal_distance.take(v.goal_index[rows][:, None] * self.graph.n_nodes + end), 0.0)
+        return out
+
+    def _sensed(self, ridx: np.ndarray, rows, edges: np.ndarray, event_row: np.ndarray, clock: np.ndarray,
                 in_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Obstacle and closure sensed now on ``edges`` ``(k, J)`` of ``rows`` (``ridx``: their env
         indices): the events and env-placed closures, where ``in_range`` (default: everywhere),
-        less the sensor's misses."""
+        less the sensor's misses (drawn on the miss ``clock``, :meth:`_miss_clock`)."""
         v, tab = self.vehicles, self.tables
         code = tab.event_code.take(event_row[:, None] + edges)
         obstacle_seen = (code & OBSTACLE_BITS) != 0
@@ -206,13 +234,13 @@ class NavCore:
         present = obstacle_seen | closure_seen
         if present.any():
             i, j = np.nonzero(present)
-            hit = self._missed(v.episode_id[ridx[i]], edges[i, j], interval[i])
+            hit = self._missed(v.episode_id[ridx[i]], edges[i, j], clock[i])
             obstacle_seen[i[hit], j[hit]] = False
             closure_seen[i[hit], j[hit]] = False
         return obstacle_seen, closure_seen
 
     def _local_map(self, ridx: np.ndarray, rows, node: np.ndarray, slot_edge: np.ndarray, event_row: np.ndarray,
-                   traffic_row: np.ndarray, interval: np.ndarray) -> dict[str, np.ndarray]:
+                   traffic_row: np.ndarray, clock: np.ndarray) -> dict[str, np.ndarray]:
         """The local map's live values on the roads ahead of each slot (``EnvConfig.local_map``):
         congestion from the traffic feed; obstacles and closures sensed on the roads that start
         within ``sensor_range_m`` of the vehicle (the planner view's sensor, misses included)."""
@@ -224,7 +252,7 @@ class NavCore:
         dx = tab.tail_x.take(tail) - tab.node_x.take(node)[:, None]
         dy = tab.tail_y.take(tail) - tab.node_y.take(node)[:, None]
         in_range = real & (dx * dx + dy * dy <= self.cfg.sensor_range_m ** 2)
-        obstacle_seen, closure_seen = self._sensed(ridx, rows, flat, event_row, interval, in_range)
+        obstacle_seen, closure_seen = self._sensed(ridx, rows, flat, event_row, clock, in_range)
         return {"edges": ahead, "congestion": tab.congestion.take(traffic_row[:, None] + flat).reshape(ahead.shape),
                 "obstacle_seen": obstacle_seen.reshape(ahead.shape), "closure_seen": closure_seen.reshape(ahead.shape)}
 
@@ -293,7 +321,7 @@ class NavCore:
         w = rw.shaping_weight(self.progress, v.task_level, self.tasks.n_levels)
         reward = rw.reward(success=success, collision=entry.collide, d_old=v.goal_distance_m,
                            d_new=entry.goal_distance_m, terminated=terminated, weight=w, cos_turn=cos_turn,
-                           uturn=uturn, stop_go=stop_go, wait=~entry.move)
+                           uturn=uturn, stop_go=stop_go, wait=~entry.move, dt_s=entry.dt)
         return reward, success, terminated
 
     def _advance(self, entry: RoadEntry, reward: np.ndarray) -> None:
@@ -302,6 +330,8 @@ class NavCore:
         v, tab, arrive = self.vehicles, self.tables, entry.arrive
         v.prev_node[:] = np.where(arrive, v.node, v.prev_node)
         v.node[:] = entry.node
+        if self.cfg.observe_visited:
+            v.visited[self.all_rows, entry.node] = True
         v.goal_distance_m[:] = entry.goal_distance_m
         v.time_s[:] = v.time_s + entry.dt
         v.steps[:] = v.steps + 1
@@ -364,8 +394,10 @@ class NavCore:
 
     # -------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
-        """The mutable state (copies): the vehicle arrays, the scalar state and the task sampler."""
-        return {"num_envs": self.num_envs, "vehicles": {k: a.copy() for k, a in self.vehicles.arrays().items()},
+        """The mutable state (copies): the vehicle arrays (empty ones left out: the weights-only
+        checkpoint loader refuses them), the scalar state and the task sampler."""
+        vehicles = {k: a.copy() for k, a in self.vehicles.arrays().items() if a.size}  # empty: nothing to keep
+        return {"num_envs": self.num_envs, "vehicles": vehicles,
                 "rng": self.rng, "salt": self.salt, "next_episode_id": self.next_episode_id,
                 "any_turned_back": self.any_turned_back, "progress": self.progress, "sampler": self.sampler}
 
@@ -380,7 +412,8 @@ class NavCore:
         if state["num_envs"] != self.num_envs:
             raise ValueError(f"checkpoint has {state['num_envs']} envs, this env has {self.num_envs}")
         for name, arr in self.vehicles.arrays().items():
-            arr[...] = state["vehicles"][name]
+            if arr.size:
+                arr[...] = state["vehicles"][name]
         self.rng, self.salt, self.next_episode_id = state["rng"], state["salt"], state["next_episode_id"]
         self.any_turned_back, self.progress = state["any_turned_back"], state["progress"]
         self.sampler = state["sampler"]
@@ -390,6 +423,7 @@ class NavCore:
         """Travel seconds now on every edge, inf where env ``i``'s sensor sees an obstacle or closure."""
         v, tab, m, row = self.vehicles, self.tables, self.tables.pad_edge, np.array([i])
         interval = int(self._interval(v.time_s[row])[0])
+        clock = int(self._miss_clock(row, np.array([interval]))[0])
         cost = tab.travel_time[tab.traffic_row(v.traffic_series[i], interval):][:m].astype(np.float64)
         x0, y0 = tab.node_x[v.node[i]], tab.node_y[v.node[i]]
         near = np.flatnonzero(np.hypot(tab.tail_x - x0, tab.tail_y - y0) <= self.cfg.sensor_range_m)
@@ -398,7 +432,7 @@ class NavCore:
         present = code != 0
         if len(self._closure_rows(row)):
             present |= self._route_closed(row, near[None, :], v.time_s[row])[0]
-        seen = present & ~self._missed(v.episode_id[i], near, interval)
+        seen = present & ~self._missed(v.episode_id[i], near, clock)
         cost[near[seen]] = np.inf
         cost[v.slot_edge[i][v.turned_back[i]]] = np.inf
         return cost

@@ -92,7 +92,8 @@ class ObservationBuilder:
     def build(self, node: np.ndarray, goal: np.ndarray, prev: np.ndarray, *, congestion: np.ndarray,
               obstacle_seen: np.ndarray, closure_seen: np.ndarray, speed: np.ndarray, heading_cos: np.ndarray,
               heading_sin: np.ndarray, time_frac: np.ndarray, last_wait: np.ndarray,
-              local_map: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+              local_map: dict[str, np.ndarray] | None = None, visited: np.ndarray | None = None,
+              route_length_m: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """The observation (module docstring of :mod:`unav_core.env`) and the ``(N, K+1)`` action mask.
 
         Parameters
@@ -108,11 +109,18 @@ class ObservationBuilder:
         local_map
             With ``EnvConfig.local_map``: ``edges`` (from :meth:`ahead`), ``congestion``,
             ``obstacle_seen`` and ``closure_seen``, each ``(N, K, S)``, on the ahead roads.
+        visited
+            With ``EnvConfig.observe_visited``: ``(N, K)`` the slot road's end node was visited
+            in this episode.
+        route_length_m
+            With ``EnvConfig.privileged_route_length``: ``(N, K)`` graph shortest-path metres
+            from each slot road's end to the goal; it replaces ``end_goal_dist``'s value.
 
         Raises
         ------
         ValueError
-            If ``local_map`` is given without a local map in the config, or missing with one.
+            If ``local_map``, ``visited`` or ``route_length_m`` is given without its switch in
+            the config, or missing with it.
         """
         cfg, K = self.cfg, self.K
         n = len(node)
@@ -133,8 +141,15 @@ class ObservationBuilder:
         roads[:, :, _F["closure_seen"]] = closure_seen * valid
         roads[:, :, _F["u_turn"]] = self.node_next.take(node, axis=0) == prev[:, None]
         ex, ey = geo[:, _G_VX] - gx[:, None].astype(np.float32), geo[:, _G_VY] - gy[:, None].astype(np.float32)
-        gd = np.sqrt(ex * ex + ey * ey) * np.float32(1.0 / cfg.dist_scale_m)
+        _check_given("privileged_route_length", cfg.privileged_route_length, "route_length_m", route_length_m)
+        if cfg.privileged_route_length:  # privileged map knowledge (issue 21): d_geo from the road's end
+            gd = np.asarray(route_length_m, dtype=np.float32) * np.float32(1.0 / cfg.dist_scale_m)
+        else:
+            gd = np.sqrt(ex * ex + ey * ey) * np.float32(1.0 / cfg.dist_scale_m)
         roads[:, :, _F["end_goal_dist"]] = np.minimum(gd, cfg.obs_clip) * valid
+        _check_given("observe_visited", cfg.observe_visited, "visited", visited)
+        if cfg.observe_visited:
+            roads = np.concatenate([roads, (np.asarray(visited, dtype=np.float32) * valid)[:, :, None]], axis=-1)
         mask = np.empty((n, K + 1), dtype=bool)
         mask[:, :K] = (valid > 0) & ~closure_seen
         mask[:, K] = True
@@ -160,3 +175,10 @@ class ObservationBuilder:
         gl[:, 1] = np.clip(dy * sc, -clip, clip)
         gl[:, 2] = np.minimum(dist * sc, clip)
         return {"roads": roads, "ego": ego, "goal": gl, "action_mask": mask.astype(np.float32)}, mask
+
+
+def _check_given(switch: str, on: bool, name: str, value: np.ndarray | None) -> None:
+    """``ValueError`` unless ``value`` is given exactly when ``EnvConfig.<switch>`` is on."""
+    if on != (value is not None):
+        raise ValueError(f"ObservationBuilder.build: EnvConfig.{switch} is {on} but {name} was "
+                         f"{'not ' if value is None else ''}given")

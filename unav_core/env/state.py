@@ -205,16 +205,20 @@ class Vehicles:
     """``(N,)`` float64 latest end time of the episode's placed closures."""
     closure_next_step: np.ndarray
     """``(N,)`` int64 next step at which a closure is placed (−1 for none)."""
+    visited: np.ndarray
+    """``(N, n)`` bool nodes visited in the episode (``(N, 0)`` without ``EnvConfig.observe_visited``)."""
 
     @classmethod
-    def zeros(cls, num_envs: int, n_slots: int, n_closures: int, pad_edge: int) -> Vehicles:
-        """The arrays of ``num_envs`` vehicles before their first episode."""
+    def zeros(cls, num_envs: int, n_slots: int, n_closures: int, pad_edge: int, visited_nodes: int = 0) -> Vehicles:
+        """The arrays of ``num_envs`` vehicles before their first episode (``visited_nodes``: the
+        graph's node count where visits are tracked, else 0)."""
         N, K, C = num_envs, n_slots, n_closures
         shapes = {"slot_edge": (N, K), "action_mask": (N, K + 1), "turned_back": (N, K),
-                  "closure_edge": (N, C), "closure_until_s": (N, C), "closure_step": (N, C)}
+                  "closure_edge": (N, C), "closure_until_s": (N, C), "closure_step": (N, C),
+                  "visited": (N, visited_nodes)}
         fill = {"slot_edge": pad_edge, "closure_edge": pad_edge, "closure_step": -1, "closure_next_step": -1}
         dtypes = {"heading_cos": np.float32, "heading_sin": np.float32, "has_heading": bool, "last_wait": bool,
-                  "action_mask": bool, "turned_back": bool}
+                  "action_mask": bool, "turned_back": bool, "visited": bool}
         floats = {"time_s", "start_time_s", "episode_return", "path_m", "speed_mps", "goal_distance_m",
                   "closure_until_s", "closure_last_end_s"}
         return cls(**{f.name: np.full(shapes.get(f.name, (N,)), fill.get(f.name, 0),
