@@ -1,0 +1,146 @@
+"""The mechanism ladders (issue 21): conditions as validated overrides at one scale, and their findings."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from unav_core.config import get_profile
+from unav_core.report.tables.mechanism_tables import (
+    BETTER,
+    NO_DIFFERENCE,
+    WORSE,
+    finding_sentence,
+    mechanism_figure,
+    mechanism_table,
+)
+from unav_core.study.grid import run_key
+from unav_core.study.mechanisms import (
+    LADDERS,
+    QUICK_LADDER_EPISODES,
+    Condition,
+    Ladder,
+    condition_of,
+    get_ladder,
+    ladder_scale,
+    ladder_sizes,
+    mechanism_specs,
+    scale_statement,
+)
+from unav_core.study.methods import get_method
+from unav_core.study.overrides import build_configs
+from unav_core.study.worlds import Study
+
+QUICK, PAPER = get_profile("quick"), get_profile("paper")
+
+
+def _study(profile=QUICK) -> Study:
+    return Study(profile, ("erbil", "baghdad"), {})
+
+
+@pytest.mark.parametrize("key", list(LADDERS))
+def test_every_condition_validates_and_changes_the_run_key(key):
+    study, ladder = _study(), get_ladder(key)
+    specs = mechanism_specs(study, ladder)
+    assert len({run_key(s) for s in specs}) == len(specs)  # no two runs alike
+    ref = ladder.reference
+    for cond in ladder.conditions[1:]:
+        for method in set(ladder.methods_of(cond)) & set(ladder.methods_of(ref)):
+            a = [s for s in specs if s.method == method and s.overrides.items() >= cond.overrides.items()]
+            b = [s for s in specs if s.method == method and not (set(s.overrides) & set(cond.overrides))]
+            assert a and b and run_key(a[0]) != run_key(b[0])
+            assert build_configs(get_method(method), QUICK, overrides=a[0].overrides) != \
+                build_configs(get_method(method), QUICK, overrides=b[0].overrides)
+
+
+@pytest.mark.parametrize("key", [k for k, lad in LADDERS.items() if lad.kind == "train_eval"])
+def test_within_a_ladder_every_condition_trains_at_one_scale(key):
+    for profile in (QUICK, PAPER):
+        study = _study(profile)
+        specs = [s for s in mechanism_specs(study, key) if get_method(s.method).learned]
+        episodes = {build_configs(get_method(s.method), profile, overrides=s.overrides).train.total_episodes
+                    for s in specs}
+        scale = ladder_scale(study, get_ladder(key))
+        assert episodes == {scale.episodes}
+        for cond in get_ladder(key).conditions:
+            own = [s for s in specs if condition_of(get_ladder(key), study, _frame(s)).iloc[0] == cond.label]
+            assert {(s.city, s.seed) for s in own} == {(c, sd) for c in scale.cities for sd in scale.seeds}
+    quick = ladder_scale(_study(), get_ladder(key))
+    assert quick.cities == ("baghdad",) and quick.seeds == (0, 1, 2) and quick.episodes == QUICK_LADDER_EPISODES
+    assert ladder_scale(_study(PAPER), get_ladder(key)).episodes == PAPER.train_episodes
+    assert "3,000 episodes per run" in scale_statement(_study(), get_ladder(key))
+
+
+def _frame(spec) -> pd.DataFrame:
+    return pd.DataFrame({"method": [spec.method], "overrides": [json.dumps(dict(spec.overrides), sort_keys=True)]})
+
+
+def test_the_budget_ladder_is_the_budget_curve():
+    specs = mechanism_specs(_study(), "budget")
+    assert {s.kind for s in specs} == {"budget"} and {s.city for s in specs} == {"baghdad"}
+    sizes = ladder_sizes(_study()).set_index("ladder")
+    assert sizes.loc["budget", "episodes_per_run"] == QUICK.budget_episodes
+    assert sizes.loc["memory", "runs"] == 3 * (4 * 2 + 3)  # 4 conditions × 2 methods + 3 single-method rungs
+
+
+def test_a_bad_override_names_its_key():
+    bad = Ladder("bad", "?", (Condition("ref"), Condition("typo", {"env.observe_visted": True})), ("ppo",))
+    with pytest.raises(ValueError, match="observe_visted"):
+        mechanism_specs(_study(), bad)
+    with pytest.raises(ValueError, match="distinct"):
+        Ladder("dup", "?", (Condition("a"), Condition("a")), ("ppo",))
+    with pytest.raises(KeyError, match="known: memory"):
+        get_ladder("nope")
+
+
+TOY = Ladder("toy", "Does the flag help?", (Condition("ref"), Condition("flag", {"env.observe_visited": True})),
+             ("ppo",))
+
+
+def _episodes(condition: str, seed: int, successes: int) -> pd.DataFrame:
+    return pd.DataFrame({
+        "method": "ppo", "city": "baghdad", "seed": seed, "condition": condition, "eval_city": "baghdad",
+        "eval_set": "held_out", "action_mode": "greedy", "success": [1] * successes + [0] * (4 - successes),
+        "collision": 0, "path_length_m": 100.0, "shortest_length_m": 100.0, "travel_time_s": 10.0})
+
+
+def _table(ref: list[int], flag: list[int]) -> pd.DataFrame:
+    frames = [_episodes("ref", s, k) for s, k in enumerate(ref)] + [_episodes("flag", s, k) for s, k in enumerate(flag)]
+    return mechanism_table(pd.concat(frames, ignore_index=True), TOY, scale="Scale: toy.")
+
+
+def test_a_gap_a_loss_and_a_coin_flip_give_three_findings():
+    gap, loss, flip = _table([1, 1, 2], [3, 4, 4]), _table([3, 4, 4], [1, 1, 2]), _table([1, 2, 3], [3, 2, 1])
+    assert gap.set_index("condition").loc["flag", "p_better_success"] == pytest.approx(1.0)
+    assert gap.set_index("condition").loc["flag", "difference"] == BETTER
+    assert loss.set_index("condition").loc["flag", "difference"] == WORSE
+    assert flip.set_index("condition").loc["flag", "p_better_success"] == pytest.approx(0.5)
+    assert flip.set_index("condition").loc["flag", "difference"] == NO_DIFFERENCE
+    sentences = [finding_sentence(t) for t in (gap, loss, flip)]
+    assert sentences[0].startswith("Toy ladder: flag beats 'ref'") and "(n=3)" in sentences[0]
+    assert "loses to it" in sentences[1]
+    assert "no difference found" in sentences[2]
+    assert len(set(sentences)) == 3
+    assert gap.loc[0, "success_rate_pct"] == pytest.approx(100 * (4 / 12))  # IQM of 3 runs = their mean
+    assert "Scale: toy." in gap.attrs["header"]
+    mechanism_figure(gap)
+
+
+def test_a_table_without_its_reference_is_refused():
+    with pytest.raises(ValueError, match="reference condition 'ref'"):
+        mechanism_table(pd.concat([_episodes("flag", s, 2) for s in range(3)], ignore_index=True), TOY)
+    only_ref = _table([1, 2, 3], [])
+    assert np.isnan(only_ref.loc[0, "p_better_success"])
+    with pytest.raises(ValueError, match="no row is compared"):
+        finding_sentence(only_ref)
+
+
+def test_the_smoke_profile_runs_two_conditions_of_each_ladder_and_says_so():
+    study = _study(get_profile("smoke"))
+    specs = mechanism_specs(study, "memory")
+    labels = set(condition_of(get_ladder("memory"), study, pd.concat([_frame(s) for s in specs])))
+    assert labels == {c.label for c in get_ladder("memory").conditions[:2]}
+    assert "(2 of 7 conditions)" in scale_statement(study, get_ladder("memory"))

@@ -1,0 +1,172 @@
+"""The mechanism ladders' tables and findings (issue 21, notebook 14).
+
+:func:`mechanism_table` turns one ladder's evaluation episodes
+(:func:`unav_core.study.mechanisms.mechanism_study`) into one row per (condition, method): IQM
+held-out success and collision rate over runs with city-stratified bootstrap CIs, ``n_runs``, and
+the probability that a run of the row beats a run of the same method in the ladder's reference
+condition (:func:`~unav_core.study.stats.probability_of_improvement`, with its CI).
+
+:func:`finding_sentence` states the ladder's finding in one sentence. The rule: a row *differs*
+from its reference where the :data:`~unav_core.report.check.verdicts.CONFIDENCE` interval of its
+P(improvement) excludes 0.5 (a coin flip) — better if it lies above, worse if below; otherwise
+the data show no difference. The same confidence as the verdicts of ``unav check``; a point
+estimate alone never makes a finding.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from ...study.mechanisms import Ladder  # noqa: E402
+from ...study.methods import method_label  # noqa: E402
+from ...study.results import per_run  # noqa: E402
+from ...study.stats import format_interval, probability_of_improvement, stratified_bootstrap_ci  # noqa: E402
+from ..check.verdicts import CONFIDENCE  # noqa: E402
+
+COIN_FLIP = 0.5
+"""P(improvement) of two conditions that do not differ."""
+BETTER, WORSE, NO_DIFFERENCE = "better", "worse", "no difference"
+
+
+def _by_city(df: pd.DataFrame, metric: str, sign: float = 1.0) -> dict[str, np.ndarray]:
+    return {c: sign * g[metric].to_numpy(dtype=float) for c, g in df.groupby("city")}
+
+
+def mechanism_table(episodes: pd.DataFrame, ladder: Ladder, *, scale: str = "") -> pd.DataFrame:
+    """One row per (condition, method) of ``ladder`` with runs (module docstring).
+
+    Parameters
+    ----------
+    episodes
+        Evaluation episodes with a ``condition`` column (:func:`~unav_core.study.mechanisms.mechanism_study`).
+    ladder
+        The ladder (its condition order and reference).
+    scale
+        The ladder's scale line (:func:`~unav_core.study.mechanisms.scale_statement`), kept in
+        ``attrs["header"]`` so the saved Markdown states it.
+
+    Raises
+    ------
+    ValueError
+        If no episode belongs to the reference condition.
+    """
+    held = episodes[(episodes["eval_set"] == "held_out") & (episodes["eval_city"] == episodes["city"])
+                    & (episodes["action_mode"] == "greedy") & episodes["condition"].notna()]
+    runs = _runs_with_condition(held)
+    ref = ladder.reference.label
+    if ref not in set(runs["condition"]):
+        raise ValueError(f"mechanism_table({ladder.key!r}): no runs of the reference condition {ref!r}")
+    rows = []
+    for cond in ladder.conditions:
+        for method in ladder.methods_of(cond):
+            df = runs[(runs["condition"] == cond.label) & (runs["method"] == method)]
+            if df.empty:
+                continue
+            rows.append(_row(df, runs[(runs["condition"] == ref) & (runs["method"] == method)], cond.label, method,
+                             is_reference=cond.label == ref))
+    table = pd.DataFrame(rows)
+    table.attrs.update(ladder=ladder.key, reference=ref, question=ladder.question,
+                       header=(f"{ladder.question} {scale} IQM over runs, {CONFIDENCE:.0%} city-stratified "
+                               f"bootstrap CIs; P(better): a run of the row beats a run of the same method in "
+                               f"'{ref}'.").strip())
+    return table
+
+
+def _runs_with_condition(held: pd.DataFrame) -> pd.DataFrame:
+    frames = [per_run(g.drop(columns=["condition"])).assign(condition=c) for c, g in held.groupby("condition")]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["condition", "method"])
+
+
+def _row(df: pd.DataFrame, ref: pd.DataFrame, condition: str, method: str, *, is_reference: bool) -> dict[str, Any]:
+    row: dict[str, Any] = {"condition": condition, "method": method, "label": method_label(method),
+                           "n_runs": len(df)}
+    for metric in ("success_rate_pct", "collision_rate_pct"):
+        ci = stratified_bootstrap_ci(_by_city(df, metric), confidence=CONFIDENCE)
+        row[metric], row[f"{metric}_lo"], row[f"{metric}_hi"] = ci.point, ci.low, ci.high
+    common = sorted(set(df["city"]) & set(ref["city"]))
+    if is_reference or not common:
+        row["p_better_success"] = row["p_better_success_lo"] = row["p_better_success_hi"] = float("nan")
+        row["reference_success_pct"] = float("nan")
+    else:
+        ci = probability_of_improvement({c: _by_city(df, "success_rate_pct")[c] for c in common},
+                                        {c: _by_city(ref, "success_rate_pct")[c] for c in common},
+                                        confidence=CONFIDENCE)
+        row["p_better_success"], row["p_better_success_lo"], row["p_better_success_hi"] = ci.point, ci.low, ci.high
+        row["reference_success_pct"] = stratified_bootstrap_ci(
+            {c: _by_city(ref, "success_rate_pct")[c] for c in common}, confidence=CONFIDENCE).point
+    row["difference"] = difference(row["p_better_success_lo"], row["p_better_success_hi"])
+    return row
+
+
+def difference(p_low: float, p_high: float) -> str:
+    """:data:`BETTER` / :data:`WORSE` where the P(improvement) interval excludes a coin flip, else
+    :data:`NO_DIFFERENCE` (also without an interval)."""
+    if np.isfinite(p_low) and p_low > COIN_FLIP:
+        return BETTER
+    if np.isfinite(p_high) and p_high < COIN_FLIP:
+        return WORSE
+    return NO_DIFFERENCE
+
+
+def finding_sentence(table: pd.DataFrame) -> str:
+    """The ladder's finding in one sentence, from :func:`mechanism_table` (rule: module docstring).
+
+    The strongest gain if any row is better than its reference; else the clearest loss if any is
+    worse; else "no difference found", with the row closest to a difference.
+
+    Raises
+    ------
+    ValueError
+        If the table has no row compared with a reference.
+    """
+    ladder, ref = table.attrs.get("ladder", "this ladder"), table.attrs.get("reference", "the reference")
+    rows = table[np.isfinite(table["p_better_success"].astype(float))]
+    if rows.empty:
+        raise ValueError(f"finding_sentence({ladder!r}): no row is compared with the reference condition {ref!r}")
+
+    def state(r: pd.Series) -> str:
+        n = int(r["n_runs"])
+        return (f"{r['condition']} ({r['label']}): success {format_interval(r['success_rate_pct'], r['success_rate_pct_lo'], r['success_rate_pct_hi'], n, scale=1)} "  # noqa: E501
+                f"vs {r['reference_success_pct']:.1f}, P(better) "
+                f"{format_interval(r['p_better_success'], r['p_better_success_lo'], r['p_better_success_hi'], n, scale=1, digits=2)}")  # noqa: E501
+
+    better, worse = rows[rows["difference"] == BETTER], rows[rows["difference"] == WORSE]
+    if len(better):
+        best = better.loc[better["p_better_success"].idxmax()]
+        return (f"{ladder.capitalize()} ladder: {best['condition']} beats '{ref}' — {state(best)}; "
+                f"{len(better)} of {len(rows)} conditions better, {len(worse)} worse.")
+    if len(worse):
+        low = worse.loc[worse["p_better_success"].idxmin()]
+        return (f"{ladder.capitalize()} ladder: no condition beats '{ref}' and {low['condition']} loses to it — "
+                f"{state(low)}; {len(worse)} of {len(rows)} conditions worse.")
+    closest = rows.loc[(rows["p_better_success"] - COIN_FLIP).abs().idxmax()]
+    return (f"{ladder.capitalize()} ladder: no difference found — every condition's {CONFIDENCE:.0%} interval "
+            f"of P(better) than '{ref}' contains {COIN_FLIP:g} (furthest: {state(closest)}).")
+
+
+def mechanism_figure(table: pd.DataFrame) -> plt.Figure:
+    """IQM held-out success with its CI per (condition, method) of :func:`mechanism_table`."""
+    methods = list(dict.fromkeys(table["label"]))
+    conditions = list(dict.fromkeys(table["condition"]))
+    fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(conditions) * max(len(methods), 1) + 1.2))
+    height = 0.8 / max(len(methods), 1)
+    for k, m in enumerate(methods):
+        sub = table[table["label"] == m]
+        y = np.array([conditions.index(c) for c in sub["condition"]]) + k * height
+        err = np.vstack([sub["success_rate_pct"] - sub["success_rate_pct_lo"],
+                         sub["success_rate_pct_hi"] - sub["success_rate_pct"]])
+        ax.barh(y, sub["success_rate_pct"], height=height, xerr=err, label=m, capsize=2)
+    ax.set_yticks(np.arange(len(conditions)) + 0.4 - height / 2, conditions, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("held-out success, IQM over runs (%)")
+    ax.set_xlim(0, 100)
+    ax.set_title(table.attrs.get("question", ""), fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    return fig

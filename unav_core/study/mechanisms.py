@@ -1,0 +1,314 @@
+"""The mechanism ladders of issue 21: when do memory, map knowledge, dynamics, tuning and budget matter?
+
+Each ladder is data: a named list of :class:`Condition` (a label, the run-config overrides that
+make it, the methods it trains), one *reference* condition the others are compared with, and the
+scale its runs train at (:class:`LadderScale`). :func:`mechanism_specs` turns a ladder into
+:class:`~unav_core.study.spec.RunSpec` s of the existing run grid (no new training code);
+:func:`mechanism_study` runs the missing ones and returns their evaluation episodes, which
+:mod:`unav_core.report.tables.mechanism_tables` turns into a table and one sentence.
+
+Scale (stated on every table by :func:`scale_statement`): the ``quick`` profile runs ladders that
+compare within themselves on one city (the profile's budget city) × its first 3 seeds at
+:data:`QUICK_LADDER_EPISODES` episodes; other profiles on all their cities × all seeds at the
+profile's episodes. Every condition of a ladder trains at that one scale, so its comparison stays
+fair. The budget ladder is the budget curve (``budget`` runs, :func:`~unav_core.study.runs.budget_specs`)
+at the profile's budget. A smaller crop of the city (issue 21 suggests 2.5 km) is *not* possible
+here: the study area is a property of the profile (``Profile.radius_m``), not an override.
+
+Not yet buildable: the dynamics ladder's obstacle / closure rate levels (×3 / ×10, ×10 / ×30)
+need the world's events re-sampled, and a world is built per (city, profile) only
+(:func:`unav_core.world_building.load_world`); the ladder holds its time-cost conditions only.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import pandas as pd
+
+from .grid import RunSpec, grid_workers, load_results, run_grid
+from .methods import ENGINEERED, get_method
+from .overrides import build_configs
+from .runs import budget_city, budget_specs, run_spec
+from .worlds import Study, get_study
+
+QUICK_LADDER_EPISODES = 3_000
+"""Training episodes of a ladder run in the ``quick`` profile (a third of the paper's 10,000:
+the ladders compare within themselves, so all their conditions share this budget)."""
+QUICK_LADDER_SEEDS = 3
+"""Seeds of a ladder in the ``quick`` profile (issue 21: at least 3)."""
+SMOKE_CONDITIONS = 2
+"""Conditions of each ladder in the ``smoke`` profile (the reference and the next): the smoke run
+exercises every ladder's code path in minutes; its numbers are no finding."""
+TIME_COST_PER_S = 0.005
+"""``reward.time_cost_per_s`` of the dynamics ladder: the step cost (0.05) per 10 s, so a typical
+road (10–20 s) costs once or twice a step; chosen from the reward's own scale, not from results."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One rung of a ladder.
+
+    Parameters
+    ----------
+    label
+        How tables name it.
+    overrides
+        Run-config overrides (``{"section.field": value}``, :func:`~unav_core.study.overrides.build_configs`).
+    methods
+        Method keys trained (or, for planners, evaluated) in this condition; empty: the ladder's.
+    """
+
+    label: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    methods: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """A named list of conditions, the methods they train and the reference they are read against.
+
+    Parameters
+    ----------
+    key, question
+        File-stem name (``mechanism_<key>``) and the question the ladder answers.
+    conditions
+        The rungs; the first is the reference (today's settings unless stated).
+    methods
+        Methods of a condition that names none.
+    kind
+        ``"train_eval"`` (each condition trained and evaluated) or ``"budget"`` (the budget curve).
+    compare_within
+        The ladder compares only within itself, so the quick profile may shorten its runs.
+    """
+
+    key: str
+    question: str
+    conditions: tuple[Condition, ...]
+    methods: tuple[str, ...]
+    kind: str = "train_eval"
+    compare_within: bool = True
+
+    def __post_init__(self) -> None:
+        labels = [c.label for c in self.conditions]
+        if not labels or len(set(labels)) != len(labels):
+            raise ValueError(f"ladder {self.key!r}: condition labels must be given and distinct, got {labels}")
+        if self.kind not in ("train_eval", "budget"):
+            raise ValueError(f"ladder {self.key!r}: kind must be 'train_eval' or 'budget', got {self.kind!r}")
+
+    @property
+    def reference(self) -> Condition:
+        """The condition every other is compared with (the first)."""
+        return self.conditions[0]
+
+    def methods_of(self, condition: Condition) -> tuple[str, ...]:
+        """Methods trained in ``condition``."""
+        return condition.methods or self.methods
+
+
+def _memory() -> Ladder:
+    per_step = {"env.sensor_miss_redraw": "step"}
+    lstm, mlp = "ppo_lstm", "ppo"
+    return Ladder("memory", "Where does the LSTM beat the memoryless policy: what is there to remember?", (
+        Condition("today (misses per interval, 8-step BPTT)"),
+        Condition("misses per step, rate 0", {**per_step, "env.sensor_miss_rate": 0.0}),
+        Condition("misses per step, rate 0.2", {**per_step, "env.sensor_miss_rate": 0.2}),
+        Condition("misses per step, rate 0.5", {**per_step, "env.sensor_miss_rate": 0.5}),
+        Condition("BPTT 32 steps (a whole rollout)", {"ppo.bptt_steps": 32}, (lstm,)),
+        Condition("BPTT whole episode (Algorithm 1's episode schedule)",
+                  {"ppo.schedule": "episode", "ppo.bptt_steps": 0}, (lstm,)),
+        Condition("memoryless + visited flag (upper bound)", {"env.observe_visited": True}, (mlp,)),
+    ), (lstm, mlp))
+
+
+def _information() -> Ladder:
+    return Ladder("information", "How close does a learner get to replanning A* as its view widens?", (
+        Condition("one hop (today)", {}, (ENGINEERED, "astar_replan")),
+        Condition("local map (ego graph, 2 hops)", {"env.local_map": "ego_graph"}),
+        Condition("position (Eq. 2)", {"env.observe_position": True}),
+        Condition("privileged remaining route length", {"env.privileged_route_length": True}),
+    ), (ENGINEERED,))
+
+
+def _dynamics() -> Ladder:
+    planners = ("astar", "astar_replan")
+    learners = ("proposed", "no_lstm", "no_curriculum")
+    return Ladder("dynamics", "Does a per-second time cost (congestion in the return) change who wins?", (
+        Condition("today's rates, per-step reward", {}, learners + planners),
+        Condition("today's rates, + time cost", {"reward.time_cost_per_s": TIME_COST_PER_S}),
+    ), learners)
+
+
+def _fair_baselines() -> Ladder:
+    grid = [(lr, ent) for lr in (1e-4, 3e-4, 1e-3) for ent in (0.003, 0.03)]
+    ppo = tuple(Condition(f"PPO-family lr {lr:g}, ent {ent:g}", {"ppo.learning_rate": lr, "ppo.ent_coef": ent},
+                          ("ppo", "ppo_lstm", ENGINEERED)) for lr, ent in grid)
+    sac = tuple(Condition(f"SAC lr {lr:g}, target entropy x{te:g}",
+                          {"sac.learning_rate": lr, "sac.target_entropy_scale": te}, ("sac",))
+                for lr in (1e-4, 3e-4, 1e-3) for te in (0.2, 0.8))
+    return Ladder("fair_baselines", "Is SAC worst at the same small tuning budget as every learner?",
+                  (Condition("defaults"),) + ppo + sac, ("ppo", "ppo_lstm", ENGINEERED, "sac"))
+
+
+def _budget() -> Ladder:
+    return Ladder("budget", "Where does each method plateau, per episode and per env step?",
+                  (Condition("budget curve"),), (ENGINEERED, "proposed", "ppo", "ppo_lstm"), kind="budget",
+                  compare_within=False)
+
+
+LADDERS: dict[str, Ladder] = {lad.key: lad for lad in (_memory(), _information(), _dynamics(), _fair_baselines(),
+                                                       _budget())}
+"""The five ladders of issue 21, by key."""
+
+
+def get_ladder(key: str) -> Ladder:
+    """The ladder ``key``; ``KeyError`` naming the known ones otherwise."""
+    if key not in LADDERS:
+        raise KeyError(f"unknown mechanism ladder {key!r}; known: {', '.join(LADDERS)}")
+    return LADDERS[key]
+
+
+# -------------------------------------------------------------------------------------- scale
+@dataclass(frozen=True)
+class LadderScale:
+    """Where and how long a ladder's runs train (the same for all its conditions)."""
+
+    cities: tuple[str, ...]
+    seeds: tuple[int, ...]
+    episodes: int
+    """Training episodes per run (the budget ladder: its longest curve)."""
+
+
+def ladder_scale(study: Study, ladder: Ladder, *, cities: Sequence[str] | None = None) -> LadderScale:
+    """The scale of ``ladder`` in ``study`` (module docstring); ``cities`` replaces the scale's
+    cities (train-eval ladders; each must have data).
+
+    Raises
+    ------
+    ValueError
+        If the study has no city with data, a given city has none, or fewer than 3 seeds.
+    """
+    prof = study.profile
+    missing = [c for c in cities or () if c not in study.cities]
+    if missing:
+        raise ValueError(f"mechanism ladder {ladder.key!r}: {', '.join(missing)} has no data in the {study.name!r} "
+                         f"study (available: {', '.join(study.cities)})")
+    if not study.cities:
+        raise ValueError(f"mechanism ladder {ladder.key!r}: the {study.name!r} study has no city with data")
+    if ladder.kind == "budget":
+        return LadderScale((budget_city(study),), tuple(prof.seeds[:prof.budget_seeds]), prof.budget_episodes)
+    quick = study.name == "quick"
+    seeds = tuple(prof.seeds[:QUICK_LADDER_SEEDS]) if quick else tuple(prof.seeds)
+    if len(seeds) < 3 and study.name != "smoke":
+        raise ValueError(f"mechanism ladder {ladder.key!r}: needs at least 3 seeds, the {study.name!r} "
+                         f"profile has {list(prof.seeds)}")
+    cities = tuple(cities) if cities else (budget_city(study),) if quick else study.cities
+    episodes = QUICK_LADDER_EPISODES if quick and ladder.compare_within else prof.train_episodes
+    return LadderScale(cities, seeds, min(episodes, prof.train_episodes))
+
+
+def ladder_conditions(study: Study, ladder: Ladder) -> tuple[Condition, ...]:
+    """The conditions ``study`` runs: all, or the first :data:`SMOKE_CONDITIONS` in ``smoke``."""
+    return ladder.conditions[:SMOKE_CONDITIONS] if study.name == "smoke" else ladder.conditions
+
+
+def scale_statement(study: Study, ladder: Ladder, *, cities: Sequence[str] | None = None) -> str:
+    """One line for every table: profile, cities, seeds, episodes per run, study area."""
+    s = ladder_scale(study, ladder, cities=cities)
+    area = f"{study.profile.radius_m:g} m radius" if study.profile.radius_m else "the registry's city cores"
+    what = "budget curve to" if ladder.kind == "budget" else "trained"
+    shown = len(ladder_conditions(study, ladder))
+    subset = f" ({shown} of {len(ladder.conditions)} conditions)" if shown < len(ladder.conditions) else ""
+    return (f"Scale: profile {study.name!r}{subset}, {', '.join(s.cities)}, seeds {list(s.seeds)}, "
+            f"{what} {s.episodes:,} episodes per run, study area {area}; every condition at this scale.")
+
+
+# -------------------------------------------------------------------------------------- specs
+def condition_overrides(study: Study, ladder: Ladder, condition: Condition, method: str, *,
+                        overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The overrides of one (condition, method) run: ``overrides`` (every run's), then the
+    condition's, plus the ladder's episode budget where it differs from the profile's (learners only)."""
+    out = {**(overrides or {}), **condition.overrides}
+    episodes = ladder_scale(study, ladder).episodes
+    if ladder.kind == "train_eval" and get_method(method).learned and episodes != study.profile.train_episodes:
+        out["train.total_episodes"] = episodes
+    return out
+
+
+def mechanism_specs(study: Study, ladder: Ladder | str, *, cities: Sequence[str] | None = None,
+                    overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
+    """The runs of ``ladder``: every condition × its methods × the scale's cities and seeds
+    (planners evaluated with ``plan_eval``; the budget ladder through
+    :func:`~unav_core.study.runs.budget_specs`, on its own city). ``overrides`` go to every run
+    under the condition's own. Every spec's overrides are validated.
+
+    Raises
+    ------
+    ValueError
+        If a condition's override names no config field or a value its config rejects.
+    """
+    ladder = get_ladder(ladder) if isinstance(ladder, str) else ladder
+    if ladder.kind == "budget":
+        return budget_specs(study, ladder.methods, overrides=overrides)
+    scale = ladder_scale(study, ladder, cities=cities)
+    specs = []
+    for cond in ladder_conditions(study, ladder):
+        for method in ladder.methods_of(cond):
+            m = get_method(method)
+            run_overrides = condition_overrides(study, ladder, cond, method, overrides=overrides)
+            build_configs(m, study.profile, overrides=run_overrides)  # validates every key and value
+            kind = "train_eval" if m.learned else "plan_eval"
+            seeds = scale.seeds if m.learned else scale.seeds[:1] if m.seeds == "one" else scale.seeds
+            specs += [RunSpec(kind, method, city, int(s), study.scenario_keys, study.name, run_overrides)
+                      for city in scale.cities for s in seeds]
+    return specs
+
+
+def condition_of(ladder: Ladder, study: Study, episodes: pd.DataFrame, *,
+                 overrides: Mapping[str, Any] | None = None) -> pd.Series:
+    """Label of the condition each episode of ``load_results(mechanism_specs(...))`` belongs to
+    (read back from its run's overrides; None for an episode of no condition)."""
+    label = {}
+    for cond in ladder.conditions:
+        for method in ladder.methods_of(cond):
+            run_overrides = condition_overrides(study, ladder, cond, method, overrides=overrides)
+            label[(method, json.dumps(run_overrides, sort_keys=True))] = cond.label
+    keys = zip(episodes["method"], episodes["overrides"])
+    return pd.Series([label.get(k) for k in keys], index=episodes.index, name="condition")
+
+
+def mechanism_study(profile: str, ladder: str, *, cities: Sequence[str] | None = None,
+                    overrides: Mapping[str, Any] | None = None, workers: int | None = None,
+                    executor: str = "local", address: str | None = None, progress: bool = True) -> pd.DataFrame:
+    """Run the missing runs of ``ladder`` for ``profile``'s study (``cities``, ``overrides``: as
+    in :func:`mechanism_specs`) and return their evaluation episodes with a ``condition`` column.
+
+    Raises
+    ------
+    unav_core.study.grid.GridError
+        If a run failed (its error is recorded; the next call retries it).
+    """
+    study = get_study(profile)
+    study.prepare()
+    lad = get_ladder(ladder)
+    specs = mechanism_specs(study, lad, cities=cities, overrides=overrides)
+    run_grid(specs, run_spec, workers=grid_workers(study.profile, workers, executor), progress=progress,
+             executor=executor, address=address).raise_on_failure()
+    episodes = load_results(specs)
+    return episodes.assign(condition=condition_of(lad, study, episodes, overrides=overrides))
+
+
+def ladder_sizes(study: Study, ladders: Sequence[str] = tuple(LADDERS)) -> pd.DataFrame:
+    """Runs and episodes per run of each ladder in ``study`` (what the notebook will train)."""
+    rows = []
+    for key in ladders:
+        lad = get_ladder(key)
+        specs = mechanism_specs(study, lad)
+        s = ladder_scale(study, lad)
+        rows.append({"ladder": key, "conditions": len(ladder_conditions(study, lad)), "runs": len(specs),
+                     "trained_runs": sum(get_method(sp.method).learned for sp in specs),
+                     "episodes_per_run": s.episodes, "cities": len(s.cities), "seeds": len(s.seeds)})
+    return pd.DataFrame(rows)
