@@ -144,3 +144,31 @@ def test_the_smoke_profile_runs_two_conditions_of_each_ladder_and_says_so():
     labels = set(condition_of(get_ladder("memory"), study, pd.concat([_frame(s) for s in specs])))
     assert labels == {c.label for c in get_ladder("memory").conditions[:2]}
     assert "(2 of 7 conditions)" in scale_statement(study, get_ladder("memory"))
+
+
+def test_a_ladder_trains_through_the_run_grid_and_ends_in_a_finding(monkeypatch):
+    """End to end on the tiny real study (two cities, 800 m, 40 episodes), 3 seeds: the visited flag
+    and per-step misses train through PPO, and the table and sentence come from the real runs."""
+    from dataclasses import replace
+
+    from conftest import TINY
+
+    from unav_core import config
+    from unav_core.study.mechanisms import mechanism_study
+    from unav_core.study.worlds import get_study
+
+    monkeypatch.setitem(config.PROFILES, "tiny3", replace(TINY, name="tiny3", seeds=(0, 1, 2)))
+    get_study.cache_clear()
+    try:
+        ladder = Ladder("toy", "Do visits and per-step misses change anything?", (
+            Condition("ref"), Condition("visited, misses per step",
+                                        {"env.observe_visited": True, "env.sensor_miss_redraw": "step"})), ("ppo",))
+        episodes = mechanism_study("tiny3", ladder, cities=("erbil",), workers=1, progress=False)
+        table = mechanism_table(episodes, ladder, scale=scale_statement(get_study("tiny3"), ladder, cities=("erbil",)))
+    finally:
+        get_study.cache_clear()
+    assert list(table["condition"]) == ["ref", "visited, misses per step"] and set(table["n_runs"]) == {3}
+    assert table["success_rate_pct"].between(0, 100).all()
+    sentence = finding_sentence(table)
+    assert sentence.startswith("Toy ladder:") and "(n=3)" in sentence
+    assert "erbil, seeds [0, 1, 2], trained 40 episodes" in table.attrs["header"]

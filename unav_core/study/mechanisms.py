@@ -280,7 +280,7 @@ def condition_of(ladder: Ladder, study: Study, episodes: pd.DataFrame, *,
     return pd.Series([label.get(k) for k in keys], index=episodes.index, name="condition")
 
 
-def mechanism_study(profile: str, ladder: str, *, cities: Sequence[str] | None = None,
+def mechanism_study(profile: str, ladder: Ladder | str, *, cities: Sequence[str] | None = None,
                     overrides: Mapping[str, Any] | None = None, workers: int | None = None,
                     executor: str = "local", address: str | None = None, progress: bool = True) -> pd.DataFrame:
     """Run the missing runs of ``ladder`` for ``profile``'s study (``cities``, ``overrides``: as
@@ -293,7 +293,7 @@ def mechanism_study(profile: str, ladder: str, *, cities: Sequence[str] | None =
     """
     study = get_study(profile)
     study.prepare()
-    lad = get_ladder(ladder)
+    lad = get_ladder(ladder) if isinstance(ladder, str) else ladder
     specs = mechanism_specs(study, lad, cities=cities, overrides=overrides)
     run_grid(specs, run_spec, workers=grid_workers(study.profile, workers, executor), progress=progress,
              executor=executor, address=address).raise_on_failure()
