@@ -172,3 +172,24 @@ def test_a_ladder_trains_through_the_run_grid_and_ends_in_a_finding(monkeypatch)
     sentence = finding_sentence(table)
     assert sentence.startswith("Toy ladder:") and "(n=3)" in sentence
     assert "erbil, seeds [0, 1, 2], trained 40 episodes" in table.attrs["header"]
+
+
+def test_the_contrast_compares_two_methods_within_each_condition():
+    from unav_core.report.tables.mechanism_tables import contrast_sentence
+
+    pair = Ladder("pair", "?", (Condition("ref"), Condition("flag", {"env.observe_visited": True})),
+                  ("ppo_lstm", "ppo"), contrast=("ppo_lstm", "ppo"))
+
+    def eps(method, condition, ks):
+        return pd.concat([_episodes(condition, s, k).assign(method=method) for s, k in enumerate(ks)])
+
+    frames = [eps("ppo_lstm", "ref", [1, 2, 3]), eps("ppo", "ref", [3, 2, 1]),
+              eps("ppo_lstm", "flag", [3, 4, 4]), eps("ppo", "flag", [1, 1, 2])]
+    table = mechanism_table(pd.concat(frames, ignore_index=True), pair).set_index(["condition", "method"])
+    assert table.loc[("flag", "ppo_lstm"), "contrast_p_better"] == pytest.approx(1.0)
+    assert table.loc[("ref", "ppo_lstm"), "contrast_p_better"] == pytest.approx(0.5)
+    assert np.isnan(table.loc[("ref", "ppo"), "contrast_p_better"])
+    sentence = contrast_sentence(mechanism_table(pd.concat(frames, ignore_index=True), pair))
+    assert sentence.startswith("PPO-LSTM vs PPO: PPO-LSTM beats PPO where flag;") and "other 1 of 2" in sentence
+    with pytest.raises(ValueError, match="no condition trains both"):
+        contrast_sentence(_table([1, 2, 3], [3, 2, 1]))

@@ -83,6 +83,9 @@ class Ladder:
         ``"train_eval"`` (each condition trained and evaluated) or ``"budget"`` (the budget curve).
     compare_within
         The ladder compares only within itself, so the quick profile may shorten its runs.
+    contrast
+        ``(a, b)``: also compare method ``a`` with method ``b`` within each condition that trains
+        both (the memory ladder: the LSTM against the memoryless policy).
     """
 
     key: str
@@ -91,6 +94,7 @@ class Ladder:
     methods: tuple[str, ...]
     kind: str = "train_eval"
     compare_within: bool = True
+    contrast: tuple[str, str] | None = None
 
     def __post_init__(self) -> None:
         labels = [c.label for c in self.conditions]
@@ -121,7 +125,7 @@ def _memory() -> Ladder:
         Condition("BPTT whole episode (Algorithm 1's episode schedule)",
                   {"ppo.schedule": "episode", "ppo.bptt_steps": 0}, (lstm,)),
         Condition("memoryless + visited flag (upper bound)", {"env.observe_visited": True}, (mlp,)),
-    ), (lstm, mlp))
+    ), (lstm, mlp), contrast=(lstm, mlp))
 
 
 def _information() -> Ladder:

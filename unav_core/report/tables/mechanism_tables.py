@@ -4,7 +4,9 @@
 (:func:`unav_core.study.mechanisms.mechanism_study`) into one row per (condition, method): IQM
 held-out success and collision rate over runs with city-stratified bootstrap CIs, ``n_runs``, and
 the probability that a run of the row beats a run of the same method in the ladder's reference
-condition (:func:`~unav_core.study.stats.probability_of_improvement`, with its CI).
+condition (:func:`~unav_core.study.stats.probability_of_improvement`, with its CI); for a ladder
+with a ``contrast`` ``(a, b)``, the rows of ``a`` also carry P(a beats b) within their condition
+(``contrast_p_better``), which :func:`contrast_sentence` summarises.
 
 :func:`finding_sentence` states the ladder's finding in one sentence. The rule: a row *differs*
 from its reference where the :data:`~unav_core.report.check.verdicts.CONFIDENCE` interval of its
@@ -72,11 +74,59 @@ def mechanism_table(episodes: pd.DataFrame, ladder: Ladder, *, scale: str = "") 
             rows.append(_row(df, runs[(runs["condition"] == ref) & (runs["method"] == method)], cond.label, method,
                              is_reference=cond.label == ref))
     table = pd.DataFrame(rows)
-    table.attrs.update(ladder=ladder.key, reference=ref, question=ladder.question,
+    if ladder.contrast is not None:
+        table = _with_contrast(table, runs, ladder.contrast)
+    table.attrs.update(contrast=ladder.contrast, ladder=ladder.key, reference=ref, question=ladder.question,
                        header=(f"{ladder.question} {scale} IQM over runs, {CONFIDENCE:.0%} city-stratified "
                                f"bootstrap CIs; P(better): a run of the row beats a run of the same method in "
                                f"'{ref}'.").strip())
     return table
+
+
+def _with_contrast(table: pd.DataFrame, runs: pd.DataFrame, contrast: tuple[str, str]) -> pd.DataFrame:
+    a, b = contrast
+    table = table.assign(contrast_method=None, contrast_p_better=np.nan, contrast_p_better_lo=np.nan,
+                         contrast_p_better_hi=np.nan)
+    for i, row in table[table["method"] == a].iterrows():
+        mine = runs[(runs["condition"] == row["condition"]) & (runs["method"] == a)]
+        other = runs[(runs["condition"] == row["condition"]) & (runs["method"] == b)]
+        common = sorted(set(mine["city"]) & set(other["city"]))
+        if not common:
+            continue
+        ci = probability_of_improvement({c: _by_city(mine, "success_rate_pct")[c] for c in common},
+                                        {c: _by_city(other, "success_rate_pct")[c] for c in common},
+                                        confidence=CONFIDENCE)
+        table.loc[i, ["contrast_method", "contrast_p_better", "contrast_p_better_lo", "contrast_p_better_hi"]] = \
+            [b, ci.point, ci.low, ci.high]
+    return table
+
+
+def contrast_sentence(table: pd.DataFrame) -> str:
+    """One sentence on the ladder's contrast ``(a, b)``: in which conditions ``a`` beats or loses
+    to ``b`` (the :func:`difference` rule), else "no difference found" in any.
+
+    Raises
+    ------
+    ValueError
+        If the table has no contrast or no condition that trains both methods.
+    """
+    contrast = table.attrs.get("contrast")
+    has = "contrast_p_better" in table
+    rows = table[np.isfinite(table["contrast_p_better"].astype(float))] if has else table.iloc[:0]
+    if not contrast or rows.empty:
+        raise ValueError(f"contrast_sentence({table.attrs.get('ladder')!r}): no condition trains both contrasted "
+                         f"methods {contrast}")
+    a, b = (method_label(m) for m in contrast)
+    verdict = [difference(lo, hi) for lo, hi in zip(rows["contrast_p_better_lo"], rows["contrast_p_better_hi"])]
+    said = {d: [c for c, v in zip(rows["condition"], verdict) if v == d] for d in (BETTER, WORSE)}
+    n = int(rows["n_runs"].min())
+    if not said[BETTER] and not said[WORSE]:
+        return (f"{a} vs {b}: no difference found in any of {len(rows)} conditions (P({a} better) "
+                f"{rows['contrast_p_better'].min():.2f}–{rows['contrast_p_better'].max():.2f}, n={n} runs each).")
+    parts = [f"{a} beats {b} where {'; '.join(said[BETTER])}" if said[BETTER] else "",
+             f"loses to it where {'; '.join(said[WORSE])}" if said[WORSE] else ""]
+    return (f"{a} vs {b}: {', '.join(p for p in parts if p)}; no difference in the other "
+            f"{len(rows) - len(said[BETTER]) - len(said[WORSE])} of {len(rows)} conditions (n={n} runs each).")
 
 
 def _runs_with_condition(held: pd.DataFrame) -> pd.DataFrame:
