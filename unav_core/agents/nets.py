@@ -88,8 +88,8 @@ class ObsShapes:
                              f"for {k} road slots plus wait")
         extra = int(f_road) - len(ROAD_FEATURES)  # optional one-hop columns (< 10: ``visited``), then the local map
         if extra < 0:
-            raise ValueError(f"roads has {f_road} columns per slot: expected {len(ROAD_FEATURES)} one-hop features "
-                             f"plus a multiple of {len(LOCAL_MAP_FEATURES)} local-map features")
+            raise ValueError(f"roads has {f_road} columns per slot: expected at least the {len(ROAD_FEATURES)} "
+                             f"one-hop features (then optional ones and {len(LOCAL_MAP_FEATURES)} per local-map road)")
         return cls(int(k), int(f_road), int(space["ego"].shape[0]), int(space["goal"].shape[0]),
                    extra // len(LOCAL_MAP_FEATURES))
 
