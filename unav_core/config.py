@@ -37,7 +37,7 @@ class Profile:
     sumo_seconds
         Simulated seconds of SUMO traffic per demand level (recorded after the warm-up). The
         quick profile records half an hour: a 5 km core's peak hour alone takes SUMO 4–7 minutes
-        of wall time on this machine (``benchmarks/bench_traffic.py``).
+        of wall time on a 2-core Intel Xeon (``benchmarks/bench_traffic.py``).
     n_tasks
         Tasks in the navigation-task dataset per city (training and held-out together).
     n_eval_tasks
@@ -55,7 +55,7 @@ class Profile:
         on the city's world within ``closed_loop_radius_m`` of the centre (``None``: the profile's
         radius). The trained policies (trained on the profile's world) drive there; a smaller
         area keeps SUMO fast (``benchmarks/bench_sumo_eval.py``: Erbil at 1.5 km runs some 600x
-        faster than real time, at 3 km about 25x on this machine). All methods of a city drive in
+        faster than real time, at 3 km about 25x, on a 2-core Intel Xeon). All methods of a city drive in
         the same SUMO runs (:attr:`~unav_core.sumo_eval.ClosedLoopConfig.ego_spacing_s`), so the
         quick profile's 5 tasks per scenario (30 per city and method, enough for a Wilson 95 %
         interval of ±17 points on a success rate of 50 %) cost SUMO time once per city.

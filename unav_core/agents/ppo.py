@@ -1,12 +1,13 @@
 """PPO for the navigation env: Curriculum LSTM-PPO, PPO-LSTM, PPO (MLP) and the ablations.
 
-One learner with switches, not copies (paper Table 3 and Table 8):
+One learner with switches, not copies (paper Table 3 and Table 8; the methods' full settings,
+the as-written switches included, are in :mod:`unav_core.study.methods`):
 
 ================================  ============  =========================================
 configuration                     ``use_lstm``  what the caller builds into the env
 ================================  ============  =========================================
 Curriculum LSTM-PPO (proposed)    True          ``CurriculumSampler`` over D(g)
-PPO-LSTM (= without curriculum)   True          ``UniformSampler``
+PPO-LSTM, without curriculum      True          ``UniformSampler``
 PPO (MLP, uniform goals)          False         ``UniformSampler``
 without LSTM                      False         ``CurriculumSampler``
 distance-only difficulty          True          ``CurriculumSampler`` over D = d only

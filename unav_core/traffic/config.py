@@ -71,7 +71,7 @@ class TrafficConfig:
         17 km/h (no-turnarounds, larger junction joining, guessed signals, faster teleports and
         dynamic rerouting were tried; none made it stationary). The mesoscopic model at 4 stays
         at 44 km/h for the hour. (2) Cost: one recorded hour of Baghdad takes 13 s (off-peak)
-        to 30 s (peak) of simulation against ~4-20 min microscopic on this 2-core machine.
+        to 30 s (peak) of simulation against ~4-20 min microscopic on a 2-core Intel Xeon.
     internal_links
         Microscopic model only: simulate junction-internal lanes. Off (``--no-internal-links``):
         vehicles cross a junction in one step, still yielding by its right-of-way rules.
