@@ -21,9 +21,10 @@ class Profile:
     Parameters
     ----------
     name
-        ``smoke`` (CI, minutes), ``quick`` (README default: the paper's 10,000 training episodes and 5
-        seeds, a smaller evaluation; about two hours on 2 cores) or ``paper`` (also the paper-scale
-        evaluation, SUMO recordings and closed-loop study).
+        ``smoke`` (CI, minutes), ``quick`` (README default: 5 seeds and the 3 cities with data at a tenth of
+        the paper's training budget, a smaller evaluation; at most two hours on 2 cores) or ``paper``
+        (the paper's training budget, the paper-scale evaluation, SUMO recordings and closed-loop
+        study).
     cities
         Cities to attempt; all six by default, those without data become "no data" rows.
     radius_m
@@ -32,6 +33,9 @@ class Profile:
         Training seeds per configuration.
     train_episodes
         Training episodes per run (paper: 10,000).
+    yardstick_every_episodes
+        Training episodes between two greedy evaluations on the run's common yardstick
+        (``TrainConfig.eval_every_episodes``: convergence and the learning curves of Fig. 3).
     num_envs
         Parallel environments in the batched env during training.
     sumo_seconds
@@ -66,6 +70,7 @@ class Profile:
     radius_m: float | None = None
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     train_episodes: int = 10_000
+    yardstick_every_episodes: int = 500
     num_envs: int = 64
     sumo_seconds: float = 3600.0
     n_tasks: int = 10_000
@@ -85,12 +90,15 @@ PROFILES: dict[str, Profile] = {
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None, budget_seeds=1,
                      budget_episodes=600, budget_checkpoints=(200, 600)),
-    # quick: the paper's training budget (10,000 episodes, 5 seeds) on the paper's networks and
-    # hyperparameters; what is smaller than the paper is the evaluation (100 held-out tasks per scenario),
-    # SUMO's recording (30 min per demand level) and the closed-loop study. Training dominates the run
-    # time: `unav estimate --profile quick` measures it before a run (about 1.5 h on 2 cores).
-    "quick": Profile("quick", sumo_seconds=1800.0, n_eval_tasks=100, closed_loop_tasks=5,
-                     budget_episodes=10_000, budget_checkpoints=(1000, 2000, 5000, 10_000)),
+    # quick: the paper's networks, hyperparameters and 5 seeds on the 3 cities with data, at a tenth of
+    # its training budget (1,000 episodes per run; the budget curve of notebook 13 continues Baghdad's
+    # runs to 3,000). The as-written Proposed Method (Algorithm 1's update after every episode, the
+    # local-map encoder) costs 0.057 s per training episode on a 2-core AMD EPYC, 5.3x the engineered
+    # model: at the paper's 10,000 episodes the study would take about 11.5 h on 2 cores, not the 2 h
+    # this profile must fit. Every table states its scale; the `paper` profile trains the full budget.
+    "quick": Profile("quick", train_episodes=1_000, yardstick_every_episodes=200, sumo_seconds=1800.0,
+                     n_eval_tasks=100, closed_loop_tasks=5,
+                     budget_episodes=3_000, budget_checkpoints=(300, 1000, 2000, 3000)),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),

@@ -48,6 +48,7 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     specs = [finished, spec("train_eval", "proposed", 1), spec("train_eval", "sac"), spec("plan_eval", "astar"),
              spec("budget", "ppo")]
     est = estimate_training(specs, workers=2, cores=2, probe_episodes=20, progress=False)
+    assert (est.groups["switches"] == "").all()
     g = est.groups.set_index(["kind", "method"])
     assert list(est.groups.columns) == list(GROUP_COLUMNS)
     assert set(g.index) == {("train_eval", "proposed"), ("train_eval", "sac"), ("budget", "ppo")}  # planners free

@@ -71,7 +71,7 @@ def test_within_a_ladder_every_condition_trains_at_one_scale(key):
     quick = ladder_scale(_study(), get_ladder(key))
     assert quick.cities == ("baghdad",) and quick.seeds == (0, 1, 2) and quick.episodes == QUICK_LADDER_EPISODES
     assert ladder_scale(_study(PAPER), get_ladder(key)).episodes == PAPER.train_episodes
-    assert "3,000 episodes per run" in scale_statement(_study(), get_ladder(key))
+    assert f"{QUICK_LADDER_EPISODES:,} episodes per run" in scale_statement(_study(), get_ladder(key))
 
 
 def _frame(spec) -> pd.DataFrame:

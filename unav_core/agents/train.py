@@ -96,8 +96,8 @@ class TrainConfig:
         past each multiple, and at the end).
     torch_threads
         ``torch.set_num_threads`` during training. 1 by default: the networks are small,
-        a second thread speeds an update up by well under 2× on the 2-core machines measured (``benchmarks/README.md``), and
-        results are reproducible only for a fixed thread count.
+        a second thread speeds an update up by well under 2× on the 2-core machines measured
+        (``benchmarks/README.md``), and results are reproducible only for a fixed thread count.
     progress
         Show a tqdm progress bar (success rate over the last 100 episodes, env steps/s).
     snapshot_episodes

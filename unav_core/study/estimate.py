@@ -1,11 +1,11 @@
 """Measured estimate of a profile's training time, before it runs.
 
 Runs that train alike — one method, one run kind (``train_eval``, ``loco``, ``spatial``,
-``budget``) — cost about the same per env step; methods do not (a discrete-SAC step costs
-several PPO steps: it takes gradient steps every env step). :func:`estimate_training` trains
-one short probe per such group, on the training env of the group's first run still to do (its
-real world, sampler, reward and learner; nothing is written to the cache), and predicts a
-run's time as
+``budget``), the same :data:`COST_SWITCHES` — cost about the same per env step; methods do
+not (a discrete-SAC step costs several PPO steps: it takes gradient steps every env step).
+:func:`estimate_training` trains one short probe per such group, on the training env of the
+group's first run still to do (its real world, sampler, reward and learner; nothing is written
+to the cache), and predicts a run's time as
 
     run seconds = episodes × steps per episode × seconds per env step.
 
@@ -32,6 +32,7 @@ records the estimate in ``timings.json`` beside the measured times.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
 import multiprocessing
@@ -48,9 +49,20 @@ from ..agents.train import train
 from .grid import RunSpec, result_path, run_key
 from .runs import own_training_episodes, run_configs, training_env, training_evaluations
 
-GROUP_COLUMNS = ("kind", "method", "runs", "to_run", "episodes", "probe_episodes", "s_per_env_step",
+GROUP_COLUMNS = ("kind", "method", "switches", "runs", "to_run", "episodes", "probe_episodes", "s_per_env_step",
                  "steps_per_episode", "limit_steps_per_episode", "s_per_episode", "worker_s", "worker_s_at_limit")
-"""Columns of :attr:`TrainingEstimate.groups`, one row per (kind, method) group."""
+"""Columns of :attr:`TrainingEstimate.groups`, one row per (kind, method, switches) group."""
+
+COST_SWITCHES = ("ppo.schedule", "ppo.bptt_steps", "ppo.episode_minibatch", "ppo.use_lstm", "env.local_map",
+                 "env.local_map_hops", "curriculum.signal")
+"""Run overrides that change the cost of an env step (the update schedule, memory length, network,
+local-map encoder, the curriculum's evaluation rounds): runs that differ in one of them are probed
+apart; other overrides (rates, reward constants, learning rates) leave the cost of a step alone."""
+
+
+def cost_switches(spec: RunSpec) -> str:
+    """The run's :data:`COST_SWITCHES` overrides as ``key=value`` text ("" for none): its group's third key."""
+    return ", ".join(f"{k}={spec.overrides[k]}" for k in COST_SWITCHES if k in spec.overrides)
 
 
 def schedule_seconds(durations: Sequence[float], workers: int) -> float:
@@ -146,7 +158,7 @@ class TrainingEstimate:
     """What :func:`estimate_training` measured and extrapolated."""
 
     groups: pd.DataFrame
-    """One row per (kind, method) group: :data:`GROUP_COLUMNS`."""
+    """One row per (kind, method, switches) group: :data:`GROUP_COLUMNS`."""
     workers: int
     copies: int
     """Probe copies run side by side (:func:`sharing_copies`)."""
@@ -207,24 +219,24 @@ def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes:
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
     copies = sharing_copies(workers, cores)
-    groups: dict[tuple[str, str], list[RunSpec]] = {}
+    groups: dict[tuple[str, str, str], list[RunSpec]] = {}
     for spec in dict.fromkeys(specs):
         if spec.kind != "plan_eval":
-            groups.setdefault((spec.kind, spec.method), []).append(spec)
+            groups.setdefault((spec.kind, spec.method, cost_switches(spec)), []).append(spec)
     rows, durations, at_limit = [], [], []
-    for (kind, method), members in tqdm(groups.items(), desc="probes", disable=not progress):
+    for (kind, method, switches), members in tqdm(groups.items(), desc="probes", disable=not progress):
         to_run = [s for s in members if not result_path(run_key(s)).exists()]
-        episodes = own_training_episodes(members[0])
         probe = probe_run(to_run[0], episodes=probe_episodes, copies=copies) if to_run else Probe(*[math.nan] * 3)
         limit_steps = max(probe.limit_steps_per_episode, probe.steps_per_episode)
-        run_s, limit_s = (run_seconds(probe.s_per_env_step, steps, episodes) if to_run else 0.0
+        run_s, limit_s = ([run_seconds(probe.s_per_env_step, steps, own_training_episodes(s)) for s in to_run]
                           for steps in (probe.steps_per_episode, limit_steps))
-        durations += [run_s] * len(to_run)
-        at_limit += [limit_s] * len(to_run)
-        rows.append(dict(zip(GROUP_COLUMNS, (kind, method, len(members), len(to_run), episodes, probe_episodes,
+        durations += run_s
+        at_limit += limit_s
+        rows.append(dict(zip(GROUP_COLUMNS, (kind, method, switches, len(members), len(to_run),
+                                             own_training_episodes(members[0]), probe_episodes,
                                              probe.s_per_env_step, probe.steps_per_episode, limit_steps,
-                                             probe.s_per_env_step * probe.steps_per_episode, run_s * len(to_run),
-                                             limit_s * len(to_run)))))
+                                             probe.s_per_env_step * probe.steps_per_episode, sum(run_s),
+                                             sum(limit_s)))))
     table = pd.DataFrame(rows, columns=list(GROUP_COLUMNS))
     return TrainingEstimate(table, workers, copies, schedule_seconds(durations, workers),
                             schedule_seconds(at_limit, workers))
@@ -238,14 +250,21 @@ the proposed method and the two strongest baselines of Table 6)."""
 def estimate_profile(profile: str, *, workers: int | None = None, probe_episodes: int = 300,
                      budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS, progress: bool = True
                      ) -> TrainingEstimate:
-    """:func:`estimate_training` of a profile's whole study: the main grid, the generalization runs
-    and the budget runs of ``budget_methods``, on ``workers`` (default: the profile's). Builds the
-    profile's worlds first (cached, so the reproduction then reads them)."""
+    """:func:`estimate_training` of every run the profile's notebooks train: the main grid, the
+    generalization runs, the budget runs of ``budget_methods`` (notebook 13), the one-switch study
+    (notebook 7) and the mechanism ladders (notebook 14), on ``workers`` (default: the profile's).
+    Builds the profile's worlds first (cached, so the reproduction then reads them)."""
+    from .fidelity import deviation_specs
+    from .mechanisms import LADDERS, mechanism_specs
     from .runs import budget_specs, generalization_specs, study_specs
     from .worlds import get_study
 
     study = get_study(profile)
     specs = study_specs(study) + generalization_specs(study) + budget_specs(study, list(budget_methods))
+    specs += deviation_specs(study)
+    for key in LADDERS:
+        with contextlib.suppress(ValueError):  # a profile too small for the ladder (< 3 seeds) cannot run it
+            specs += mechanism_specs(study, key)
     study.prepare()
     return estimate_training(specs, workers=workers or study.profile.workers, probe_episodes=probe_episodes,
                              progress=progress)

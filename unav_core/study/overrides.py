@@ -84,7 +84,8 @@ def _sections(method: Method, profile: Profile, seed: int) -> dict[str, Any]:
         return sections
     sections[method.builder] = PPOConfig() if method.builder == "ppo" else SACConfig()
     sections.update(curriculum=CurriculumConfig(), sampler=SamplerConfig(),
-                    train=TrainConfig(total_episodes=profile.train_episodes, seed=seed))
+                    train=TrainConfig(total_episodes=profile.train_episodes, seed=seed,
+                                      eval_every_episodes=profile.yardstick_every_episodes))
     return sections
 
 
