@@ -92,13 +92,13 @@ PROFILES: dict[str, Profile] = {
                      budget_episodes=600, budget_checkpoints=(200, 600)),
     # quick: the paper's networks, hyperparameters and 5 seeds on the 3 cities with data, at a tenth of
     # its training budget (1,000 episodes per run; the budget curve of notebook 13 continues Baghdad's
-    # runs to 3,000). The as-written Proposed Method (Algorithm 1's update after every episode, the
+    # runs to 2,000). The as-written Proposed Method (Algorithm 1's update after every episode, the
     # local-map encoder) costs 0.057 s per training episode on a 2-core AMD EPYC, 5.3x the engineered
     # model: at the paper's 10,000 episodes the study would take about 11.5 h on 2 cores, not the 2 h
     # this profile must fit. Every table states its scale; the `paper` profile trains the full budget.
-    "quick": Profile("quick", train_episodes=1_000, yardstick_every_episodes=200, sumo_seconds=1800.0,
+    "quick": Profile("quick", train_episodes=1_000, yardstick_every_episodes=250, sumo_seconds=1800.0,
                      n_eval_tasks=100, closed_loop_tasks=5,
-                     budget_episodes=3_000, budget_checkpoints=(300, 1000, 2000, 3000)),
+                     budget_episodes=2_000, budget_checkpoints=(250, 500, 1000, 2000)),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),

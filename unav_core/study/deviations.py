@@ -342,7 +342,7 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "training_budget", "Training episodes of the quick profile",
         "Training configuration: 'Training Episodes: 10,000'; training performance: 'trained fo 10.000 episodes'.",
         "The quick profile (`make reproduce`'s default) trains 1,000 episodes per run, a tenth of the paper's "
-        "budget; notebook 13 continues Baghdad's runs to 3,000. The paper profile trains 10,000 (its budget "
+        "budget; notebook 13 continues Baghdad's runs to 2,000. The paper profile trains 10,000 (its budget "
         "curve to 100,000). Every table states its profile.",
         "The as-written Proposed Method (an update after every episode, the local-map encoder) costs 0.057 s "
         "per training episode on a 2-core AMD EPYC: the quick study at 10,000 episodes would take about "

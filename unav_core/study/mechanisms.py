@@ -148,12 +148,12 @@ def _dynamics() -> Ladder:
 
 
 def _fair_baselines() -> Ladder:
-    grid = [(lr, ent) for lr in (1e-4, 3e-4, 1e-3) for ent in (0.003, 0.03)]
+    grid = [(lr, ent) for lr in (1e-4, 1e-3) for ent in (0.003, 0.03)]  # around the defaults 3e-4, 0.01
     ppo = tuple(Condition(f"PPO-family lr {lr:g}, ent {ent:g}", {"ppo.learning_rate": lr, "ppo.ent_coef": ent},
                           ("ppo", "ppo_lstm", ENGINEERED)) for lr, ent in grid)
     sac = tuple(Condition(f"SAC lr {lr:g}, target entropy x{te:g}",
                           {"sac.learning_rate": lr, "sac.target_entropy_scale": te}, ("sac",))
-                for lr in (1e-4, 3e-4, 1e-3) for te in (0.2, 0.8))
+                for lr in (1e-4, 1e-3) for te in (0.2, 0.8))
     return Ladder("fair_baselines", "Is SAC worst at the same small tuning budget as every learner?",
                   (Condition("defaults"),) + ppo + sac, ("ppo", "ppo_lstm", ENGINEERED, "sac"))
 
