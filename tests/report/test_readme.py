@@ -2,6 +2,7 @@ import pandas as pd
 import pytest
 
 from unav_core.cli import main as cli_main
+from unav_core.config import get_profile
 from unav_core.report.check import DEFAULT_EXPECTED_DIR, DEFAULT_TABLES_DIR, compare_tables
 from unav_core.report.check.verdicts import verdict_summary
 from unav_core.report.provenance import provenance_line, read_provenance
@@ -15,6 +16,7 @@ from unav_core.report.readme import (
     update_readme,
 )
 from unav_core.report.tables import ODBL_ATTRIBUTION, save_table
+from unav_core.report.tables.mechanism_tables import findings_table
 
 INTRO = "# IraqiUNav\n\nSome text a person wrote.\n\n"
 OUTRO = "\n\n## Later section\n\nMore text.\n"
@@ -111,3 +113,20 @@ def test_the_repository_readme_block_equals_the_committed_tables():
     if block is None:
         pytest.skip(f"{DEFAULT_README.name} has no {START} / {END} markers yet")
     assert block == results_block(DEFAULT_TABLES_DIR), "README's results block is out of date: run `unav readme`"
+
+
+def test_block_lists_the_mechanism_findings_of_notebook_14_or_says_they_are_missing(tmp_path):
+    tables = _tables(tmp_path)
+    assert "`paper_tables/mechanism_findings.csv` is missing" in results_block(tables, DEFAULT_EXPECTED_DIR)
+    findings = {"memory": "Memory ladder: no difference found.", "budget": "Budget ladder: ppo: still improving."}
+    save_table(findings_table(findings), "mechanism_findings", tmp_path, footer=ODBL_ATTRIBUTION, profile="quick")
+    block = results_block(tables, DEFAULT_EXPECTED_DIR)
+    assert "- Memory ladder: no difference found.\n- Budget ladder: ppo: still improving." in block
+    assert "is missing" not in block.split("**Mechanisms**")[1].split("\n\n")[0]
+
+
+def test_block_says_when_the_tables_were_trained_below_the_papers_budget(tmp_path):
+    block = results_block(_tables(tmp_path), DEFAULT_EXPECTED_DIR)  # saved with profile="quick"
+    episodes = get_profile("quick").train_episodes
+    assert episodes < 10_000 and f"trains {episodes:,} episodes per run" in block
+    assert "its verdicts are about the 1,000-episode model" in block

@@ -2,7 +2,8 @@
 
 The block between :data:`START` and :data:`END` in ``README.md`` holds Tables 6 and 8 in
 compact form (method, success and collisions with their 95 % intervals, runs, collapsed runs;
-the full tables are linked), the verdict counts of ``unav check`` and a summary of the tables'
+the full tables are linked), the verdict counts of ``unav check``, the mechanism ladders' findings
+(one sentence each, from notebook 14's ``mechanism_findings`` table) and a summary of the tables'
 provenance. Nothing in it is typed by hand: the
 command rewrites it, and a test keeps it equal to what the command would write now.
 """
@@ -15,6 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..cache import REPO_ROOT, atomic_write_text
+from ..config import PROFILES
 from .check import DEFAULT_TABLES_DIR, compare_tables
 from .check.verdicts import verdict_summary
 from .provenance import PROVENANCE_FILE, provenance_line, read_provenance
@@ -77,10 +79,42 @@ def results_block(tables_dir: str | Path = DEFAULT_TABLES_DIR, expected_dir: str
                   body]
     values, claims, missing, _ = compare_tables(tables_dir, expected_dir or tables_dir / "expected")
     check = f"**Reproduction check** (`unav check`): {verdict_summary(values, claims)}."
+    check += _budget_note(tables_dir)
     if missing:
         check += " Not generated: " + ", ".join(f"`{m}.csv`" for m in missing) + "."
-    parts += [check, _provenance_summary(tables_dir)]
+    parts += [check, mechanism_findings(tables_dir), _provenance_summary(tables_dir)]
     return "\n\n".join(parts)
+
+
+PAPER_TRAIN_EPISODES = 10_000
+"""The paper's training budget per run ('Training Episodes: 10,000')."""
+
+
+def _budget_note(tables_dir: Path) -> str:
+    """Where Table 6 was made with fewer training episodes than the paper's, a sentence saying so."""
+    profile = read_provenance(tables_dir).get("table6_baselines.csv", {}).get("profile")
+    if profile not in PROFILES or PROFILES[profile].train_episodes >= PAPER_TRAIN_EPISODES:
+        return ""
+    episodes = PROFILES[profile].train_episodes
+    return (f" The {profile} profile trains {episodes:,} episodes per run, {episodes / PAPER_TRAIN_EPISODES:.0%} of "
+            f"the paper's {PAPER_TRAIN_EPISODES:,}: its verdicts are about the {episodes:,}-episode model "
+            f"(the paper profile trains the paper's budget).")
+
+
+MECHANISM_FINDINGS = "mechanism_findings"
+"""Notebook 14's table of findings, one sentence per mechanism ladder."""
+
+
+def mechanism_findings(tables_dir: Path) -> str:
+    """The mechanism ladders' findings (``<tables_dir>/mechanism_findings.csv``, written by notebook
+    14 from its tables), one bullet per ladder; a "not generated" line where the file is missing."""
+    csv = tables_dir / f"{MECHANISM_FINDINGS}.csv"
+    head = (f"**Mechanisms** (notebook 14, beyond the paper; the ladders' tables and scale: "
+            f"[`{tables_dir.name}/{MECHANISM_FINDINGS}.md`]({tables_dir.name}/{MECHANISM_FINDINGS}.md))")
+    if not csv.is_file():
+        return f"{head}: _not generated: `{tables_dir.name}/{csv.name}` is missing; run `unav reproduce`._"
+    findings = pd.read_csv(csv)
+    return "\n".join([f"{head}:", ""] + [f"- {sentence}" for sentence in findings["finding"]])
 
 
 def _provenance_summary(tables_dir: Path) -> str:

@@ -220,3 +220,12 @@ def mechanism_figure(table: pd.DataFrame) -> plt.Figure:
     ax.set_title(table.attrs.get("question", ""), fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     return fig
+
+
+def findings_table(findings: dict[str, str]) -> pd.DataFrame:
+    """One row per ladder (``ladder``, ``finding``): the sentences notebook 14 ends in, saved as
+    ``paper_tables/mechanism_findings`` for the README's results block."""
+    if not findings:
+        raise ValueError("findings_table: no ladder has a finding")
+    return pd.DataFrame({"ladder": list(findings), "finding": list(findings.values())})
+
