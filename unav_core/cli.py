@@ -70,7 +70,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_estimate(args) -> int:
-    from .study.estimate import estimate_profile
+    from .study.profile_estimate import estimate_profile
 
     methods = {} if args.budget_methods is None else {"budget_methods": args.budget_methods}
     print(estimate_profile(args.profile, workers=args.workers, probe_episodes=args.probe_episodes,

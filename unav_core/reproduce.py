@@ -154,7 +154,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
         results, so they are not part of a notebook's skip stamp.
     estimate
         First measure and print the training estimate
-        (:func:`~unav_core.study.estimate.estimate_profile`; it builds the worlds, which the
+        (:func:`~unav_core.study.profile_estimate.estimate_profile`; it builds the worlds, which the
         notebooks then read from the cache).
     probe_episodes
         Episodes of each probe of the estimate.
@@ -187,7 +187,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
     record: dict = {"profile": profile, "notebooks_s": {}, "skipped": []}
     start = time.perf_counter()
     if estimate:
-        from .study.estimate import estimate_profile
+        from .study.profile_estimate import estimate_profile
 
         training = estimate_profile(profile, probe_episodes=probe_episodes)
         log(f"training estimate, measured before the start:\n{training.summary()}")

@@ -297,19 +297,23 @@ def test_bad_input_is_rejected_with_a_clear_error(crop):
         evaluate_closed_loop(world, Illegal, world.tasks.indices(split="eval")[:1], seed=0)
 
 
-@pytest.mark.parametrize("env_cfg", [EnvConfig(), EnvConfig(local_map="ego_graph", observe_position=True)],
-                         ids=["engineered_state", "as_written_state"])
-def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path, env_cfg):
-    """The learned-policy path: a train.py checkpoint (one short update) loaded, copied per episode,
-    its LSTM fed r_{t-1} by the closed loop; with the paper's state (local map, position) the ego
-    builds the same observation from the live simulation."""
+AS_WRITTEN_STATE = EnvConfig(local_map="ego_graph", observe_position=True)
+
+
+@pytest.mark.parametrize(("env_cfg", "schedule"), [(EnvConfig(), "rollout"), (AS_WRITTEN_STATE, "episode")],
+                         ids=["engineered", "as_written"])
+def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path, env_cfg, schedule):
+    """The learned-policy path: a train.py checkpoint (one short update) of a learner trained on 4
+    envs, loaded into a learner of one env, copied per episode, its LSTM fed r_{t-1} by the closed
+    loop; as written (local map, position, Algorithm 1's store of episodes in flight) the ego builds
+    the same observation from the live simulation."""
     from unav_core.agents.ppo import PPOConfig
     from unav_core.agents.train import TrainConfig, train
     from unav_core.env import NavVectorEnv
     from unav_core.sumo_eval.compare import CheckpointPolicy
 
     world = _world(crop)
-    cfg = PPOConfig(use_lstm=True)
+    cfg = PPOConfig(use_lstm=True, schedule=schedule, bptt_steps=0 if schedule == "episode" else 8)
     train(NavVectorEnv(4, world=world, config=env_cfg), cfg, config=TrainConfig(total_episodes=4), out_dir=tmp_path)
     tasks = world.tasks.indices(split="eval")[:2]
     policy = CheckpointPolicy(tmp_path / "checkpoint.pt", cfg, env_config=env_cfg, seed=0)

@@ -109,10 +109,11 @@ def mechanism_findings(tables_dir: Path) -> str:
     """The mechanism ladders' findings (``<tables_dir>/mechanism_findings.csv``, written by notebook
     14 from its tables), one bullet per ladder; a "not generated" line where the file is missing."""
     csv = tables_dir / f"{MECHANISM_FINDINGS}.csv"
+    if not csv.is_file():
+        return (f"**Mechanisms** (notebook 14, beyond the paper): _not generated: `{tables_dir.name}/{csv.name}` "
+                f"is missing; run `unav reproduce`._")
     head = (f"**Mechanisms** (notebook 14, beyond the paper; the ladders' tables and scale: "
             f"[`{tables_dir.name}/{MECHANISM_FINDINGS}.md`]({tables_dir.name}/{MECHANISM_FINDINGS}.md))")
-    if not csv.is_file():
-        return f"{head}: _not generated: `{tables_dir.name}/{csv.name}` is missing; run `unav reproduce`._"
     findings = pd.read_csv(csv)
     return "\n".join([f"{head}:", ""] + [f"- {sentence}" for sentence in findings["finding"]])
 

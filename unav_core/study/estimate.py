@@ -32,7 +32,6 @@ records the estimate in ``timings.json`` beside the measured times.
 
 from __future__ import annotations
 
-import contextlib
 import heapq
 import math
 import multiprocessing
@@ -240,31 +239,3 @@ def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes:
     table = pd.DataFrame(rows, columns=list(GROUP_COLUMNS))
     return TrainingEstimate(table, workers, copies, schedule_seconds(durations, workers),
                             schedule_seconds(at_limit, workers))
-
-
-DEFAULT_BUDGET_METHODS = ("proposed", "ppo_lstm", "ppo")
-"""Methods of notebook 13's budget runs assumed by :func:`estimate_profile` (the quick profile's pick:
-the proposed method and the two strongest baselines of Table 6)."""
-
-
-def estimate_profile(profile: str, *, workers: int | None = None, probe_episodes: int = 300,
-                     budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS, progress: bool = True
-                     ) -> TrainingEstimate:
-    """:func:`estimate_training` of every run the profile's notebooks train: the main grid, the
-    generalization runs, the budget runs of ``budget_methods`` (notebook 13), the one-switch study
-    (notebook 7) and the mechanism ladders (notebook 14), on ``workers`` (default: the profile's).
-    Builds the profile's worlds first (cached, so the reproduction then reads them)."""
-    from .fidelity import deviation_specs
-    from .mechanisms import LADDERS, mechanism_specs
-    from .runs import budget_specs, generalization_specs, study_specs
-    from .worlds import get_study
-
-    study = get_study(profile)
-    specs = study_specs(study) + generalization_specs(study) + budget_specs(study, list(budget_methods))
-    specs += deviation_specs(study)
-    for key in LADDERS:
-        with contextlib.suppress(ValueError):  # a profile too small for the ladder (< 3 seeds) cannot run it
-            specs += mechanism_specs(study, key)
-    study.prepare()
-    return estimate_training(specs, workers=workers or study.profile.workers, probe_episodes=probe_episodes,
-                             progress=progress)

@@ -11,6 +11,8 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from ..agents.ppo import PPO
+from ..agents.sac import SAC
 from ..agents.train import load_checkpoint, make_learner
 from ..env import EnvConfig, observation_space
 from ..maps.graph import RoadGraph
@@ -61,5 +63,16 @@ class CheckpointPolicy:
         spaces = SimpleNamespace(single_observation_space=observation_space(self.env_config),
                                  num_envs=1)
         learner = make_learner(self.learner_config, spaces, seed=self.seed)
-        learner.load_state_dict(load_checkpoint(self.checkpoint)["learner"])
+        load_policy_weights(learner, load_checkpoint(self.checkpoint)["learner"])
         return learner.policy(greedy=self.greedy, seed=self.seed)
+
+
+def load_policy_weights(learner: PPO | SAC, state: dict[str, Any]) -> None:
+    """Load into ``learner`` the network its :meth:`policy` acts with (PPO: the actor-critic; SAC: the
+    actor) from a training checkpoint's ``learner`` state. The rest of that state (acting state,
+    replay, PPO's store of episodes in flight) is sized for the training env's count of envs and is
+    not needed to evaluate, so a learner built for one env loads the checkpoint of one built for N."""
+    if isinstance(learner, PPO):
+        learner.net.load_state_dict(state["net"])
+    else:
+        learner.actor.load_state_dict(state["actor"])
