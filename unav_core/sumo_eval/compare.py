@@ -250,7 +250,8 @@ def closed_loop_example(episodes: pd.DataFrame, methods: Sequence[str] = CLOSED_
     task = int(ep["task_index"])
     world = closed_loop_world(ep["city"], profile)
     policy = study_policy(ep["method"], world, city=ep["city"], profile=profile, seed=seed)(world.graph)
-    graph_run = trace_episode(world, policy, task, seed=seed)
+    env_config = method_configs(aliases().get(ep["method"], ep["method"]), profile, seed=seed).env  # its state
+    graph_run = trace_episode(world, policy, task, seed=seed, config=env_config)
     title = (f"{ep['city']}, {ep['method']}, task {task}: SUMO {ep['reason'] or 'success'} in "
              f"{ep['travel_time_s']:.0f} s, graph env {'success' if graph_run['success'] else 'no success'} in "
              f"{graph_run['travel_time_s']:.0f} s")
