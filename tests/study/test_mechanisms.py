@@ -129,6 +129,14 @@ def test_a_gap_a_loss_and_a_coin_flip_give_three_findings():
     mechanism_figure(gap)
 
 
+def test_one_run_per_city_gives_no_interval_and_no_finding():
+    one = _table([1], [4])  # the flag wins its single pair of runs: no run-to-run spread to resample
+    row = one.set_index("condition").loc["flag"]
+    assert row["p_better_success"] == pytest.approx(1.0) and np.isnan(row["p_better_success_lo"])
+    assert row["difference"] == NO_DIFFERENCE
+    assert "no finding — fewer than 2 runs per city" in finding_sentence(one)
+
+
 def test_a_table_without_its_reference_is_refused():
     with pytest.raises(ValueError, match="reference condition 'ref'"):
         mechanism_table(pd.concat([_episodes("flag", s, 2) for s in range(3)], ignore_index=True), TOY)

@@ -34,11 +34,25 @@ from ..check.verdicts import CONFIDENCE  # noqa: E402
 
 COIN_FLIP = 0.5
 """P(improvement) of two conditions that do not differ."""
+MIN_RUNS_PER_CITY = 2
+"""Fewest runs per city on either side for a P(improvement) interval: with one run per city the
+city-stratified bootstrap has no run-to-run spread to resample, and its zero-width interval would
+make a finding of a single pair of runs (the interval is then left blank: no difference claimed)."""
 BETTER, WORSE, NO_DIFFERENCE = "better", "worse", "no difference"
 
 
 def _by_city(df: pd.DataFrame, metric: str, sign: float = 1.0) -> dict[str, np.ndarray]:
     return {c: sign * g[metric].to_numpy(dtype=float) for c, g in df.groupby("city")}
+
+
+def _p_better(mine: pd.DataFrame, other: pd.DataFrame, common: list[str]) -> tuple[float, float, float]:
+    """P(a run of ``mine`` beats one of ``other``) on held-out success, with its interval (blank
+    below :data:`MIN_RUNS_PER_CITY`)."""
+    a, b = _by_city(mine, "success_rate_pct"), _by_city(other, "success_rate_pct")
+    ci = probability_of_improvement({c: a[c] for c in common}, {c: b[c] for c in common}, confidence=CONFIDENCE)
+    if min(min(len(a[c]), len(b[c])) for c in common) < MIN_RUNS_PER_CITY:
+        return ci.point, float("nan"), float("nan")
+    return ci.point, ci.low, ci.high
 
 
 def mechanism_table(episodes: pd.DataFrame, ladder: Ladder, *, scale: str = "") -> pd.DataFrame:
@@ -93,11 +107,8 @@ def _with_contrast(table: pd.DataFrame, runs: pd.DataFrame, contrast: tuple[str,
         common = sorted(set(mine["city"]) & set(other["city"]))
         if not common:
             continue
-        ci = probability_of_improvement({c: _by_city(mine, "success_rate_pct")[c] for c in common},
-                                        {c: _by_city(other, "success_rate_pct")[c] for c in common},
-                                        confidence=CONFIDENCE)
         table.loc[i, ["contrast_method", "contrast_p_better", "contrast_p_better_lo", "contrast_p_better_hi"]] = \
-            [b, ci.point, ci.low, ci.high]
+            [b, *_p_better(mine, other, common)]
     return table
 
 
@@ -120,6 +131,8 @@ def contrast_sentence(table: pd.DataFrame) -> str:
     verdict = [difference(lo, hi) for lo, hi in zip(rows["contrast_p_better_lo"], rows["contrast_p_better_hi"])]
     said = {d: [c for c, v in zip(rows["condition"], verdict) if v == d] for d in (BETTER, WORSE)}
     n = int(rows["n_runs"].min())
+    if not np.isfinite(rows["contrast_p_better_lo"].astype(float)).any():
+        return f"{a} vs {b}: no finding — fewer than {MIN_RUNS_PER_CITY} runs per city (n={n} runs each)."
     if not said[BETTER] and not said[WORSE]:
         return (f"{a} vs {b}: no difference found in any of {len(rows)} conditions (P({a} better) "
                 f"{rows['contrast_p_better'].min():.2f}–{rows['contrast_p_better'].max():.2f}, n={n} runs each).")
@@ -145,10 +158,7 @@ def _row(df: pd.DataFrame, ref: pd.DataFrame, condition: str, method: str, *, is
         row["p_better_success"] = row["p_better_success_lo"] = row["p_better_success_hi"] = float("nan")
         row["reference_success_pct"] = float("nan")
     else:
-        ci = probability_of_improvement({c: _by_city(df, "success_rate_pct")[c] for c in common},
-                                        {c: _by_city(ref, "success_rate_pct")[c] for c in common},
-                                        confidence=CONFIDENCE)
-        row["p_better_success"], row["p_better_success_lo"], row["p_better_success_hi"] = ci.point, ci.low, ci.high
+        row["p_better_success"], row["p_better_success_lo"], row["p_better_success_hi"] = _p_better(df, ref, common)
         row["reference_success_pct"] = stratified_bootstrap_ci(
             {c: _by_city(ref, "success_rate_pct")[c] for c in common}, confidence=CONFIDENCE).point
     row["difference"] = difference(row["p_better_success_lo"], row["p_better_success_hi"])
@@ -196,6 +206,9 @@ def finding_sentence(table: pd.DataFrame) -> str:
         low = worse.loc[worse["p_better_success"].idxmin()]
         return (f"{ladder.capitalize()} ladder: no condition beats '{ref}' and {low['condition']} loses to it — "
                 f"{state(low)}; {len(worse)} of {len(rows)} conditions worse.")
+    if not np.isfinite(rows["p_better_success_lo"].astype(float)).any():
+        return (f"{ladder.capitalize()} ladder: no finding — fewer than {MIN_RUNS_PER_CITY} runs per city, so no "
+                f"interval of P(better) than '{ref}' (n={int(rows['n_runs'].min())} runs per condition).")
     closest = rows.loc[(rows["p_better_success"] - COIN_FLIP).abs().idxmax()]
     return (f"{ladder.capitalize()} ladder: no difference found — every condition's {CONFIDENCE:.0%} interval "
             f"of P(better) than '{ref}' contains {COIN_FLIP:g} (furthest: {state(closest)}).")
