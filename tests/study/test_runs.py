@@ -59,12 +59,15 @@ def test_spatial_hold_out_run(tiny):
 
 
 def test_budget_points_are_the_main_runs_snapshots_and_only_the_rest_is_trained(tiny, monkeypatch):
-    # the main run trains 40 episodes; the budget curve asks for 20, 40 (within it) and 60 (beyond it)
-    monkeypatch.setitem(config.PROFILES, "tiny", replace(tiny.profile, budget_checkpoints=(20, 40, 60)))
+    # the main run trains 40 episodes; the budget curve asks for 20, 40 (within it) and 60 (beyond it).
+    # A profile of its own name: run keys hash the profile's name, not its fields, so under "tiny" a
+    # main run another test trained (without the snapshot at 40) would be found in the cache.
+    monkeypatch.setitem(config.PROFILES, "tiny_budget",
+                        replace(tiny.profile, name="tiny_budget", budget_checkpoints=(20, 40, 60)))
     get_study.cache_clear()
-    study = get_study("tiny")
+    study = get_study("tiny_budget")
     spec = runs.budget_specs(study, ["ppo"])[0]
-    main = RunSpec("train_eval", "ppo", "mosul", 0, study.scenario_keys, "tiny")
+    main = RunSpec("train_eval", "ppo", "mosul", 0, study.scenario_keys, "tiny_budget")
     assert runs.budget_city(study) == "mosul" and runs.main_run(spec) == main  # no Baghdad here: the first city
     assert runs.run_configs(main).train.snapshot_episodes == (20, 40)
     assert runs.run_configs(replace(main, city="erbil")).train.snapshot_episodes == ()  # only what the curve uses
