@@ -2,7 +2,6 @@ import pandas as pd
 import pytest
 
 from unav_core.cli import main as cli_main
-from unav_core.config import get_profile
 from unav_core.report.check import DEFAULT_EXPECTED_DIR, DEFAULT_TABLES_DIR, compare_tables
 from unav_core.report.check.verdicts import verdict_summary
 from unav_core.report.provenance import provenance_line, read_provenance
@@ -45,7 +44,10 @@ def test_block_holds_both_tables_the_check_counts_and_the_provenance(tmp_path):
     values, claims, _, _ = compare_tables(tables, DEFAULT_EXPECTED_DIR)
     assert f"**Reproduction check** (`unav check`): {verdict_summary(values, claims)}." in block
     assert "Not generated: `table2_dataset.csv`" in block
-    record = read_provenance(tables)["table6_baselines.csv"]
+    records = read_provenance(tables)  # the four files may be written in two different seconds
+    dates = sorted(r["date"] for r in records.values())
+    when = dates[0] if dates[0] == dates[-1] else f"{dates[0]} to {dates[-1]}"
+    record = records["table6_baselines.csv"] | {"date": when}
     assert f"{provenance_line(record)} (4 of 4 files in `paper_tables/PROVENANCE.json`)" in block
     assert "profile quick" in block
 
@@ -125,8 +127,15 @@ def test_block_lists_the_mechanism_findings_of_notebook_14_or_says_they_are_miss
     assert "is missing" not in block.split("**Mechanisms**")[1].split("\n\n")[0]
 
 
-def test_block_says_when_the_tables_were_trained_below_the_papers_budget(tmp_path):
-    block = results_block(_tables(tmp_path), DEFAULT_EXPECTED_DIR)  # saved with profile="quick"
-    episodes = get_profile("quick").train_episodes
-    assert episodes < 10_000 and f"trains {episodes:,} episodes per run" in block
-    assert "its verdicts are about the 1,000-episode model" in block
+def test_block_says_when_the_runs_trained_below_the_papers_budget(tmp_path):
+    tables = _tables(tmp_path)
+    assert "episodes each" not in results_block(tables, DEFAULT_EXPECTED_DIR)  # no runs.csv: nothing to say
+    runs = pd.DataFrame({"method": ["ppo", "ppo"], "city": "erbil", "seed": 0, "eval_city": "erbil",
+                         "eval_set": ["held_out", "unseen_city"], "action_mode": "greedy",
+                         "success_rate_pct": 50.0, "train_episodes": [1_000, 20_000]})
+    save_table(runs, "runs", tmp_path, profile="quick")
+    block = results_block(tables, DEFAULT_EXPECTED_DIR)
+    assert "These runs trained 1,000 episodes each, 10% of the paper's 10,000" in block
+    assert "the verdicts are about the 1,000-episode model" in block
+    save_table(runs.assign(train_episodes=10_000), "runs", tmp_path, profile="quick")
+    assert "episodes each" not in results_block(tables, DEFAULT_EXPECTED_DIR)  # the paper's budget

@@ -16,7 +16,6 @@ from pathlib import Path
 import pandas as pd
 
 from ..cache import REPO_ROOT, atomic_write_text
-from ..config import PROFILES
 from .check import DEFAULT_TABLES_DIR, compare_tables
 from .check.verdicts import verdict_summary
 from .provenance import PROVENANCE_FILE, provenance_line, read_provenance
@@ -91,14 +90,20 @@ PAPER_TRAIN_EPISODES = 10_000
 
 
 def _budget_note(tables_dir: Path) -> str:
-    """Where Table 6 was made with fewer training episodes than the paper's, a sentence saying so."""
-    profile = read_provenance(tables_dir).get("table6_baselines.csv", {}).get("profile")
-    if profile not in PROFILES or PROFILES[profile].train_episodes >= PAPER_TRAIN_EPISODES:
+    """Where the main grid's runs (``runs.csv``, Tables 6–8's runs) trained fewer episodes than the
+    paper's, a sentence saying so, with the budget read from the runs themselves."""
+    runs = tables_dir / "runs.csv"
+    if not runs.is_file():
         return ""
-    episodes = PROFILES[profile].train_episodes
-    return (f" The {profile} profile trains {episodes:,} episodes per run, {episodes / PAPER_TRAIN_EPISODES:.0%} of "
-            f"the paper's {PAPER_TRAIN_EPISODES:,}: its verdicts are about the {episodes:,}-episode model "
-            f"(the paper profile trains the paper's budget).")
+    table = pd.read_csv(runs)
+    held = table[(table["eval_set"] == "held_out") & table["train_episodes"].notna()] if "train_episodes" in table \
+        else table.iloc[:0]
+    if held.empty or held["train_episodes"].max() >= PAPER_TRAIN_EPISODES:
+        return ""
+    episodes = int(held["train_episodes"].max())
+    return (f" These runs trained {episodes:,} episodes each, {episodes / PAPER_TRAIN_EPISODES:.0%} of the paper's "
+            f"{PAPER_TRAIN_EPISODES:,}: the verdicts are about the {episodes:,}-episode model (the paper profile "
+            f"trains the paper's budget).")
 
 
 MECHANISM_FINDINGS = "mechanism_findings"
