@@ -3,6 +3,7 @@ a few episodes)."""
 
 from __future__ import annotations
 
+import uuid
 from dataclasses import replace
 
 import numpy as np
@@ -98,7 +99,8 @@ def test_every_run_kind_has_one_function_and_every_planner_a_class():
 
 
 def test_sac_seeds_train_as_one_population_and_each_stays_its_own_run(tiny, tmp_path, monkeypatch):
-    monkeypatch.setattr(versioning, "code_version", lambda: f"population-test-{tmp_path.name}")  # fresh run keys
+    fresh = uuid.uuid4().hex  # fresh run keys: a run store that already holds this test's runs is not reused
+    monkeypatch.setattr(versioning, "code_version", lambda: f"population-test-{fresh}")
     overrides = {"sac.learning_starts": 64, "sac.batch_size": 16}  # gradient steps within the tiny runs
     specs = [RunSpec("train_eval", "sac", "erbil", s, ("congestion",), "tiny", overrides) for s in tiny.profile.seeds]
     assert runs.population_key(specs[0]) == runs.population_key(specs[1]) is not None
