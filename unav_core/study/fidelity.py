@@ -37,7 +37,7 @@ from .deviations import (
     get_deviation,
     one_switch_deviations,
 )
-from .grid import RunSpec, load_results, run_grid
+from .grid import RunSpec, grid_workers, load_results, run_grid
 from .methods import get_method
 from .overrides import build_configs
 from .results import own_city_runs, per_run
@@ -162,8 +162,8 @@ def one_switch_study(profile: str, *, city: str | None = None, seeds: Sequence[i
     study = get_study(profile)
     study.prepare()
     specs = deviation_specs(study, city=city, seeds=seeds)
-    run_grid(specs, run_spec, workers=workers if workers is not None or executor != "local" else study.profile.workers,
-             progress=progress, executor=executor, address=address).raise_on_failure()
+    run_grid(specs, run_spec, workers=grid_workers(study.profile, workers, executor), progress=progress,
+             executor=executor, address=address).raise_on_failure()
     return one_switch_table(load_results(specs))
 
 
