@@ -21,7 +21,7 @@ class Profile:
     Parameters
     ----------
     name
-        ``smoke`` (CI, minutes), ``quick`` (README default: 5 seeds and the 3 cities with data at a tenth of
+        ``smoke`` (CI, minutes), ``quick`` (README default: 5 seeds and the 3 cities with data at 7 % of
         the paper's training budget, a smaller evaluation; at most two hours on 2 cores) or ``paper``
         (the paper's training budget, the paper-scale evaluation, SUMO recordings and closed-loop
         study).
@@ -90,15 +90,15 @@ PROFILES: dict[str, Profile] = {
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None, budget_seeds=1,
                      budget_episodes=600, budget_checkpoints=(200, 600)),
-    # quick: the paper's networks, hyperparameters and 5 seeds on the 3 cities with data, at a tenth of
-    # its training budget (1,000 episodes per run; the budget curve of notebook 13 continues Baghdad's
-    # runs to 2,000). The as-written Proposed Method (Algorithm 1's update after every episode, the
+    # quick: the paper's networks, hyperparameters and 5 seeds on the 3 cities with data, at 7 % of
+    # its training budget (700 episodes per run; the budget curve of notebook 13 continues Baghdad's
+    # runs to 1,400). The as-written Proposed Method (Algorithm 1's update after every episode, the
     # local-map encoder) costs 0.057 s per training episode on a 2-core AMD EPYC, 5.3x the engineered
     # model: at the paper's 10,000 episodes the study would take about 11.5 h on 2 cores, not the 2 h
     # this profile must fit. Every table states its scale; the `paper` profile trains the full budget.
-    "quick": Profile("quick", train_episodes=1_000, yardstick_every_episodes=250, sumo_seconds=1800.0,
+    "quick": Profile("quick", train_episodes=700, yardstick_every_episodes=175, sumo_seconds=1800.0,
                      n_eval_tasks=100, closed_loop_tasks=5,
-                     budget_episodes=2_000, budget_checkpoints=(250, 500, 1000, 2000)),
+                     budget_episodes=1_400, budget_checkpoints=(175, 350, 700, 1400)),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),

@@ -64,8 +64,8 @@ def test_every_paper_value_matches_the_defaults_or_has_a_register_entry():
     assert uncovered_paper_values() == []
     rows = paper_value_rows().set_index("key")
     assert rows.loc["ppo.learning_rate", "matches"] and rows.loc["ppo.gamma", "matches"]
-    assert not rows.loc["train.total_episodes", "matches"]  # the quick profile trains a tenth of the budget
-    assert rows.loc["profile.train_episodes", "artifact"] == 1_000
+    assert not rows.loc["train.total_episodes", "matches"]  # the quick profile trains 7 % of the budget
+    assert rows.loc["profile.train_episodes", "artifact"] == 700
     assert "profile.train_episodes" in get_deviation("training_budget").config_keys
     assert rows.loc["optimizer", "artifact"] == "Adam" and rows.loc["optimizer", "matches"]
     assert not rows.loc["env.observe_position", "matches"]  # the engineered default is off

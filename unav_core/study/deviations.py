@@ -341,13 +341,13 @@ DEVIATIONS: tuple[Deviation, ...] = (
     Deviation(
         "training_budget", "Training episodes of the quick profile",
         "Training configuration: 'Training Episodes: 10,000'; training performance: 'trained fo 10.000 episodes'.",
-        "The quick profile (`make reproduce`'s default) trains 1,000 episodes per run, a tenth of the paper's "
-        "budget; notebook 13 continues Baghdad's runs to 2,000. The paper profile trains 10,000 (its budget "
+        "The quick profile (`make reproduce`'s default) trains 700 episodes per run, 7 % of the paper's "
+        "budget; notebook 13 continues Baghdad's runs to 1,400. The paper profile trains 10,000 (its budget "
         "curve to 100,000). Every table states its profile.",
         "The as-written Proposed Method (an update after every episode, the local-map encoder) costs 0.057 s "
         "per training episode on a 2-core AMD EPYC: the quick study at 10,000 episodes would take about "
-        "11.5 h on 2 cores, against the 2 h the quick profile must fit. A verdict of the quick profile is "
-        "one about the 1,000-episode model.",
+        "11.5 h on 2 cores, against the 2 h the quick profile must fit (1,000 episodes were estimated at 1.6 h "
+        "of training alone). A verdict of the quick profile is one about the 700-episode model.",
         restore={"train.total_episodes": 10_000}, config_keys=("train.total_episodes", "profile.train_episodes")),
     Deviation(
         "convergence_criterion", "Convergence: the first common evaluation at 50 % success",

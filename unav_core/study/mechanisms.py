@@ -35,9 +35,9 @@ from .overrides import build_configs
 from .runs import budget_city, budget_specs, run_spec
 from .worlds import Study, get_study
 
-QUICK_LADDER_EPISODES = 1_000
+QUICK_LADDER_EPISODES = 700
 """Training episodes of a ladder run in the ``quick`` profile at most (the ladders compare within
-themselves, so all their conditions share this budget; at the quick profile's own 1,000 episodes a
+themselves, so all their conditions share this budget; at the quick profile's own 700 episodes a
 ladder's reference condition is the main grid's run, trained once)."""
 QUICK_LADDER_SEEDS = 3
 """Seeds of a ladder in the ``quick`` profile (issue 21: at least 3)."""
