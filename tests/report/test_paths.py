@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pandas as pd
-import pytest
 
 from unav_core.cache import REPO_ROOT
 from unav_core.maps.city_rows import complete_cities, portable_text
@@ -44,8 +43,6 @@ def test_no_data_rows_carry_relative_reasons_and_the_scan_finds_what_is_left(tmp
     assert absolute_paths([folder], skip=["check_report.md"]) == []
 
 
-@pytest.mark.xfail(strict=True, reason="the committed outputs were written before reasons were made relative; "
-                   "the final regeneration fixes them, and this test then passes: remove the mark")
 def test_the_committed_outputs_hold_no_absolute_path():
     hits = absolute_paths([REPO_ROOT / f for f in SCANNED_FOLDERS], base=REPO_ROOT)
     assert not hits, f"{len(hits)} absolute paths, e.g. {hits[0].file}:{hits[0].line}" if hits else ""
