@@ -15,7 +15,7 @@ import pytest
 from hand_notebooks import write_notebook
 
 from unav_core.cli import main
-from unav_core.reproduce import NotebookError, eta_seconds, notebooks, reproduce
+from unav_core.reproduce import NotebookError, always_run, estimate_pace, eta_seconds, notebooks, reproduce
 
 STUDY_TESTS = Path(__file__).resolve().parent / "study"
 sys.path.insert(0, str(STUDY_TESTS))
@@ -36,6 +36,15 @@ def test_every_notebook_has_a_parameters_cell():
         assert {"profile", "out_dir"} <= names, f"{book.name}: papermill cannot parse its parameters"
         if "results.study_results(" in "".join(c.source for c in nb.cells):  # notebooks that run the grid
             assert {"workers", "executor", "address", "overrides"} <= names, book.name
+
+
+def test_the_check_runs_after_every_notebook_whose_outputs_it_reads():
+    books = notebooks()
+    check = [b for b in books if always_run(b)]
+    assert [b.name for b in check] == ["11_check.ipynb"] and books[-1] == check[0]
+    others = [b.name for b in books[:-1]]
+    assert others == sorted(others) and "14_mechanisms.ipynb" in others
+    assert notebooks(["11", "02"])[-1].name == "11_check.ipynb"  # a selection keeps the rule
 
 
 TABLES = ("table2_dataset", "scenarios", "dataset_states", "table5_cities", "table6_baselines",
@@ -180,13 +189,16 @@ def test_executor_choice_is_checked():
         reproduce("smoke", address="auto")
 
 
-def test_time_to_go_sums_the_last_timings_and_falls_back_on_the_training_estimate():
+def test_time_to_go_sums_the_last_timings_and_falls_back_on_each_notebooks_estimate_at_the_pace_so_far():
     last = {"01_a.ipynb": 60.0, "02_b.ipynb": 600.0}
     assert eta_seconds(["01_a.ipynb", "02_b.ipynb"], last, None) == 660.0
     assert eta_seconds([], {}, None) == 0.0
-    # 03 was never timed: the training still to do (900 s) is added once to the 600 s of 02
-    assert eta_seconds(["02_b.ipynb", "03_c.ipynb"], last, 900.0) == 1500.0
-    assert eta_seconds(["02_b.ipynb", "03_c.ipynb"], last, -50.0) == 600.0  # training past its estimate
+    estimated = {"03_c.ipynb": 900.0, "05_e.ipynb": 300.0}  # 04 trains nothing: not in the estimate
+    assert eta_seconds(["02_b.ipynb", "03_c.ipynb", "04_d.ipynb"], last, estimated) == 1500.0
+    # 03 took 1,350 s against its 900: the estimate so far ran 1.5x slow, so 05's 300 s count 450
+    assert estimate_pace({"01_a.ipynb": 61.0, "03_c.ipynb": 1350.0}, estimated) == 1.5
+    assert estimate_pace({"01_a.ipynb": 61.0}, estimated) == 1.0  # nothing that trains finished yet
+    assert eta_seconds(["04_d.ipynb", "05_e.ipynb"], last, estimated, pace=1.5) == 450.0
     assert eta_seconds(["03_c.ipynb"], last, None) is None
 
 

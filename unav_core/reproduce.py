@@ -3,8 +3,8 @@
 Executed notebooks are kept under ``runs/<profile>/``. A notebook is skipped when its
 inputs (its own source, the library's source, the profile and parameters) are unchanged
 since its last successful run; the first failing notebook stops the run with its name and
-the failing cell's error. A notebook whose metadata sets ``unav.always_run`` (the final
-check, which reads the tables every other notebook writes) runs every time.
+the failing cell's error. A notebook whose metadata sets ``unav.always_run`` (the check, which
+reads the tables every other notebook writes) runs every time, and after all the others.
 
 Ctrl-C (SIGINT) or SIGTERM stops the reproduction: papermill kills the running notebook's kernel
 with its process group (the local grid workers; they also die with the kernel if this process is
@@ -13,8 +13,10 @@ killed outright, see :func:`unav_core.study.executors.exit_with_parent`), and
 finished notebooks are skipped and finished grid runs are read from the cache.
 
 With ``estimate=True`` (the ``unav reproduce`` default) the measured training estimate of
-:mod:`unav_core.study.estimate` is printed before the first notebook; after each notebook a
-line gives the time elapsed and the time still to go (:func:`eta_seconds`). Per-notebook wall
+:mod:`unav_core.study.estimate` is printed before the first notebook, per notebook that trains;
+after each notebook a line gives the time elapsed and the time still to go (:func:`eta_seconds`:
+a notebook's last recorded time, else its estimate scaled by how the finished notebooks
+compared with theirs). Per-notebook wall
 times and the estimate go to ``runs/<profile>/timings.json``, rewritten after every notebook.
 
 Each notebook receives only the parameters its ``parameters`` cell declares, and its kernel
@@ -51,8 +53,10 @@ class ReproductionInterruptedError(RuntimeError):
 
 
 def notebooks(selection: list[str] | None = None) -> list[Path]:
-    """The numbered notebooks in order, optionally only those whose names start with ``selection``."""
-    books = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
+    """The numbered notebooks in order, optionally only those whose names start with ``selection``;
+    the always-run notebooks (:func:`always_run`: the check, which reads every other notebook's
+    outputs) come after all the others, so that they read this reproduction's outputs."""
+    books = sorted(sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb")), key=always_run)  # stable: number order kept
     if selection:
         books = [b for b in books if any(b.name.startswith(s) for s in selection)]
         if not books:
@@ -60,20 +64,27 @@ def notebooks(selection: list[str] | None = None) -> list[Path]:
     return books
 
 
-def eta_seconds(remaining: list[str], last_timings: dict[str, float], training_left_s: float | None
-                ) -> float | None:
+def eta_seconds(remaining: list[str], last_timings: dict[str, float], estimated_s: dict[str, float] | None, *,
+                pace: float = 1.0) -> float | None:
     """Seconds still to go for the ``remaining`` notebooks.
 
-    Each remaining notebook counts its time in the last recorded run (``last_timings``, by
-    name); where any has none, the training estimate still to do (``training_left_s``: the
-    estimate less the time the notebooks without a recorded time have taken so far) is added
-    once for them all. ``None`` when a notebook has no recorded time and there is no estimate.
-    The estimate counts training only, so on a first run the time to go is a lower bound.
+    Each remaining notebook counts its time in the last recorded run (``last_timings``, by name);
+    one without counts its training estimate (``estimated_s``, by name: the estimate's
+    per-notebook makespans; 0 for a notebook that trains nothing) times ``pace``, the measured ÷
+    estimated time of the training notebooks this run has finished (:func:`estimate_pace`). ``None`` when
+    a notebook has no recorded time and there is no estimate. The estimate counts training only,
+    so on a first run the time to go is a lower bound.
     """
-    known = sum(last_timings[b] for b in remaining if b in last_timings)
-    if all(b in last_timings for b in remaining):
-        return known
-    return None if training_left_s is None else known + max(training_left_s, 0.0)
+    if estimated_s is None and any(b not in last_timings for b in remaining):
+        return None
+    return sum(last_timings[b] if b in last_timings else pace * estimated_s.get(b, 0.0) for b in remaining)
+
+
+def estimate_pace(measured_s: dict[str, float], estimated_s: dict[str, float]) -> float:
+    """Measured ÷ estimated seconds over the finished notebooks (``measured_s``) that the estimate
+    expects to train (``estimated_s`` above zero); 1 before any has finished."""
+    done = [b for b in measured_s if estimated_s.get(b, 0.0) > 0]
+    return sum(measured_s[b] for b in done) / sum(estimated_s[b] for b in done) if done else 1.0
 
 
 def _last_timings(runs_dir: Path) -> dict[str, float]:
@@ -211,9 +222,10 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
                 record["skipped"].append(book.name)
                 continue
             elapsed = time.perf_counter() - start
-            untimed_s = sum(t for name, t in record["notebooks_s"].items() if name not in last)  # vs the estimate
-            training_left = record["estimate"]["wall_s"] - untimed_s if estimate else None
-            eta = eta_seconds([b.name for b in books[i:] if b.name in to_run], last, training_left)
+            estimated = record["estimate"]["notebooks_wall_s"] if estimate else None
+            ran_now = {b: t for b, t in record["notebooks_s"].items() if b not in record["skipped"] and b not in last}
+            eta = eta_seconds([b.name for b in books[i:] if b.name in to_run], last, estimated,
+                              pace=estimate_pace(ran_now, estimated or {}))
             log(f"[{i}/{len(books)}] {book.name} done in {record['notebooks_s'][book.name]:.0f} s; "
                 f"{elapsed / 60:.1f} min elapsed, " + ("time to go unknown (no earlier timings, no estimate)"
                                                         if eta is None else f"about {eta / 60:.0f} min to go"))
@@ -254,11 +266,15 @@ class _PeakMemory:
         self._thread.join()
 
 
+def always_run(book: Path) -> bool:
+    """Whether ``book``'s metadata sets ``unav.always_run``: it runs every time, after every other notebook."""
+    return bool(json.loads(book.read_text(encoding="utf-8")).get("metadata", {}).get("unav", {}).get("always_run"))
+
+
 def _up_to_date(book: Path, parameters: dict, runs_dir: Path) -> bool:
     """Whether ``book``'s executed copy is current: its stamp matches and it is not always run."""
     target, stamp_file = runs_dir / book.name, runs_dir / f".{book.stem}.stamp"
-    always = json.loads(book.read_text(encoding="utf-8")).get("metadata", {}).get("unav", {}).get("always_run")
-    return (not always and target.exists() and stamp_file.exists()
+    return (not always_run(book) and target.exists() and stamp_file.exists()
             and stamp_file.read_text() == _stamp(book, parameters))
 
 

@@ -1,3 +1,4 @@
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -132,10 +133,13 @@ def test_block_says_when_the_runs_trained_below_the_papers_budget(tmp_path):
     assert "episodes each" not in results_block(tables, DEFAULT_EXPECTED_DIR)  # no runs.csv: nothing to say
     runs = pd.DataFrame({"method": ["ppo", "ppo"], "city": "erbil", "seed": 0, "eval_city": "erbil",
                          "eval_set": ["held_out", "unseen_city"], "action_mode": "greedy",
-                         "success_rate_pct": 50.0, "train_episodes": [1_000, 20_000]})
-    save_table(runs, "runs", tmp_path, profile="quick")
+                         "success_rate_pct": 50.0, "train_episodes": [1_041, 20_000],
+                         "train_budget_episodes": [1_000, 20_000], "budget_episodes": np.nan})
+    budget_row = runs.iloc[:1].assign(train_episodes=2_000, train_budget_episodes=2_000, budget_episodes=2_000)
+    save_table(pd.concat([runs, budget_row]), "runs", tmp_path, profile="quick")
     block = results_block(tables, DEFAULT_EXPECTED_DIR)
+    # the configured budget of the held-out main runs: not the 1,041 episodes finished, not the budget curve's run
     assert "These runs trained 1,000 episodes each, 10% of the paper's 10,000" in block
     assert "the verdicts are about the 1,000-episode model" in block
-    save_table(runs.assign(train_episodes=10_000), "runs", tmp_path, profile="quick")
+    save_table(runs.assign(train_budget_episodes=10_000), "runs", tmp_path, profile="quick")
     assert "episodes each" not in results_block(tables, DEFAULT_EXPECTED_DIR)  # the paper's budget

@@ -177,8 +177,16 @@ def test_budget_table_and_plateau_statement():
     assert (b["n_runs"] == 3).all()
     # a snapshot's runs carry their full run's health: not this budget's, so no such column
     assert not {"n_collapsed", "n_converged", "convergence_episodes"} & set(b.columns)
-    assert study_tables.plateau_statement(b)["proposed"].startswith("still improving at 30,000")  # +3.3 > 2 points
-    assert "plateaus by 10,000" in study_tables.plateau_statement(b, tolerance_pct=4.0)["proposed"]
+    still = study_tables.plateau_statement(b)["proposed"]  # +3.3 > 2 points from 10,000 to 30,000
+    last, before = b.iloc[3], b.iloc[2]
+    assert still == (f"still improving at 30,000 episodes ({last['success_rate_pct']:.1f} "
+                     f"[{last['success_rate_pct_lo']:.1f}, {last['success_rate_pct_hi']:.1f}] (n=3) % "
+                     "held-out success, "
+                     f"from 70.0 [{before['success_rate_pct_lo']:.1f}, {before['success_rate_pct_hi']:.1f}] (n=3) % "
+                     "held-out success at 10,000)")
+    assert last["success_rate_pct"] == pytest.approx(100 * 22 / 30)  # IQM of 3 runs = their mean
+    assert study_tables.plateau_statement(b, tolerance_pct=4.0)["proposed"] == "plateaus by 10,000 episodes (70.0 [" \
+        f"{before['success_rate_pct_lo']:.1f}, {before['success_rate_pct_hi']:.1f}] (n=3) % held-out success)"
 
 
 def test_intervals_say_what_they_cover(episodes, runs, tmp_path):

@@ -48,7 +48,7 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     specs = [finished, spec("train_eval", "proposed", 1), spec("train_eval", "sac"), spec("plan_eval", "astar"),
              spec("budget", "ppo")]
     est = estimate_training(specs, workers=2, cores=2, probe_episodes=20, progress=False)
-    assert (est.groups["switches"] == "").all()
+    assert (est.groups["switches"] == "").all() and (est.groups["notebook"] == "").all()
     g = est.groups.set_index(["kind", "method"])
     assert list(est.groups.columns) == list(GROUP_COLUMNS)
     assert set(g.index) == {("train_eval", "proposed"), ("train_eval", "sac"), ("budget", "ppo")}  # planners free
@@ -68,6 +68,34 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     assert json.loads(json.dumps(est.record()))["groups"][0]["kind"] == "train_eval"
     with pytest.raises(ValueError, match="probe_episodes must be at least 1, got 0"):
         estimate_training(specs, workers=2, probe_episodes=0)
+
+
+def test_runs_given_per_notebook_count_once_in_the_first_and_the_notebooks_add_up(tiny):
+    def spec(method, seed=0):
+        return RunSpec("train_eval", method, "erbil", seed, ("congestion",), "tiny")
+
+    shared, own = spec("proposed", 7), spec("proposed", 8)  # seeds no other test trains: both still to do
+    est = estimate_training({"04_x.ipynb": [shared, spec("ppo", 7)], "07_y.ipynb": [shared, own], "10_z.ipynb": []},
+                            workers=1, cores=1, probe_episodes=10, progress=False)
+    g = est.groups.set_index(["notebook", "method"])
+    assert g.loc[("04_x.ipynb", "proposed"), "runs"] == 1 and g.loc[("07_y.ipynb", "proposed"), "runs"] == 1
+    # the proposed method is probed once: its second group reuses the probe of the first
+    assert g.loc[("07_y.ipynb", "proposed"), "s_per_env_step"] == g.loc[("04_x.ipynb", "proposed"), "s_per_env_step"]
+    per_run = g["s_per_episode"] * g["episodes"]
+    assert est.notebook_wall_s["04_x.ipynb"] == pytest.approx(per_run.loc["04_x.ipynb"].sum())  # one worker: a sum
+    assert est.notebook_wall_s["07_y.ipynb"] == pytest.approx(per_run.loc["07_y.ipynb"].sum())
+    assert est.notebook_wall_s["10_z.ipynb"] == 0
+    assert est.wall_s == pytest.approx(sum(est.notebook_wall_s.values()))
+    assert "04_x.ipynb: " in est.summary() and est.record()["notebooks_wall_s"]["10_z.ipynb"] == 0
+
+
+def test_the_profile_estimate_names_notebooks_that_exist(tiny):
+    from unav_core.reproduce import notebooks
+    from unav_core.study.profile_estimate import notebook_runs
+    from unav_core.study.worlds import get_study
+
+    runs = notebook_runs(get_study("tiny"))
+    assert set(runs) <= {b.name for b in notebooks()} and runs["04_training.ipynb"]
 
 
 def test_reproduce_prints_the_estimate_first_and_records_it(tiny, tmp_path, monkeypatch):

@@ -126,6 +126,8 @@ def test_a_gap_a_loss_and_a_coin_flip_give_three_findings():
     assert len(set(sentences)) == 3
     assert gap.loc[0, "success_rate_pct"] == pytest.approx(100 * (4 / 12))  # IQM of 3 runs = their mean
     assert "Scale: toy." in gap.attrs["header"]
+    gap.attrs["ladder"] = "fair_baselines"  # a two-word ladder key is named as words
+    assert finding_sentence(gap).startswith("Fair baselines ladder: flag beats 'ref'")
     mechanism_figure(gap)
 
 

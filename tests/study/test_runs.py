@@ -42,8 +42,11 @@ def test_each_method_is_evaluated_with_its_own_reward(tiny, monkeypatch):
     out = runs.run_spec(RunSpec("train_eval", "no_shaping", "erbil", 0, ("congestion",), "tiny"))
     assert seen and all(r.shaping_tau == 0.0 for r in seen)
     assert set(out["action_mode"]) == {"greedy", "stochastic"} and set(out["eval_set"]) == {"held_out"}
-    for col in ("collapsed", "wait_fraction", "final_train_success", "convergence_episodes", "train_episodes"):
+    for col in ("collapsed", "wait_fraction", "final_train_success", "convergence_episodes", "train_episodes",
+                "train_budget_episodes"):
         assert out[col].nunique(dropna=False) == 1, col
+    # the configured budget (the tiny profile's 40), which a batched rollout's last episodes can overshoot
+    assert out["train_budget_episodes"].iloc[0] == 40 and out["train_episodes"].iloc[0] >= 40
 
 
 def test_leave_one_city_out_trains_on_the_other_cities_and_evaluates_on_the_held_out_one(tiny):
@@ -79,6 +82,7 @@ def test_budget_points_are_the_main_runs_snapshots_and_only_the_rest_is_trained(
     budget = runs.run_spec(spec)
     assert main_ckpt.stat().st_mtime_ns == trained_at  # the main run is not trained again
     assert sorted(budget["budget_episodes"].unique()) == [20, 40, 60] and np.all(budget["train_episodes"] >= 60)
+    assert (budget["train_budget_episodes"] == 60).all()
     # the point at the main run's budget is the main run itself: the same episodes, outcome for outcome
     cols = ["task_index", "scenario_key", "success", "collision", "steps", "return", "path_length_m"]
     at_main = budget[budget["budget_episodes"] == 40][cols].reset_index(drop=True)

@@ -90,17 +90,22 @@ PAPER_TRAIN_EPISODES = 10_000
 
 
 def _budget_note(tables_dir: Path) -> str:
-    """Where the main grid's runs (``runs.csv``, Tables 6–8's runs) trained fewer episodes than the
-    paper's, a sentence saying so, with the budget read from the runs themselves."""
+    """Where the main grid's runs (``runs.csv``, Tables 6–8's runs) were configured to train fewer
+    episodes than the paper's, a sentence saying so, with the budget read from the runs themselves
+    (``train_budget_episodes``; ``train_episodes`` counts the episodes a batched rollout finishes past it)."""
     runs = tables_dir / "runs.csv"
     if not runs.is_file():
         return ""
     table = pd.read_csv(runs)
-    held = table[(table["eval_set"] == "held_out") & table["train_episodes"].notna()] if "train_episodes" in table \
-        else table.iloc[:0]
-    if held.empty or held["train_episodes"].max() >= PAPER_TRAIN_EPISODES:
+    if "train_budget_episodes" not in table:
         return ""
-    episodes = int(held["train_episodes"].max())
+    main = table["eval_set"].eq("held_out") & table["train_budget_episodes"].notna()
+    if "budget_episodes" in table:
+        main &= table["budget_episodes"].isna()
+    budgets = table.loc[main, "train_budget_episodes"]
+    if budgets.empty or budgets.max() >= PAPER_TRAIN_EPISODES:
+        return ""
+    episodes = int(budgets.max())
     return (f" These runs trained {episodes:,} episodes each, {episodes / PAPER_TRAIN_EPISODES:.0%} of the paper's "
             f"{PAPER_TRAIN_EPISODES:,}: the verdicts are about the {episodes:,}-episode model (the paper profile "
             f"trains the paper's budget).")

@@ -365,7 +365,8 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "A value reproduces when its 95 % interval lies inside the paper's band: the Wilson 95 % interval of "
         "the paper's rate at an assumed n = 100 evaluation episodes, widened by the printed rounding "
         "(paper_tables/expected/claims.yaml); contradicted when it lies entirely outside.",
-        "The paper states no n and its digits bound it only from below (91.4 % needs n >= 35); our own noise "
+        "The paper states no n and its digits bound it only from below (the headline success rate in "
+        "paper_tables/expected/claims.yaml, printed to one decimal, needs n >= 35); our own noise "
         "enters through our interval, not the band.",
         not_restorable="the paper states no n to restore"),
 )

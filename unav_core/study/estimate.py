@@ -22,8 +22,11 @@ to the cache), and predicts a run's time as
   (``limit_steps_per_episode``; the env's sampler pool: a uniform sampler's ``indices``, else
   each world's training split).
 
-A group's runs are skipped where a stored result exists (the grid skips them too). The wall
-time on W workers is the longest-first greedy schedule of those runs (:func:`schedule_seconds`).
+A group's runs are skipped where a stored result exists (the grid skips them too). Runs may be
+given per notebook (a mapping, notebook name → its runs; a run listed by several notebooks counts
+in the first, which trains it): each notebook's wall time on W workers is the longest-first greedy
+schedule of its runs (:func:`schedule_seconds`), and the notebooks run one after another, so the
+total is their sum. ``unav reproduce`` reads the per-notebook times for its running ETA.
 
 Not counted: planners, held-out evaluation and building the worlds (SUMO traffic, task sets).
 ``unav estimate`` prints every group's probe so a reader can judge, and ``unav reproduce``
@@ -37,7 +40,7 @@ import math
 import multiprocessing
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -48,9 +51,11 @@ from ..agents.train import train
 from .grid import RunSpec, result_path, run_key
 from .runs import own_training_episodes, run_configs, training_env, training_evaluations
 
-GROUP_COLUMNS = ("kind", "method", "switches", "runs", "to_run", "episodes", "probe_episodes", "s_per_env_step",
-                 "steps_per_episode", "limit_steps_per_episode", "s_per_episode", "worker_s", "worker_s_at_limit")
-"""Columns of :attr:`TrainingEstimate.groups`, one row per (kind, method, switches) group."""
+GROUP_COLUMNS = ("notebook", "kind", "method", "switches", "runs", "to_run", "episodes", "probe_episodes",
+                 "s_per_env_step", "steps_per_episode", "limit_steps_per_episode", "s_per_episode", "worker_s",
+                 "worker_s_at_limit")
+"""Columns of :attr:`TrainingEstimate.groups`, one row per (notebook, kind, method, switches) group
+(``notebook`` is "" where the runs were given as one sequence)."""
 
 COST_SWITCHES = ("ppo.schedule", "ppo.bptt_steps", "ppo.episode_minibatch", "ppo.use_lstm", "env.local_map",
                  "env.local_map_hops", "curriculum.signal")
@@ -157,14 +162,24 @@ class TrainingEstimate:
     """What :func:`estimate_training` measured and extrapolated."""
 
     groups: pd.DataFrame
-    """One row per (kind, method, switches) group: :data:`GROUP_COLUMNS`."""
+    """One row per (notebook, kind, method, switches) group: :data:`GROUP_COLUMNS`."""
     workers: int
     copies: int
     """Probe copies run side by side (:func:`sharing_copies`)."""
-    wall_s: float
-    """Makespan of the runs still to do on ``workers`` workers (:func:`schedule_seconds`)."""
-    wall_s_at_limit: float
+    notebook_wall_s: dict[str, float]
+    """Per notebook, the makespan of its runs still to do on ``workers`` workers (:func:`schedule_seconds`)."""
+    notebook_wall_s_at_limit: dict[str, float]
     """The same if every episode ran to its step limit (the upper bound)."""
+
+    @property
+    def wall_s(self) -> float:
+        """Training wall time: the notebooks' makespans, one notebook after another."""
+        return float(sum(self.notebook_wall_s.values()))
+
+    @property
+    def wall_s_at_limit(self) -> float:
+        """The same if every episode ran to its step limit (the upper bound)."""
+        return float(sum(self.notebook_wall_s_at_limit.values()))
 
     @property
     def worker_s(self) -> float:
@@ -177,8 +192,10 @@ class TrainingEstimate:
         table = g.assign(s_per_env_step=(g["s_per_env_step"] * 1e6).round(1), s_per_episode=g["s_per_episode"].round(4),
                          **{c: g[c].round(1) for c in ("steps_per_episode", "limit_steps_per_episode")},
                          **{c: g[c].round(0) for c in ("worker_s", "worker_s_at_limit")})
+        per_notebook = "".join(f"{name}: {s / 60:.1f} min\n" for name, s in self.notebook_wall_s.items() if name)
         return (f"{table.rename(columns={'s_per_env_step': 'us_per_env_step'}).to_string(index=False)}\n"
-                f"training still to do: {self.worker_s / 3600:.2f} worker-hours, about {self.wall_s / 3600:.2f} h "
+                f"{per_notebook}training still to do: {self.worker_s / 3600:.2f} worker-hours, "
+                f"about {self.wall_s / 3600:.2f} h "
                 f"on {self.workers} worker(s); at most {self.wall_s_at_limit / 3600:.2f} h if every episode ran to "
                 f"its step limit (probes of {int(g['probe_episodes'].max())} episodes, {self.copies} side by side; "
                 f"planners, evaluation and world building not counted)")
@@ -187,18 +204,21 @@ class TrainingEstimate:
         """The estimate as plain JSON values (``unav reproduce`` keeps it in ``timings.json``)."""
         return {"workers": self.workers, "copies": self.copies, "wall_s": round(self.wall_s, 1),
                 "wall_s_at_limit": round(self.wall_s_at_limit, 1), "worker_s": round(self.worker_s, 1),
+                "notebooks_wall_s": {k: round(v, 1) for k, v in self.notebook_wall_s.items()},
                 "groups": self.groups.replace({math.nan: None}).to_dict(orient="records")}
 
 
-def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes: int = 300,
-                      cores: int | None = None, progress: bool = True) -> TrainingEstimate:
+def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]], *, workers: int,
+                      probe_episodes: int = 300, cores: int | None = None, progress: bool = True
+                      ) -> TrainingEstimate:
     """Estimate the training time of the learned runs among ``specs`` (planner runs are free).
 
     Parameters
     ----------
     specs
         The runs, e.g. :func:`~unav_core.study.runs.study_specs` plus
-        :func:`~unav_core.study.runs.generalization_specs` of a study.
+        :func:`~unav_core.study.runs.generalization_specs` of a study; or per notebook, in the
+        order the notebooks run (:func:`~unav_core.study.profile_estimate.notebook_runs`).
     workers
         Runs trained at once.
     probe_episodes
@@ -218,24 +238,33 @@ def estimate_training(specs: Sequence[RunSpec], *, workers: int, probe_episodes:
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
     copies = sharing_copies(workers, cores)
-    groups: dict[tuple[str, str, str], list[RunSpec]] = {}
-    for spec in dict.fromkeys(specs):
-        if spec.kind != "plan_eval":
-            groups.setdefault((spec.kind, spec.method, cost_switches(spec)), []).append(spec)
-    rows, durations, at_limit = [], [], []
-    for (kind, method, switches), members in tqdm(groups.items(), desc="probes", disable=not progress):
+    by_notebook = dict(specs) if isinstance(specs, Mapping) else {"": specs}
+    groups: dict[tuple[str, str, str, str], list[RunSpec]] = {}
+    counted: set[RunSpec] = set()
+    for notebook, runs in by_notebook.items():
+        for spec in dict.fromkeys(runs):
+            if spec.kind != "plan_eval" and spec not in counted:  # trained by the first notebook listing it
+                counted.add(spec)
+                groups.setdefault((notebook, spec.kind, spec.method, cost_switches(spec)), []).append(spec)
+    probes: dict[tuple[str, str, str], Probe] = {}  # one probe per (kind, method, switches), whichever notebook
+    durations = {notebook: ([], []) for notebook in by_notebook}  # per run: expected, every episode at the limit
+    rows = []
+    for (notebook, kind, method, switches), members in tqdm(groups.items(), desc="probes", disable=not progress):
         to_run = [s for s in members if not result_path(run_key(s)).exists()]
-        probe = probe_run(to_run[0], episodes=probe_episodes, copies=copies) if to_run else Probe(*[math.nan] * 3)
+        if to_run and (kind, method, switches) not in probes:
+            probes[kind, method, switches] = probe_run(to_run[0], episodes=probe_episodes, copies=copies)
+        probe = probes[kind, method, switches] if to_run else Probe(*[math.nan] * 3)
         limit_steps = max(probe.limit_steps_per_episode, probe.steps_per_episode)
         run_s, limit_s = ([run_seconds(probe.s_per_env_step, steps, own_training_episodes(s)) for s in to_run]
                           for steps in (probe.steps_per_episode, limit_steps))
-        durations += run_s
-        at_limit += limit_s
-        rows.append(dict(zip(GROUP_COLUMNS, (kind, method, switches, len(members), len(to_run),
+        durations[notebook][0].extend(run_s)
+        durations[notebook][1].extend(limit_s)
+        rows.append(dict(zip(GROUP_COLUMNS, (notebook, kind, method, switches, len(members), len(to_run),
                                              own_training_episodes(members[0]), probe_episodes,
                                              probe.s_per_env_step, probe.steps_per_episode, limit_steps,
                                              probe.s_per_env_step * probe.steps_per_episode, sum(run_s),
                                              sum(limit_s)))))
     table = pd.DataFrame(rows, columns=list(GROUP_COLUMNS))
-    return TrainingEstimate(table, workers, copies, schedule_seconds(durations, workers),
-                            schedule_seconds(at_limit, workers))
+    return TrainingEstimate(table, workers, copies,
+                            {nb: schedule_seconds(d[0], workers) for nb, d in durations.items()},
+                            {nb: schedule_seconds(d[1], workers) for nb, d in durations.items()})

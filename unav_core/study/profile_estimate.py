@@ -1,9 +1,10 @@
 """The estimate of a whole profile: every run its notebooks train, probed before they run.
 
-:func:`notebook_specs` lists the runs (the main grid, generalization, notebook 13's budget runs,
-notebook 7's one-switch study, notebook 14's mechanism ladders); :func:`estimate_profile` hands
-them to :func:`~unav_core.study.estimate.estimate_training` (``unav estimate``, and ``unav
-reproduce`` before its first notebook). It sits above the modules it collects runs from, so that
+:func:`notebook_runs` lists the runs per notebook that trains them (notebook 4: the main grid and
+generalization; 7: the one-switch study; 13: the budget runs; 14: the mechanism ladders);
+:func:`estimate_profile` hands them to :func:`~unav_core.study.estimate.estimate_training`
+(``unav estimate``, and ``unav reproduce`` before its first notebook, whose running ETA reads
+the per-notebook times). It sits above the modules it collects runs from, so that
 :mod:`unav_core.study.estimate` stays importable by each of them.
 """
 
@@ -24,26 +25,30 @@ DEFAULT_BUDGET_METHODS = ("proposed", "ppo_lstm", "ppo")
 the proposed method and the two strongest baselines of Table 6)."""
 
 
-def notebook_specs(study: Study, budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS) -> list[RunSpec]:
-    """Every run the notebooks of ``study``'s profile train or evaluate (duplicates included: the
-    grid trains a run once). A mechanism ladder the profile is too small for (fewer than 3 seeds)
-    is left out, as notebook 14 cannot run it."""
-    specs = study_specs(study) + generalization_specs(study) + budget_specs(study, list(budget_methods))
-    specs += deviation_specs(study)
+def notebook_runs(study: Study, budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS
+                  ) -> dict[str, list[RunSpec]]:
+    """Every run the notebooks of ``study``'s profile train or evaluate, by the notebook (file name)
+    that calls for it, in the order they run (a run listed twice is trained once, by the first). A
+    mechanism ladder the profile is too small for (fewer than 3 seeds) is left out, as notebook 14
+    cannot run it."""
+    ladders = []
     for key in LADDERS:
         with contextlib.suppress(ValueError):
-            specs += mechanism_specs(study, key)
-    return specs
+            ladders += mechanism_specs(study, key)
+    return {"04_training.ipynb": study_specs(study) + generalization_specs(study),
+            "07_ablation.ipynb": deviation_specs(study),
+            "13_budget.ipynb": budget_specs(study, list(budget_methods)),
+            "14_mechanisms.ipynb": ladders}
 
 
 def estimate_profile(profile: str, *, workers: int | None = None, probe_episodes: int = 300,
                      budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS, progress: bool = True
                      ) -> TrainingEstimate:
-    """:func:`~unav_core.study.estimate.estimate_training` of :func:`notebook_specs` on ``workers``
+    """:func:`~unav_core.study.estimate.estimate_training` of :func:`notebook_runs` on ``workers``
     (default: the profile's). Builds the profile's worlds first (cached, so the reproduction then
     reads them)."""
     study = get_study(profile)
-    specs = notebook_specs(study, budget_methods)
+    runs = notebook_runs(study, budget_methods)
     study.prepare()
-    return estimate_training(specs, workers=workers or study.profile.workers, probe_episodes=probe_episodes,
+    return estimate_training(runs, workers=workers or study.profile.workers, probe_episodes=probe_episodes,
                              progress=progress)

@@ -41,7 +41,7 @@ METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_rati
 RUN_KEYS = ("method", "city", "seed", "eval_city", "eval_set", "action_mode")
 """What identifies one run's evaluation (a run evaluated on several cities or modes has one row each)."""
 HEALTH = ("convergence_episodes", "converged", "final_train_success", "wait_fraction", "timeout_fraction",
-          "collapsed", "train_episodes", "budget_episodes")
+          "collapsed", "train_episodes", "train_budget_episodes", "budget_episodes")
 TRAIN_TASK_HEALTH = {"convergence_episodes": "train_convergence_episodes", "converged": "train_converged"}
 """Training-task convergence (each method on its own training distribution): renamed by :func:`per_run`
 so that no table mistakes it for the common yardstick."""

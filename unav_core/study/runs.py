@@ -337,7 +337,7 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
     Its ``populations`` attribute (:class:`~unav_core.study.executors.Populations`) lets the grid train
     runs that differ only by seed together (:func:`run_population`).
     """
-    return _rows(*RUN_KIND_FUNCTIONS[spec.kind](_Run(spec, get_study(spec.profile), run_configs(spec))))
+    return _rows(_Run(spec, get_study(spec.profile), run_configs(spec)))
 
 
 def population_key(spec: RunSpec) -> RunSpec | None:
@@ -358,8 +358,7 @@ def run_population(specs: Sequence[RunSpec]) -> list[pd.DataFrame]:
     trained = train_population([Member(env, run.configs.train, train_dir(run.spec),
                                        evaluations=training_evaluations(run.spec, run.configs, env))
                                 for run, env in zip(members, envs)], members[0].configs.learner, resume=True)
-    return [_rows(*RUN_KIND_FUNCTIONS[run.spec.kind](replace(run, trained=result)))
-            for run, result in zip(members, trained)]
+    return [_rows(replace(run, trained=result)) for run, result in zip(members, trained)]
 
 
 def _population_size(spec: RunSpec) -> int:
@@ -369,12 +368,16 @@ def _population_size(spec: RunSpec) -> int:
 run_spec.populations = Populations(population_key, _population_size, run_population)  # type: ignore[attr-defined]
 
 
-def _rows(frames: list[pd.DataFrame], result: TrainResult | None) -> pd.DataFrame:
-    """One run's result rows: its evaluation frames and, for learned runs, its health and training size."""
+def _rows(run: _Run) -> pd.DataFrame:
+    """One run's result rows: the evaluation frames of its kind's function and, for learned runs, its
+    health, its training size and the budget it was configured to train (``train_budget_episodes``:
+    ``train_episodes`` can exceed it by the episodes a batched rollout finishes past the budget)."""
+    frames, result = RUN_KIND_FUNCTIONS[run.spec.kind](run)
     out = pd.concat(frames, ignore_index=True)
     if result is not None:
         health = run_health(result.log)
-        for k, v in {**health, "train_episodes": result.episodes, "train_env_steps": result.env_steps,
+        for k, v in {**health, "train_episodes": result.episodes, "train_budget_episodes":
+                     run.configs.train.total_episodes, "train_env_steps": result.env_steps,
                      "train_wall_s": result.wall_s}.items():
             out[k] = v
     return out

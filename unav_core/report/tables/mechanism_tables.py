@@ -187,6 +187,7 @@ def finding_sentence(table: pd.DataFrame) -> str:
         If the table has no row compared with a reference.
     """
     ladder, ref = table.attrs.get("ladder", "this ladder"), table.attrs.get("reference", "the reference")
+    name = ladder.replace("_", " ").capitalize()  # "fair_baselines" -> "Fair baselines"
     rows = table[np.isfinite(table["p_better_success"].astype(float))]
     if rows.empty:
         raise ValueError(f"finding_sentence({ladder!r}): no row is compared with the reference condition {ref!r}")
@@ -200,17 +201,17 @@ def finding_sentence(table: pd.DataFrame) -> str:
     better, worse = rows[rows["difference"] == BETTER], rows[rows["difference"] == WORSE]
     if len(better):
         best = better.loc[better["p_better_success"].idxmax()]
-        return (f"{ladder.capitalize()} ladder: {best['condition']} beats '{ref}' — {state(best)}; "
+        return (f"{name} ladder: {best['condition']} beats '{ref}' — {state(best)}; "
                 f"{len(better)} of {len(rows)} conditions better, {len(worse)} worse.")
     if len(worse):
         low = worse.loc[worse["p_better_success"].idxmin()]
-        return (f"{ladder.capitalize()} ladder: no condition beats '{ref}' and {low['condition']} loses to it — "
+        return (f"{name} ladder: no condition beats '{ref}' and {low['condition']} loses to it — "
                 f"{state(low)}; {len(worse)} of {len(rows)} conditions worse.")
     if not np.isfinite(rows["p_better_success_lo"].astype(float)).any():
-        return (f"{ladder.capitalize()} ladder: no finding — fewer than {MIN_RUNS_PER_CITY} runs per city, so no "
+        return (f"{name} ladder: no finding — fewer than {MIN_RUNS_PER_CITY} runs per city, so no "
                 f"interval of P(better) than '{ref}' (n={int(rows['n_runs'].min())} runs per condition).")
     closest = rows.loc[(rows["p_better_success"] - COIN_FLIP).abs().idxmax()]
-    return (f"{ladder.capitalize()} ladder: no difference found — every condition's {CONFIDENCE:.0%} interval "
+    return (f"{name} ladder: no difference found — every condition's {CONFIDENCE:.0%} interval "
             f"of P(better) than '{ref}' contains {COIN_FLIP:g} (furthest: {state(closest)}).")
 
 

@@ -19,7 +19,7 @@ from ...maps.city_rows import complete_cities
 from ...study.evaluate import generalization_score
 from ...study.methods import get_method, method_label, methods_in
 from ...study.results import aggregate, convergence_summary, own_city_runs, per_run, seen_city_runs, unseen_city_runs
-from ...study.stats import iqm, performance_profile, probability_of_improvement
+from ...study.stats import format_interval, iqm, performance_profile, probability_of_improvement
 from ...tasks.scenario_types import SCENARIOS
 
 
@@ -212,14 +212,21 @@ def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
 
 def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> dict[str, str]:
     """Per method, where its held-out success stops improving: the first budget after which no later
-    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one."""
+    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one;
+    each budget named with its IQM, 95 % interval and number of runs (:func:`budget_table`'s columns)."""
+    def success(r: pd.Series) -> str:
+        return format_interval(r["success_rate_pct"], r["success_rate_pct_lo"], r["success_rate_pct_hi"],
+                               int(r["n_runs"]), scale=1) + " % held-out success"
+
     out = {}
     for m, g in budget.groupby("method", sort=False):
         eps, sr = g["budget_episodes"].to_numpy(), g["success_rate_pct"].to_numpy()
-        at = next((int(eps[i]) for i in range(len(sr)) if np.all(sr[i + 1:] - sr[i] <= tolerance_pct)), None)
-        out[m] = (f"plateaus by {at:,} episodes ({sr[list(eps).index(at)]:.1f} % held-out success)"
-                  if at is not None and at != int(eps[-1]) else
-                  f"still improving at {int(eps[-1]):,} episodes ({sr[-1]:.1f} %)")
+        at = next((i for i in range(len(sr)) if np.all(sr[i + 1:] - sr[i] <= tolerance_pct)), len(sr) - 1)
+        if at < len(sr) - 1:
+            out[m] = f"plateaus by {int(eps[at]):,} episodes ({success(g.iloc[at])})"
+        else:
+            before = f", from {success(g.iloc[at - 1])} at {int(eps[at - 1]):,}" if at else ""
+            out[m] = f"still improving at {int(eps[at]):,} episodes ({success(g.iloc[at])}{before})"
     return out
 
 
