@@ -231,8 +231,9 @@ def run_local(units: Sequence[Unit], fn: Callable, record: Record, progress: Pro
     """Run ``units`` in ``workers`` spawned processes (a population by ``together``), calling ``record`` per run.
 
     At most ``workers`` units are in flight. A worker that dies fails the runs in flight (the pool
-    cannot tell whose run killed it) and the rest go to a fresh pool. Ctrl-C (or any exception in
-    the driver) kills the workers before it propagates.
+    cannot tell whose run killed it) and the rest go to a fresh pool, a unit the broken pool
+    refused at submission included. Ctrl-C (or any exception in the driver) kills the workers
+    before it propagates.
     """
     threads = max(1, (os.cpu_count() or 1) // workers)
     context = multiprocessing.get_context("spawn")
@@ -243,12 +244,22 @@ def run_local(units: Sequence[Unit], fn: Callable, record: Record, progress: Pro
 
     pool, broken = new_pool(), False
     pending = iter(units)
+    carried: Unit | None = None  # a unit the broken pool refused, first in line for the fresh one
     in_flight: dict[Future, Unit] = {}
     try:
         while True:
-            while not broken and len(in_flight) < workers and (unit := next(pending, None)) is not None:
-                in_flight[pool.submit(compute_unit, unit, fn, together)] = unit
+            while not broken and len(in_flight) < workers and (unit := carried or next(pending, None)) is not None:
+                carried = None
+                try:
+                    in_flight[pool.submit(compute_unit, unit, fn, together)] = unit
+                except BrokenProcessPool:  # a worker died since the last wait returned
+                    broken, carried = True, unit
+                    break
                 progress.started(len(unit))
+            if broken and not in_flight:
+                pool.shutdown(wait=True)
+                pool, broken = new_pool(), False
+                continue
             if not in_flight:
                 break
             done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
@@ -262,9 +273,6 @@ def run_local(units: Sequence[Unit], fn: Callable, record: Record, progress: Pro
                                       "run the grid again to resume") for key, _ in unit]
                 for key, outcome in outcomes:
                     record(key, outcome)
-            if broken and not in_flight:
-                pool.shutdown(wait=True)
-                pool, broken = new_pool(), False
     except BaseException:
         _kill_pool(pool)
         raise
