@@ -130,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--workers", type=int, default=None, help="runs trained at once (default: the profile's)")
     e.add_argument("--budget-methods", nargs="*", default=None,
                    help="methods of notebook 13's budget runs (it picks the proposed method and the two "
-                        "strongest baselines of Table 6; default: the quick profile's pick)")
+                        "strongest baselines of Table 6; default: the pick of the committed runs.csv of the profile)")
     e.set_defaults(fn=cmd_estimate)
 
     c = sub.add_parser("check", help="compare generated tables with the paper's", add_help=False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pandas as pd
 import pytest
 from hand_notebooks import write_notebook
 
@@ -14,8 +15,8 @@ from unav_core.study.estimate import (
     schedule_seconds,
     sharing_copies,
 )
-from unav_core.study.grid import RunSpec, run_grid
-from unav_core.study.runs import run_spec
+from unav_core.study.grid import RunSpec, load_results, run_grid
+from unav_core.study.runs import evaluation_episodes, run_spec
 
 
 def test_schedule_puts_the_longest_runs_first_on_the_worker_that_frees_up_first():
@@ -37,6 +38,8 @@ def test_probe_copies_are_the_workers_that_share_the_cores():
 def test_a_run_costs_its_episodes_times_steps_per_episode_times_seconds_per_step():
     assert run_seconds(0.002, 40.0, 10_000) == pytest.approx(800.0)  # 400,000 env steps at 2 ms
     assert run_seconds(0.002, 96.0, 10_000) == pytest.approx(1920.0)  # every episode at a 96-step limit
+    # plus 1,200 held-out episodes at 5 ms each
+    assert run_seconds(0.002, 40.0, 10_000, eval_episodes=1_200, s_per_eval_episode=0.005) == pytest.approx(806.0)
 
 
 def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
@@ -45,6 +48,8 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
 
     finished = spec("train_eval", "proposed", 0)
     assert not run_grid([finished], run_spec, workers=1, progress=False).failed
+    # a run's evaluation episodes as counted are its result rows: greedy and stochastic on erbil, greedy on mosul
+    assert evaluation_episodes(finished) == len(load_results([finished])) > 0
     specs = [finished, spec("train_eval", "proposed", 1), spec("train_eval", "sac"), spec("plan_eval", "astar"),
              spec("budget", "ppo")]
     est = estimate_training(specs, workers=2, cores=2, probe_episodes=20, progress=False)
@@ -57,8 +62,12 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     assert (g["s_per_env_step"] > 0).all() and (g["probe_episodes"] == 20).all() and est.copies == 2
     assert (g["steps_per_episode"] >= 1).all() and (g["limit_steps_per_episode"] >= g["steps_per_episode"]).all()
     assert g["s_per_episode"].tolist() == pytest.approx((g["s_per_env_step"] * g["steps_per_episode"]).tolist())
-    run_s = g["s_per_episode"] * g["episodes"]
-    limit_s = g["s_per_env_step"] * g["limit_steps_per_episode"] * g["episodes"]
+    assert (g["s_per_eval_episode"] > 0).all()
+    assert g["eval_episodes"].tolist() == [evaluation_episodes(s) for s in specs[1:3] + specs[4:]]
+    eval_s = g["eval_episodes"] * g["s_per_eval_episode"]
+    assert g["eval_worker_s"].tolist() == pytest.approx((eval_s * g["to_run"]).tolist())
+    run_s = g["s_per_episode"] * g["episodes"] + eval_s
+    limit_s = g["s_per_env_step"] * g["limit_steps_per_episode"] * g["episodes"] + eval_s
     assert g["worker_s"].tolist() == pytest.approx((run_s * g["to_run"]).tolist())
     assert g["worker_s_at_limit"].tolist() == pytest.approx((limit_s * g["to_run"]).tolist())
     assert est.worker_s == pytest.approx(run_s.sum())
@@ -81,7 +90,7 @@ def test_runs_given_per_notebook_count_once_in_the_first_and_the_notebooks_add_u
     assert g.loc[("04_x.ipynb", "proposed"), "runs"] == 1 and g.loc[("07_y.ipynb", "proposed"), "runs"] == 1
     # the proposed method is probed once: its second group reuses the probe of the first
     assert g.loc[("07_y.ipynb", "proposed"), "s_per_env_step"] == g.loc[("04_x.ipynb", "proposed"), "s_per_env_step"]
-    per_run = g["s_per_episode"] * g["episodes"]
+    per_run = g["s_per_episode"] * g["episodes"] + g["eval_episodes"] * g["s_per_eval_episode"]
     assert est.notebook_wall_s["04_x.ipynb"] == pytest.approx(per_run.loc["04_x.ipynb"].sum())  # one worker: a sum
     assert est.notebook_wall_s["07_y.ipynb"] == pytest.approx(per_run.loc["07_y.ipynb"].sum())
     assert est.notebook_wall_s["10_z.ipynb"] == 0
@@ -115,3 +124,17 @@ def test_reproduce_prints_the_estimate_first_and_records_it(tiny, tmp_path, monk
     assert logs[2].startswith("[1/2] 01_a.ipynb done in ") and "min to go" in logs[2]
     recorded = json.loads((tmp_path / "runs" / "timings.json").read_text())
     assert recorded["estimate"]["wall_s"] > 0 and {g["kind"] for g in recorded["estimate"]["groups"]} >= {"budget"}
+
+
+def test_notebook_13s_methods_are_predicted_from_the_committed_runs_of_the_profile(tmp_path):
+    from unav_core.study.profile_estimate import DEFAULT_BUDGET_METHODS, predicted_budget_methods
+
+    assert predicted_budget_methods("quick", tmp_path) == DEFAULT_BUDGET_METHODS  # nothing committed
+    cells = {"ppo": [30, 32, 34, 36], "sac": [40, 41, 45, 46], "ppo_lstm": [5, 10, 20, 200], "proposed": [1, 2, 3, 4]}
+    rows = [{"method": m, "city": "erbil", "seed": i, "eval_city": "erbil", "eval_set": "held_out",
+             "action_mode": "greedy", "success_rate_pct": v} for m, vs in cells.items() for i, v in enumerate(vs)]
+    pd.DataFrame(rows).to_csv(tmp_path / "runs.csv", index=False)
+    (tmp_path / "PROVENANCE.json").write_text(json.dumps({"runs.csv": {"profile": "quick"}}))
+    # by IQM (one run cut at each end of 4): sac 43, ppo 33, ppo_lstm 15; by the mean ppo_lstm (58.75) would lead
+    assert predicted_budget_methods("quick", tmp_path) == ("proposed", "sac", "ppo")
+    assert predicted_budget_methods("paper", tmp_path) == DEFAULT_BUDGET_METHODS  # another profile's study

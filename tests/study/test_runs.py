@@ -39,7 +39,9 @@ def test_each_method_is_evaluated_with_its_own_reward(tiny, monkeypatch):
         return real(world, policy, **kw)
 
     monkeypatch.setattr(runs, "evaluate_scenarios", spy)
-    out = runs.run_spec(RunSpec("train_eval", "no_shaping", "erbil", 0, ("congestion",), "tiny"))
+    spec = RunSpec("train_eval", "no_shaping", "erbil", 0, ("congestion",), "tiny")
+    out = runs.run_spec(spec)
+    assert len(out) == runs.evaluation_episodes(spec)  # greedy and stochastic; no transfer cities
     assert seen and all(r.shaping_tau == 0.0 for r in seen)
     assert set(out["action_mode"]) == {"greedy", "stochastic"} and set(out["eval_set"]) == {"held_out"}
     for col in ("collapsed", "wait_fraction", "final_train_success", "convergence_episodes", "train_episodes",
@@ -55,11 +57,13 @@ def test_leave_one_city_out_trains_on_the_other_cities_and_evaluates_on_the_held
     assert env.cities == ("mosul",)
     out = runs.run_spec(spec)
     assert set(out["eval_city"]) == {"erbil"} and set(out["eval_set"]) == {"unseen_city"}
+    assert len(out) == runs.evaluation_episodes(spec)  # the estimate's count of its evaluation
 
 
 def test_spatial_hold_out_run(tiny):
-    out = runs.run_spec(RunSpec("spatial", "proposed", "erbil", 0, (), "tiny"))
-    assert set(out["eval_set"]) == {"seen_area", "unseen_area"}
+    spec = RunSpec("spatial", "proposed", "erbil", 0, (), "tiny")
+    out = runs.run_spec(spec)
+    assert set(out["eval_set"]) == {"seen_area", "unseen_area"} and len(out) == runs.evaluation_episodes(spec)
 
 
 def test_budget_points_are_the_main_runs_snapshots_and_only_the_rest_is_trained(tiny, monkeypatch):
@@ -82,7 +86,7 @@ def test_budget_points_are_the_main_runs_snapshots_and_only_the_rest_is_trained(
     budget = runs.run_spec(spec)
     assert main_ckpt.stat().st_mtime_ns == trained_at  # the main run is not trained again
     assert sorted(budget["budget_episodes"].unique()) == [20, 40, 60] and np.all(budget["train_episodes"] >= 60)
-    assert (budget["train_budget_episodes"] == 60).all()
+    assert (budget["train_budget_episodes"] == 60).all() and len(budget) == runs.evaluation_episodes(spec)
     # the point at the main run's budget is the main run itself: the same episodes, outcome for outcome
     cols = ["task_index", "scenario_key", "success", "collision", "steps", "return", "path_length_m"]
     at_main = budget[budget["budget_episodes"] == 40][cols].reset_index(drop=True)

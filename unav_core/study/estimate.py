@@ -21,6 +21,10 @@ to the cache), and predicts a run's time as
   bound, every episode at the mean step limit of the tasks the run trains on
   (``limit_steps_per_episode``; the env's sampler pool: a uniform sampler's ``indices``, else
   each world's training split).
+* **Held-out evaluation** after training: the probe's learner is evaluated as the run evaluates
+  its own city (greedy, every scenario's held-out tasks, side by side as its training was), and a
+  run's evaluation costs its episodes (:func:`~unav_core.study.runs.evaluation_episodes`: greedy
+  and stochastic, transfer cities, budget checkpoints) × the probe's seconds per evaluation episode.
 
 A group's runs are skipped where a stored result exists (the grid skips them too). Runs may be
 given per notebook (a mapping, notebook name → its runs; a run listed by several notebooks counts
@@ -28,7 +32,7 @@ in the first, which trains it): each notebook's wall time on W workers is the lo
 schedule of its runs (:func:`schedule_seconds`), and the notebooks run one after another, so the
 total is their sum. ``unav reproduce`` reads the per-notebook times for its running ETA.
 
-Not counted: planners, held-out evaluation and building the worlds (SUMO traffic, task sets).
+Not counted: planners and building the worlds (SUMO traffic, task sets).
 ``unav estimate`` prints every group's probe so a reader can judge, and ``unav reproduce``
 records the estimate in ``timings.json`` beside the measured times.
 """
@@ -49,13 +53,21 @@ from tqdm.auto import tqdm
 
 from ..agents.train import train
 from .grid import RunSpec, result_path, run_key
-from .runs import own_training_episodes, run_configs, training_env, training_evaluations
+from .runs import (
+    evaluation_episodes,
+    held_out_evaluation,
+    own_training_episodes,
+    run_configs,
+    training_env,
+    training_evaluations,
+)
 
 GROUP_COLUMNS = ("notebook", "kind", "method", "switches", "runs", "to_run", "episodes", "probe_episodes",
-                 "s_per_env_step", "steps_per_episode", "limit_steps_per_episode", "s_per_episode", "worker_s",
-                 "worker_s_at_limit")
+                 "s_per_env_step", "steps_per_episode", "limit_steps_per_episode", "s_per_episode",
+                 "eval_episodes", "s_per_eval_episode", "eval_worker_s", "worker_s", "worker_s_at_limit")
 """Columns of :attr:`TrainingEstimate.groups`, one row per (notebook, kind, method, switches) group
-(``notebook`` is "" where the runs were given as one sequence)."""
+(``notebook`` is "" where the runs were given as one sequence; ``eval_episodes`` per run still to do;
+``worker_s`` counts training and evaluation, ``eval_worker_s`` the evaluation alone)."""
 
 COST_SWITCHES = ("ppo.schedule", "ppo.bptt_steps", "ppo.episode_minibatch", "ppo.use_lstm", "env.local_map",
                  "env.local_map_hops", "curriculum.signal")
@@ -90,9 +102,11 @@ def sharing_copies(workers: int, cores: int | None = None) -> int:
     return max(1, min(workers, cores or os.cpu_count() or 1))
 
 
-def run_seconds(s_per_env_step: float, steps_per_episode: float, episodes: int) -> float:
-    """Seconds of one run: ``episodes × steps_per_episode × s_per_env_step``."""
-    return episodes * steps_per_episode * s_per_env_step
+def run_seconds(s_per_env_step: float, steps_per_episode: float, episodes: int, *, eval_episodes: int = 0,
+                s_per_eval_episode: float = 0.0) -> float:
+    """Seconds of one run: ``episodes × steps_per_episode × s_per_env_step`` of training, plus
+    ``eval_episodes × s_per_eval_episode`` of held-out evaluation."""
+    return episodes * steps_per_episode * s_per_env_step + eval_episodes * s_per_eval_episode
 
 
 @dataclass(frozen=True)
@@ -105,6 +119,8 @@ class Probe:
     """Mean steps of the episodes finished in the probe's second half."""
     limit_steps_per_episode: float
     """Mean step limit of the tasks the run trains on."""
+    s_per_eval_episode: float
+    """Wall seconds per episode of the probe's learner evaluated on its city's held-out tasks."""
 
 
 def _mean_step_limit(env, configs) -> float:
@@ -117,8 +133,9 @@ def _mean_step_limit(env, configs) -> float:
     return float(np.concatenate(limits).mean())
 
 
-def _probe_once(spec: RunSpec, episodes: int) -> tuple[float, float, float]:
-    """One probe run: seconds per env step and steps per episode in its second half, the mean step limit."""
+def _probe_once(spec: RunSpec, episodes: int) -> tuple[float, float, float, float]:
+    """One probe run: seconds per env step and steps per episode in its second half, the mean step
+    limit, and seconds per episode of its learner's held-out evaluation."""
     configs = run_configs(spec)
     env = training_env(spec, configs)
     finished_at = {}  # update count after an iteration -> the time it ended (an iteration makes >= 1 update)
@@ -136,10 +153,13 @@ def _probe_once(spec: RunSpec, episodes: int) -> tuple[float, float, float]:
         later = log[log["update"] >= start]
         steps_then = int(later["env_step"].iloc[0])
         s_per_step = (finished_at[probe.updates] - finished_at[start]) / max(probe.env_steps - steps_then, 1)
-    return s_per_step, float(later["steps"].mean()), _mean_step_limit(env, configs)
+    started = time.perf_counter()
+    n_eval = len(held_out_evaluation(spec, configs, probe.learner))
+    s_per_eval_episode = (time.perf_counter() - started) / n_eval
+    return s_per_step, float(later["steps"].mean()), _mean_step_limit(env, configs), s_per_eval_episode
 
 
-def _probe_copy(args: tuple[RunSpec, int]) -> tuple[float, float, float]:
+def _probe_copy(args: tuple[RunSpec, int]) -> tuple[float, float, float, float]:
     return _probe_once(*args)
 
 
@@ -154,7 +174,8 @@ def probe_run(spec: RunSpec, *, episodes: int, copies: int = 1) -> Probe:
     training_env(spec, run_configs(spec))  # builds the world once, in the study's cache the forks inherit
     with multiprocessing.get_context("fork").Pool(copies) as pool:
         results = pool.map(_probe_copy, [(spec, episodes)] * copies)
-    return Probe(float(np.mean([r[0] for r in results])), *results[0][1:])  # the copies' episodes are identical
+    # the copies' episodes are identical; their times are averaged
+    return Probe(float(np.mean([r[0] for r in results])), *results[0][1:3], float(np.mean([r[3] for r in results])))
 
 
 @dataclass(frozen=True)
@@ -191,14 +212,17 @@ class TrainingEstimate:
         g = self.groups
         table = g.assign(s_per_env_step=(g["s_per_env_step"] * 1e6).round(1), s_per_episode=g["s_per_episode"].round(4),
                          **{c: g[c].round(1) for c in ("steps_per_episode", "limit_steps_per_episode")},
-                         **{c: g[c].round(0) for c in ("worker_s", "worker_s_at_limit")})
+                         s_per_eval_episode=g["s_per_eval_episode"].round(4),
+                         **{c: g[c].round(0) for c in ("eval_episodes", "eval_worker_s", "worker_s",
+                                                       "worker_s_at_limit")})
         per_notebook = "".join(f"{name}: {s / 60:.1f} min\n" for name, s in self.notebook_wall_s.items() if name)
         return (f"{table.rename(columns={'s_per_env_step': 'us_per_env_step'}).to_string(index=False)}\n"
                 f"{per_notebook}training still to do: {self.worker_s / 3600:.2f} worker-hours, "
                 f"about {self.wall_s / 3600:.2f} h "
                 f"on {self.workers} worker(s); at most {self.wall_s_at_limit / 3600:.2f} h if every episode ran to "
                 f"its step limit (probes of {int(g['probe_episodes'].max())} episodes, {self.copies} side by side; "
-                f"planners, evaluation and world building not counted)")
+                f"held-out evaluation {g['eval_worker_s'].sum() / 3600:.2f} worker-hours of it; planners and world "
+                "building not counted)")
 
     def record(self) -> dict:
         """The estimate as plain JSON values (``unav reproduce`` keeps it in ``timings.json``)."""
@@ -253,17 +277,22 @@ def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]]
         to_run = [s for s in members if not result_path(run_key(s)).exists()]
         if to_run and (kind, method, switches) not in probes:
             probes[kind, method, switches] = probe_run(to_run[0], episodes=probe_episodes, copies=copies)
-        probe = probes[kind, method, switches] if to_run else Probe(*[math.nan] * 3)
+        probe = probes[kind, method, switches] if to_run else Probe(*[math.nan] * 4)
         limit_steps = max(probe.limit_steps_per_episode, probe.steps_per_episode)
-        run_s, limit_s = ([run_seconds(probe.s_per_env_step, steps, own_training_episodes(s)) for s in to_run]
+        eval_episodes = [evaluation_episodes(s) for s in to_run]
+        run_s, limit_s = ([run_seconds(probe.s_per_env_step, steps, own_training_episodes(s), eval_episodes=n,
+                                       s_per_eval_episode=probe.s_per_eval_episode)
+                           for s, n in zip(to_run, eval_episodes)]
                           for steps in (probe.steps_per_episode, limit_steps))
+        eval_s = sum(eval_episodes) * probe.s_per_eval_episode if to_run else 0.0
         durations[notebook][0].extend(run_s)
         durations[notebook][1].extend(limit_s)
         rows.append(dict(zip(GROUP_COLUMNS, (notebook, kind, method, switches, len(members), len(to_run),
                                              own_training_episodes(members[0]), probe_episodes,
                                              probe.s_per_env_step, probe.steps_per_episode, limit_steps,
-                                             probe.s_per_env_step * probe.steps_per_episode, sum(run_s),
-                                             sum(limit_s)))))
+                                             probe.s_per_env_step * probe.steps_per_episode,
+                                             float(np.mean(eval_episodes)) if to_run else math.nan,
+                                             probe.s_per_eval_episode, eval_s, sum(run_s), sum(limit_s)))))
     table = pd.DataFrame(rows, columns=list(GROUP_COLUMNS))
     return TrainingEstimate(table, workers, copies,
                             {nb: schedule_seconds(d[0], workers) for nb, d in durations.items()},

@@ -63,16 +63,23 @@ def evaluate_scenarios(world: NavWorld, policy: Policy, *, scenarios: Sequence[s
     The tasks of all scenarios are driven in one batched run (a scenario is a property of its
     tasks), so the slowest episodes of the batch are waited for once, not once per scenario.
     """
+    keys, indices = held_out_tasks(world, scenarios=scenarios, max_tasks=max_tasks)
+    if not keys:
+        raise ValueError(f"{world.graph.city}: no held-out tasks for scenarios {scenarios!r}")
+    df = run_episodes(world, policy, indices, num_envs=num_envs, seed=seed, config=config, reward=reward)
+    return df.assign(scenario_key=keys)
+
+
+def held_out_tasks(world: NavWorld, *, scenarios: Sequence[str] | None = None, max_tasks: int | None = None
+                   ) -> tuple[list[str], np.ndarray]:
+    """The held-out tasks :func:`evaluate_scenarios` drives: each task's scenario key and its index,
+    ``max_tasks`` per scenario (every scenario for ``None``)."""
     keys, chunks = [], []
     for key in scenarios or [s.key for s in SCENARIOS]:
         idx = world.tasks.indices(split="eval", scenario=key)[:max_tasks]
         keys += [key] * len(idx)
         chunks.append(idx)
-    if not keys:
-        raise ValueError(f"{world.graph.city}: no held-out tasks for scenarios {scenarios!r}")
-    df = run_episodes(world, policy, np.concatenate(chunks), num_envs=num_envs, seed=seed, config=config,
-                      reward=reward)
-    return df.assign(scenario_key=keys)
+    return keys, np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.int64)
 
 
 def path_ratios(episodes: pd.DataFrame) -> pd.Series:

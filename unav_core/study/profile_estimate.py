@@ -11,8 +11,14 @@ the per-notebook times). It sits above the modules it collects runs from, so tha
 from __future__ import annotations
 
 import contextlib
+import json
 from collections.abc import Sequence
+from pathlib import Path
 
+import pandas as pd
+
+from ..cache import REPO_ROOT
+from .budget import budget_methods
 from .estimate import TrainingEstimate, estimate_training
 from .fidelity import deviation_specs
 from .grid import RunSpec
@@ -21,8 +27,25 @@ from .runs import budget_specs, generalization_specs, study_specs
 from .worlds import Study, get_study
 
 DEFAULT_BUDGET_METHODS = ("proposed", "ppo_lstm", "ppo")
-"""Methods of notebook 13's budget runs assumed by :func:`estimate_profile` (the quick profile's pick:
-the proposed method and the two strongest baselines of Table 6)."""
+"""Methods of notebook 13's budget runs assumed by :func:`estimate_profile` where no committed
+``runs.csv`` of the profile predicts them (:func:`predicted_budget_methods`)."""
+
+COMMITTED_TABLES = REPO_ROOT / "paper_tables"
+"""The committed outputs whose ``runs.csv`` predicts notebook 13's pick."""
+
+
+def predicted_budget_methods(profile: str, tables_dir: Path = COMMITTED_TABLES) -> tuple[str, ...]:
+    """Notebook 13's methods as the committed study of ``profile`` picked them: it picks from the main
+    grid's results (:func:`~unav_core.study.budget.budget_methods`), which exist only once notebook 4
+    has run, so the estimate reads the committed ``runs.csv`` where its provenance names ``profile``
+    (a reproduction that ranks the baselines otherwise trains other budget runs than estimated);
+    else :data:`DEFAULT_BUDGET_METHODS`."""
+    runs, provenance = tables_dir / "runs.csv", tables_dir / "PROVENANCE.json"
+    if not (runs.exists() and provenance.exists()):
+        return DEFAULT_BUDGET_METHODS
+    if json.loads(provenance.read_text()).get("runs.csv", {}).get("profile") != profile:
+        return DEFAULT_BUDGET_METHODS
+    return tuple(budget_methods(pd.read_csv(runs)))
 
 
 def notebook_runs(study: Study, budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS
@@ -42,13 +65,13 @@ def notebook_runs(study: Study, budget_methods: Sequence[str] = DEFAULT_BUDGET_M
 
 
 def estimate_profile(profile: str, *, workers: int | None = None, probe_episodes: int = 300,
-                     budget_methods: Sequence[str] = DEFAULT_BUDGET_METHODS, progress: bool = True
-                     ) -> TrainingEstimate:
+                     budget_methods: Sequence[str] | None = None, progress: bool = True) -> TrainingEstimate:
     """:func:`~unav_core.study.estimate.estimate_training` of :func:`notebook_runs` on ``workers``
-    (default: the profile's). Builds the profile's worlds first (cached, so the reproduction then
-    reads them)."""
+    (default: the profile's), notebook 13 with ``budget_methods`` (default:
+    :func:`predicted_budget_methods`). Builds the profile's worlds first (cached, so the
+    reproduction then reads them)."""
     study = get_study(profile)
-    runs = notebook_runs(study, budget_methods)
+    runs = notebook_runs(study, budget_methods or predicted_budget_methods(profile))
     study.prepare()
     return estimate_training(runs, workers=workers or study.profile.workers, probe_episodes=probe_episodes,
                              progress=progress)

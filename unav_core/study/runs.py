@@ -57,7 +57,7 @@ from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
 from ..tasks.scenario_types import SCENARIOS
-from .evaluate import evaluate_scenarios, run_episodes
+from .evaluate import evaluate_scenarios, held_out_tasks, run_episodes
 from .executors import Populations
 from .grid import RunSpec, run_key
 from .methods import aliases, get_method, planner_methods, trained_methods
@@ -327,6 +327,34 @@ def _budget(run: _Run) -> RunOutput:
 RUN_KIND_FUNCTIONS: dict[RunKind, Callable[[_Run], RunOutput]] = {
     "train_eval": _train_eval, "plan_eval": _plan_eval, "loco": _loco, "spatial": _spatial, "budget": _budget}
 """What each run kind does (see the module docstring)."""
+
+
+def evaluation_episodes(spec: RunSpec) -> int:
+    """Episodes the run's kind function drives after training (its result rows): the held-out
+    tasks of its city, twice for ``train_eval`` (greedy and stochastic) plus the other cities for
+    :data:`TRANSFER_METHODS`, once per checkpoint for ``budget``, both areas for ``spatial``.
+    The training-time estimate counts evaluation with it."""
+    study = get_study(spec.profile)
+
+    def held_out(city: str) -> int:
+        return len(held_out_tasks(study.world(city), scenarios=spec.scenarios or None,
+                                  max_tasks=study.profile.n_eval_tasks)[1])
+
+    if spec.kind == "train_eval":
+        others = [c for c in study.cities if c != spec.city] if spec.method in TRANSFER_METHODS else []
+        return 2 * held_out(spec.city) + sum(held_out(c) for c in others)
+    if spec.kind == "spatial":
+        split, n_tasks = study.spatial_split(spec.city), study.profile.n_eval_tasks * len(SCENARIOS)
+        return len(split.test_matched[:n_tasks]) + len(split.seen_matched[:n_tasks])
+    if spec.kind == "budget":
+        return len(study.profile.budget_checkpoints) * held_out(spec.city)
+    return held_out(spec.city)  # plan_eval, loco
+
+
+def held_out_evaluation(spec: RunSpec, configs: RunConfigs, learner) -> pd.DataFrame:
+    """``learner``'s greedy episodes on the held-out tasks of ``spec``'s city, as its run evaluates it."""
+    run = _Run(spec, get_study(spec.profile), configs)
+    return run.evaluate(spec.city, run.greedy(learner))
 
 
 def run_spec(spec: RunSpec) -> pd.DataFrame:
