@@ -35,6 +35,31 @@ def test_probe_copies_are_the_workers_that_share_the_cores():
     assert sharing_copies(1, cores=16) == 1
 
 
+def test_a_worker_gets_an_equal_share_of_the_cores_for_its_math_threads():
+    from unav_core.study.executors import worker_threads
+
+    assert worker_threads(2, cores=2) == 1 and worker_threads(1, cores=16) == 16 and worker_threads(3, cores=16) == 5
+    assert worker_threads(8, cores=2) == 1  # more workers than cores: one thread each
+
+
+def test_the_probe_evaluates_on_a_grid_workers_threads_and_restores_its_own(tiny, monkeypatch):
+    import torch
+
+    import unav_core.study.estimate as estimate
+
+    seen, real = [], estimate.held_out_evaluation
+
+    def spy(*args):
+        seen.append(torch.get_num_threads())
+        return real(*args)
+
+    monkeypatch.setattr(estimate, "held_out_evaluation", spy)
+    before = torch.get_num_threads()
+    s_per_step, _, _, s_per_eval_episode = estimate._probe_once(
+        RunSpec("train_eval", "ppo", "erbil", 3, ("congestion",), "tiny"), 10, 1)
+    assert seen == [1] and torch.get_num_threads() == before and s_per_step > 0 and s_per_eval_episode > 0
+
+
 def test_a_run_costs_its_episodes_times_steps_per_episode_times_seconds_per_step():
     assert run_seconds(0.002, 40.0, 10_000) == pytest.approx(800.0)  # 400,000 env steps at 2 ms
     assert run_seconds(0.002, 96.0, 10_000) == pytest.approx(1920.0)  # every episode at a 96-step limit

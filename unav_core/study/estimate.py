@@ -22,7 +22,8 @@ to the cache), and predicts a run's time as
   (``limit_steps_per_episode``; the env's sampler pool: a uniform sampler's ``indices``, else
   each world's training split).
 * **Held-out evaluation** after training: the probe's learner is evaluated as the run evaluates
-  its own city (greedy, every scenario's held-out tasks, side by side as its training was), and a
+  its own city (greedy, every scenario's held-out tasks, side by side as its training was, on a
+  grid worker's share of the cores: :func:`~unav_core.study.executors.worker_threads`), and a
   run's evaluation costs its episodes (:func:`~unav_core.study.runs.evaluation_episodes`: greedy
   and stochastic, transfer cities, budget checkpoints) × the probe's seconds per evaluation episode.
 
@@ -49,9 +50,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
+import torch
 from tqdm.auto import tqdm
 
 from ..agents.train import train
+from .executors import worker_threads
 from .grid import RunSpec, result_path, run_key
 from .runs import (
     evaluation_episodes,
@@ -133,9 +136,10 @@ def _mean_step_limit(env, configs) -> float:
     return float(np.concatenate(limits).mean())
 
 
-def _probe_once(spec: RunSpec, episodes: int) -> tuple[float, float, float, float]:
+def _probe_once(spec: RunSpec, episodes: int, threads: int) -> tuple[float, float, float, float]:
     """One probe run: seconds per env step and steps per episode in its second half, the mean step
-    limit, and seconds per episode of its learner's held-out evaluation."""
+    limit, and seconds per episode of its learner's held-out evaluation on ``threads`` torch threads
+    (a grid worker's: training sets its own, ``TrainConfig.torch_threads``)."""
     configs = run_configs(spec)
     env = training_env(spec, configs)
     finished_at = {}  # update count after an iteration -> the time it ended (an iteration makes >= 1 update)
@@ -153,27 +157,34 @@ def _probe_once(spec: RunSpec, episodes: int) -> tuple[float, float, float, floa
         later = log[log["update"] >= start]
         steps_then = int(later["env_step"].iloc[0])
         s_per_step = (finished_at[probe.updates] - finished_at[start]) / max(probe.env_steps - steps_then, 1)
-    started = time.perf_counter()
-    n_eval = len(held_out_evaluation(spec, configs, probe.learner))
-    s_per_eval_episode = (time.perf_counter() - started) / n_eval
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)  # copies on more threads than their cores would time oversubscription
+    try:
+        started = time.perf_counter()
+        n_eval = len(held_out_evaluation(spec, configs, probe.learner))
+        s_per_eval_episode = (time.perf_counter() - started) / n_eval
+    finally:
+        torch.set_num_threads(before)
     return s_per_step, float(later["steps"].mean()), _mean_step_limit(env, configs), s_per_eval_episode
 
 
-def _probe_copy(args: tuple[RunSpec, int]) -> tuple[float, float, float, float]:
+def _probe_copy(args: tuple[RunSpec, int, int]) -> tuple[float, float, float, float]:
     return _probe_once(*args)
 
 
-def probe_run(spec: RunSpec, *, episodes: int, copies: int = 1) -> Probe:
-    """Probe ``spec``'s training for ``episodes`` episodes, ``copies`` copies side by side.
+def probe_run(spec: RunSpec, *, episodes: int, copies: int = 1, cores: int | None = None) -> Probe:
+    """Probe ``spec``'s training for ``episodes`` episodes, ``copies`` copies side by side on
+    ``cores`` cores (default: ``os.cpu_count()``), each evaluating on its share of them.
 
     The copies are the same run (same seed, the same episodes), forked once this process has
     built the run's world, so they start together on warm caches.
     """
+    threads = worker_threads(copies, cores)
     if copies == 1:
-        return Probe(*_probe_once(spec, episodes))
+        return Probe(*_probe_once(spec, episodes, threads))
     training_env(spec, run_configs(spec))  # builds the world once, in the study's cache the forks inherit
     with multiprocessing.get_context("fork").Pool(copies) as pool:
-        results = pool.map(_probe_copy, [(spec, episodes)] * copies)
+        results = pool.map(_probe_copy, [(spec, episodes, threads)] * copies)
     # the copies' episodes are identical; their times are averaged
     return Probe(float(np.mean([r[0] for r in results])), *results[0][1:3], float(np.mean([r[3] for r in results])))
 
@@ -276,7 +287,8 @@ def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]]
     for (notebook, kind, method, switches), members in tqdm(groups.items(), desc="probes", disable=not progress):
         to_run = [s for s in members if not result_path(run_key(s)).exists()]
         if to_run and (kind, method, switches) not in probes:
-            probes[kind, method, switches] = probe_run(to_run[0], episodes=probe_episodes, copies=copies)
+            probes[kind, method, switches] = probe_run(to_run[0], episodes=probe_episodes, copies=copies,
+                                                       cores=cores)
         probe = probes[kind, method, switches] if to_run else Probe(*[math.nan] * 4)
         limit_steps = max(probe.limit_steps_per_episode, probe.steps_per_episode)
         eval_episodes = [evaluation_episodes(s) for s in to_run]

@@ -188,6 +188,12 @@ def as_frame(result: pd.DataFrame | Mapping[str, Any]) -> pd.DataFrame:
     raise TypeError(f"run function must return a pandas DataFrame or a dict, got {type(result).__name__}")
 
 
+def worker_threads(workers: int, cores: int | None = None) -> int:
+    """Math-library threads of each of ``workers`` local workers sharing ``cores`` (default:
+    ``os.cpu_count()``): an equal share, at least one."""
+    return max(1, (cores or os.cpu_count() or 1) // workers)
+
+
 def limit_threads(threads: int) -> None:
     """Limit this process's math-library and torch threads so workers do not oversubscribe cores."""
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -235,7 +241,7 @@ def run_local(units: Sequence[Unit], fn: Callable, record: Record, progress: Pro
     refused at submission included. Ctrl-C (or any exception in the driver) kills the workers
     before it propagates.
     """
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads = worker_threads(workers)
     context = multiprocessing.get_context("spawn")
 
     def new_pool() -> ProcessPoolExecutor:
