@@ -51,7 +51,7 @@ TABLES = ("table2_dataset", "scenarios", "dataset_states", "table5_cities", "tab
           "table7_city_methods", "table8_ablation", "fig2_scenarios", "generalization", "convergence_episodes",
           "runs", "collapse", "performance_profiles", "spatial_holdout", "budget_curve", "deviations",
           "one_switch_deviations", "mechanism_memory", "mechanism_information", "mechanism_dynamics",
-          "mechanism_fair_baselines", "mechanism_budget", "mechanism_findings")
+          "mechanism_fair_baselines", "mechanism_fair_baselines_selected", "mechanism_budget", "mechanism_findings")
 FIGURES = ("fig_city_networks", "fig2_scenarios", "fig3_learning_curves", "fig4_paths", "fig_performance_profiles",
            "fig_budget_curve")
 

@@ -9,7 +9,7 @@ import pytest
 from unav_core.env import NavEnv, NavVectorEnv
 from unav_core.env.config import ROAD_FEATURES
 from unav_core.tasks.scenario_types import SCENARIOS, scenario_code
-from unav_core.world_building import ENV_ID, load_world, make_env
+from unav_core.world_building import ENV_ID, EventRates, load_world, make_env
 
 F = {name: i for i, name in enumerate(ROAD_FEATURES)}
 
@@ -34,6 +34,20 @@ def test_world_from_sumo_traffic_and_events():
             collisions += int(ep["collision"].sum())
             episodes += int(ep["done"].sum())
     assert seen > 0 and collisions > 0 and episodes > collisions
+
+
+def test_event_rates_multiply_the_events_and_keep_the_tasks():
+    today = load_world("erbil", radius_m=800.0, profile="smoke")
+    busy = load_world("erbil", radius_m=800.0, profile="smoke", rates=EventRates(3.0, 10.0))
+    np.testing.assert_array_equal(busy.tasks.start, today.tasks.start)
+    np.testing.assert_array_equal(busy.tasks.goal, today.tasks.goal)
+    np.testing.assert_array_equal(busy.tasks.raw_o, today.tasks.raw_o)  # tasks drawn under today's events
+    obstacles = [(w.events[0].obstacle != 0).mean() for w in (today, busy)]
+    closed = [w.events[0].closed.mean() for w in (today, busy)]
+    assert 2.0 < obstacles[1] / obstacles[0] < 4.0  # about 3x the road-time under an obstacle
+    assert closed[1] > 3.0 * closed[0]
+    with pytest.raises(ValueError, match="closure_multiplier"):
+        EventRates(closure_multiplier=-1.0)
 
 
 def test_unknown_city_is_a_clear_error():

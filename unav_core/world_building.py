@@ -13,19 +13,20 @@ registers ``IraqiUNav-v0``::
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium as gym
 
 from .config import get_profile
 from .env import NavEnv, NavVectorEnv, NavWorld
-from .maps.graph import load_city_graph
+from .maps.graph import RoadGraph, load_city_graph
 from .tasks.difficulty import DifficultyConfig, event_occupancy
 from .tasks.scenario_types import SCENARIOS
 from .tasks.scenarios import load_task_set
-from .traffic import load_traffic
+from .traffic import TrafficSeries, load_traffic
 from .traffic.events import EventsConfig, EventTimeline, sample_events
+from .validation import check_fields
 
 WORLD_SEED = 0
 """Seed of every city's SUMO demand, events and task set (shared by all runs of all methods):
@@ -35,30 +36,68 @@ ENV_ID = "IraqiUNav-v0"
 """The gymnasium id of the navigation env."""
 
 
+@dataclass(frozen=True)
+class EventRates:
+    """Multipliers of every scenario's event rates: the dynamics ladder's levels (issue 21).
+
+    The world's episodes run under events sampled at each multiplier times each scenario's own rate
+    scales; its task set stays the one drawn under today's events, so every level drives the same
+    tasks (run-config section ``events``).
+
+    Parameters
+    ----------
+    obstacle_multiplier
+        Times every scenario's ``obstacle_rate_scale`` (dynamic obstacles).
+    closure_multiplier
+        Times every scenario's ``closure_rate_scale`` (the events model's road closures; the
+        ``road_closures`` scenario's closures on the route are placed by the env and unchanged).
+    """
+
+    obstacle_multiplier: float = 1.0
+    closure_multiplier: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_fields(self, non_negative=("obstacle_multiplier", "closure_multiplier"))
+
+
+TODAYS_RATES = EventRates()
+"""No multiplier: every scenario's events at its own rates (the study's world)."""
+
+
 def load_world(city: str, *, radius_m: float | None = None, profile: str = "quick", seed: int = WORLD_SEED,
-               difficulty: DifficultyConfig | None = None) -> NavWorld:
+               difficulty: DifficultyConfig | None = None, rates: EventRates = TODAYS_RATES) -> NavWorld:
     """Build the world of ``city``: graph, SUMO traffic per level, events per scenario, tasks.
 
     Uses :func:`unav_core.traffic.load_traffic` (both levels, ``profile.sumo_seconds``),
-    :func:`unav_core.traffic.events.sample_events` (per scenario, with its rate multipliers) and
-    :func:`unav_core.tasks.scenarios.load_task_set` (``profile.n_tasks``, ``profile.n_eval_tasks``);
-    all cached on disk. ``radius_m`` defaults to the profile's.
+    :func:`unav_core.traffic.events.sample_events` (per scenario, with its rate multipliers, times
+    ``rates``) and :func:`unav_core.tasks.scenarios.load_task_set` (``profile.n_tasks``,
+    ``profile.n_eval_tasks``; drawn under today's events whatever ``rates``); all cached on disk.
+    ``radius_m`` defaults to the profile's.
     """
     prof = get_profile(profile)
     graph, _ = load_city_graph(city, radius_m=radius_m if radius_m is not None else prof.radius_m)
     traffic = {lv: load_traffic(graph, lv, sim_seconds=prof.sumo_seconds, seed=seed)
                for lv in sorted({s.traffic_level for s in SCENARIOS})}
+    today = _events(graph, traffic, TODAYS_RATES, seed)
+    tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks,
+                          horizon_s=traffic["offpeak"].horizon_s, seed=seed,
+                          occupancy={k: event_occupancy(ev) for k, ev in today.items()}, config=difficulty)
+    events = today if rates == TODAYS_RATES else _events(graph, traffic, rates, seed)
+    return NavWorld(graph, tasks, traffic=traffic, events=events)
+
+
+def _events(graph: RoadGraph, traffic: dict[str, TrafficSeries], rates: EventRates,
+            seed: int) -> dict[str, EventTimeline]:
+    """Each scenario's event timelines at its rate scales times ``rates`` (one sampling per
+    distinct condition, shared by the scenarios that have it)."""
     by_condition: dict[tuple, EventTimeline] = {}
     for sc in SCENARIOS:
         if sc.condition not in by_condition:
-            cfg = replace(EventsConfig(), obstacle_rate_scale=sc.obstacle_rate_scale,
-                          closure_rate_scale=sc.closure_rate_scale, minor_rate_scale=sc.minor_rate_scale)
+            cfg = replace(EventsConfig(), obstacle_rate_scale=sc.obstacle_rate_scale * rates.obstacle_multiplier,
+                          closure_rate_scale=sc.closure_rate_scale * rates.closure_multiplier,
+                          minor_rate_scale=sc.minor_rate_scale)
             by_condition[sc.condition] = sample_events(graph, traffic[sc.traffic_level], config=cfg, seed=seed)
-    events = {sc.key: by_condition[sc.condition] for sc in SCENARIOS}
-    tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks,
-                          horizon_s=traffic["offpeak"].horizon_s, seed=seed,
-                          occupancy={k: event_occupancy(ev) for k, ev in events.items()}, config=difficulty)
-    return NavWorld(graph, tasks, traffic=traffic, events=events)
+    return {sc.key: by_condition[sc.condition] for sc in SCENARIOS}
 
 
 def make_env(*, world: NavWorld | None = None, city: str | None = None, radius_m: float | None = None,

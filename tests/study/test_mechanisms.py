@@ -16,6 +16,8 @@ from unav_core.report.tables.mechanism_tables import (
     finding_sentence,
     mechanism_figure,
     mechanism_table,
+    selection_sentence,
+    selection_table,
 )
 from unav_core.study.grid import run_key
 from unav_core.study.mechanisms import (
@@ -50,7 +52,7 @@ def test_every_condition_validates_and_changes_the_run_key(key):
     for cond in ladder.conditions[1:]:
         for method in set(ladder.methods_of(cond)) & set(ladder.methods_of(ref)):
             a = [s for s in specs if s.method == method and s.overrides.items() >= cond.overrides.items()]
-            b = [s for s in specs if s.method == method and not (set(s.overrides) & set(cond.overrides))]
+            b = [s for s in specs if s.method == method and dict(s.overrides) == dict(ref.overrides)]
             assert a and b and run_key(a[0]) != run_key(b[0])
             assert build_configs(get_method(method), QUICK, overrides=a[0].overrides) != \
                 build_configs(get_method(method), QUICK, overrides=b[0].overrides)
@@ -76,6 +78,20 @@ def test_within_a_ladder_every_condition_trains_at_one_scale(key):
 
 def _frame(spec) -> pd.DataFrame:
     return pd.DataFrame({"method": [spec.method], "overrides": [json.dumps(dict(spec.overrides), sort_keys=True)]})
+
+
+def test_the_dynamics_ladder_crosses_three_rate_levels_with_and_without_a_time_cost():
+    ladder = get_ladder("dynamics")
+    assert len(ladder.conditions) == 6
+    levels = set()
+    for cond in ladder.conditions:
+        configs = build_configs(get_method("proposed"), QUICK, overrides=cond.overrides)
+        levels.add((configs.events.obstacle_multiplier, configs.events.closure_multiplier))
+        timed = configs.reward.time_cost_per_s > 0
+        assert timed == cond.label.endswith("+ time cost")
+        assert ({"astar", "astar_replan"} <= set(ladder.methods_of(cond))) != timed  # planners: per-step only
+    assert levels == {(1.0, 1.0), (3.0, 10.0), (10.0, 30.0)}
+    assert ladder.contrast == ("proposed", "astar")
 
 
 def test_the_budget_ladder_is_the_budget_curve():
@@ -137,6 +153,38 @@ def test_one_run_per_city_gives_no_interval_and_no_finding():
     assert row["p_better_success"] == pytest.approx(1.0) and np.isnan(row["p_better_success_lo"])
     assert row["difference"] == NO_DIFFERENCE
     assert "no finding — fewer than 2 runs per city" in finding_sentence(one)
+
+
+SELECT = Ladder("select", "Which configuration?", (Condition("defaults"), Condition("a", {}, ("ppo",)),
+                                                    Condition("b", {}, ("sac",))), ("ppo", "sac"),
+                select_on_validation=True)
+
+
+def _selection_episodes(runs: dict[tuple[str, str], tuple[list[int], list[int]]]) -> pd.DataFrame:
+    frames = [_episodes(cond, seed, k).assign(method=method, eval_set=eval_set)
+              for (method, cond), sets in runs.items()
+              for eval_set, successes in zip(("validation", "held_out"), sets) for seed, k in enumerate(successes)]
+    return pd.concat(frames, ignore_index=True)
+
+
+def test_the_selection_reads_validation_only_then_reports_held_out():
+    episodes = _selection_episodes({
+        ("ppo", "defaults"): ([1, 1, 1], [1, 1, 2]), ("ppo", "a"): ([3, 3, 3], [3, 4, 4]),
+        # b wins on the held-out tasks but loses on validation: a held-out selection would pick it
+        ("sac", "defaults"): ([2, 2, 2], [1, 1, 1]), ("sac", "b"): ([1, 1, 1], [4, 4, 4])})
+    selected = selection_table(episodes, SELECT)
+    table = selected.set_index("method")
+    assert table.loc["ppo", "condition"] == "a" and table.loc["sac", "condition"] == "defaults"
+    assert table.loc["ppo", "validation_success_pct"] == pytest.approx(75.0)
+    assert table.loc["ppo", "success_rate_pct"] == pytest.approx(100 * 11 / 12)  # IQM of 3 runs = their mean
+    assert table.loc["ppo", "difference"] == BETTER and table.loc["sac", "difference"] == NO_DIFFERENCE
+    assert table.loc["sac", "success_rate_pct"] == pytest.approx(25.0)
+    sentence = selection_sentence(selected)
+    assert "lowest after selection: SAC, below PPO" in sentence and "(n=3)" in sentence
+    tie = _selection_episodes({("ppo", "defaults"): ([2, 2, 2], [1, 1, 1]), ("ppo", "a"): ([2, 2, 2], [4, 4, 4])})
+    assert selection_table(tie, SELECT).loc[0, "condition"] == "defaults"  # a tie keeps the first in ladder order
+    with pytest.raises(ValueError, match="no validation episodes"):
+        selection_table(episodes[episodes["eval_set"] == "held_out"], SELECT)
 
 
 def test_a_table_without_its_reference_is_refused():

@@ -103,7 +103,7 @@ def test_overrides_reach_the_configs_and_the_run_key():
 
 @pytest.mark.parametrize(("overrides", "message"), [
     ({"ppo.learnin_rate": 1e-4}, "PPOConfig has no field 'learnin_rate'.*allowed: use_lstm, learning_rate"),
-    ({"sac.learning_rate": 1e-4}, "unknown config section 'sac'; this run has curriculum, env, ppo"),
+    ({"sac.learning_rate": 1e-4}, "unknown config section 'sac'; this run has curriculum, env, events, ppo"),
     ({"learning_rate": 1e-4}, "unknown config section 'learning_rate'"),
     ({"curriculum.threshold": 1.5}, "'curriculum.threshold' = 1.5: CurriculumConfig.threshold must be in"),
     ({"ppo.use_lstm": 1}, "'ppo.use_lstm' = 1: expected bool"),

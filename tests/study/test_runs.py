@@ -51,6 +51,29 @@ def test_each_method_is_evaluated_with_its_own_reward(tiny, monkeypatch):
     assert out["train_budget_episodes"].iloc[0] == 40 and out["train_episodes"].iloc[0] >= 40
 
 
+def test_a_validation_split_is_kept_out_of_training_and_evaluated_after_it(tiny):
+    spec = RunSpec("train_eval", "ppo", "erbil", 0, ("congestion",), "tiny",
+                   overrides={"sampler.validation_per_scenario": 2})
+    tasks = tiny.world("erbil").tasks
+    validation = runs.validation_tasks(tasks, 2)
+    assert len(validation) == 2 * 6 and set(tasks.split[validation]) == {"train"}
+    trained_on = runs.training_env(spec, runs.run_configs(spec)).sampler.indices
+    assert not set(validation) & set(trained_on)
+    assert len(trained_on) + len(validation) == len(tasks.indices(split="train"))
+    out = runs.run_spec(spec)
+    assert (out["eval_set"] == "validation").sum() == len(validation)
+    assert len(out) == runs.evaluation_episodes(spec)
+
+
+def test_event_rate_overrides_reach_the_world_a_run_drives(tiny):
+    today = RunSpec("plan_eval", "astar", "erbil", 0, (), "tiny")
+    busy = replace(today, overrides={"events.obstacle_multiplier": 10.0, "events.closure_multiplier": 30.0})
+    assert tiny.world("erbil", runs.run_configs(busy).events) is not tiny.world("erbil")
+    a, b = runs.run_spec(today), runs.run_spec(busy)
+    assert len(a) == len(b) == runs.evaluation_episodes(busy)  # the same tasks
+    assert b["collision"].mean() > a["collision"].mean()  # the static plan meets ten times the obstacles
+
+
 def test_leave_one_city_out_trains_on_the_other_cities_and_evaluates_on_the_held_out_one(tiny):
     spec = RunSpec("loco", "proposed", "erbil", 0, ("congestion",), "tiny")
     env = runs.training_env(spec, runs.run_configs(spec))

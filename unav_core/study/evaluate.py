@@ -79,7 +79,7 @@ def held_out_tasks(world: NavWorld, *, scenarios: Sequence[str] | None = None, m
         idx = world.tasks.indices(split="eval", scenario=key)[:max_tasks]
         keys += [key] * len(idx)
         chunks.append(idx)
-    return keys, np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.int64)
+    return keys, np.concatenate(chunks)
 
 
 def path_ratios(episodes: pd.DataFrame) -> pd.Series:

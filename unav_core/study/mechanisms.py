@@ -15,9 +15,9 @@ fair. The budget ladder is the budget curve (``budget`` runs, :func:`~unav_core.
 at the profile's budget. A smaller crop of the city (issue 21 suggests 2.5 km) is *not* possible
 here: the study area is a property of the profile (``Profile.radius_m``), not an override.
 
-Not yet buildable: the dynamics ladder's obstacle / closure rate levels (×3 / ×10, ×10 / ×30)
-need the world's events re-sampled, and a world is built per (city, profile) only
-(:func:`unav_core.world_building.load_world`); the ladder holds its time-cost conditions only.
+The dynamics ladder's rate levels re-sample a world's events at multiplied rates (run-config
+section ``events``, :class:`~unav_core.world_building.EventRates`) on the same task set; its
+planners run in the per-step conditions (a time cost changes no planner's route).
 """
 
 from __future__ import annotations
@@ -44,6 +44,12 @@ QUICK_LADDER_SEEDS = 3
 SMOKE_CONDITIONS = 2
 """Conditions of each ladder in the ``smoke`` profile (the reference and the next): the smoke run
 exercises every ladder's code path in minutes; its numbers are no finding."""
+VALIDATION_PER_SCENARIO = 10
+"""Training tasks per scenario the fair-baselines ladder keeps out of training to select its
+configurations on (60 of the city's training tasks; a few per cent of them in every profile)."""
+RATE_LEVELS = ((1.0, 1.0), (3.0, 10.0), (10.0, 30.0))
+"""The dynamics ladder's (obstacle, closure) rate multipliers (issue 21: today's, ×3 / ×10, ×10 / ×30),
+:class:`~unav_core.world_building.EventRates`."""
 TIME_COST_PER_S = 0.005
 """``reward.time_cost_per_s`` of the dynamics ladder: the step cost (0.05) per 10 s, so a typical
 road (10–20 s) costs once or twice a step; chosen from the reward's own scale, not from results."""
@@ -87,6 +93,11 @@ class Ladder:
     contrast
         ``(a, b)``: also compare method ``a`` with method ``b`` within each condition that trains
         both (the memory ladder: the LSTM against the memoryless policy).
+    select_on_validation
+        Every condition keeps a validation split out of training
+        (``sampler.validation_per_scenario``); each method's configuration is chosen on it
+        (:func:`~unav_core.report.tables.mechanism_tables.selection_table`), never on the
+        held-out tasks the tables report.
     """
 
     key: str
@@ -96,6 +107,7 @@ class Ladder:
     kind: str = "train_eval"
     compare_within: bool = True
     contrast: tuple[str, str] | None = None
+    select_on_validation: bool = False
 
     def __post_init__(self) -> None:
         labels = [c.label for c in self.conditions]
@@ -141,21 +153,29 @@ def _information() -> Ladder:
 def _dynamics() -> Ladder:
     planners = ("astar", "astar_replan")
     learners = ("proposed", "no_lstm", "no_curriculum")
-    return Ladder("dynamics", "Does a per-second time cost (congestion in the return) change who wins?", (
-        Condition("today's rates, per-step reward", {}, learners + planners),
-        Condition("today's rates, + time cost", {"reward.time_cost_per_s": TIME_COST_PER_S}),
-    ), learners)
+    conditions = []
+    for obstacles, closures in RATE_LEVELS:
+        rates = ({} if (obstacles, closures) == (1.0, 1.0) else
+                 {"events.obstacle_multiplier": obstacles, "events.closure_multiplier": closures})
+        level = f"obstacles x{obstacles:g}, closures x{closures:g}" if rates else "today's rates"
+        conditions += [Condition(f"{level}, per-step reward", rates, learners + planners),
+                       Condition(f"{level}, + time cost", {**rates, "reward.time_cost_per_s": TIME_COST_PER_S})]
+    return Ladder("dynamics", "Where, as obstacles and closures grow and time costs, does static A* fall below "
+                  "the learners?", tuple(conditions), learners, contrast=("proposed", "astar"))
 
 
 def _fair_baselines() -> Ladder:
+    held = {"sampler.validation_per_scenario": VALIDATION_PER_SCENARIO}
     grid = [(lr, ent) for lr in (1e-4, 1e-3) for ent in (0.003, 0.03)]  # around the defaults 3e-4, 0.01
-    ppo = tuple(Condition(f"PPO-family lr {lr:g}, ent {ent:g}", {"ppo.learning_rate": lr, "ppo.ent_coef": ent},
-                          ("ppo", "ppo_lstm", ENGINEERED)) for lr, ent in grid)
+    ppo = tuple(Condition(f"PPO-family lr {lr:g}, ent {ent:g}",
+                          {**held, "ppo.learning_rate": lr, "ppo.ent_coef": ent}, ("ppo", "ppo_lstm", ENGINEERED))
+                for lr, ent in grid)
     sac = tuple(Condition(f"SAC lr {lr:g}, target entropy x{te:g}",
-                          {"sac.learning_rate": lr, "sac.target_entropy_scale": te}, ("sac",))
+                          {**held, "sac.learning_rate": lr, "sac.target_entropy_scale": te}, ("sac",))
                 for lr in (1e-4, 1e-3) for te in (0.2, 0.8))
     return Ladder("fair_baselines", "Is SAC worst at the same small tuning budget as every learner?",
-                  (Condition("defaults"),) + ppo + sac, ("ppo", "ppo_lstm", ENGINEERED, "sac"))
+                  (Condition("defaults", held),) + ppo + sac, ("ppo", "ppo_lstm", ENGINEERED, "sac"),
+                  select_on_validation=True)
 
 
 def _budget() -> Ladder:

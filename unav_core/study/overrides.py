@@ -9,6 +9,7 @@ section          config                                        what it sets
 ``sac``          :class:`~unav_core.agents.sac.SACConfig`      SAC learner (incl. ``net``)
 ``reward``       :class:`~unav_core.env.RewardConfig`          reward terms and schedule
 ``env``          :class:`~unav_core.env.EnvConfig`             the MDP's knobs
+``events``       :class:`~unav_core.world_building.EventRates`  event rate multipliers
 ``curriculum``   :class:`~unav_core.tasks.curriculum.CurriculumConfig`  Eq. 10, 27–28
 ``sampler``      :class:`SamplerConfig`                        which goals training draws
 ``train``        :class:`~unav_core.agents.train.TrainConfig`  episodes, checkpoints
@@ -36,6 +37,7 @@ from ..config import Profile
 from ..env import EnvConfig, RewardConfig
 from ..tasks.curriculum import CurriculumConfig
 from ..validation import check_fields
+from ..world_building import EventRates
 from .methods import PLANNER_KINDS, Method
 
 
@@ -51,13 +53,19 @@ class SamplerConfig:
     difficulty_weights
         Weights of the four terms of D(g) (Eq. 7) the curriculum orders tasks by; ``None``
         keeps the world's (equal weights); ``(1, 0, 0, 0)`` is Table 8's distance-only variant.
+    validation_per_scenario
+        Training tasks of each scenario kept out of training as a validation split
+        (:func:`~unav_core.study.runs.validation_tasks`); a ``train_eval`` run is then also
+        evaluated on them (``eval_set="validation"``). 0 (default): none. The fair-baselines ladder
+        selects its configurations on it (issue 21), never on the held-out tasks.
     """
 
     kind: str = "curriculum"
     difficulty_weights: tuple[float, float, float, float] | None = None
+    validation_per_scenario: int = 0
 
     def __post_init__(self) -> None:
-        check_fields(self, choices={"kind": ("curriculum", "uniform")})
+        check_fields(self, non_negative=("validation_per_scenario",), choices={"kind": ("curriculum", "uniform")})
         w = self.difficulty_weights
         if w is not None:
             if len(w) != 4 or any(not float(x) >= 0 for x in w) or sum(w) <= 0:
@@ -73,13 +81,14 @@ class RunConfigs:
     learner: PPOConfig | SACConfig | None
     reward: RewardConfig
     env: EnvConfig
+    events: EventRates
     curriculum: CurriculumConfig
     sampler: SamplerConfig
     train: TrainConfig
 
 
 def _sections(method: Method, profile: Profile, seed: int) -> dict[str, Any]:
-    sections: dict[str, Any] = {"reward": RewardConfig(), "env": EnvConfig()}
+    sections: dict[str, Any] = {"reward": RewardConfig(), "env": EnvConfig(), "events": EventRates()}
     if method.builder in PLANNER_KINDS:
         return sections
     sections[method.builder] = PPOConfig() if method.builder == "ppo" else SACConfig()
@@ -104,7 +113,7 @@ def build_configs(method: Method, profile: Profile, *, seed: int = 0,
         for key, value in values.items():
             sections = _apply(sections, key, value, source)
     learner = sections.get(method.builder)
-    return RunConfigs(learner=learner, reward=sections["reward"], env=sections["env"],
+    return RunConfigs(learner=learner, reward=sections["reward"], env=sections["env"], events=sections["events"],
                       curriculum=sections.get("curriculum", CurriculumConfig()),
                       sampler=sections.get("sampler", SamplerConfig(kind="uniform")),
                       train=sections.get("train", TrainConfig()))

@@ -7,7 +7,8 @@ Run kinds (:data:`~unav_core.study.spec.RunKind`; one function each in :data:`RU
     evaluate it on the held-out tasks of every scenario of that city; the methods of
     :data:`TRANSFER_METHODS` are also evaluated on every other available city (the transfer
     matrix). On the budget curve's city and seeds the run keeps snapshots at the profile's
-    ``budget_checkpoints`` within its length.
+    ``budget_checkpoints`` within its length. With ``sampler.validation_per_scenario`` it trains
+    without its validation split and is evaluated on it too (``eval_set="validation"``).
 ``plan_eval``
     Evaluate a planner on the city's held-out tasks.
 ``loco``
@@ -57,6 +58,7 @@ from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
 from ..tasks.scenario_types import SCENARIOS
+from ..tasks.tasksets import TaskSet
 from .evaluate import evaluate_scenarios, held_out_tasks, run_episodes
 from .executors import Populations
 from .grid import RunSpec, run_key
@@ -175,10 +177,20 @@ def task_env(world: NavWorld, configs: RunConfigs, *, num_envs: int, indices: np
     training split), reward and env settings."""
     if configs.sampler.difficulty_weights is not None:
         world = world.with_tasks(world.tasks.reweighted(configs.sampler.difficulty_weights))
-    idx = world.tasks.indices(split="train") if indices is None else np.asarray(indices)
+    if indices is None:
+        idx = np.setdiff1d(world.tasks.indices(split="train"),
+                           validation_tasks(world.tasks, configs.sampler.validation_per_scenario))
+    else:
+        idx = np.asarray(indices)
     sampler = (CurriculumSampler(world.tasks, idx, config=configs.curriculum) if configs.sampler.kind == "curriculum"
                else UniformSampler(idx))
     return NavVectorEnv(num_envs, world=world, sampler=sampler, config=configs.env, reward=configs.reward)
+
+
+def validation_tasks(tasks: TaskSet, per_scenario: int) -> np.ndarray:
+    """The validation split: the first ``per_scenario`` training tasks of each scenario, kept out of
+    training (:func:`task_env`) and driven after it (``eval_set="validation"``); empty for 0."""
+    return np.concatenate([tasks.indices(split="train", scenario=sc.key)[:per_scenario] for sc in SCENARIOS])
 
 
 def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorldVectorEnv:
@@ -191,8 +203,8 @@ def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorl
             raise ValueError(f"leave-one-city-out on {spec.city!r} needs another city with data; "
                              f"the {study.name!r} study has only {', '.join(study.cities)}")
         per = max(1, n // len(others))
-        return MultiWorldVectorEnv([task_env(study.world(c), configs, num_envs=per) for c in others])
-    world = study.world(spec.city)
+        return MultiWorldVectorEnv([task_env(study.world(c, configs.events), configs, num_envs=per) for c in others])
+    world = study.world(spec.city, configs.events)
     if spec.kind == "spatial":
         return task_env(world, configs, num_envs=n, indices=study.spatial_split(spec.city).train)
     return task_env(world, configs, num_envs=n)
@@ -254,7 +266,7 @@ class _Run:
     def evaluate(self, city: str, policy, *, mode: str = "greedy", eval_set: str = "held_out",
                  tasks: np.ndarray | None = None) -> pd.DataFrame:
         """Episodes of ``policy`` on ``city``'s held-out tasks of the spec's scenarios (or on ``tasks``)."""
-        spec, configs, w = self.spec, self.configs, self.study.world(city)
+        spec, configs, w = self.spec, self.configs, self.study.world(city, self.configs.events)
         if tasks is None:
             df = evaluate_scenarios(w, policy, scenarios=spec.scenarios or None,
                                     max_tasks=self.study.profile.n_eval_tasks, seed=spec.seed, config=configs.env,
@@ -274,7 +286,7 @@ RunOutput = tuple[list[pd.DataFrame], TrainResult | None]
 
 def _plan_eval(run: _Run) -> RunOutput:
     city = run.spec.city
-    return [run.evaluate(city, planner(run.spec.method, run.study.world(city)))], None
+    return [run.evaluate(city, planner(run.spec.method, run.study.world(city, run.configs.events)))], None
 
 
 def _train_eval(run: _Run) -> RunOutput:
@@ -284,6 +296,9 @@ def _train_eval(run: _Run) -> RunOutput:
               run.evaluate(spec.city, result.learner.policy(greedy=False, seed=spec.seed), mode="stochastic")]
     if spec.method in TRANSFER_METHODS:
         frames += [run.evaluate(c, run.greedy(result.learner)) for c in run.study.cities if c != spec.city]
+    if run.configs.sampler.validation_per_scenario:
+        tasks = validation_tasks(run.study.world(spec.city).tasks, run.configs.sampler.validation_per_scenario)
+        frames.append(run.evaluate(spec.city, run.greedy(result.learner), eval_set="validation", tasks=tasks))
     return frames, result
 
 
@@ -295,10 +310,15 @@ def _loco(run: _Run) -> RunOutput:
 def _spatial(run: _Run) -> RunOutput:
     spec = run.spec
     result = run.train()
-    split = run.study.spatial_split(spec.city)
-    n_tasks = run.study.profile.n_eval_tasks * len(SCENARIOS)  # as many as the held-out evaluation of every scenario
-    return [run.evaluate(spec.city, run.greedy(result.learner), eval_set=eval_set, tasks=tasks[:n_tasks])
-            for eval_set, tasks in (("unseen_area", split.test_matched), ("seen_area", split.seen_matched))], result
+    return [run.evaluate(spec.city, run.greedy(result.learner), eval_set=eval_set, tasks=tasks)
+            for eval_set, tasks in spatial_evaluation_tasks(run.study, spec.city)], result
+
+
+def spatial_evaluation_tasks(study: Study, city: str) -> tuple[tuple[str, np.ndarray], ...]:
+    """The two areas a ``spatial`` run is evaluated on (``eval_set``, task indices), each capped at
+    as many tasks as the held-out evaluation of every scenario."""
+    split, n_tasks = study.spatial_split(city), study.profile.n_eval_tasks * len(SCENARIOS)
+    return ("unseen_area", split.test_matched[:n_tasks]), ("seen_area", split.seen_matched[:n_tasks])
 
 
 def _budget(run: _Run) -> RunOutput:
@@ -342,10 +362,11 @@ def evaluation_episodes(spec: RunSpec) -> int:
 
     if spec.kind == "train_eval":
         others = [c for c in study.cities if c != spec.city] if spec.method in TRANSFER_METHODS else []
-        return 2 * held_out(spec.city) + sum(held_out(c) for c in others)
+        per_scenario = run_configs(spec).sampler.validation_per_scenario
+        return (2 * held_out(spec.city) + sum(held_out(c) for c in others)
+                + len(validation_tasks(study.world(spec.city).tasks, per_scenario)))
     if spec.kind == "spatial":
-        split, n_tasks = study.spatial_split(spec.city), study.profile.n_eval_tasks * len(SCENARIOS)
-        return len(split.test_matched[:n_tasks]) + len(split.seen_matched[:n_tasks])
+        return sum(len(tasks) for _, tasks in spatial_evaluation_tasks(study, spec.city))
     if spec.kind == "budget":
         return len(study.profile.budget_checkpoints) * held_out(spec.city)
     return held_out(spec.city)  # plan_eval, loco

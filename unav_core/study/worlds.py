@@ -18,7 +18,7 @@ from ..env import NavWorld
 from ..maps.dataset import load_study_graphs
 from ..tasks.holdout import SpatialSplit, spatial_split
 from ..tasks.scenario_types import SCENARIOS
-from ..world_building import WORLD_SEED, load_world
+from ..world_building import TODAYS_RATES, WORLD_SEED, EventRates, load_world
 
 
 @dataclass
@@ -38,7 +38,7 @@ class Study:
     profile: Profile
     cities: tuple[str, ...]
     no_data: dict[str, str]
-    _worlds: dict[str, NavWorld] = field(default_factory=dict, repr=False)
+    _worlds: dict[tuple[str, EventRates], NavWorld] = field(default_factory=dict, repr=False)
     _splits: dict[str, SpatialSplit] = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -58,8 +58,9 @@ class Study:
         """Keys of the six evaluation scenarios."""
         return tuple(s.key for s in SCENARIOS)
 
-    def world(self, city: str) -> NavWorld:
-        """The world of ``city`` (built on first use; cached in memory and on disk).
+    def world(self, city: str, rates: EventRates = TODAYS_RATES) -> NavWorld:
+        """The world of ``city`` with its events at ``rates`` (built on first use; cached in memory
+        and on disk).
 
         Raises
         ------
@@ -70,10 +71,10 @@ class Study:
             reason = self.no_data.get(city, "not one of the profile's cities")
             raise ValueError(f"{city!r} has no world in the {self.name!r} study ({reason}); "
                              f"available: {', '.join(self.cities) or 'none'}")
-        if city not in self._worlds:
-            self._worlds[city] = load_world(city, profile=self.name, radius_m=self.profile.radius_m,
-                                            seed=WORLD_SEED)
-        return self._worlds[city]
+        if (city, rates) not in self._worlds:
+            self._worlds[city, rates] = load_world(city, profile=self.name, radius_m=self.profile.radius_m,
+                                                   seed=WORLD_SEED, rates=rates)
+        return self._worlds[city, rates]
 
     def spatial_split(self, city: str) -> SpatialSplit:
         """The spatial hold-out of ``city``'s world (:func:`~unav_core.tasks.holdout.spatial_split`,

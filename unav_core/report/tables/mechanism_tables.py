@@ -142,6 +142,77 @@ def contrast_sentence(table: pd.DataFrame) -> str:
             f"{len(rows) - len(said[BETTER]) - len(said[WORSE])} of {len(rows)} conditions (n={n} runs each).")
 
 
+def selection_table(episodes: pd.DataFrame, ladder: Ladder) -> pd.DataFrame:
+    """Each method's configuration chosen on the validation split, its held-out success beside the defaults'.
+
+    Per method, the condition whose runs have the highest IQM greedy success on their
+    validation tasks (``eval_set="validation"``; the first in ladder order on a tie) is selected,
+    and only then read on the held-out tasks: IQM success with its CI, and P(a run of the
+    selection beats a run of the reference condition) by the :func:`difference` rule.
+
+    Raises
+    ------
+    ValueError
+        If the ladder does not select on validation or no run has validation episodes.
+    """
+    greedy = episodes[(episodes["eval_city"] == episodes["city"]) & (episodes["action_mode"] == "greedy")
+                      & episodes["condition"].notna()]
+    valid = greedy[greedy["eval_set"] == "validation"]
+    if not ladder.select_on_validation or valid.empty:
+        raise ValueError(f"selection_table({ladder.key!r}): no validation episodes (the ladder must select on "
+                         f"validation: Ladder.select_on_validation, sampler.validation_per_scenario > 0)")
+    val, held = _runs_with_condition(valid), _runs_with_condition(greedy[greedy["eval_set"] == "held_out"])
+    ref, rows, chosen_runs = ladder.reference.label, [], {}
+    for method in ladder.methods:
+        order = [c.label for c in ladder.conditions if method in ladder.methods_of(c)]
+        score = {c: stratified_bootstrap_ci(_by_city(g, "success_rate_pct"), confidence=CONFIDENCE).point
+                 for c, g in val[val["method"] == method].groupby("condition")}
+        if not score:
+            continue
+        chosen = max((c for c in order if c in score), key=lambda c: score[c])  # max keeps the first of ties
+        mine = held[(held["method"] == method) & (held["condition"] == chosen)]
+        row = _row(mine, held[(held["method"] == method) & (held["condition"] == ref)], chosen, method,
+                   is_reference=chosen == ref)
+        rows.append({**row, "validation_success_pct": score[chosen], "configurations": len(score)})
+        chosen_runs[method] = mine
+    table = pd.DataFrame(rows)
+    if len(table) >= 2:  # is the lowest selection below the next lowest? P(next beats lowest), the same rule
+        low, nxt = table.nsmallest(2, "success_rate_pct")["method"]
+        common = sorted(set(chosen_runs[low]["city"]) & set(chosen_runs[nxt]["city"]))
+        table.attrs["lowest"] = (low, nxt, *_p_better(chosen_runs[nxt], chosen_runs[low], common))
+    table.attrs.update(ladder=ladder.key, reference=ref,
+                       header=(f"Each method's configuration selected on its validation split (IQM validation "
+                               f"success, the first of ties), then read on the held-out tasks: IQM over runs, "
+                               f"{CONFIDENCE:.0%} city-stratified bootstrap CIs; P(better): a run of the selection "
+                               f"beats a run of '{ref}'."))
+    return table
+
+
+def selection_sentence(table: pd.DataFrame) -> str:
+    """One sentence on :func:`selection_table`: each method's selection and its held-out success,
+    and which method is lowest after selection."""
+    def state(r: pd.Series) -> str:
+        ci = format_interval(r["success_rate_pct"], r["success_rate_pct_lo"], r["success_rate_pct_hi"],
+                             int(r["n_runs"]), scale=1)
+        if r["condition"] == table.attrs["reference"]:
+            return f"{r['label']} keeps the defaults, {ci}"
+        versus = {BETTER: "better than", WORSE: "worse than", NO_DIFFERENCE: "no different from"}[r["difference"]]
+        return f"{r['label']} '{r['condition']}', {ci}, {versus} the defaults"
+
+    said = f"Selected on validation among {int(table['configurations'].max())} configurations at most: " + \
+        "; ".join(state(r) for _, r in table.iterrows())
+    if "lowest" not in table.attrs:
+        return said + "."
+    low, nxt, p, lo, hi = table.attrs["lowest"]
+    n = int(table["n_runs"].min())
+    if not np.isfinite(lo):
+        return (f"{said} — lowest after selection: {method_label(low)}, no interval against {method_label(nxt)} "
+                f"(fewer than {MIN_RUNS_PER_CITY} runs per city, n={n}).")
+    below = {BETTER: "below", WORSE: "above", NO_DIFFERENCE: "not distinguishable from"}[difference(lo, hi)]
+    return (f"{said} — lowest after selection: {method_label(low)}, {below} {method_label(nxt)} "
+            f"(P({method_label(nxt)} better) {format_interval(p, lo, hi, n, scale=1, digits=2)}).")
+
+
 def _runs_with_condition(held: pd.DataFrame) -> pd.DataFrame:
     frames = [per_run(g.drop(columns=["condition"])).assign(condition=c) for c, g in held.groupby("condition")]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["condition", "method"])
