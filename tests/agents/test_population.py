@@ -1,4 +1,4 @@
-"""Populations: a member trained with others equals the same seed trained alone."""
+"""Populations (SAC, PPO): a member trained with others equals the same seed trained alone."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from unav_core.agents.population import member_seeds, stack_members
+from unav_core.agents.ppo import PPO, PPOConfig
 from unav_core.agents.sac import SAC, SACConfig
 from unav_core.env import NavVectorEnv
 from unav_core.env.multi import MultiWorldVectorEnv
@@ -111,3 +112,93 @@ def test_bad_populations_are_refused(nav_world):
         stack_members([torch.nn.Linear(2, 3), torch.nn.Sequential(torch.nn.Linear(2, 3))])
     with pytest.raises(ValueError, match="seeds for 2 parts"):
         MultiWorldVectorEnv([_env(nav_world), _env(nav_world)]).reset(seed=[1, 2, 3])
+
+
+# ---------------------------------------------------------------------------------------------
+# PPO (rollout schedule)
+# ---------------------------------------------------------------------------------------------
+
+PPO_CONFIGS = {
+    "lstm": PPOConfig(rollout_steps=16, bptt_steps=8, batch_size=4),  # 4 minibatches of 4 sequences per epoch
+    "lstm_whole_rollout": PPOConfig(rollout_steps=16, bptt_steps=0, batch_size=4),
+    "mlp": PPOConfig(use_lstm=False, rollout_steps=16, batch_size=4),
+}
+
+
+def _drive_ppo(learner: PPO, env, seed, rounds: int) -> tuple[list, list[dict[str, torch.Tensor]]]:
+    """``rounds`` of one rollout and one update: the finished-episode infos of every rollout and the
+    network's parameters after every update."""
+    obs, _ = env.reset(seed=seed)
+    learner.start(obs)
+    infos, params = [], []
+    for _ in range(rounds):
+        infos.append(learner.collect(env))
+        learner.update()
+        params.append({k: v.detach().clone() for k, v in learner.net.state_dict().items()})
+    return infos, params
+
+
+@pytest.mark.parametrize("name", list(PPO_CONFIGS))
+def test_a_ppo_member_equals_the_same_seed_trained_alone(nav_world, name):
+    config, rounds = PPO_CONFIGS[name], 4
+    solo_learners = {s: PPO(_env(nav_world).single_observation_space, PER_MEMBER, config=config, seed=s)
+                     for s in SEEDS}
+    alone = {s: _drive_ppo(learner, _env(nav_world), s, rounds) for s, learner in solo_learners.items()}
+    pop_env = MultiWorldVectorEnv([_env(nav_world) for _ in SEEDS])
+    population = PPO(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
+    pop_infos, pop_params = _drive_ppo(population, pop_env, list(SEEDS), rounds)
+
+    finished = 0
+    for m, s in enumerate(SEEDS):
+        rows = slice(m * PER_MEMBER, (m + 1) * PER_MEMBER)
+        solo_infos, solo_params = alone[s]
+        # The episode log is bitwise identical rollout by rollout, step by step: same actions, same envs.
+        for solo_rollout, pop_rollout in zip(solo_infos, pop_infos, strict=True):
+            pop_steps = [step for step in pop_rollout if step["done"][rows].any()]
+            assert len(solo_rollout) == len(pop_steps)
+            for solo_step, pop_step in zip(solo_rollout, pop_steps):
+                for key, value in solo_step.items():
+                    np.testing.assert_array_equal(pop_step[key][rows], value, err_msg=key)
+                finished += int(solo_step["done"].sum())
+        # Every parameter after the first update to 1e-5, and after the last one too.
+        for which in (0, -1):
+            for key, solo in solo_params[which].items():
+                torch.testing.assert_close(pop_params[which][key][m:m + 1], solo, atol=1e-5, rtol=0, msg=key)
+        # The member taken out of the population is the solo learner's whole state (its checkpoint).
+        _assert_states_close(population.member(m).state_dict(), solo_learners[s].state_dict())
+    assert finished > 0  # the comparison covered finished episodes
+    assert not torch.equal(pop_params[-1]["actor.weight"][0], pop_params[-1]["actor.weight"][1])  # two runs
+
+
+def test_a_ppo_population_restored_from_its_members_continues_as_it_would_have(nav_world):
+    config = PPO_CONFIGS["lstm"]
+    pop_env = MultiWorldVectorEnv([_env(nav_world) for _ in SEEDS])
+    a = PPO(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
+    obs, _ = pop_env.reset(seed=list(SEEDS))
+    a.start(obs)
+    a.collect(pop_env)
+    a.update()
+    b = PPO(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
+    b.load_member_state_dicts([a.member_state_dict(m) for m in range(len(SEEDS))])
+    _assert_states_close(b.state_dict(), a.state_dict())
+
+
+def test_ppo_population_policy_acts_as_its_member_and_bad_populations_are_refused(nav_world):
+    env = _env(nav_world)
+    space = env.single_observation_space
+    population = PPO(space, 2 * PER_MEMBER, config=PPO_CONFIGS["lstm"], seed=SEEDS)
+    solo = PPO(space, PER_MEMBER, config=PPO_CONFIGS["lstm"], seed=SEEDS[1])
+    obs, _ = env.reset(seed=0)
+    for greedy in (True, False):
+        a = population.policy(greedy=greedy, member=1, seed=7).act(obs)
+        b = solo.policy(greedy=greedy, seed=7).act(obs)
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="member must be in"):
+        population.policy(member=2)
+    with pytest.raises(ValueError, match="multiple of the population size"):
+        PPO(space, 9, config=PPO_CONFIGS["lstm"], seed=SEEDS)
+    with pytest.raises(ValueError, match="episode schedule trains one learner"):
+        PPO(space, 2 * PER_MEMBER, config=PPOConfig(schedule="episode"), seed=SEEDS)
+    with pytest.raises(ValueError, match="different points of training"):
+        stale = solo.state_dict() | {"optimizer": solo.optimizer.state_dict() | {"steps": 3}}
+        population.load_member_state_dicts([population.member_state_dict(0), stale])

@@ -14,7 +14,6 @@ from unav_core.agents.nets import (
     ObsShapes,
     masked_entropy,
     masked_logits,
-    masked_lstm,
     sample_actions,
 )
 from unav_core.agents.optim import FlatAdam, optimizer_step
@@ -82,21 +81,19 @@ def test_masked_softmax_entropy_and_sampling_never_pick_invalid_actions():
 
 
 def _reference_minibatch(net, obs, prev_a, prev_r, keep, h0):
-    """Slow reference: ``nn.LSTMCell`` (the LSTM's weights) step by step over ``(L, B)``, the state
-    zeroed where ``keep`` is 0, then the heads; returns logits and values, ``(L, B, ...)``."""
+    """Slow reference: ``nn.LSTMCell``'s kernel (the LSTM's weights) step by step over ``(L, B)``, the
+    state zeroed where ``keep`` is 0, then the heads; returns logits and values, ``(L, B, ...)``."""
     L, B = keep.shape
-    cell = torch.nn.LSTMCell(net.lstm.input_size, net.lstm.hidden_size)
-    for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
-        setattr(cell, name, getattr(net.lstm, f"{name}_l0"))  # the same Parameter objects: gradients reach them
+    weights = (net.lstm.weight_ih[0], net.lstm.weight_hh[0], net.lstm.bias_ih[0], net.lstm.bias_hh[0])
     h, c = h0
     logits, values = [], []
     for t in range(L):
-        step_obs = {k: v[t] for k, v in obs.items()}
-        x = net.lstm_input(step_obs, prev_a[t], prev_r[t])
-        h, c = cell(x, (h * keep[t, :, None], c * keep[t, :, None]))
-        lg, v = net.heads(h, step_obs["action_mask"])
-        logits.append(lg)
-        values.append(v)
+        step_obs = {k: v[t].unsqueeze(0) for k, v in obs.items()}  # the network's one member
+        x = net.lstm_input(step_obs, prev_a[t].unsqueeze(0), prev_r[t].unsqueeze(0))[0]
+        h, c = torch.lstm_cell(x, (h * keep[t, :, None], c * keep[t, :, None]), *weights)
+        lg, v = net.heads(h.unsqueeze(0), step_obs["action_mask"])
+        logits.append(lg[0])
+        values.append(v[0])
     return torch.stack(logits), torch.stack(values)
 
 
@@ -135,8 +132,10 @@ def test_fast_replay_loss_and_gradients_equal_a_per_step_lstm_cell_loop():
     ref_loss = _loss(ref_logits.view(L * B, -1), ref_values.view(-1), action, torch.Generator().manual_seed(3))
     ref_grads = torch.autograd.grad(ref_loss, list(net.parameters()))
 
-    flat = {k: v.reshape(L * B, *v.shape[2:]) for k, v in obs.items()}  # time-major rows l·B + b
-    logits, values = net.replay(flat, prev_a.reshape(-1), prev_r.reshape(-1), keep, h0)
+    flat = {k: v.reshape(1, L * B, *v.shape[2:]) for k, v in obs.items()}  # one member, time-major rows l·B + b
+    logits, values = net.replay(flat, prev_a.reshape(1, -1), prev_r.reshape(1, -1), keep.unsqueeze(0),
+                                tuple(h.unsqueeze(0) for h in h0))
+    logits, values = logits[0], values[0]
     loss = _loss(logits, values, action, torch.Generator().manual_seed(3))
     grads = torch.autograd.grad(loss, list(net.parameters()))
 
@@ -145,25 +144,6 @@ def test_fast_replay_loss_and_gradients_equal_a_per_step_lstm_cell_loop():
     for (name, _), g, g_ref in zip(net.named_parameters(), grads, ref_grads):
         torch.testing.assert_close(g, g_ref, atol=1e-5, rtol=1e-5, msg=f"gradient of {name}")
     assert all(float(g.abs().max()) > 0 for g in grads)  # every parameter takes part
-
-
-def test_masked_lstm_resets_the_state_exactly_where_keep_is_zero():
-    torch.manual_seed(0)
-    lstm = torch.nn.LSTM(3, 4)
-    x = torch.randn(6, 2, 3)
-    keep = torch.ones(6, 2)
-    keep[2, 0] = 0.0  # sequence 0 starts an episode at step 2; sequence 1 never resets
-    h0 = (torch.randn(2, 4), torch.randn(2, 4))
-    with torch.no_grad():
-        out = masked_lstm(lstm, x, h0, keep)
-        out_other = masked_lstm(lstm, x, (h0[0] + 1.0, h0[1] - 1.0), keep)
-        from_zero, _ = lstm(x[2:, :1], (torch.zeros(1, 1, 4), torch.zeros(1, 1, 4)))
-        carried, _ = lstm(x[:, 1:], (h0[0][None, 1:], h0[1][None, 1:]))
-    torch.testing.assert_close(out[2:, :1], from_zero, atol=1e-6, rtol=1e-6)  # as a fresh nn.LSTM run
-    torch.testing.assert_close(out[:, 1:], carried, atol=1e-6, rtol=1e-6)
-    changed = (out_other - out).abs().amax(-1) > 1e-6
-    np.testing.assert_array_equal(changed[:, 0].numpy(), [True, True, False, False, False, False])
-    assert bool(changed[:, 1].all())
 
 
 def test_flat_adam_matches_torch_adam_and_clips_like_clip_grad_norm():
@@ -192,8 +172,8 @@ def test_flat_adam_matches_torch_adam_and_clips_like_clip_grad_norm():
 def test_lstm_input_is_eq_11():
     torch.manual_seed(0)
     net = ActorCritic(SHAPES, SMALL, use_lstm=True)
-    obs = _obs(2, torch.Generator().manual_seed(0))
-    x = net.lstm_input(obs, torch.tensor([2, -1]), torch.tensor([0.5, 0.0]))
+    obs = {k: v.unsqueeze(0) for k, v in _obs(2, torch.Generator().manual_seed(0)).items()}  # one member
+    x = net.lstm_input(obs, torch.tensor([[2, -1]]), torch.tensor([[0.5, 0.0]]))[0]
     n_feat = SMALL.state_dim + SMALL.goal_dim
     assert x.shape == (2, n_feat + SHAPES.n_actions + 1)
     np.testing.assert_array_equal(x[0, n_feat:].detach().numpy(), [0, 0, 1, 0, 0, 0.5])  # onehot(a=2), r=0.5

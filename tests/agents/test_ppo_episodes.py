@@ -33,7 +33,7 @@ class _Spy:
             return update(learner, episode)
 
         def spy_step(learner, logits, values, col, adv):
-            self.updates[-1]["minibatches"].append(len(adv))
+            self.updates[-1]["minibatches"].append(adv.shape[-1])  # (members, transitions)
             return step(learner, logits, values, col, adv)
 
         monkeypatch.setattr(PPO, "_update_episode", spy_update)
@@ -121,10 +121,11 @@ def _late_step_gradient_at_step_0(nav_world, bptt_steps: int) -> tuple[float, in
         ppo._finished = []
     replay = episode_replay(episode, bptt_steps, ppo._state_size)
     rows = replay.rows.clone().requires_grad_(True)
-    col = unpack(rows, ppo._layout, ppo.shapes)
-    logits, _ = ppo.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"], None, replay.h0)
+    col = {k: v.unsqueeze(0) for k, v in unpack(rows, ppo._layout, ppo.shapes).items()}  # the learner's one member
+    logits, _ = ppo.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"], None,
+                               tuple(h.unsqueeze(0) for h in replay.h0))
     last = replay.position[len(episode) - 1]
-    torch.log_softmax(logits[last], -1).max().backward()  # a loss at the episode's last step
+    torch.log_softmax(logits[0, last], -1).max().backward()  # a loss at the episode's last step
     first = replay.position[0]
     return float(rows.grad[first].abs().sum()), len(episode)
 
@@ -183,12 +184,12 @@ def test_replay_without_resets_equals_the_masked_lstm_replay():
     torch.manual_seed(0)
     net = ActorCritic(shapes, NetConfig(road_hidden=6, state_dim=8, goal_dim=3, core_dim=5), use_lstm=True)
     gen = torch.Generator().manual_seed(1)
-    obs = {"roads": torch.randn(L * B, 3, 4, generator=gen), "ego": torch.randn(L * B, 2, generator=gen),
-           "goal": torch.randn(L * B, 2, generator=gen), "action_mask": torch.ones(L * B, 4)}
-    prev_a, prev_r = torch.randint(-1, 4, (L * B,), generator=gen), torch.randn(L * B, generator=gen)
-    h0 = (torch.randn(B, 5, generator=gen), torch.randn(B, 5, generator=gen))
+    obs = {"roads": torch.randn(1, L * B, 3, 4, generator=gen), "ego": torch.randn(1, L * B, 2, generator=gen),
+           "goal": torch.randn(1, L * B, 2, generator=gen), "action_mask": torch.ones(1, L * B, 4)}
+    prev_a, prev_r = torch.randint(-1, 4, (1, L * B), generator=gen), torch.randn(1, L * B, generator=gen)
+    h0 = (torch.randn(1, B, 5, generator=gen), torch.randn(1, B, 5, generator=gen))
     results = []
-    for keep in (torch.ones(L, B), None):
+    for keep in (torch.ones(1, L, B), None):
         logits, values = net.replay(obs, prev_a, prev_r, keep, h0)
         loss = logits.pow(2).mean() + values.pow(2).mean()
         results.append((logits, values, torch.autograd.grad(loss, list(net.parameters()))))

@@ -18,6 +18,7 @@ from unav_core.tasks.curriculum import CurriculumSampler
 
 SEEDS = (3, 5, 8)
 LEARNER = SACConfig(learning_starts=128, gradient_steps=2, batch_size=32)
+LEARNERS = {"sac": LEARNER, "ppo_lstm": PPOConfig(rollout_steps=16, batch_size=4)}
 
 
 def _config(seed: int) -> TrainConfig:
@@ -41,7 +42,7 @@ def _assert_same_run(a, b, out_a, out_b, *, exact: bool):
                                   check_exact=True)
     pd.testing.assert_frame_equal(pd.read_parquet(out_a / "episodes.parquet"), a.log, check_exact=True)
     pd.testing.assert_frame_equal(pd.read_parquet(out_b / "episodes.parquet"), b.log, check_exact=True)
-    for net in ("actor", "q", "q_target"):
+    for net in ("actor", "q", "q_target") if isinstance(a.learner.config, SACConfig) else ("net",):
         for k, v in a.learner.state_dict()[net].items():
             w = b.learner.state_dict()[net][k]
             assert torch.equal(v, w) if exact else torch.allclose(v, w, atol=1e-5, rtol=0), (net, k)
@@ -49,7 +50,9 @@ def _assert_same_run(a, b, out_a, out_b, *, exact: bool):
     assert (out_a / "snapshot_30.pt").exists() and (out_b / "snapshot_30.pt").exists()
 
 
-def test_members_equal_their_seeds_trained_alone_and_a_killed_population_resumes(nav_world, tmp_path):
+@pytest.mark.parametrize("learner", list(LEARNERS))
+def test_members_equal_their_seeds_trained_alone_and_a_killed_population_resumes(nav_world, tmp_path, learner):
+    LEARNER = LEARNERS[learner]  # noqa: N806 (the module's name for the learner under test)
     alone = {s: train(_env(nav_world), LEARNER, config=_config(s), out_dir=tmp_path / "solo" / f"seed{s}",
                       evaluations=_member(nav_world, s, tmp_path).evaluations) for s in SEEDS}
     together = train_population([_member(nav_world, s, tmp_path / "pop") for s in SEEDS], LEARNER)
@@ -80,7 +83,7 @@ def test_members_equal_their_seeds_trained_alone_and_a_killed_population_resumes
 def test_bad_populations_are_clear_errors(nav_world, tmp_path):
     members = [_member(nav_world, s, tmp_path) for s in SEEDS[:2]]
     with pytest.raises(ValueError, match="does not train as a population"):
-        train_population(members, PPOConfig())
+        train_population(members, PPOConfig(schedule="episode"))
     with pytest.raises(ValueError, match="seeds must differ"):
         train_population([members[0], members[0]], LEARNER)
     other = Member(members[1].env, TrainConfig(total_episodes=10, seed=SEEDS[1]))

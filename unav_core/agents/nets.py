@@ -14,22 +14,20 @@ The networks are built from the environment's observation space only (``roads (K
   joins the slot's one-hop features at the road MLP's input: a two-level graph encoder whose
   messages flow from the roads ahead into the slot they lie beyond.
 * ψ(g) — :class:`GoalEncoder`: one layer over the goal features.
-* Core — LSTM (Eq. 12–17, the weights of a ``torch.nn.LSTM``) over x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}]
-  (Eq. 11), or for the memoryless ablation a tanh layer over [φ(s_t), ψ(g)].
+* Core — LSTM (Eq. 12–17, :class:`~unav_core.agents.lstm.MemberLSTM`) over
+  x_t = [φ(s_t), ψ(g), onehot(a_{t-1}), r_{t-1}] (Eq. 11), or for the memoryless ablation a tanh
+  layer over [φ(s_t), ψ(g)].
 * Heads — actor logits W_π h_t + b_π, softmax over the *valid* actions only (Eq. 18);
   critic W_v h_t + b_v (Eq. 19).
 
-Recurrent training replays each minibatch of sequences with one call of
-:func:`masked_lstm`, a hand-written LSTM over ``(L, B)`` with its own backward pass: the
-input projection of all steps is one matrix product, the state is zeroed at episode starts
-inside a sequence (a multiply by the ``keep`` mask, the same resets the rollout made), and
-the weight gradients are one matrix product each over all steps. Its results equal a
-per-step ``nn.LSTMCell`` loop with resets (tested to 1e-5).
+Members: every layer of :class:`ActorCritic` and :class:`GoalConditionedMLP` can hold several
+independent networks of one shape (:class:`EnsembleLinear` layers, one batched matrix product per
+layer for all of them): SAC's twin critics, and a population's members
+(:mod:`unav_core.agents.population`). :class:`ActorCritic` always has a member axis (a PPO learner
+alone is a population of one), so a learner and a population member run the same code.
 
-Optimisation: :class:`FlatAdam` keeps a learner's parameters and gradients in one flat
-buffer each, so Adam and the gradient-norm clip are a handful of vector operations per step.
-SAC's twin critics are one :class:`GoalConditionedMLP` with two members (:class:`EnsembleLinear`
-layers, one batched matrix product per layer for both).
+Optimisation: :class:`~unav_core.agents.optim.FlatAdam` keeps a learner's parameters and gradients
+in one flat buffer each, so Adam and the gradient-norm clip are a handful of vector operations per step.
 """
 
 from __future__ import annotations
@@ -42,6 +40,7 @@ import torch
 from torch import nn
 
 from ..env.config import LOCAL_MAP_FEATURES, ROAD_FEATURES
+from .lstm import MemberLSTM
 
 OBS_KEYS = ("roads", "ego", "goal", "action_mask")
 """Observation fields every learner reads (the env's ``Dict`` space, see CONTRACTS)."""
@@ -247,111 +246,6 @@ def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
     return -(p * logp.masked_fill(p == 0, 0.0)).sum(-1)
 
 
-class _MaskedLSTM(torch.autograd.Function):
-    """Eq. 12–17 over ``(L, B)`` steps with resets, forward and backward written out.
-
-    Inputs: ``x (L, B, I)``, ``h0, c0 (B, H)``, ``keep (L, B, 1)`` (0 zeroes the state before
-    that step), ``w_ih (4H, I)``, ``w_hh (4H, H)``, ``bias (4H,)`` (= b_ih + b_hh); gate order
-    i, f, g, o as in ``nn.LSTM``. Returns the hidden states ``(L, B, H)``. No gradient flows
-    to ``h0``, ``c0`` (truncated BPTT: the stored state is a constant) or ``keep``.
-
-    Both tanh of Eq. 15 and 17 are computed as tanh(z) = 2σ(2z) − 1: on AVX2 CPUs
-    ``torch.sigmoid`` runs 2–3× faster than ``torch.tanh`` (``benchmarks/bench_lstm.py``,
-    ``benchmarks/README.md``). The candidate's pre-activation is doubled in the weights, so one
-    sigmoid covers all four gates, and the cell state is carried doubled (c̃ = 2C, exact in
-    floating point), so tanh(C_t) = 2σ(c̃_t) − 1 costs a sigmoid and one fused multiply-add;
-    where tanh is as fast as sigmoid (AVX-512) that is one elementwise call more per step.
-    The results equal ``nn.LSTM``'s to float32 rounding (tested to 1e-5).
-    """
-
-    @staticmethod
-    def forward(ctx, x, h0, c0, keep, w_ih, w_hh, bias):
-        L, B, _ = x.shape
-        H = h0.shape[-1]
-        x_proj = torch.addmm(bias, x.reshape(L * B, -1), w_ih.T).view(L, B, 4 * H)  # x_t W_ih + b, all steps
-        x_proj[..., 2 * H:3 * H] *= 2  # g's pre-activation doubled: σ(2z) gives tanh(z) below
-        w_hh_scaled = w_hh.clone()
-        w_hh_scaled[2 * H:3 * H] *= 2
-        gates = torch.empty(L, B, 4 * H)  # activated i, f, g, o per step
-        state_in = torch.empty(L, B, 2, H)  # (h_{t−1}, 2C_{t−1}) entering step t, after the reset
-        state_out = torch.empty(L, B, 2, H)  # (h_t, 2C_t)
-        tanh_c = torch.empty(L, B, H)
-        pre = torch.empty(B, 4 * H)
-        minus_one = torch.tensor(-1.0)
-        state = torch.stack([h0, 2 * c0], dim=1)
-        steps = zip(keep.unsqueeze(-1).unbind(0), x_proj.unbind(0), state_in.unbind(0), gates.unbind(0),
-                    state_out.unbind(0), tanh_c.unbind(0))  # per-step views, made once
-        for keep_t, x_t, s_in, act, s_out, tanh_c_t in steps:
-            torch.mul(state, keep_t, out=s_in)
-            torch.addmm(x_t, s_in[:, 0], w_hh_scaled.T, out=pre)  # pre-activations of i, f, 2·g, o
-            torch.sigmoid(pre, out=act)  # Eq. 12–14: i_t, f_t, o_t; σ(2z_g) in g's slot
-            i, f, g, o = act.chunk(4, dim=-1)
-            torch.add(minus_one, g, alpha=2, out=g)  # Eq. 15: C̃_t = tanh(z_g) = 2σ(2z_g) − 1
-            c2 = torch.mul(f, s_in[:, 1], out=s_out[:, 1]).addcmul_(i, g, value=2)  # Eq. 16, doubled: 2C_t
-            torch.add(minus_one, torch.sigmoid(c2, out=tanh_c_t), alpha=2, out=tanh_c_t)  # tanh(C_t)
-            torch.mul(o, tanh_c_t, out=s_out[:, 0])  # Eq. 17: h_t = o_t ⊙ tanh(C_t)
-            state = s_out
-        ctx.save_for_backward(x, keep, w_ih, w_hh)
-        ctx.intermediates = gates, state_in, tanh_c
-        return state_out[:, :, 0].contiguous()
-
-    @staticmethod
-    def backward(ctx, grad_hs):
-        x, keep, w_ih, w_hh = ctx.saved_tensors
-        gates, state_in, tanh_c = ctx.intermediates
-        L, B, H = tanh_c.shape
-        i, f, g, o = gates.chunk(4, dim=-1)
-        # σ' = σ(1 − σ) for i, f, o; tanh' = 1 − tanh² for g; all steps at once, from the forward's values.
-        act_grad = gates * (1 - gates)
-        act_grad[..., 2 * H:3 * H] = 1 - g * g
-        act_grad = act_grad.view(L, B, 4, H)
-        # ∂C_t/∂(i, f, g)_t = (C̃_t, C_{t−1}, i_t), times the activation derivative: d pre = dC ⊙ this.
-        via_c = torch.stack([g, state_in[:, :, 1], i], dim=2).mul_(act_grad[:, :, :3])
-        via_c[:, :, 1] *= 0.5  # the carried cell state is 2C_{t−1}
-        via_h = tanh_c * act_grad[:, :, 3]  # ∂h_t/∂o_t ⊙ σ'
-        dh_dc = o * (1 - tanh_c * tanh_c)  # ∂h_t/∂C_t
-        forget = f * keep  # ∂C_t/∂C_{t−1} through f_t, zero across a reset
-        d_pre = torch.empty(L, B, 4, H)
-        dh, dc = torch.zeros(B, H), torch.zeros(B, H)
-        steps = zip(grad_hs.unbind(0), dh_dc.unbind(0), via_c.unbind(0), via_h.unbind(0), d_pre.unbind(0),
-                    keep.unbind(0), forget.unbind(0))  # per-step views, made once
-        for grad_h, dh_dc_t, via_c_t, via_h_t, d_pre_t, keep_t, forget_t in reversed(list(steps)):
-            dh = dh + grad_h
-            dc = dc.addcmul_(dh, dh_dc_t)
-            torch.mul(dc.unsqueeze(1), via_c_t, out=d_pre_t[:, :3])
-            torch.mul(dh, via_h_t, out=d_pre_t[:, 3])
-            dh = (d_pre_t.view(B, 4 * H) @ w_hh).mul_(keep_t)
-            dc = dc * forget_t
-        d_flat = d_pre.view(L * B, 4 * H)
-        grad_x = (d_flat @ w_ih).view_as(x) if ctx.needs_input_grad[0] else None
-        h_in = state_in[:, :, 0].reshape(L * B, H)
-        return grad_x, None, None, None, d_flat.T @ x.reshape(L * B, -1), d_flat.T @ h_in, d_flat.sum(0)
-
-
-def masked_lstm(lstm: nn.LSTM, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], keep: torch.Tensor
-                ) -> torch.Tensor:
-    """Run the one-layer ``lstm``'s cell over ``x (L, B, I)`` from ``state``, zeroing it where ``keep`` is 0.
-
-    Parameters
-    ----------
-    lstm
-        Holds the weights (``weight_ih_l0``, ``weight_hh_l0``, ``bias_ih_l0``, ``bias_hh_l0``).
-    x
-        Inputs, time-major.
-    state
-        ``(h0, c0)``, each ``(B, H)``: the state before step 0.
-    keep
-        ``(L, B)`` float, 0 where the state is reset to zero before the step (an episode start).
-
-    Returns
-    -------
-    torch.Tensor
-        ``(L, B, H)`` hidden states h_t.
-    """
-    return _MaskedLSTM.apply(x, state[0].detach(), state[1].detach(), keep.unsqueeze(-1), lstm.weight_ih_l0,
-                             lstm.weight_hh_l0, lstm.bias_ih_l0 + lstm.bias_hh_l0)
-
-
 class GoalConditionedMLP(nn.Module):
     """[φ(s), ψ(g)] → tanh layer → ``n_out`` outputs (SAC's actor logits or Q-value per action).
 
@@ -377,30 +271,31 @@ class GoalConditionedMLP(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """φ, ψ, a memory core (LSTM or MLP) and the actor/critic heads."""
+    """φ, ψ, a memory core (LSTM or MLP) and the actor/critic heads, for ``members`` independent networks.
 
-    def __init__(self, shapes: ObsShapes, cfg: NetConfig, *, use_lstm: bool):
+    Every input carries a leading member axis: observation fields ``(S, R, ...)`` (member ``s``'s
+    R rows), previous actions and rewards ``(S, R)``, LSTM states ``(S, R, H)``; member ``s``'s
+    outputs depend on its own parameters and rows only.
+    """
+
+    def __init__(self, shapes: ObsShapes, cfg: NetConfig, *, use_lstm: bool, members: int = 1):
         super().__init__()
-        self.shapes, self.cfg, self.use_lstm = shapes, cfg, use_lstm
-        self.phi = StateEncoder(shapes, cfg)
-        self.psi = GoalEncoder(shapes, cfg)
+        self.shapes, self.cfg, self.use_lstm, self.members = shapes, cfg, use_lstm, members
+        self.phi = StateEncoder(shapes, cfg, members=members)
+        self.psi = GoalEncoder(shapes, cfg, members=members)
         n_in = cfg.state_dim + cfg.goal_dim
         if use_lstm:
-            self.lstm = nn.LSTM(n_in + shapes.n_actions + 1, cfg.core_dim)  # Eq. 12–17
-            for name, p in self.lstm.named_parameters():
-                if "bias" in name:
-                    nn.init.zeros_(p)
-                else:
-                    nn.init.orthogonal_(p, 1.0)
+            self.lstm = MemberLSTM(members, n_in + shapes.n_actions + 1, cfg.core_dim)  # Eq. 12–17
         else:
-            self.mlp = nn.Sequential(_layer(n_in, cfg.core_dim), nn.Tanh())
-        self.actor = _layer(cfg.core_dim, shapes.n_actions, std=0.01)  # W_π, b_π (Eq. 18)
-        self.critic = _layer(cfg.core_dim, 1, std=1.0)  # W_v, b_v (Eq. 19)
+            self.mlp = nn.Sequential(_layer(n_in, cfg.core_dim, members=members), nn.Tanh())
+        self.actor = _layer(cfg.core_dim, shapes.n_actions, std=0.01, members=members)  # W_π, b_π (Eq. 18)
+        self.critic = _layer(cfg.core_dim, 1, std=1.0, members=members)  # W_v, b_v (Eq. 19)
 
     def initial_state(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Zero (h_0, c_0) for ``n`` envs (Algorithm 1, line 9); empty tensors without LSTM."""
+        """Zero (h_0, c_0), ``(S, n, H)`` each, for ``n`` envs per member (Algorithm 1, line 9); ``H = 0``
+        without LSTM."""
         size = self.cfg.core_dim if self.use_lstm else 0
-        return torch.zeros(1, n, size), torch.zeros(1, n, size)
+        return torch.zeros(self.members, n, size), torch.zeros(self.members, n, size)
 
     def lstm_input(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor,
                    prev_reward: torch.Tensor) -> torch.Tensor:
@@ -416,30 +311,12 @@ class ActorCritic(nn.Module):
         """Masked actor logits (Eq. 18) and critic value (Eq. 19) from the core output h_t."""
         return masked_logits(self.actor(h), mask), self.critic(h).squeeze(-1)
 
-    def lstm_step(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
-                  ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """One LSTM step written out (Eq. 12–17) with the weights of ``self.lstm``.
-
-        Numerically the cell ``nn.LSTM`` runs (gate order i, f, g, o), at a third of its
-        per-call cost for one step of a small batch; training replays use :func:`masked_lstm`.
-        """
-        h, c = state[0][0], state[1][0]
-        lstm = self.lstm
-        gates = x @ lstm.weight_ih_l0.T + lstm.bias_ih_l0 + h @ lstm.weight_hh_l0.T + lstm.bias_hh_l0
-        gi, gf, gc, go = gates.chunk(4, dim=-1)
-        i = torch.sigmoid(gi)  # Eq. 12: input gate
-        f = torch.sigmoid(gf)  # Eq. 13: forget gate
-        o = torch.sigmoid(go)  # Eq. 14: output gate
-        c_tilde = torch.tanh(gc)  # Eq. 15: candidate memory
-        c = f * c + i * c_tilde  # Eq. 16: C_t = f_t ⊙ C_{t-1} + i_t ⊙ C̃_t (the paper's "C_t ⊙ C_{t-1}" means f_t)
-        h = o * torch.tanh(c)  # Eq. 17
-        return h, (h.unsqueeze(0), c.unsqueeze(0))
-
     def step(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
              state: tuple[torch.Tensor, torch.Tensor]):
-        """One time step for a batch of envs: ``(logits, value, new_state)``."""
+        """One time step for every member's envs: ``(logits (S, n, |A|), value (S, n), new_state)``."""
         if self.use_lstm:
-            h, state = self.lstm_step(self.lstm_input(obs, prev_action, prev_reward), state)
+            h, c = self.lstm.step(self.lstm_input(obs, prev_action, prev_reward), *state)
+            state = (h, c)
         else:
             h = self.mlp(torch.cat([self.phi(obs), self.psi(obs)], dim=-1))
         logits, value = self.heads(h, obs["action_mask"])
@@ -447,28 +324,25 @@ class ActorCritic(nn.Module):
 
     def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
                keep: torch.Tensor | None, h0: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits and values of a minibatch of B sequences of L steps, the LSTM in one call.
+        """Logits ``(S, L·B, |A|)`` and values ``(S, L·B)`` of B sequences of L steps per member, the
+        LSTM in one call.
 
         Parameters
         ----------
         obs, prev_action, prev_reward
-            Inputs of the ``L·B`` minibatch steps, time-major: row ``l·B + b`` is step ``l`` of
-            sequence ``b``.
+            Inputs of each member's ``L·B`` minibatch steps, time-major: row ``l·B + b`` is step ``l``
+            of sequence ``b``.
         keep
-            ``(L, B)`` float: 0 where an episode starts inside a sequence (the state is reset
+            ``(S, L, B)`` float: 0 where an episode starts inside a sequence (the state is reset
             there, as in the rollout), else 1; row 0 is 1 (each sequence continues its stored
-            state); replayed by :func:`masked_lstm`. ``None``: no episode starts inside any
-            sequence (whole episodes, or pieces of one), replayed by ``nn.LSTM``'s own loop over
-            the same weights (several times faster on long sequences of a small batch).
+            state). ``None``: no episode starts inside any sequence (whole episodes, or pieces of
+            one), replayed by ``nn.LSTM``'s kernel (:meth:`~unav_core.agents.lstm.MemberLSTM.replay`).
         h0
-            ``(B, H)`` hidden and cell states stored at each sequence's first step (truncated BPTT).
+            ``(S, B, H)`` hidden and cell states stored at each sequence's first step (truncated BPTT).
         """
         if not self.use_lstm:
             return self.step(obs, prev_action, prev_reward, h0)[:2]
-        B = h0[0].shape[0]
-        x = self.lstm_input(obs, prev_action, prev_reward).view(-1, B, self.lstm.input_size)
-        if keep is None:
-            core = self.lstm(x, (h0[0].detach().unsqueeze(0), h0[1].detach().unsqueeze(0)))[0]
-        else:
-            core = masked_lstm(self.lstm, x, h0, keep)
-        return self.heads(core.reshape(x.shape[0] * B, -1), obs["action_mask"])
+        S, B = h0[0].shape[:2]
+        x = self.lstm_input(obs, prev_action, prev_reward).view(S, -1, B, self.lstm.input_size).transpose(0, 1)
+        core = self.lstm.replay(x, h0[0], h0[1], None if keep is None else keep.transpose(0, 1))
+        return self.heads(core.transpose(0, 1).reshape(S, x.shape[0] * B, -1), obs["action_mask"])

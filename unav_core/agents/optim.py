@@ -96,11 +96,20 @@ def flatten_parameters(params: list[nn.Parameter]) -> torch.Tensor:
     return flat
 
 
-def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str) -> None:
+def member_grad_norms(optimizer: FlatAdam, members: int) -> torch.Tensor:
+    """‖g_s‖ of each member's gradient ``(S,)``: every parameter holds the members' rows on its leading axis."""
+    squares = [p.grad.view(members, -1).pow(2).sum(1) for p in optimizer.params]
+    return torch.stack(squares).sum(0).sqrt()
+
+
+def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str,
+                   members: int = 0) -> None:
     """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
 
     With ``max_grad_norm`` the gradient is scaled by ``min(1, max_grad_norm / (‖g‖ + 1e-6))``
-    first (``torch.nn.utils.clip_grad_norm_``'s global-norm clip).
+    first (``torch.nn.utils.clip_grad_norm_``'s global-norm clip). With ``members`` > 0 the
+    parameters belong to that many members of a population (their rows on every parameter's
+    leading axis), and each member's gradient is clipped by its own norm, as it would be alone.
 
     Raises
     ------
@@ -111,9 +120,19 @@ def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: fl
         raise NonFiniteError(f"{what} is {loss.detach().item()}; the update was not applied")
     optimizer.zero_grad()
     loss.backward()
-    norm = float(torch.linalg.vector_norm(optimizer.grad))
-    if not np.isfinite(norm):
-        raise NonFiniteError(f"gradient norm of {what} is {norm}; the update was not applied")
-    if max_grad_norm is not None:
-        optimizer.grad.mul_(min(1.0, max_grad_norm / (norm + 1e-6)))
+    if members:
+        norms = member_grad_norms(optimizer, members)
+        if not bool(torch.isfinite(norms).all()):
+            raise NonFiniteError(f"gradient norm of {what} is {norms.tolist()} (per member); the update was not "
+                                 "applied")
+        if max_grad_norm is not None:
+            scale = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
+            for p in optimizer.params:
+                p.grad.mul_(scale.view(members, *[1] * (p.grad.ndim - 1)))
+    else:
+        norm = float(torch.linalg.vector_norm(optimizer.grad))
+        if not np.isfinite(norm):
+            raise NonFiniteError(f"gradient norm of {what} is {norm}; the update was not applied")
+        if max_grad_norm is not None:
+            optimizer.grad.mul_(min(1.0, max_grad_norm / (norm + 1e-6)))
     optimizer.step()

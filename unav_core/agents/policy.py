@@ -42,6 +42,9 @@ class PPOPolicy:
     """
 
     def __init__(self, net: ActorCritic, *, greedy: bool = False, seed: int = 0, reward_scale: float = 1.0):
+        if net.members != 1:
+            raise ValueError(f"PPOPolicy drives one network, this one has {net.members} members: take one "
+                             "with population.member_slice")
         self.net = copy.deepcopy(net).eval()
         self.greedy, self.reward_scale = greedy, reward_scale
         self.generator = torch.Generator().manual_seed(seed)
@@ -50,9 +53,9 @@ class PPOPolicy:
     def reset(self, num_envs: int) -> None:
         """Start fresh episodes in all ``num_envs`` envs."""
         self._n = num_envs
-        self._state = self.net.initial_state(num_envs)
-        self._prev_action = torch.full((num_envs,), -1, dtype=torch.int64)
-        self._prev_reward = torch.zeros(num_envs)
+        self._state = self.net.initial_state(num_envs)  # (1, n, H): the network's one member
+        self._prev_action = torch.full((1, num_envs), -1, dtype=torch.int64)
+        self._prev_reward = torch.zeros(1, num_envs)
 
     def act(self, obs: dict[str, np.ndarray], env: Any = None) -> np.ndarray:
         """Actions for all envs: sampled from, or the mode of, softmax over the valid actions."""
@@ -60,16 +63,16 @@ class PPOPolicy:
         if n != self._n:
             self.reset(n)
         with torch.no_grad():
-            logits, _, self._state = self.net.step(to_tensors(obs), self._prev_action, self._prev_reward,
-                                                   self._state)
-            action = logits.argmax(-1) if self.greedy else sample_actions(logits, self.generator)
+            member_obs = {k: v.unsqueeze(0) for k, v in to_tensors(obs).items()}
+            logits, _, self._state = self.net.step(member_obs, self._prev_action, self._prev_reward, self._state)
+            action = logits[0].argmax(-1) if self.greedy else sample_actions(logits[0], self.generator)
         self._last_action = action
         return action.numpy()
 
     def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
         """Feed back the step's reward; zero the state where episodes ended."""
-        keep = torch.from_numpy(~np.logical_or(terminated, truncated))
-        self._state = tuple(s * keep.view(1, -1, 1) for s in self._state)
+        keep = torch.from_numpy(~np.logical_or(terminated, truncated)).unsqueeze(0)
+        self._state = tuple(s * keep.unsqueeze(-1) for s in self._state)
         self._prev_action = torch.where(keep, self._last_action, -1)
         r = torch.as_tensor(reward, dtype=torch.float32) * self.reward_scale  # as in training
         self._prev_reward = torch.where(keep, r, 0.0)

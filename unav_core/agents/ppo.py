@@ -24,6 +24,16 @@ episode ends (Algorithm 1, line 9). The step limit is terminal for the learner (
 the final observation): the observation carries ``time_frac`` (time-aware PPO, Pardo et al. 2018);
 bootstrapping there would tell the critic that waiting out the clock leads on to more value.
 
+Population
+----------
+``PPO(..., seed=(s_0, …, s_{S−1}))`` trains S independent members at once (rollout schedule;
+:mod:`unav_core.agents.population`): the env's N rows are the members' N / S rows each, in member
+order; the network has a member axis (:class:`~unav_core.agents.nets.ActorCritic`), and each member
+has its own action stream, minibatch order, advantage normalisation and gradient-norm clip. The loss
+of a gradient step is the sum of the members' own losses over disjoint parameters, and Adam is
+elementwise, so each member takes the step it would take alone. A single seed is a population of
+one: the solo learner and a population member run the same code.
+
 Two update schedules (``PPOConfig.schedule``)
 ---------------------------------------------
 ``"rollout"`` (default; CleanRL's): the N envs step T times (``rollout_steps``), then one update
@@ -51,18 +61,16 @@ replay starts every episode from the zero state (:mod:`unav_core.agents.ppo_epis
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from ..validation import check_fields
 from .nets import (
     OBS_KEYS,
     ActorCritic,
-    NetConfig,
     ObsShapes,
     check_finite_reward,
     masked_entropy,
@@ -71,6 +79,8 @@ from .nets import (
 )
 from .optim import FlatAdam, optimizer_step
 from .policy import PPOPolicy
+from .population import by_member, member_flat, member_seeds, member_slice, stack_flats, stack_members
+from .ppo_config import SCHEDULES, PPOConfig
 from .ppo_episodes import (
     Episode,
     EpisodeStore,
@@ -82,187 +92,58 @@ from .ppo_episodes import (
     transition_columns,
     unpack,
 )
+from .ppo_loss import gae, ppo_loss
 
-SCHEDULES = ("rollout", "episode")
-"""Values of :attr:`PPOConfig.schedule`."""
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """PPO hyperparameters: the paper's where it gives them, else CleanRL's / the PPO paper's.
-
-    Parameters
-    ----------
-    use_lstm
-        Memory core: LSTM (Eq. 11–17) or a memoryless tanh layer (PPO, "without LSTM").
-    learning_rate
-        Adam step size: 3e-4 (paper, training configuration), constant.
-    gamma
-        Discount γ = 0.99 (paper).
-    schedule
-        ``"rollout"`` (default): one update per rollout of N envs × ``rollout_steps`` steps
-        (CleanRL). ``"episode"``: Algorithm 1's schedule, one update per finished episode on its
-        transitions (module docstring: the vectorised form and why it keeps Algorithm 1's ratio
-        of updates and gradient steps to episodes).
-    batch_size
-        Rollout schedule: the paper's "batch size 64" read as **sequences per minibatch** — a
-        sequence is ``bptt_steps`` consecutive steps of one env, so a minibatch holds
-        ``64 × bptt_steps`` transitions; a rollout of N envs has ``N × rollout_steps / bptt_steps``
-        sequences.
-    episode_minibatch
-        Episode schedule: transitions per minibatch, 64 (the paper's "batch size 64" read as
-        transitions).
-    rollout_steps
-        T, steps per env per rollout: 32 (CleanRL uses 128 with 8 envs; with 64 envs 32 keeps
-        a rollout at about 2,000 transitions and episodes last about 10–60 steps).
-    bptt_steps
-        L, the truncated-BPTT length: 8. Each sequence is replayed from the LSTM state
-        stored at its first step during the rollout (zeros after an episode start), with
-        the state reset at episode starts inside it. With 64 envs this gives 4 minibatches
-        per epoch, 16 gradient steps per rollout — CleanRL's ``ppo_atari_lstm`` ratio of
-        gradient steps to transitions (16 per 1,024) within a factor of two. ``0``: whole-episode
-        memory — under the episode schedule an episode is one sequence from its zero state; under
-        the rollout schedule a sequence is an env's whole rollout (L = T, reset where episodes
-        start; an episode cut by the rollout boundary starts from its stored state there), and a
-        minibatch of ``batch_size`` sequences holds ``batch_size × T`` transitions.
-    gae_lambda
-        λ of GAE (Eq. 22): 0.95 (PPO paper; CleanRL).
-    clip_coef
-        ε of Eq. 23: 0.2 (PPO paper; CleanRL ``ppo.py``).
-    update_epochs
-        Passes over each rollout (or episode): 4 (CleanRL).
-    ent_coef
-        C₂ of Eq. 26: 0.01 (PPO paper Atari; CleanRL).
-    vf_coef
-        C₁ of Eq. 26: 0.5 (CleanRL) on the plain squared error of Eq. 24.
-    max_grad_norm
-        Global gradient-norm clip: 0.5 (CleanRL).
-    norm_adv
-        Normalise advantages per minibatch (CleanRL); per episode under the episode schedule.
-    reward_scale
-        Rewards are multiplied by this before they enter GAE, the value target and the LSTM
-        input r_{t-1}: 0.1 maps the env's goal bonus and collision penalty (10) to 1, the
-        scale PPO's defaults assume (CleanRL clips Atari rewards to ±1). Measured on an
-        800 m Erbil crop: unscaled, the value loss dominates the shared network's gradient
-        and LSTM-PPO collapses to waiting; scaled, it learns (episode returns in the log
-        stay in the env's units).
-    net
-        Network sizes.
-    """
-
-    use_lstm: bool = True
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    schedule: str = "rollout"
-    batch_size: int = 64
-    episode_minibatch: int = 64
-    rollout_steps: int = 32
-    bptt_steps: int = 8
-    gae_lambda: float = 0.95
-    clip_coef: float = 0.2
-    update_epochs: int = 4
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    norm_adv: bool = True
-    reward_scale: float = 0.1
-    net: NetConfig = field(default_factory=NetConfig)
-
-    def __post_init__(self):
-        check_fields(self, positive=("learning_rate", "batch_size", "episode_minibatch", "rollout_steps",
-                                     "update_epochs", "max_grad_norm", "reward_scale"),
-                     unit=("gamma", "gae_lambda"), at_least={"bptt_steps": 0},
-                     choices={"schedule": SCHEDULES})
-        if self.bptt_steps and self.rollout_steps % self.bptt_steps:
-            raise ValueError(f"PPOConfig.rollout_steps ({self.rollout_steps}) must be a multiple of "
-                             f"bptt_steps ({self.bptt_steps}) (or set bptt_steps=0 for whole-episode memory)")
-
-    @property
-    def sequence_steps(self) -> int:
-        """L of the rollout schedule's sequences: ``bptt_steps``, or T for whole-episode memory."""
-        return self.bptt_steps or self.rollout_steps
-
-
-def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_value: torch.Tensor, *,
-        gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Generalised advantage estimation over a ``(T, N)`` rollout; returns ``(A_t, R̂_t)``.
-
-    ``dones[t]`` is 1 where the episode ended at step t (terminated, or at the step limit,
-    which is terminal for the learner: see the module docstring); ``next_value`` is V(s_T) of the state after
-    the rollout. The paper's Eq. 21–22 are the standard GAE of Schulman et al. (2016),
-    written here in its recursive form: the sum over l of (γλ)^l δ_{t+l}.
-    """
-    T = rewards.shape[0]
-    advantages = torch.zeros_like(rewards)
-    last = torch.zeros_like(next_value)
-    for t in reversed(range(T)):
-        v_next = next_value if t == T - 1 else values[t + 1]
-        nonterminal = 1.0 - dones[t]
-        delta = rewards[t] + gamma * v_next * nonterminal - values[t]  # Eq. 21: δ_t = R_t + γV(s_{t+1}) − V(s_t)
-        last = delta + gamma * lam * nonterminal * last  # Eq. 22: A_t = Σ_l (γλ)^l δ_{t+l}
-        advantages[t] = last
-    return advantages, advantages + values  # R̂_t = A_t + V(s_t), the value target of Eq. 24
-
-
-@dataclass(frozen=True)
-class PPOLoss:
-    """The terms of Eq. 26 for one minibatch (tensors; ``total`` carries the graph)."""
-
-    total: torch.Tensor
-    policy: torch.Tensor
-    value: torch.Tensor
-    entropy: torch.Tensor
-    approx_kl: torch.Tensor
-    clip_fraction: torch.Tensor
-
-
-def ppo_loss(new_logp: torch.Tensor, old_logp: torch.Tensor, advantages: torch.Tensor, values: torch.Tensor,
-             returns: torch.Tensor, entropy: torch.Tensor, *, clip_coef: float, vf_coef: float,
-             ent_coef: float) -> PPOLoss:
-    """PPO loss terms (Eq. 20, 23–26) for a flat minibatch."""
-    log_ratio = new_logp - old_logp
-    ratio = log_ratio.exp()  # Eq. 20: r_t(θ) = π_θ(a_t|s_t,g) / π_θold(a_t|s_t,g)
-    l_policy = torch.min(ratio * advantages,
-                         torch.clamp(ratio, 1 - clip_coef, 1 + clip_coef) * advantages).mean()  # Eq. 23
-    l_value = ((values - returns) ** 2).mean()  # Eq. 24: E[(V_θ(s_t,g) − R̂_t)²]
-    l_entropy = -entropy.mean()  # Eq. 25: −E[H(π_θ(·|s_t,g))]
-    total = -l_policy + vf_coef * l_value + ent_coef * l_entropy  # Eq. 26
-    with torch.no_grad():
-        approx_kl = ((ratio - 1) - log_ratio).mean()  # Schulman's low-variance KL estimator
-        clip_fraction = ((ratio - 1).abs() > clip_coef).float().mean()
-    return PPOLoss(total, l_policy, l_value, l_entropy, approx_kl, clip_fraction)
-
+__all__ = ["PPO", "PPOConfig", "SCHEDULES", "gae", "ppo_loss"]
 
 class PPO:
-    """The PPO learner (LSTM or MLP core) over a batched navigation env.
+    """The PPO learner (LSTM or MLP core) over a batched navigation env; one learner or a population.
 
     Parameters
     ----------
     observation_space
         The env's single-env ``Dict`` observation space.
     num_envs
-        N, the batch size of the env.
+        N, the batch size of the env (``N / S`` per member).
     config
-        Hyperparameters.
+        Hyperparameters (default :class:`PPOConfig`'s).
     seed
-        Seeds network initialisation, action sampling and minibatch order.
+        Seeds network initialisation, action sampling and minibatch order. A sequence of S seeds
+        makes a population of S members (rollout schedule only; module docstring).
 
     Attributes
     ----------
     collected_steps
         Vector steps of the last :meth:`collect` (under the episode schedule: until an episode ended).
+
+    Raises
+    ------
+    ValueError
+        If ``num_envs`` is not a multiple of the number of members, or several members are asked
+        for under the episode schedule.
     """
 
-    def __init__(self, observation_space: gym.spaces.Dict, num_envs: int, *, config: PPOConfig = PPOConfig(),
-                 seed: int = 0):
-        self.config, self.num_envs = config, int(num_envs)
+    def __init__(self, observation_space: gym.spaces.Dict, num_envs: int, *, config: PPOConfig | None = None,
+                 seed: int | Sequence[int] = 0):
+        config = config if config is not None else PPOConfig()
+        self.observation_space, self.config, self.num_envs = observation_space, config, int(num_envs)
+        self.seeds = member_seeds(seed)
+        S = self.members = len(self.seeds)
+        if self.num_envs % S:
+            raise ValueError(f"num_envs ({self.num_envs}) must be a multiple of the population size ({S})")
+        if S > 1 and config.schedule == "episode":
+            raise ValueError("the episode schedule trains one learner per run: give one seed")
         self.shapes = ObsShapes.from_space(observation_space)
-        torch.manual_seed(seed)
-        self.net = ActorCritic(self.shapes, config.net, use_lstm=config.use_lstm)
+        nets = []
+        for s in self.seeds:  # member m is initialised as a learner of seed s_m alone would be
+            torch.manual_seed(s)
+            nets.append(ActorCritic(self.shapes, config.net, use_lstm=config.use_lstm))
+        self.net = stack_members(nets)
         self.optimizer = FlatAdam(self.net.parameters(), lr=config.learning_rate, eps=1e-5)
-        self.generator = torch.Generator().manual_seed(seed)
-        self.rng = np.random.default_rng(seed)
+        self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
+        self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self._obs: dict[str, np.ndarray] | None = None
+        self._begin_episodes()
         self.collected_steps = 0
         if config.schedule == "episode":
             self._layout = row_layout(self.shapes)
@@ -288,35 +169,52 @@ class PPO:
         C = T // self.config.sequence_steps
         self.buf_h = (torch.zeros((C, N, h)), torch.zeros((C, N, h)))
 
+    def _by_member(self, x: torch.Tensor) -> torch.Tensor:
+        """Rows ``(N, ...)`` of the env, member by member, as ``(S, N / S, ...)``."""
+        return by_member(x, self.members)
+
     # ------------------------------------------------------------------ acting
     def start(self, obs: dict[str, np.ndarray]) -> None:
         """Begin from the env's reset observation: zero state, no previous action (all episodes start)."""
         self._obs = obs
-        self._state = self.net.initial_state(self.num_envs)
+        self._begin_episodes()
+
+    def _begin_episodes(self) -> None:
+        """Every env at an episode's start: zero LSTM state, no previous action or reward."""
+        self._state = self.net.initial_state(self.num_envs // self.members)
         self._prev_action = torch.full((self.num_envs,), -1, dtype=torch.int64)
         self._prev_reward = torch.zeros(self.num_envs)
         self._starts = np.ones(self.num_envs, dtype=bool)
+
+    def _net_step(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, tuple]:
+        """The network's step on the env's rows: logits ``(N, |A|)``, values ``(N,)``, state ``(S, N / S, H)``."""
+        logits, value, state = self.net.step({k: self._by_member(v) for k, v in obs.items()},
+                                             self._by_member(self._prev_action), self._by_member(self._prev_reward),
+                                             self._state)
+        return logits.reshape(self.num_envs, -1), value.reshape(-1), state
 
     def _act_step(self, env: gym.vector.VectorEnv) -> tuple[dict[str, Any], dict[str, Any]]:
         """One vector step: act, step the env, carry the state on; returns the transition and the env's info.
 
         The transition holds the step's inputs (``obs``, ``prev_action``, ``prev_reward``,
-        ``starts``, the LSTM ``state`` entering it) and outcome (``action``, ``logp``, ``value``,
-        scaled ``reward``, ``done``).
+        ``starts``, the LSTM ``state`` entering it, ``(N, H)`` each) and outcome (``action``,
+        ``logp``, ``value``, scaled ``reward``, ``done``).
         """
         obs = to_tensors(self._obs)
         step = {"obs": obs, "prev_action": self._prev_action, "prev_reward": self._prev_reward,
-                "starts": self._starts, "state": self._state}
+                "starts": self._starts, "state": tuple(s.reshape(self.num_envs, -1) for s in self._state)}
         with torch.no_grad():
-            logits, value, state = self.net.step(obs, self._prev_action, self._prev_reward, self._state)
-            action = sample_actions(logits, self.generator)
+            logits, value, state = self._net_step(obs)
+            action = torch.cat([sample_actions(lg, gen) for lg, gen in
+                                zip(self._by_member(logits), self.generators)])  # each member its own stream
             logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
         next_obs, reward, terminated, truncated, info = env.step(action.numpy())
         check_finite_reward(reward)
         reward_t = torch.as_tensor(reward, dtype=torch.float32) * self.config.reward_scale
         done = np.logical_or(terminated, truncated)  # the step limit is terminal (time_frac is observed)
         keep = torch.from_numpy(~done)
-        self._state = tuple(s * keep.view(1, -1, 1) for s in state)  # reset h, c at episode starts
+        member_keep = self._by_member(keep).unsqueeze(-1)
+        self._state = tuple(s * member_keep for s in state)  # reset h, c at episode starts
         self._prev_action = torch.where(keep, action, -1)
         self._prev_reward = torch.where(keep, reward_t, 0.0)
         self._starts = done
@@ -340,10 +238,10 @@ class PPO:
         L = cfg.sequence_steps
         finished = []
         for t in range(cfg.rollout_steps):
-            if t % L == 0:  # stored state each replayed sequence starts from (truncated BPTT)
-                for stored, s in zip(self.buf_h, self._state):
-                    stored[t // L] = s[0]
             step, info = self._act_step(env)
+            if t % L == 0:  # stored state each replayed sequence starts from (truncated BPTT)
+                for stored, s in zip(self.buf_h, step["state"]):
+                    stored[t // L] = s
             for k in OBS_KEYS:
                 self.buf_obs[k][t] = step["obs"][k]
             self.buf_prev_action[t] = step["prev_action"]
@@ -355,8 +253,7 @@ class PPO:
             if step["done"].any():
                 finished.append(info["episode"])
         with torch.no_grad():
-            _, self._next_value, _ = self.net.step(to_tensors(self._obs), self._prev_action, self._prev_reward,
-                                                   self._state)
+            self._next_value = self._net_step(to_tensors(self._obs))[1]
         self.collected_steps = cfg.rollout_steps
         return finished
 
@@ -374,13 +271,14 @@ class PPO:
 
     # ------------------------------------------------------------------ update
     def update(self) -> dict[str, float]:
-        """PPO update(s) on what the last :meth:`collect` gathered; returns mean loss terms and
-        ``updates``, the number of PPO updates made (1 per rollout, or 1 per finished episode).
+        """PPO update(s) on what the last :meth:`collect` gathered; returns mean loss terms (over the
+        minibatches and members) and ``updates``, the number of PPO updates made (1 per rollout, or 1
+        per finished episode).
 
         Raises
         ------
         NonFiniteError
-            If a loss or the gradient norm is NaN/inf (that minibatch's step is not applied).
+            If a loss or a gradient norm is NaN/inf (that minibatch's step is not applied).
         """
         if self.config.schedule == "episode":
             sums, n_mb, n_updates = torch.zeros(6), 0, len(self._finished)
@@ -396,34 +294,38 @@ class PPO:
     def _update_rollout(self) -> tuple[torch.Tensor, int]:
         """The rollout schedule's update on the last rollout; returns summed loss terms and minibatches."""
         cfg = self.config
-        T, N = cfg.rollout_steps, self.num_envs
+        T, S = cfg.rollout_steps, self.members
+        n = self.num_envs // S
         advantages, returns = gae(self.buf_rewards, self.buf_values, self.buf_dones, self._next_value,
                                   gamma=cfg.gamma, lam=cfg.gae_lambda)
-        # Cut every env's T steps into C = T / L sequences of L = sequence_steps; sequence q = c·N + n
-        # holds steps c·L .. c·L+L−1 of env n and starts from the LSTM state stored there.
+        # Cut every env's T steps into C = T / L sequences of L = sequence_steps; member s's sequence
+        # q = c·n + j holds steps c·L .. c·L+L−1 of its env j and starts from the LSTM state stored there.
         L = cfg.sequence_steps
-        C, S = T // L, (T // L) * N
+        C = T // L
+        Q = C * n
         keep = torch.from_numpy(~self.buf_starts).float()
-        keep.view(C, L, N)[:, 0] = 1.0  # a sequence's first step continues its stored state
+        keep.view(C, L, -1)[:, 0] = 1.0  # a sequence's first step continues its stored state
         columns = {**self.buf_obs, "prev_action": self.buf_prev_action, "prev_reward": self.buf_prev_reward,
                    "action": self.buf_actions, "logp": self.buf_logp, "adv": advantages, "ret": returns,
                    "keep": keep}
-        # One float matrix, row q·L + l = step l of sequence q, so a minibatch is one gather.
+        # One float matrix per member, row q·L + l = step l of sequence q, so a minibatch is one gather.
         data, layout = pack(columns, 2)
-        data = data.view(C, L, N, -1).transpose(1, 2).reshape(S * L, -1)
-        h0 = tuple(s.reshape(S, -1) for s in self.buf_h)
+        data = data.view(C, L, S, n, -1).permute(2, 0, 3, 1, 4).reshape(S, Q * L, -1)
+        h0 = tuple(h.view(C, S, n, -1).transpose(0, 1).reshape(S, Q, -1) for h in self.buf_h)
+        member = torch.arange(S).unsqueeze(1)
         sums, n_mb = torch.zeros(6), 0
         for _ in range(cfg.update_epochs):
-            order = self.rng.permutation(S)
-            for lo in range(0, S, cfg.batch_size):
-                seqs = torch.from_numpy(np.sort(order[lo:lo + cfg.batch_size]))
-                B = seqs.numel()
-                col = unpack(data[(seqs * L + torch.arange(L).unsqueeze(1)).view(-1)], layout, self.shapes)
+            orders = [rng.permutation(Q) for rng in self.rngs]  # each member its own minibatch order
+            for lo in range(0, Q, cfg.batch_size):
+                seqs = torch.from_numpy(np.stack([np.sort(order[lo:lo + cfg.batch_size]) for order in orders]))
+                B = seqs.shape[1]
+                rows = (seqs.unsqueeze(1) * L + torch.arange(L).view(1, L, 1)).view(S, L * B)  # time-major
+                col = unpack(data[member, rows], layout, self.shapes)
                 logits, values = self.net.replay(observation(col), col["prev_action"].long(), col["prev_reward"],
-                                                 col["keep"].view(L, B), (h0[0][seqs], h0[1][seqs]))
+                                                 col["keep"].view(S, L, B), (h0[0][member, seqs], h0[1][member, seqs]))
                 adv = col["adv"]
-                if cfg.norm_adv:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                if cfg.norm_adv:  # per member, over its minibatch
+                    adv = (adv - adv.mean(-1, keepdim=True)) / (adv.std(-1, keepdim=True) + 1e-8)
                 sums += self._gradient_step(logits, values, col, adv)
                 n_mb += 1
         return sums, n_mb
@@ -442,38 +344,44 @@ class PPO:
             advantages = (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-8)
         targets = {"action": col["action"], "logp": col["logp"], "ret": returns}
         replay = episode_replay(episode, cfg.bptt_steps, self._state_size)
-        rcol = unpack(replay.rows, self._layout, self.shapes)
+        rcol = {k: v.unsqueeze(0) for k, v in unpack(replay.rows, self._layout, self.shapes).items()}  # 1 member
+        h0 = tuple(h.unsqueeze(0) for h in replay.h0)
         sums, n_mb = torch.zeros(6), 0
         for _ in range(cfg.update_epochs):
-            order = self.rng.permutation(T)
+            order = self.rngs[0].permutation(T)
             for lo in range(0, T, cfg.episode_minibatch):
                 steps = torch.from_numpy(np.sort(order[lo:lo + cfg.episode_minibatch]))
                 # the whole episode replayed (the memory's gradient spans it), the loss on the minibatch's steps
                 logits, values = self.net.replay(observation(rcol), rcol["prev_action"].long(), rcol["prev_reward"],
-                                                 None, replay.h0)
+                                                 None, h0)
                 rows = replay.position[steps]
-                mb_targets = {k: v[steps] for k, v in targets.items()}
-                sums += self._gradient_step(logits[rows], values[rows], mb_targets, advantages[steps])
+                mb_targets = {k: v[steps].unsqueeze(0) for k, v in targets.items()}
+                sums += self._gradient_step(logits[:, rows], values[:, rows], mb_targets,
+                                            advantages[steps].unsqueeze(0))
                 n_mb += 1
         return sums, n_mb
 
     def _gradient_step(self, logits: torch.Tensor, values: torch.Tensor, col: dict[str, torch.Tensor],
                        adv: torch.Tensor) -> torch.Tensor:
-        """One clipped-PPO gradient step (Eq. 20, 23–26) on a minibatch; returns its loss terms."""
+        """One clipped-PPO gradient step (Eq. 20, 23–26) on every member's minibatch (``(S, M)`` inputs):
+        the members' losses summed (their parameters are disjoint, so each gets its own gradient), each
+        member's gradient clipped by its own norm. Returns the loss terms, means over the members."""
         cfg = self.config
         new_logp = torch.log_softmax(logits, -1).gather(-1, col["action"].long().unsqueeze(-1)).squeeze(-1)
         loss = ppo_loss(new_logp, col["logp"], adv, values, col["ret"], masked_entropy(logits),
                         clip_coef=cfg.clip_coef, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef)
-        optimizer_step(loss.total, self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss")
+        optimizer_step(loss.total.sum(), self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss",
+                       members=self.members)
         return torch.stack([loss.total, loss.policy, loss.value, loss.entropy, loss.approx_kl,
-                            loss.clip_fraction]).detach()
+                            loss.clip_fraction]).detach().mean(-1)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue training bit-for-bit (nets, Adam, RNGs, acting state, episodes in flight)."""
         state = {
             "net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(), "rng": self.rng.bit_generator.state,
+            "generators": [g.get_state() for g in self.generators],
+            "rngs": [rng.bit_generator.state for rng in self.rngs],
             "obs": self._obs, "state": self._state, "prev_action": self._prev_action,
             "prev_reward": self._prev_reward, "starts": self._starts,
         }
@@ -486,14 +394,79 @@ class PPO:
         """Restore :meth:`state_dict`."""
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-        self.rng.bit_generator.state = state["rng"]
+        for gen, saved in zip(self.generators, state["generators"], strict=True):
+            gen.set_state(saved)
+        for rng, saved in zip(self.rngs, state["rngs"], strict=True):
+            rng.bit_generator.state = saved
         self._obs, self._state = state["obs"], state["state"]
         self._prev_action, self._prev_reward, self._starts = state["prev_action"], state["prev_reward"], state["starts"]
         if self.config.schedule == "episode":
             self.store.load_state_dict(state["store"])
             self._finished = [Episode(rows, states) for rows, states in state["finished"]]
 
-    def policy(self, *, greedy: bool = False, seed: int = 0) -> PPOPolicy:
-        """A frozen copy of the current policy for evaluation (``act(obs, env)``)."""
-        return PPOPolicy(self.net, greedy=greedy, seed=seed, reward_scale=self.config.reward_scale)
+    def member(self, m: int) -> PPO:
+        """Member ``m`` as a learner of its own (population of one) in exactly its current state:
+        continuing it alone continues that member."""
+        solo = PPO(self.observation_space, self.num_envs // self.members, config=self.config, seed=self.seeds[m])
+        solo.load_state_dict(self.member_state_dict(m))
+        return solo
+
+    def member_state_dict(self, m: int) -> dict[str, Any]:
+        """Member ``m``'s part of :meth:`state_dict`: the checkpoint a solo run of its seed would have written."""
+        if not 0 <= m < self.members:
+            raise ValueError(f"member must be in [0, {self.members}), got {m}")
+        if self.members == 1:
+            return self.state_dict()
+        n = self.num_envs // self.members
+        rows = slice(m * n, (m + 1) * n)
+        opt = self.optimizer
+        return {
+            "net": {name: t[m:m + 1].clone() for name, t in self.net.state_dict().items()},
+            "optimizer": {"steps": opt.steps, **{k: member_flat(getattr(opt, k), opt.params, m, m + 1)
+                                                 for k in ("exp_avg", "exp_avg_sq")}},
+            "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
+            "obs": None if self._obs is None else {k: v[rows].copy() for k, v in self._obs.items()},
+            "state": tuple(s[m:m + 1].clone() for s in self._state), "prev_action": self._prev_action[rows].clone(),
+            "prev_reward": self._prev_reward[rows].clone(), "starts": self._starts[rows].copy(),
+        }
+
+    def load_member_state_dicts(self, states: Sequence[dict[str, Any]]) -> None:
+        """Load every member from a solo learner's :meth:`state_dict` (e.g. its run's checkpoint), in
+        member order: the inverse of :meth:`member_state_dict`.
+
+        Raises
+        ------
+        ValueError
+            If the number of states is not the population's, or the members are at different points
+            of training (optimiser steps differ: they cannot step together).
+        """
+        if len(states) != self.members:
+            raise ValueError(f"got {len(states)} member states for a population of {self.members}")
+        steps = sorted({s["optimizer"]["steps"] for s in states})
+        if len(steps) > 1:
+            raise ValueError(f"members are at different points of training (optimiser steps {steps}); "
+                             "train them in separate populations")
+
+        def cat(key: str) -> Any:
+            parts = [s[key] for s in states]
+            return np.concatenate(parts) if isinstance(parts[0], np.ndarray) else torch.cat(parts)
+
+        opt = self.optimizer
+        self.load_state_dict({
+            "net": {k: torch.cat([s["net"][k] for s in states]) for k in states[0]["net"]},
+            "optimizer": {"steps": steps[0], **{k: stack_flats([s["optimizer"][k] for s in states], opt.params)
+                                                for k in ("exp_avg", "exp_avg_sq")}},
+            "generators": [g for s in states for g in s["generators"]],
+            "rngs": [r for s in states for r in s["rngs"]],
+            "obs": None if states[0]["obs"] is None else
+            {k: np.concatenate([s["obs"][k] for s in states]) for k in states[0]["obs"]},
+            "state": tuple(torch.cat([s["state"][i] for s in states]) for i in range(2)),
+            **{k: cat(k) for k in ("prev_action", "prev_reward", "starts")},
+        })
+
+    def policy(self, *, greedy: bool = False, seed: int = 0, member: int = 0) -> PPOPolicy:
+        """A frozen copy of member ``member``'s current policy for evaluation (``act(obs, env)``)."""
+        if not 0 <= member < self.members:
+            raise ValueError(f"member must be in [0, {self.members}), got {member}")
+        return PPOPolicy(member_slice(self.net, member, member + 1), greedy=greedy, seed=seed,
+                         reward_scale=self.config.reward_scale)

@@ -44,11 +44,12 @@ def pack(columns: dict[str, torch.Tensor], lead: int) -> tuple[torch.Tensor, dic
 
 
 def unpack(rows: torch.Tensor, layout: dict[str, tuple[int, int]], shapes: ObsShapes) -> dict[str, torch.Tensor]:
-    """Columns of ``rows (n, F)``: width-1 columns as ``(n,)``, the observation fields in their shapes."""
-    col = {name: rows[:, a] if b == a + 1 else rows[:, a:b] for name, (a, b) in layout.items()}
+    """Columns of ``rows (..., F)``: width-1 columns as ``(...)``, the observation fields in their shapes
+    (``(..., K, F_road)`` for the roads)."""
+    col = {name: rows[..., a] if b == a + 1 else rows[..., a:b] for name, (a, b) in layout.items()}
     for name, shape in observation_fields(shapes).items():
         if len(shape) > 1:
-            col[name] = col[name].view(-1, *shape)
+            col[name] = col[name].reshape(*rows.shape[:-1], *shape)
     return col
 
 
@@ -102,14 +103,14 @@ class EpisodeStore:
         self.length = np.zeros(num_envs, dtype=np.int64)
 
     def add(self, rows: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> None:
-        """Append one step of every env: ``rows (N, F)`` and the ``(1, N, H)`` state entering it."""
+        """Append one step of every env: ``rows (N, F)`` and the ``(N, H)`` states (h, c) entering it."""
         if int(self.length.max()) >= self.rows.shape[1]:  # grow by doubling (episodes end at the step limit)
             self.rows = torch.cat([self.rows, torch.zeros_like(self.rows)], 1)
             self.states = torch.cat([self.states, torch.zeros_like(self.states)], 1)
         env, t = torch.arange(len(self.length)), torch.from_numpy(self.length)
         self.rows[env, t] = rows
         if self.states.shape[-1]:
-            self.states[env, t] = torch.stack([state[0][0], state[1][0]], 1)
+            self.states[env, t] = torch.stack([state[0], state[1]], 1)
         self.length += 1
 
     def pop(self, done: np.ndarray) -> list[Episode]:

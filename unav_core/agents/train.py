@@ -169,8 +169,10 @@ def _check_learner_config(config: Any) -> None:
 
 
 def trains_as_population(config: LearnerConfig) -> bool:
-    """Whether runs of this learner that differ only by seed can train together (:func:`train_population`)."""
-    return isinstance(config, SACConfig)
+    """Whether runs of this learner that differ only by seed can train together (:func:`train_population`):
+    SAC, and PPO under the rollout schedule (Algorithm 1's episode schedule updates each member at its own
+    episodes' ends, so its runs train alone)."""
+    return isinstance(config, SACConfig) or config.schedule == "rollout"
 
 
 @dataclass(frozen=True)
