@@ -1,4 +1,5 @@
-"""The measured training-time estimate: schedule, core sharing and episode scaling by hand; probes on the tiny study."""
+"""The measured training-time estimate: schedule over the grid's units, core sharing and episode scaling by
+hand; probes (runs alone and populations) on the tiny study."""
 
 from __future__ import annotations
 
@@ -8,15 +9,23 @@ import pandas as pd
 import pytest
 from hand_notebooks import write_notebook
 
+import unav_core.study.estimate as estimate
+from unav_core.agents.train import trains_as_population
 from unav_core.study.estimate import (
     GROUP_COLUMNS,
+    Probe,
     estimate_training,
     run_seconds,
     schedule_seconds,
     sharing_copies,
+    unit_seconds,
 )
 from unav_core.study.grid import RunSpec, load_results, run_grid
-from unav_core.study.runs import evaluation_episodes, run_spec
+from unav_core.study.runs import evaluation_episodes, run_configs, run_spec
+
+
+def _spec(kind: str, method: str, seed: int = 0) -> RunSpec:
+    return RunSpec(kind, method, "erbil", seed, ("congestion",), "tiny")
 
 
 def test_schedule_puts_the_longest_runs_first_on_the_worker_that_frees_up_first():
@@ -45,8 +54,6 @@ def test_a_worker_gets_an_equal_share_of_the_cores_for_its_math_threads():
 def test_the_probe_evaluates_on_a_grid_workers_threads_and_restores_its_own(tiny, monkeypatch):
     import torch
 
-    import unav_core.study.estimate as estimate
-
     seen, real = [], estimate.held_out_evaluation
 
     def spy(*args):
@@ -56,7 +63,7 @@ def test_the_probe_evaluates_on_a_grid_workers_threads_and_restores_its_own(tiny
     monkeypatch.setattr(estimate, "held_out_evaluation", spy)
     before = torch.get_num_threads()
     s_per_step, _, _, s_per_eval_episode = estimate._probe_once(
-        RunSpec("train_eval", "ppo", "erbil", 3, ("congestion",), "tiny"), 10, 1)
+        (RunSpec("train_eval", "ppo", "erbil", 3, ("congestion",), "tiny"),), 10, 1)
     assert seen == [1] and torch.get_num_threads() == before and s_per_step > 0 and s_per_eval_episode > 0
 
 
@@ -67,22 +74,76 @@ def test_a_run_costs_its_episodes_times_steps_per_episode_times_seconds_per_step
     assert run_seconds(0.002, 40.0, 10_000, eval_episodes=1_200, s_per_eval_episode=0.005) == pytest.approx(806.0)
 
 
-def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
-    def spec(kind, method, seed=0):
-        return RunSpec(kind, method, "erbil", seed, ("congestion",), "tiny")
+def test_a_unit_costs_its_runs_at_its_pace_one_after_another():
+    # a population of 3 at 1 ms per member env step (its wall time shared): 3 x 100 episodes x 40 steps = 12 s,
+    # then its members' evaluations one after another: 10 + 20 + 30 episodes at 0.1 s = 6 s
+    assert unit_seconds(0.001, 40.0, [100, 100, 100], [10, 20, 30], 0.1) == pytest.approx(18.0)
+    assert unit_seconds(0.001, 40.0, [100], [10], 0.1) == pytest.approx(run_seconds(0.001, 40.0, 100, eval_episodes=10,
+                                                                                     s_per_eval_episode=0.1))
+    with pytest.raises(ValueError):
+        unit_seconds(0.001, 40.0, [100, 100], [10], 0.1)
 
-    finished = spec("train_eval", "proposed", 0)
+
+def test_the_schedule_is_over_the_grids_units_a_population_one_unit(tiny, monkeypatch):
+    """SAC's two seeds train as one population (one unit of 6 s), the budget runs alone (2 s each): on 2
+    workers the makespan is 6 s (6 | 2 + 2), where runs scheduled one by one would give 5 s (3 + 2 | 3 + 2)."""
+    probed = []
+
+    def fake_probe(unit, **_):
+        probed.append(tuple((s.method, s.seed) for s in unit))
+        return Probe(1.5e-3 if len(unit) == 2 else 2e-3, 50.0, 100.0, 0.0)
+
+    monkeypatch.setattr(estimate, "probe_run", fake_probe)
+    sac = [_spec("train_eval", "sac", s) for s in (2, 3)]  # seeds no other test trains: still to do
+    budget = [_spec("budget", m, 9) for m in ("ppo", "proposed")]
+    assert run_configs(sac[0]).train.total_episodes == 40 and trains_as_population(run_configs(sac[0]).learner)
+    est = estimate_training(sac + budget, workers=2, cores=2, probe_episodes=10, progress=False)
+    assert probed == [(("sac", 2), ("sac", 3)), (("ppo", 9),), (("proposed", 9),)]  # one probe per unit size
+    g = est.groups.set_index(["kind", "method"])
+    assert g.loc[("train_eval", "sac"), ["to_run", "units", "members"]].tolist() == [2, 1, 2]
+    assert g.loc[("budget", "ppo"), ["to_run", "units", "members"]].tolist() == [1, 1, 1]
+    # SAC: 40 episodes x 50 steps x 1.5 ms = 3 s per member, 6 s the unit; a budget run: 20 x 50 x 2 ms = 2 s
+    assert g["worker_s"].tolist() == pytest.approx([6.0, 2.0, 2.0])
+    assert est.worker_s == pytest.approx(10.0) and est.wall_s == pytest.approx(6.0)
+    assert est.wall_s_at_limit == pytest.approx(12.0)  # every episode at 100 steps: 12 | 4 + 4
+    assert est.record()["groups"][0]["members"] == 2
+
+
+def test_a_population_group_is_probed_as_a_population_and_a_solo_group_alone(tiny, monkeypatch):
+    calls, real = [], estimate.train_population
+
+    def spy(members, learner_config, **kwargs):
+        calls.append(tuple(m.config.seed for m in members))
+        return real(members, learner_config, **kwargs)
+
+    monkeypatch.setattr(estimate, "train_population", spy)
+    sac = [_spec("train_eval", "sac", s) for s in (4, 5, 6)]  # populations of the profile's 2 seeds: (4, 5), (6)
+    ppo = [_spec("train_eval", "ppo", s) for s in (5, 6)]
+    est = estimate_training([*sac, _spec("budget", "ppo", 5), *ppo], workers=1, cores=1, probe_episodes=10,
+                            progress=False)
+    ppo_together = trains_as_population(run_configs(ppo[0]).learner)  # PPO's seeds join a population once it can
+    assert calls == [(4, 5), (6,), (5,), (5, 6) if ppo_together else (5,)]
+    g = est.groups.set_index(["kind", "method"])
+    assert g.loc[("train_eval", "sac"), ["units", "members"]].tolist() == [2, 2]
+    assert g.loc[("budget", "ppo"), ["units", "members"]].tolist() == [1, 1]  # budget runs always train alone
+    assert g.loc[("train_eval", "ppo"), ["units", "members"]].tolist() == ([1, 2] if ppo_together else [2, 1])
+    assert (g["s_per_env_step"] > 0).all() and (g["steps_per_episode"] >= 1).all()
+    assert (g["s_per_eval_episode"] > 0).all()
+
+
+def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
+    finished = _spec("train_eval", "proposed", 0)
     assert not run_grid([finished], run_spec, workers=1, progress=False).failed
     # a run's evaluation episodes as counted are its result rows: greedy and stochastic on erbil, greedy on mosul
     assert evaluation_episodes(finished) == len(load_results([finished])) > 0
-    specs = [finished, spec("train_eval", "proposed", 1), spec("train_eval", "sac"), spec("plan_eval", "astar"),
-             spec("budget", "ppo")]
+    specs = [finished, _spec("train_eval", "proposed", 1), _spec("train_eval", "sac"), _spec("plan_eval", "astar"),
+             _spec("budget", "ppo")]
     est = estimate_training(specs, workers=2, cores=2, probe_episodes=20, progress=False)
     assert (est.groups["switches"] == "").all() and (est.groups["notebook"] == "").all()
     g = est.groups.set_index(["kind", "method"])
     assert list(est.groups.columns) == list(GROUP_COLUMNS)
     assert set(g.index) == {("train_eval", "proposed"), ("train_eval", "sac"), ("budget", "ppo")}  # planners free
-    assert g.loc[("train_eval", "proposed"), ["runs", "to_run"]].tolist() == [2, 1]
+    assert g.loc[("train_eval", "proposed"), ["runs", "to_run", "units", "members"]].tolist() == [2, 1, 1, 1]
     assert g["episodes"].tolist() == [40, 40, 20]  # train_episodes; a budget run trains only 40 -> 60
     assert (g["s_per_env_step"] > 0).all() and (g["probe_episodes"] == 20).all() and est.copies == 2
     assert (g["steps_per_episode"] >= 1).all() and (g["limit_steps_per_episode"] >= g["steps_per_episode"]).all()
@@ -98,7 +159,7 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
     assert est.worker_s == pytest.approx(run_s.sum())
     assert est.wall_s == pytest.approx(schedule_seconds(run_s.tolist(), 2))
     assert est.wall_s_at_limit == pytest.approx(schedule_seconds(limit_s.tolist(), 2))
-    assert "on 2 worker(s)" in est.summary() and "2 side by side" in est.summary()
+    assert "on 2 worker(s)" in est.summary() and "2 units side by side" in est.summary()
     assert json.loads(json.dumps(est.record()))["groups"][0]["kind"] == "train_eval"
     with pytest.raises(ValueError, match="probe_episodes must be at least 1, got 0"):
         estimate_training(specs, workers=2, probe_episodes=0)
