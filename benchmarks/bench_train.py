@@ -8,17 +8,21 @@ update, counted by ``torch.utils.flop_counter``), its fraction of a matmul probe
 the same run, and the peak RSS of the process. Then the same env and network size under
 sb3-contrib's RecurrentPPO (a benchmark-only dependency, 4 epochs of 4 minibatches per 32-step
 rollout); two worker processes training side by side against one (aggregate env-steps/s);
-the wall time of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the
-compiled arrays against networkx ``astar_path`` with identical costs and heuristic.
+population training against solo runs for each configuration of ``bench_population.py``, on
+this run's world (``--population-members`` members of 64 envs each; ``--no-populations`` skips it); the wall time
+of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the compiled arrays against
+networkx ``astar_path`` with identical costs and heuristic.
 
 Targets: Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
-PPO (MLP) >= 60k, discrete SAC >= 20k, two workers >= 1.8x one. The machine is shared:
+PPO (MLP) >= 60k, discrete SAC >= 20k, two workers >= 1.8x one, populations >= 1.4x solo
+runs at the engineered minibatch and >= 1.7x at 64-transition minibatches. The machine is shared:
 compare the ratios measured within one run (the load average is recorded). All figures go
 to ``benchmarks/results/bench_train.json`` (commit, date, CPU model, cores).
 
 Usage::
 
     .venv/bin/python benchmarks/bench_train.py [--city erbil] [--radius-m 1500] [--num-envs 256] [--full]
+        [--no-workers] [--no-populations] [--population-members 5]
 """
 
 from __future__ import annotations
@@ -281,6 +285,8 @@ def main() -> None:
     ap.add_argument("--sb3-steps", type=int, default=16384)
     ap.add_argument("--queries", type=int, default=300)
     ap.add_argument("--no-workers", action="store_true", help="skip the two-worker measurement")
+    ap.add_argument("--no-populations", action="store_true", help="skip the population measurements")
+    ap.add_argument("--population-members", type=int, default=5, help="members of each population measured")
     ap.add_argument("--full", action="store_true", help="also time one 10,000-episode LSTM-PPO run")
     ap.add_argument("--out", type=Path, default=RESULTS, help="JSON file for the figures")
     args = ap.parse_args()
@@ -310,6 +316,12 @@ def main() -> None:
               f"{rates['LSTM-PPO, 32-step seq'] / sb3:.1f}x (same minibatch size)")
     if not args.no_workers:
         results["workers"] = bench_two_workers(world, args.num_envs, args.episodes)
+    if not args.no_populations:
+        # imported here: bench_population imports this module's machine(), a cycle at the top of either
+        from bench_population import bench_populations
+
+        results["populations"] = {"members": args.population_members,
+                                  "configs": bench_populations(world, members=args.population_members)}
     ours, theirs = bench_astar(args.city, args.queries)
     results["astar"] = {"queries_per_s": ours, "networkx_queries_per_s": theirs}
     if args.full:
