@@ -120,8 +120,9 @@ def random_success(nav_world) -> float:
     ("curriculum_lstm_ppo", PPOConfig(), True, 2000, 0.35, 64),
     ("ppo", PPOConfig(use_lstm=False), False, 2000, 0.35, 64),
     ("sac", SACConfig(), False, 1500, 0.35, 64),
-    # Algorithm 1's schedule: one update per episode, so far fewer episodes (about a minute: slow)
-    pytest.param("algorithm_1_schedule", PPOConfig(schedule="episode"), True, 600, 0.35, 16, marks=pytest.mark.slow),
+    # Algorithm 1's schedule: one update per episode, so fewer episodes (about 40 s: slow). At 600 episodes
+    # seeds 0–2 reached 0.02–0.51 held-out success (one of three above 0.35), at 1,500 all three 0.72–0.82.
+    pytest.param("algorithm_1_schedule", PPOConfig(schedule="episode"), True, 1500, 0.35, 16, marks=pytest.mark.slow),
 ])
 def test_learners_beat_a_random_policy(nav_world, random_success, name, learner, curriculum, episodes, threshold,
                                        n_envs):

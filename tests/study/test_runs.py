@@ -135,7 +135,12 @@ def test_sac_seeds_train_as_one_population_and_each_stays_its_own_run(tiny, tmp_
     overrides = {"sac.learning_starts": 64, "sac.batch_size": 16}  # gradient steps within the tiny runs
     specs = [RunSpec("train_eval", "sac", "erbil", s, ("congestion",), "tiny", overrides) for s in tiny.profile.seeds]
     assert runs.population_key(specs[0]) == runs.population_key(specs[1]) is not None
-    assert runs.population_key(replace(specs[0], method="proposed", overrides={})) is None  # PPO trains alone
+    assert runs.population_key(replace(specs[0], method="proposed", overrides={})) is None  # Algorithm 1: alone
+    assert runs.population_key(replace(specs[0], method="ppo", overrides={})) is not None  # PPO's rollout schedule
+    on_budget_city = [replace(s, city=runs.budget_city(tiny)) for s in specs]  # seed 0 keeps the budget snapshots
+    assert runs.run_configs(on_budget_city[0]).train.snapshot_episodes != \
+        runs.run_configs(on_budget_city[1]).train.snapshot_episodes
+    assert runs.population_key(on_budget_city[0]) != runs.population_key(on_budget_city[1])
     assert runs.population_key(replace(specs[0], kind="budget")) is None
     populations = []
     monkeypatch.setattr(runs, "train_population", lambda members, *a, **k: populations.append(len(members)) or

@@ -51,7 +51,15 @@ import numpy as np
 import pandas as pd
 
 from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
-from ..agents.train import Member, TrainResult, load_snapshot, train, train_population, trains_as_population
+from ..agents.train import (
+    Member,
+    TrainConfig,
+    TrainResult,
+    load_snapshot,
+    train,
+    train_population,
+    trains_as_population,
+)
 from ..agents.train_evals import Evaluations, yardstick_tasks
 from ..cache import cache_dir
 from ..env import NavVectorEnv, NavWorld
@@ -389,13 +397,15 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
     return _rows(_Run(spec, get_study(spec.profile), run_configs(spec)))
 
 
-def population_key(spec: RunSpec) -> RunSpec | None:
+def population_key(spec: RunSpec) -> tuple[RunSpec, TrainConfig] | None:
     """Runs with the same key train as one population (:func:`run_population`): one kind that trains
-    and evaluates, method, city, scenarios, profile and overrides, with a learner that trains as a
-    population (:func:`~unav_core.agents.train.trains_as_population`); ``None``: the run trains alone."""
-    if spec.kind not in ("train_eval", "loco", "spatial") or not trains_as_population(run_configs(spec).learner):
+    and evaluates, method, city, scenarios, profile and overrides, the same training settings but the
+    seed (e.g. the budget curve's snapshots are kept by some seeds only), with a learner that trains
+    as a population (:func:`~unav_core.agents.train.trains_as_population`); ``None``: the run trains alone."""
+    configs = run_configs(spec)
+    if spec.kind not in ("train_eval", "loco", "spatial") or not trains_as_population(configs.learner):
         return None
-    return replace(spec, seed=0)
+    return replace(spec, seed=0), replace(configs.train, seed=0)
 
 
 def run_population(specs: Sequence[RunSpec]) -> list[pd.DataFrame]:
