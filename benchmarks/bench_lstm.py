@@ -27,7 +27,7 @@ from pathlib import Path
 
 import torch
 
-from unav_core.agents.nets import masked_lstm
+from unav_core.agents.lstm import MemberLSTM, masked_lstm
 from unav_core.cache import atomic_path
 
 RESULTS = Path(__file__).parent / "results" / "bench_lstm.json"
@@ -65,12 +65,13 @@ def activation_probe(batch: int) -> dict[str, float]:
 def lstm_probe(steps: int, batch: int) -> dict[str, float]:
     """Milliseconds per forward + backward of ``masked_lstm`` and of ``nn.LSTM`` on ``(steps, batch)``."""
     gen = torch.Generator().manual_seed(0)
-    lstm = torch.nn.LSTM(N_IN, HIDDEN)
+    lstm, member = torch.nn.LSTM(N_IN, HIDDEN), MemberLSTM(1, N_IN, HIDDEN)  # a learner: a population of one
     x = torch.randn(steps, batch, N_IN, generator=gen, requires_grad=True)
     h0 = (torch.randn(batch, HIDDEN, generator=gen), torch.randn(batch, HIDDEN, generator=gen))
-    keep = torch.ones(steps, batch)
+    keep = torch.ones(steps, 1, batch)
     return {"masked_lstm_ms": 1e3 * cpu_seconds_per_call(
-                lambda: masked_lstm(lstm, x, h0, keep).sum().backward(), repeats=10),
+                lambda: masked_lstm(member, x.unsqueeze(1), (h0[0][None], h0[1][None]), keep).sum().backward(),
+                repeats=10),
             "torch_nn_lstm_ms": 1e3 * cpu_seconds_per_call(
                 lambda: lstm(x, (h0[0][None], h0[1][None]))[0].sum().backward(), repeats=10)}
 

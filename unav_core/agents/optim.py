@@ -31,10 +31,16 @@ class FlatAdam:
         The parameters to optimise (moved into the flat buffer in this order).
     lr, betas, eps
         Step size, moment decay rates and denominator offset, as in ``torch.optim.Adam``.
+    members
+        0: one network. S > 0: the parameters of S members of a population, each parameter holding
+        the members' rows on its leading axis; :func:`optimizer_step` then clips each member's
+        gradient by its own norm (Adam is elementwise: each member's step is its own anyway).
     """
 
-    def __init__(self, params, *, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+    def __init__(self, params, *, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+                 members: int = 0):
         self.params = list(params)
+        self.members = members
         self.lr, self.betas, self.eps = float(lr), betas, float(eps)
         self.flat = flatten_parameters(self.params)
         self.grad = torch.zeros_like(self.flat)
@@ -54,6 +60,16 @@ class FlatAdam:
     def zero_grad(self) -> None:
         """Zero the flat gradient (the parameters' ``.grad`` views with it)."""
         self.grad.zero_()
+
+    def member_grad_norms(self) -> torch.Tensor:
+        """‖g_s‖ of each member's gradient over its rows of every parameter, ``(S,)``."""
+        rows = [torch.linalg.vector_norm(p.grad.view(self.members, -1), dim=1) for p in self.params]
+        return torch.linalg.vector_norm(torch.stack(rows), dim=0)
+
+    def scale_members(self, scale: torch.Tensor) -> None:
+        """Multiply member s's gradient by ``scale[s]`` (every parameter's rows of that member)."""
+        for p in self.params:
+            p.grad.mul_(scale.view(self.members, *[1] * (p.grad.ndim - 1)))
 
     @torch.no_grad()
     def step(self) -> None:
@@ -96,20 +112,12 @@ def flatten_parameters(params: list[nn.Parameter]) -> torch.Tensor:
     return flat
 
 
-def member_grad_norms(optimizer: FlatAdam, members: int) -> torch.Tensor:
-    """‖g_s‖ of each member's gradient ``(S,)``: every parameter holds the members' rows on its leading axis."""
-    squares = [p.grad.view(members, -1).pow(2).sum(1) for p in optimizer.params]
-    return torch.stack(squares).sum(0).sqrt()
-
-
-def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str,
-                   members: int = 0) -> None:
+def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str) -> None:
     """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
 
     With ``max_grad_norm`` the gradient is scaled by ``min(1, max_grad_norm / (‖g‖ + 1e-6))``
-    first (``torch.nn.utils.clip_grad_norm_``'s global-norm clip). With ``members`` > 0 the
-    parameters belong to that many members of a population (their rows on every parameter's
-    leading axis), and each member's gradient is clipped by its own norm, as it would be alone.
+    first (``torch.nn.utils.clip_grad_norm_``'s global-norm clip); for a population's optimiser
+    (``FlatAdam(members=S)``) each member's gradient by its own norm ‖g_s‖, as it would be alone.
 
     Raises
     ------
@@ -120,15 +128,13 @@ def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: fl
         raise NonFiniteError(f"{what} is {loss.detach().item()}; the update was not applied")
     optimizer.zero_grad()
     loss.backward()
-    if members:
-        norms = member_grad_norms(optimizer, members)
+    if optimizer.members:
+        norms = optimizer.member_grad_norms()
         if not bool(torch.isfinite(norms).all()):
             raise NonFiniteError(f"gradient norm of {what} is {norms.tolist()} (per member); the update was not "
                                  "applied")
         if max_grad_norm is not None:
-            scale = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
-            for p in optimizer.params:
-                p.grad.mul_(scale.view(members, *[1] * (p.grad.ndim - 1)))
+            optimizer.scale_members((max_grad_norm / (norms + 1e-6)).clamp_(max=1.0))
     else:
         norm = float(torch.linalg.vector_norm(optimizer.grad))
         if not np.isfinite(norm):

@@ -41,7 +41,7 @@ on those N × T transitions. Truncated BPTT: each env's T steps are cut into seq
 ``bptt_steps`` steps (``bptt_steps = 0``: one sequence of T steps), each replayed from the LSTM
 state stored at its first step during the rollout — an episode cut by the rollout boundary
 continues from the state it had there. Minibatches hold ``batch_size`` whole sequences, replayed
-time-major in one :func:`~unav_core.agents.nets.masked_lstm` call (state zeroed at episode starts
+time-major in one :func:`~unav_core.agents.lstm.masked_lstm` call (state zeroed at episode starts
 inside a sequence, as the rollout did); inputs and targets sit in one matrix (a minibatch is one gather).
 
 ``"episode"`` (Algorithm 1, lines 7–20): one PPO update per finished episode, on that episode's
@@ -139,7 +139,7 @@ class PPO:
             torch.manual_seed(s)
             nets.append(ActorCritic(self.shapes, config.net, use_lstm=config.use_lstm))
         self.net = stack_members(nets)
-        self.optimizer = FlatAdam(self.net.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.optimizer = FlatAdam(self.net.parameters(), lr=config.learning_rate, eps=1e-5, members=S)
         self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self._obs: dict[str, np.ndarray] | None = None
@@ -370,8 +370,7 @@ class PPO:
         new_logp = torch.log_softmax(logits, -1).gather(-1, col["action"].long().unsqueeze(-1)).squeeze(-1)
         loss = ppo_loss(new_logp, col["logp"], adv, values, col["ret"], masked_entropy(logits),
                         clip_coef=cfg.clip_coef, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef)
-        optimizer_step(loss.total.sum(), self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss",
-                       members=self.members)
+        optimizer_step(loss.total.sum(), self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss")
         return torch.stack([loss.total, loss.policy, loss.value, loss.entropy, loss.approx_kl,
                             loss.clip_fraction]).detach().mean(-1)
 
