@@ -35,14 +35,21 @@ def _drive(learner: SAC, env, seed, rounds: int) -> tuple[list, list[dict[str, t
     return infos, params
 
 
+def _alone_and_together(learner_cls, config, drive, world, rounds: int):
+    """Each seed trained alone and all of them as one population, by ``drive``: the solo learners,
+    their ``drive`` results by seed, the population and its ``drive`` result."""
+    solo_learners = {s: learner_cls(_env(world).single_observation_space, PER_MEMBER, config=config, seed=s)
+                     for s in SEEDS}
+    alone = {s: drive(learner, _env(world), s, rounds) for s, learner in solo_learners.items()}
+    pop_env = MultiWorldVectorEnv([_env(world) for _ in SEEDS])
+    population = learner_cls(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
+    return solo_learners, alone, population, drive(population, pop_env, list(SEEDS), rounds)
+
+
 def test_a_member_equals_the_same_seed_trained_alone(nav_world):
     rounds = 40  # 128 transitions per member after 16 steps: updates from the 16th round on, 25 of 2 gradient steps
-    solo_learners = {s: SAC(_env(nav_world).single_observation_space, PER_MEMBER, config=CONFIG, seed=s)
-                     for s in SEEDS}
-    alone = {s: _drive(learner, _env(nav_world), s, rounds) for s, learner in solo_learners.items()}
-    pop_env = MultiWorldVectorEnv([_env(nav_world) for _ in SEEDS])
-    population = SAC(pop_env.single_observation_space, pop_env.num_envs, config=CONFIG, seed=SEEDS)
-    pop_infos, pop_params = _drive(population, pop_env, list(SEEDS), rounds)
+    solo_learners, alone, population, (pop_infos, pop_params) = _alone_and_together(SAC, CONFIG, _drive, nav_world,
+                                                                                   rounds)
 
     finished = 0
     for m, s in enumerate(SEEDS):
@@ -141,12 +148,8 @@ def _drive_ppo(learner: PPO, env, seed, rounds: int) -> tuple[list, list[dict[st
 @pytest.mark.parametrize("name", list(PPO_CONFIGS))
 def test_a_ppo_member_equals_the_same_seed_trained_alone(nav_world, name):
     config, rounds = PPO_CONFIGS[name], 4
-    solo_learners = {s: PPO(_env(nav_world).single_observation_space, PER_MEMBER, config=config, seed=s)
-                     for s in SEEDS}
-    alone = {s: _drive_ppo(learner, _env(nav_world), s, rounds) for s, learner in solo_learners.items()}
-    pop_env = MultiWorldVectorEnv([_env(nav_world) for _ in SEEDS])
-    population = PPO(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
-    pop_infos, pop_params = _drive_ppo(population, pop_env, list(SEEDS), rounds)
+    solo_learners, alone, population, (pop_infos, pop_params) = _alone_and_together(PPO, config, _drive_ppo,
+                                                                                   nav_world, rounds)
 
     finished = 0
     for m, s in enumerate(SEEDS):
