@@ -127,6 +127,7 @@ def test_deviation_specs_flip_one_switch_at_a_time():
     study = Study(QUICK, ("erbil", "baghdad"), {})
     specs = deviation_specs(study, seeds=(0, 1, 2))
     assert len(specs) == 3 * (1 + len(one_switch_deviations()))
+    assert deviation_specs(study) == specs  # by default the profile's first 3 seeds, as notebook 7 runs it
     assert {s.city for s in specs} == {"baghdad"} and {s.method for s in specs} == {ENGINEERED}
     assert [s.overrides for s in specs[::3]] == [{}] + [d.restore for d in one_switch_deviations()]
     assert len({run_key(s) for s in specs}) == len(specs)

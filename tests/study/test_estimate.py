@@ -14,6 +14,7 @@ from unav_core.agents.train import trains_as_population
 from unav_core.study.estimate import (
     GROUP_COLUMNS,
     Probe,
+    episode_steps,
     estimate_training,
     run_seconds,
     schedule_seconds,
@@ -62,9 +63,9 @@ def test_the_probe_evaluates_on_a_grid_workers_threads_and_restores_its_own(tiny
 
     monkeypatch.setattr(estimate, "held_out_evaluation", spy)
     before = torch.get_num_threads()
-    s_per_step, _, _, s_per_eval_episode = estimate._probe_once(
-        (RunSpec("train_eval", "ppo", "erbil", 3, ("congestion",), "tiny"),), 10, 1)
-    assert seen == [1] and torch.get_num_threads() == before and s_per_step > 0 and s_per_eval_episode > 0
+    probe = estimate._probe_once((RunSpec("train_eval", "ppo", "erbil", 3, ("congestion",), "tiny"),), 10, 1)
+    assert seen == [1] and torch.get_num_threads() == before
+    assert probe.s_per_env_step > 0 and probe.s_per_eval_episode > 0 and probe.steps_per_episode >= 1
 
 
 def test_a_run_costs_its_episodes_times_steps_per_episode_times_seconds_per_step():
@@ -72,6 +73,18 @@ def test_a_run_costs_its_episodes_times_steps_per_episode_times_seconds_per_step
     assert run_seconds(0.002, 96.0, 10_000) == pytest.approx(1920.0)  # every episode at a 96-step limit
     # plus 1,200 held-out episodes at 5 ms each
     assert run_seconds(0.002, 40.0, 10_000, eval_episodes=1_200, s_per_eval_episode=0.005) == pytest.approx(806.0)
+    # 1,000 env steps beyond 40 per episode (envs under way at the end): 401,000 env steps
+    assert run_seconds(0.002, 40.0, 10_000, extra_env_steps=1_000) == pytest.approx(802.0)
+    # a run that trains no episodes (a budget run within its main run, a planner) costs its evaluation only
+    assert run_seconds(0.002, 40.0, 0, extra_env_steps=1_000, eval_episodes=10, s_per_eval_episode=0.1) == 1.0
+
+
+def test_steps_per_episode_are_the_later_env_steps_per_episode_and_the_rest_is_extra():
+    # 2 members, 100 episodes each: 10,000 env steps, 3,000 of them when the second half began, in which
+    # 100 episodes ended: 70 steps per episode; 200 x 70 = 14,000 would be 4,000 too many, -2,000 per member
+    assert episode_steps(10_000, 3_000, 200, 100, 2) == pytest.approx((70.0, -2_000.0))
+    # a run alone whose envs were still under way at the end: 6,500 = 100 x 60 + 500
+    assert episode_steps(6_500, 3_500, 100, 50, 1) == pytest.approx((60.0, 500.0))
 
 
 def test_a_unit_costs_its_runs_at_its_pace_one_after_another():
@@ -89,11 +102,11 @@ def test_the_schedule_is_over_the_grids_units_a_population_one_unit(tiny, monkey
     workers the makespan is 6 s (6 | 2 + 2), where runs scheduled one by one would give 5 s (3 + 2 | 3 + 2)."""
     probed = []
 
-    def fake_probe(unit, **_):
-        probed.append(tuple((s.method, s.seed) for s in unit))
-        return Probe(1.5e-3 if len(unit) == 2 else 2e-3, 50.0, 100.0, 0.0)
+    def fake_probes(units, **_):
+        probed.extend(tuple((s.method, s.seed) for s in unit) for unit in units)
+        return [Probe(1.5e-3 if len(unit) == 2 else 2e-3, 50.0, 0.0, 100.0, 0.0) for unit in units]
 
-    monkeypatch.setattr(estimate, "probe_run", fake_probe)
+    monkeypatch.setattr(estimate, "probe_units", fake_probes)
     sac = [_spec("train_eval", "sac", s) for s in (2, 3)]  # seeds no other test trains: still to do
     budget = [_spec("budget", m, 9) for m in ("ppo", "proposed")]
     assert run_configs(sac[0]).train.total_episodes == 40 and trains_as_population(run_configs(sac[0]).learner)
@@ -140,20 +153,27 @@ def test_estimate_probes_each_group_once_and_skips_finished_runs(tiny):
              _spec("budget", "ppo")]
     est = estimate_training(specs, workers=2, cores=2, probe_episodes=20, progress=False)
     assert (est.groups["switches"] == "").all() and (est.groups["notebook"] == "").all()
+    assert (est.groups["city"] == "erbil").all()
     g = est.groups.set_index(["kind", "method"])
     assert list(est.groups.columns) == list(GROUP_COLUMNS)
-    assert set(g.index) == {("train_eval", "proposed"), ("train_eval", "sac"), ("budget", "ppo")}  # planners free
+    assert list(g.index) == [("train_eval", "proposed"), ("train_eval", "sac"), ("plan_eval", "astar"),
+                             ("budget", "ppo")]
     assert g.loc[("train_eval", "proposed"), ["runs", "to_run", "units", "members"]].tolist() == [2, 1, 1, 1]
-    assert g["episodes"].tolist() == [40, 40, 20]  # train_episodes; a budget run trains only 40 -> 60
-    assert (g["s_per_env_step"] > 0).all() and (g["probe_episodes"] == 20).all() and est.copies == 2
-    assert (g["steps_per_episode"] >= 1).all() and (g["limit_steps_per_episode"] >= g["steps_per_episode"]).all()
+    # train_episodes; a budget run trains only 40 -> 60; a planner none, and is not trained in a probe
+    assert g["episodes"].tolist() == [40, 40, 0, 20] and g["probe_episodes"].tolist() == [20, 20, 0, 20]
+    learned, planner = g.drop(index=[("plan_eval", "astar")]), g.loc[("plan_eval", "astar")]
+    assert (learned["s_per_env_step"] > 0).all() and est.copies == 2
+    assert (learned["steps_per_episode"] >= 1).all()
+    assert (learned["limit_steps_per_episode"] >= learned["steps_per_episode"]).all()
+    assert planner[["s_per_env_step", "steps_per_episode", "extra_env_steps"]].tolist() == [0, 0, 0]
     assert g["s_per_episode"].tolist() == pytest.approx((g["s_per_env_step"] * g["steps_per_episode"]).tolist())
     assert (g["s_per_eval_episode"] > 0).all()
-    assert g["eval_episodes"].tolist() == [evaluation_episodes(s) for s in specs[1:3] + specs[4:]]
+    assert g["eval_episodes"].tolist() == [evaluation_episodes(s) for s in specs[1:]]
     eval_s = g["eval_episodes"] * g["s_per_eval_episode"]
     assert g["eval_worker_s"].tolist() == pytest.approx((eval_s * g["to_run"]).tolist())
-    run_s = g["s_per_episode"] * g["episodes"] + eval_s
-    limit_s = g["s_per_env_step"] * g["limit_steps_per_episode"] * g["episodes"] + eval_s
+    extra_s = g["s_per_env_step"] * g["extra_env_steps"] * (g["episodes"] > 0)
+    run_s = g["s_per_episode"] * g["episodes"] + extra_s + eval_s
+    limit_s = g["s_per_env_step"] * g["limit_steps_per_episode"] * g["episodes"] + extra_s + eval_s
     assert g["worker_s"].tolist() == pytest.approx((run_s * g["to_run"]).tolist())
     assert g["worker_s_at_limit"].tolist() == pytest.approx((limit_s * g["to_run"]).tolist())
     assert est.worker_s == pytest.approx(run_s.sum())
@@ -176,7 +196,8 @@ def test_runs_given_per_notebook_count_once_in_the_first_and_the_notebooks_add_u
     assert g.loc[("04_x.ipynb", "proposed"), "runs"] == 1 and g.loc[("07_y.ipynb", "proposed"), "runs"] == 1
     # the proposed method is probed once: its second group reuses the probe of the first
     assert g.loc[("07_y.ipynb", "proposed"), "s_per_env_step"] == g.loc[("04_x.ipynb", "proposed"), "s_per_env_step"]
-    per_run = g["s_per_episode"] * g["episodes"] + g["eval_episodes"] * g["s_per_eval_episode"]
+    per_run = (g["s_per_env_step"] * (g["steps_per_episode"] * g["episodes"] + g["extra_env_steps"])
+               + g["eval_episodes"] * g["s_per_eval_episode"])
     assert est.notebook_wall_s["04_x.ipynb"] == pytest.approx(per_run.loc["04_x.ipynb"].sum())  # one worker: a sum
     assert est.notebook_wall_s["07_y.ipynb"] == pytest.approx(per_run.loc["07_y.ipynb"].sum())
     assert est.notebook_wall_s["10_z.ipynb"] == 0

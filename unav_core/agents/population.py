@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -100,3 +101,30 @@ def stack_flats(flats: Sequence[torch.Tensor], params: Sequence[torch.Tensor]) -
             parts.append(flat[offsets[m]:offsets[m] + share])
             offsets[m] += share
     return torch.cat(parts)
+
+
+MOMENTS = ("exp_avg", "exp_avg_sq")
+"""The flat buffers of a :class:`~unav_core.agents.optim.FlatAdam` that hold one value per parameter entry."""
+
+
+def check_member(m: int, members: int) -> None:
+    """Raise ``ValueError`` unless ``m`` is one of ``members`` members."""
+    if not 0 <= m < members:
+        raise ValueError(f"member must be in [0, {members}), got {m}")
+
+
+def module_rows(module: nn.Module, start: int, stop: int) -> dict[str, torch.Tensor]:
+    """Rows ``start:stop`` of the member axis of every tensor in a stacked ``module``'s state dict (cloned)."""
+    return {name: t[start:stop].clone() for name, t in module.state_dict().items()}
+
+
+def optimizer_rows(opt: Any, start: int, stop: int) -> dict[str, Any]:
+    """Rows ``start:stop`` of a :class:`~unav_core.agents.optim.FlatAdam` over stacked parameters, as the
+    state dict of one over theirs alone: its step count and its moments (:func:`member_flat`)."""
+    return {"steps": opt.steps, **{k: member_flat(getattr(opt, k), opt.params, start, stop) for k in MOMENTS}}
+
+
+def stack_optimizer_states(states: Sequence[dict[str, Any]], opt: Any) -> dict[str, Any]:
+    """The inverse of :func:`optimizer_rows`: the state dict of ``opt`` (over the stacked parameters) from the
+    members' own optimiser states, in member order (they share one step count)."""
+    return {"steps": states[0]["steps"], **{k: stack_flats([s[k] for s in states], opt.params) for k in MOMENTS}}

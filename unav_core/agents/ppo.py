@@ -79,7 +79,16 @@ from .nets import (
 )
 from .optim import FlatAdam, optimizer_step
 from .policy import PPOPolicy
-from .population import by_member, member_flat, member_seeds, member_slice, stack_flats, stack_members
+from .population import (
+    by_member,
+    check_member,
+    member_seeds,
+    member_slice,
+    module_rows,
+    optimizer_rows,
+    stack_members,
+    stack_optimizer_states,
+)
 from .ppo_config import SCHEDULES, PPOConfig
 from .ppo_episodes import (
     Episode,
@@ -412,17 +421,13 @@ class PPO:
 
     def member_state_dict(self, m: int) -> dict[str, Any]:
         """Member ``m``'s part of :meth:`state_dict`: the checkpoint a solo run of its seed would have written."""
-        if not 0 <= m < self.members:
-            raise ValueError(f"member must be in [0, {self.members}), got {m}")
+        check_member(m, self.members)
         if self.members == 1:
             return self.state_dict()
         n = self.num_envs // self.members
         rows = slice(m * n, (m + 1) * n)
-        opt = self.optimizer
         return {
-            "net": {name: t[m:m + 1].clone() for name, t in self.net.state_dict().items()},
-            "optimizer": {"steps": opt.steps, **{k: member_flat(getattr(opt, k), opt.params, m, m + 1)
-                                                 for k in ("exp_avg", "exp_avg_sq")}},
+            "net": module_rows(self.net, m, m + 1), "optimizer": optimizer_rows(self.optimizer, m, m + 1),
             "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
             "obs": None if self._obs is None else {k: v[rows].copy() for k, v in self._obs.items()},
             "state": tuple(s[m:m + 1].clone() for s in self._state), "prev_action": self._prev_action[rows].clone(),
@@ -450,11 +455,9 @@ class PPO:
             parts = [s[key] for s in states]
             return np.concatenate(parts) if isinstance(parts[0], np.ndarray) else torch.cat(parts)
 
-        opt = self.optimizer
         self.load_state_dict({
             "net": {k: torch.cat([s["net"][k] for s in states]) for k in states[0]["net"]},
-            "optimizer": {"steps": steps[0], **{k: stack_flats([s["optimizer"][k] for s in states], opt.params)
-                                                for k in ("exp_avg", "exp_avg_sq")}},
+            "optimizer": stack_optimizer_states([s["optimizer"] for s in states], self.optimizer),
             "generators": [g for s in states for g in s["generators"]],
             "rngs": [r for s in states for r in s["rngs"]],
             "obs": None if states[0]["obs"] is None else
@@ -465,7 +468,6 @@ class PPO:
 
     def policy(self, *, greedy: bool = False, seed: int = 0, member: int = 0) -> PPOPolicy:
         """A frozen copy of member ``member``'s current policy for evaluation (``act(obs, env)``)."""
-        if not 0 <= member < self.members:
-            raise ValueError(f"member must be in [0, {self.members}), got {member}")
+        check_member(member, self.members)
         return PPOPolicy(member_slice(self.net, member, member + 1), greedy=greedy, seed=seed,
                          reward_scale=self.config.reward_scale)

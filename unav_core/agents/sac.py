@@ -50,7 +50,16 @@ from .nets import (
     to_tensors,
 )
 from .optim import FlatAdam, flatten_parameters, optimizer_step
-from .population import by_member, member_flat, member_seeds, member_slice, stack_flats, stack_members
+from .population import (
+    by_member,
+    check_member,
+    member_seeds,
+    member_slice,
+    module_rows,
+    optimizer_rows,
+    stack_members,
+    stack_optimizer_states,
+)
 
 
 @dataclass(frozen=True)
@@ -370,22 +379,15 @@ class SAC:
 
     def member_state_dict(self, m: int) -> dict[str, Any]:
         """Member ``m``'s part of :meth:`state_dict`: the checkpoint a solo run of its seed would have written."""
-        if not 0 <= m < self.members:
-            raise ValueError(f"member must be in [0, {self.members}), got {m}")
+        check_member(m, self.members)
         n = self.num_envs // self.members
-
-        def rows(module: torch.nn.Module, k: int) -> dict[str, torch.Tensor]:
-            return {name: t[k * m:k * (m + 1)].clone() for name, t in module.state_dict().items()}
-
-        def moments(opt: FlatAdam, k: int) -> dict[str, Any]:
-            return {"steps": opt.steps, **{key: member_flat(getattr(opt, key), opt.params, k * m, k * (m + 1))
-                                           for key in ("exp_avg", "exp_avg_sq")}}
-
         size = self.replay.size
-        return {
-            "actor": rows(self.actor, 1), "q": rows(self.q, 2), "q_target": rows(self.q_target, 2),
-            "actor_opt": moments(self.actor_opt, 1), "q_opt": moments(self.q_opt, 2),
-            "alpha_opt": moments(self.alpha_opt, 1),
+        return {  # the twin critics hold 2 rows per member
+            "actor": module_rows(self.actor, m, m + 1), "q": module_rows(self.q, 2 * m, 2 * m + 2),
+            "q_target": module_rows(self.q_target, 2 * m, 2 * m + 2),
+            "actor_opt": optimizer_rows(self.actor_opt, m, m + 1),
+            "q_opt": optimizer_rows(self.q_opt, 2 * m, 2 * m + 2),
+            "alpha_opt": optimizer_rows(self.alpha_opt, m, m + 1),
             "replay": {"pos": self.replay.pos, "size": size, "rows": self.replay.rows[m:m + 1, :size].clone()},
             "log_alpha": self.log_alpha.detach()[m:m + 1].clone(),
             "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
@@ -415,24 +417,20 @@ class SAC:
         def modules(name: str) -> dict[str, torch.Tensor]:
             return {k: cat(name, k) for k in states[0][name]}
 
-        def moments(name: str, opt: FlatAdam) -> dict[str, Any]:
-            flats = {key: stack_flats([s[name][key] for s in states], opt.params) for key in ("exp_avg", "exp_avg_sq")}
-            return {"steps": states[0][name]["steps"], **flats}
-
         replay = states[0]["replay"]
         obs = None if states[0]["obs"] is None else \
             {k: np.concatenate([s["obs"][k] for s in states]) for k in states[0]["obs"]}
         self.load_state_dict({
             **{k: modules(k) for k in ("actor", "q", "q_target")},
-            **{k: moments(k, getattr(self, k)) for k in ("actor_opt", "q_opt", "alpha_opt")},
+            **{k: stack_optimizer_states([s[k] for s in states], getattr(self, k))
+               for k in ("actor_opt", "q_opt", "alpha_opt")},
             "replay": {"pos": replay["pos"], "size": replay["size"], "rows": cat("replay", "rows")},
             "log_alpha": cat("log_alpha"), "generators": [g for s in states for g in s["generators"]],
             "rngs": [r for s in states for r in s["rngs"]], "obs": obs})
 
     def policy(self, *, greedy: bool = False, seed: int = 0, member: int = 0) -> SACPolicy:
         """A frozen copy of member ``member``'s actor for evaluation (``act(obs, env)``)."""
-        if not 0 <= member < self.members:
-            raise ValueError(f"member must be in [0, {self.members}), got {member}")
+        check_member(member, self.members)
         return SACPolicy(member_slice(self.actor, member, member + 1), greedy=greedy, seed=seed)
 
 

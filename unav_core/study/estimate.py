@@ -1,13 +1,13 @@
 """Measured estimate of a profile's training time, before it runs.
 
 Runs that train alike — one method, one run kind (``train_eval``, ``loco``, ``spatial``,
-``budget``), the same :data:`COST_SWITCHES` — cost about the same per env step; methods do
-not (a discrete-SAC step costs several PPO steps: it takes gradient steps every env step).
-:func:`estimate_training` probes each such group on the training envs of its runs still to do
-(their real world, sampler, reward and learner; nothing is written to the cache), and predicts
-a run's time as
+``budget``), the same :data:`COST_SWITCHES`, one city — cost about the same per env step and
+per episode; methods do not (a discrete-SAC step costs several PPO steps: it takes gradient steps
+every env step), nor do cities (their tasks are of other lengths). :func:`estimate_training`
+probes each such group on the training envs of its runs still to do (their real world, sampler,
+reward and learner; nothing is written to the cache), and predicts a run's time as
 
-    run seconds = episodes × steps per episode × seconds per env step.
+    run seconds = (episodes × steps per episode + extra env steps) × seconds per env step.
 
 * **Units of work, as the grid cuts them.** The grid trains runs that differ only by seed as one
   population where their learner trains as one
@@ -21,18 +21,29 @@ a run's time as
 * **Seconds per env step** are measured in the probe's second half (start-up and SAC's replay
   warm-up fall in the first): its wall time over the env steps of all its members, i.e. the
   population's wall time shared among its members, as the grid records a member's seconds
-  (for a run alone, its own seconds per env step). The probe's unit trains ``min(workers,
-  cores)`` times side by side in forked processes (:func:`sharing_copies`), as the grid's
-  workers run that many units on the cores of one machine at once: the mean over the copies
+  (for a run alone, its own seconds per env step). The probes run ``min(workers, cores)`` units
+  side by side in forked processes (:func:`sharing_copies`; two cities of a group, or two groups),
+  as the grid's workers run that many units on the cores of one machine at once: each probe
   carries the slow-down of shared caches and memory bandwidth. Seconds per env step hardly change
   over training (a PPO update follows every ``rollout_steps × N`` env steps, SAC takes a fixed
-  number of gradient steps per env step).
-* **Steps per episode** come from the probe's second half too (over all its members). They may
-  change over a run: a policy that learns reaches goals sooner, one that collapses into waiting
-  runs every episode to its step limit (as some SAC runs do). The estimate therefore also gives an
-  upper bound, every episode at the mean step limit of the tasks the run trains on
-  (``limit_steps_per_episode``; the env's sampler pool: a uniform sampler's ``indices``, else
-  each world's training split).
+  number of gradient steps per env step), except where an update follows every episode (Algorithm
+  1): there they follow the length of the episodes.
+* **Steps per episode** are the rate at which a run's env steps grow with its finished episodes in
+  the probe's second half: its env steps there over the episodes that ended there (all members).
+  That is more than the mean length of those episodes: with N envs under way, the short episodes
+  of a window end first, and the env steps of the episodes still running at the end count too.
+  The episodes of the probe's first half are shorter (the curriculum's first levels, a policy
+  still learning to move); what the probe's whole length adds beyond its episodes × that rate is
+  a run's **extra env steps**, per member (negative where the short early episodes outweigh the
+  envs under way at the end). Lengths may still change later in a run: a policy that learns
+  reaches goals sooner, one that collapses into waiting runs every episode to its step limit (as
+  some SAC runs do). The estimate therefore also gives an upper bound, every episode at the mean
+  step limit of the tasks the run trains on (``limit_steps_per_episode``; the env's sampler pool:
+  a uniform sampler's ``indices``, else each world's training split).
+* **Planners** (``plan_eval`` runs) only evaluate: each (method, switches, city) is probed on the
+  first :data:`PLANNER_PROBE_TASKS` held-out tasks of each of its scenarios
+  (:func:`~unav_core.study.runs.planner_evaluation`), and a run costs its evaluation episodes ×
+  the probe's seconds per episode (a planner that replans searches at every step).
 * **Held-out evaluation** after training: the probe's (first) learner is evaluated as the run
   evaluates its own city (greedy, every scenario's held-out tasks, side by side as its training
   was, on a grid worker's share of the cores:
@@ -48,7 +59,8 @@ in the first, which trains it): each notebook's wall time on W workers is the lo
 schedule of its units (:func:`schedule_seconds`), and the notebooks run one after another, so the
 total is their sum. ``unav reproduce`` reads the per-notebook times for its running ETA.
 
-Not counted: planners and building the worlds (SUMO traffic, task sets).
+Not counted: building the worlds (SUMO traffic, task sets; ``unav reproduce`` builds them before it
+estimates).
 ``unav estimate`` prints every group's probe so a reader can judge, and ``unav reproduce``
 records the estimate in ``timings.json`` beside the measured times.
 """
@@ -75,27 +87,34 @@ from .runs import (
     evaluation_episodes,
     held_out_evaluation,
     own_training_episodes,
+    planner_evaluation,
     run_configs,
     run_spec,
     training_env,
     training_evaluations,
 )
 
-GROUP_COLUMNS = ("notebook", "kind", "method", "switches", "runs", "to_run", "units", "members", "episodes",
-                 "probe_episodes",
-                 "s_per_env_step", "steps_per_episode", "limit_steps_per_episode", "s_per_episode",
+GROUP_COLUMNS = ("notebook", "kind", "method", "switches", "city", "runs", "to_run", "units", "members",
+                 "episodes", "probe_episodes",
+                 "s_per_env_step", "steps_per_episode", "extra_env_steps", "limit_steps_per_episode", "s_per_episode",
                  "eval_episodes", "s_per_eval_episode", "eval_worker_s", "worker_s", "worker_s_at_limit")
-"""Columns of :attr:`TrainingEstimate.groups`, one row per (notebook, kind, method, switches) group
+"""Columns of :attr:`TrainingEstimate.groups`, one row per (notebook, kind, method, switches, city) group
 (``notebook`` is "" where the runs were given as one sequence; ``units``: the grid's units of work of
 the runs still to do; ``members``: runs in the largest of them (1: each run alone, 0: nothing to do),
-whose probe the row's per-step and per-episode columns show; ``eval_episodes`` per run still to do;
-``worker_s`` counts training and evaluation, ``eval_worker_s`` the evaluation alone)."""
+whose probe the row's per-step and per-episode columns show (planners: no env steps, their
+evaluation only); ``eval_episodes`` per run still to do; ``worker_s`` counts training and evaluation,
+``eval_worker_s`` the evaluation alone)."""
 
 COST_SWITCHES = ("ppo.schedule", "ppo.bptt_steps", "ppo.episode_minibatch", "ppo.use_lstm", "env.local_map",
-                 "env.local_map_hops", "curriculum.signal")
-"""Run overrides that change the cost of an env step (the update schedule, memory length, network,
-local-map encoder, the curriculum's evaluation rounds): runs that differ in one of them are probed
-apart; other overrides (rates, reward constants, learning rates) leave the cost of a step alone."""
+                 "env.local_map_hops", "curriculum.signal", "events.closure_multiplier", "events.obstacle_multiplier")
+"""Run overrides that change the cost of an env step or the length of an episode (the update schedule,
+memory length, network, local-map encoder, the curriculum's evaluation rounds; the rates of closures and
+obstacles, which end episodes in collisions sooner): runs that differ in one of them are probed apart;
+other overrides (reward constants, learning rates, sensor noise) leave both about alone (measured on the
+quick profile's mechanism ladders: within the spread of seeds)."""
+
+PLANNER_PROBE_TASKS = 10
+"""Held-out tasks per scenario a planner's probe drives."""
 
 
 def cost_switches(spec: RunSpec) -> str:
@@ -125,20 +144,23 @@ def sharing_copies(workers: int, cores: int | None = None) -> int:
     return max(1, min(workers, cores or os.cpu_count() or 1))
 
 
-def run_seconds(s_per_env_step: float, steps_per_episode: float, episodes: int, *, eval_episodes: int = 0,
-                s_per_eval_episode: float = 0.0) -> float:
-    """Seconds of one run: ``episodes × steps_per_episode × s_per_env_step`` of training, plus
-    ``eval_episodes × s_per_eval_episode`` of held-out evaluation."""
-    return episodes * steps_per_episode * s_per_env_step + eval_episodes * s_per_eval_episode
+def run_seconds(s_per_env_step: float, steps_per_episode: float, episodes: int, *, extra_env_steps: float = 0.0,
+                eval_episodes: int = 0, s_per_eval_episode: float = 0.0) -> float:
+    """Seconds of one run: ``(episodes × steps_per_episode + extra_env_steps) × s_per_env_step`` of
+    training (none for a run of no episodes), plus ``eval_episodes × s_per_eval_episode`` of held-out
+    evaluation."""
+    env_steps = episodes * steps_per_episode + extra_env_steps if episodes else 0.0
+    return max(env_steps, 0.0) * s_per_env_step + eval_episodes * s_per_eval_episode
 
 
 def unit_seconds(s_per_env_step: float, steps_per_episode: float, episodes: Sequence[int],
-                 eval_episodes: Sequence[int], s_per_eval_episode: float) -> float:
+                 eval_episodes: Sequence[int], s_per_eval_episode: float, *, extra_env_steps: float = 0.0) -> float:
     """Wall seconds of one unit of work: its runs' :func:`run_seconds` (``episodes`` and
     ``eval_episodes`` one per run) at the unit's pace, summed. For a population ``s_per_env_step``
     is its wall time per env step of all its members (each member's share of it); its members
     are then evaluated one after another."""
-    return sum(run_seconds(s_per_env_step, steps_per_episode, n, eval_episodes=e, s_per_eval_episode=s_per_eval_episode)
+    return sum(run_seconds(s_per_env_step, steps_per_episode, n, extra_env_steps=extra_env_steps, eval_episodes=e,
+                           s_per_eval_episode=s_per_eval_episode)
                for n, e in zip(episodes, eval_episodes, strict=True))
 
 
@@ -148,9 +170,11 @@ class Probe:
 
     s_per_env_step: float
     """Wall seconds per env step in the probe's second half, env steps of all its members counted
-    (mean over the copies run side by side)."""
+    (with another unit trained side by side, as the grid's workers share the cores)."""
     steps_per_episode: float
-    """Mean steps of the episodes its members finished in the probe's second half."""
+    """Env steps per finished episode in the probe's second half (all members)."""
+    extra_env_steps: float
+    """Per member: its env steps over the whole probe beyond its finished episodes × ``steps_per_episode``."""
     limit_steps_per_episode: float
     """Mean step limit of the tasks the run trains on."""
     s_per_eval_episode: float
@@ -167,12 +191,12 @@ def _mean_step_limit(env, configs) -> float:
     return float(np.concatenate(limits).mean())
 
 
-def _probe_once(unit: Sequence[RunSpec], episodes: int, threads: int) -> tuple[float, float, float, float]:
+def _probe_once(unit: Sequence[RunSpec], episodes: int, threads: int) -> Probe:
     """One probe: ``unit``'s runs trained together for ``episodes`` episodes each (a population, or a
-    run alone), as the grid's worker would train them. Returns seconds per env step of all members
-    and steps per episode in its second half, the mean step limit, and seconds per episode of its
-    first member's held-out evaluation on ``threads`` torch threads (a grid worker's: training sets
-    its own, ``TrainConfig.torch_threads``)."""
+    run alone), as the grid's worker would train them: seconds per env step of all members and
+    steps per episode in its second half, extra env steps per member, the mean step limit, and
+    seconds per episode of its first member's held-out evaluation on ``threads`` torch threads (a
+    grid worker's: training sets its own, ``TrainConfig.torch_threads``)."""
     configs = [run_configs(spec) for spec in unit]
     envs = [training_env(spec, c) for spec, c in zip(unit, configs)]
     members = [Member(env, replace(c.train, total_episodes=episodes, snapshot_episodes=(), progress=False),
@@ -186,12 +210,13 @@ def _probe_once(unit: Sequence[RunSpec], episodes: int, threads: int) -> tuple[f
     # when the previous iteration's callback ran: the timed span starts at the iteration of the median episode.
     start = int(log["update"].sort_values().iloc[len(log) // 2])
     if start not in finished_at:  # the median episode ended in the first iteration: no earlier time point
-        later, s_per_step = log, max(r.wall_s for r in results) / max(env_steps, 1)
+        later, steps_then, s_per_step = log, 0, max(r.wall_s for r in results) / max(env_steps, 1)
     else:
         later = log[log["update"] >= start]
         steps_then = sum(_env_steps_at(r.log, start, r.env_steps) for r in results)
         last = max(r.updates for r in results)
         s_per_step = (finished_at[last] - finished_at[start]) / max(env_steps - steps_then, 1)
+    steps_per_episode, extra_env_steps = episode_steps(env_steps, steps_then, len(log), len(later), len(results))
     before = torch.get_num_threads()
     torch.set_num_threads(threads)  # copies on more threads than their cores would time oversubscription
     try:
@@ -200,7 +225,34 @@ def _probe_once(unit: Sequence[RunSpec], episodes: int, threads: int) -> tuple[f
         s_per_eval_episode = (time.perf_counter() - started) / n_eval
     finally:
         torch.set_num_threads(before)
-    return s_per_step, float(later["steps"].mean()), _mean_step_limit(envs[0], configs[0]), s_per_eval_episode
+    return Probe(s_per_step, steps_per_episode, extra_env_steps, _mean_step_limit(envs[0], configs[0]),
+                 s_per_eval_episode)
+
+
+def episode_steps(env_steps: int, steps_then: int, episodes: int, later_episodes: int, members: int
+                  ) -> tuple[float, float]:
+    """A probe's steps per episode and extra env steps per member (:class:`Probe`).
+
+    Parameters
+    ----------
+    env_steps
+        Env steps of all members over the whole probe.
+    steps_then
+        Their env steps when its second half began.
+    episodes, later_episodes
+        Episodes they finished in all, and in the second half.
+    members
+        Members of the probed unit.
+    """
+    rate = (env_steps - steps_then) / max(later_episodes, 1)
+    return rate, (env_steps - rate * episodes) / members
+
+
+def _probe_planner(spec: RunSpec) -> Probe:
+    """A planner's probe: seconds per episode of its evaluation on :data:`PLANNER_PROBE_TASKS` tasks per scenario."""
+    started = time.perf_counter()
+    n_episodes = len(planner_evaluation(spec, max_tasks=PLANNER_PROBE_TASKS))
+    return Probe(0.0, 0.0, 0.0, 0.0, (time.perf_counter() - started) / n_episodes)
 
 
 def _env_steps_at(log: pd.DataFrame, update: int, total: int) -> int:
@@ -210,26 +262,38 @@ def _env_steps_at(log: pd.DataFrame, update: int, total: int) -> int:
     return int(later.iloc[0]) if len(later) else total
 
 
-def _probe_copy(args: tuple[tuple[RunSpec, ...], int, int]) -> tuple[float, float, float, float]:
+def _probe_copy(args: tuple[tuple[RunSpec, ...], int, int]) -> Probe:
     return _probe_once(*args)
 
 
-def probe_run(unit: Sequence[RunSpec], *, episodes: int, copies: int = 1, cores: int | None = None) -> Probe:
-    """Probe the training of ``unit`` (one run, or runs that train as one population) for ``episodes``
-    episodes, ``copies`` copies side by side on ``cores`` cores (default: ``os.cpu_count()``), each
-    evaluating on its share of them.
+def probe_units(units: Sequence[Sequence[RunSpec]], *, episodes: int, copies: int = 1, cores: int | None = None,
+                progress: bool = False) -> list[Probe]:
+    """Probe the training of each of ``units`` (a run alone, or runs that train as one population) for
+    ``episodes`` episodes, ``copies`` units side by side on ``cores`` cores (default:
+    ``os.cpu_count()``), each evaluating on its share of them.
 
-    The copies are the same unit (same seeds, the same episodes), forked once this process has
-    built the unit's world, so they start together on warm caches.
+    The units train in forked processes once this process has built their worlds, so they start on
+    warm caches. Where the last round has fewer units than ``copies``, the first units train again
+    beside them (those second probes are dropped), so every probe shares the cores as the grid does.
     """
     threads = worker_threads(copies, cores)
-    if copies == 1:
-        return Probe(*_probe_once(unit, episodes, threads))
-    training_env(unit[0], run_configs(unit[0]))  # builds the world once, in the study's cache the forks inherit
-    with multiprocessing.get_context("fork").Pool(copies) as pool:
-        results = pool.map(_probe_copy, [(tuple(unit), episodes, threads)] * copies)
-    # the copies' episodes are identical; their times are averaged
-    return Probe(float(np.mean([r[0] for r in results])), *results[0][1:3], float(np.mean([r[3] for r in results])))
+    units = [tuple(u) for u in units]
+    with tqdm(total=len(units), desc="probes", disable=not progress) as bar:
+        if copies == 1:
+            probes = []
+            for unit in units:
+                probes.append(_probe_once(unit, episodes, threads))
+                bar.update()
+            return probes
+        for unit in units:
+            training_env(unit[0], run_configs(unit[0]))  # builds the world once, in the study's cache the forks inherit
+        padded = units + units[:-len(units) % copies]  # (-n) % copies units more make the last round whole
+        with multiprocessing.get_context("fork").Pool(copies) as pool:
+            probes = []
+            for probe in pool.imap(_probe_copy, [(u, episodes, threads) for u in padded]):
+                probes.append(probe)
+                bar.update(int(len(probes) <= len(units)))
+        return probes[:len(units)]
 
 
 @dataclass(frozen=True)
@@ -276,7 +340,7 @@ class TrainingEstimate:
                 f"on {self.workers} worker(s); at most {self.wall_s_at_limit / 3600:.2f} h if every episode ran to "
                 f"its step limit (probes of {int(g['probe_episodes'].max())} episodes per member, {self.copies} units "
                 f"side by side; "
-                f"held-out evaluation {g['eval_worker_s'].sum() / 3600:.2f} worker-hours of it; planners and world "
+                f"held-out evaluation and planners {g['eval_worker_s'].sum() / 3600:.2f} worker-hours of it; world "
                 "building not counted)")
 
     def record(self) -> dict:
@@ -290,7 +354,7 @@ class TrainingEstimate:
 def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]], *, workers: int,
                       probe_episodes: int = 300, cores: int | None = None, progress: bool = True
                       ) -> TrainingEstimate:
-    """Estimate the training time of the learned runs among ``specs`` (planner runs are free).
+    """Estimate the training and evaluation time of the runs among ``specs`` (a planner's: its evaluation).
 
     Parameters
     ----------
@@ -318,41 +382,50 @@ def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]]
         raise ValueError(f"workers must be at least 1, got {workers}")
     copies = sharing_copies(workers, cores)
     by_notebook = dict(specs) if isinstance(specs, Mapping) else {"": specs}
-    groups: dict[tuple[str, str, str, str], list[RunSpec]] = {}
+    groups: dict[tuple[str, str, str, str, str], list[RunSpec]] = {}
     counted: set[RunSpec] = set()
     for notebook, runs in by_notebook.items():
         for spec in dict.fromkeys(runs):
-            if spec.kind != "plan_eval" and spec not in counted:  # trained by the first notebook listing it
+            if spec not in counted:  # trained (or evaluated) by the first notebook listing it
                 counted.add(spec)
-                groups.setdefault((notebook, spec.kind, spec.method, cost_switches(spec)), []).append(spec)
-    # one probe per (kind, method, switches) and unit size, whichever notebook
-    probes: dict[tuple[str, str, str, int], Probe] = {}
+                groups.setdefault((notebook, spec.kind, spec.method, cost_switches(spec), spec.city), []).append(spec)
+    # the grid's units of work still to do per group; one probe per (kind, method, switches, city) and unit size
+    group_units = {}
+    for key, runs in groups.items():
+        to_run = {run_key(s): s for s in runs if not result_path(run_key(s)).exists()}
+        units = units_of(to_run, run_spec.populations)
+        group_units[key] = (to_run, [tuple(spec for _, spec in unit) for unit in units])
+    needed: dict[tuple[str, str, str, str, int], tuple[RunSpec, ...]] = {}  # (kind, method, switches, city, size)
+    for (_, *probe_key), (_, units) in group_units.items():
+        for unit in units:
+            needed.setdefault((*probe_key, len(unit)), unit)
+    planned = {k: u for k, u in needed.items() if k[0] == "plan_eval"}
+    learned = {k: u for k, u in needed.items() if k[0] != "plan_eval"}
+    probes = dict(zip(learned, probe_units(list(learned.values()), episodes=probe_episodes, copies=copies,
+                                           cores=cores, progress=progress), strict=True))
+    probes |= {k: _probe_planner(unit[0]) for k, unit in planned.items()}
     durations = {notebook: ([], []) for notebook in by_notebook}  # per unit: expected, every episode at the limit
     rows = []
-    for (notebook, kind, method, switches), runs in tqdm(groups.items(), desc="probes", disable=not progress):
-        to_run = {run_key(s): s for s in runs if not result_path(run_key(s)).exists()}
-        units = [tuple(spec for _, spec in unit) for unit in units_of(to_run, run_spec.populations)]
-        for unit in units:
-            if (kind, method, switches, len(unit)) not in probes:
-                probes[kind, method, switches, len(unit)] = probe_run(unit, episodes=probe_episodes, copies=copies,
-                                                                      cores=cores)
+    for (notebook, kind, method, switches, city), runs in groups.items():
+        to_run, units = group_units[notebook, kind, method, switches, city]
         unit_s, limit_s, eval_counts, eval_s = [], [], [], 0.0
         for unit in units:
-            probe = probes[kind, method, switches, len(unit)]
+            probe = probes[kind, method, switches, city, len(unit)]
             episodes, eval_episodes = [own_training_episodes(s) for s in unit], [evaluation_episodes(s) for s in unit]
             for steps, out in ((probe.steps_per_episode, unit_s), (_limit_steps(probe), limit_s)):
                 out.append(unit_seconds(probe.s_per_env_step, steps, episodes, eval_episodes,
-                                        probe.s_per_eval_episode))
+                                        probe.s_per_eval_episode, extra_env_steps=probe.extra_env_steps))
             eval_counts += eval_episodes
             eval_s += sum(eval_episodes) * probe.s_per_eval_episode
         durations[notebook][0].extend(unit_s)
         durations[notebook][1].extend(limit_s)
         members = max(map(len, units), default=0)
-        probe = probes[kind, method, switches, members] if units else Probe(*[math.nan] * 4)
+        probe = probes[kind, method, switches, city, members] if units else Probe(*[math.nan] * 5)
         rows.append(dict(zip(GROUP_COLUMNS, (
-            notebook, kind, method, switches, len(runs), len(to_run), len(units), members,
-            own_training_episodes(runs[0]), probe_episodes, probe.s_per_env_step, probe.steps_per_episode,
-            _limit_steps(probe), probe.s_per_env_step * probe.steps_per_episode,
+            notebook, kind, method, switches, city, len(runs), len(to_run), len(units), members,
+            own_training_episodes(runs[0]), probe_episodes if kind != "plan_eval" else 0, probe.s_per_env_step,
+            probe.steps_per_episode, probe.extra_env_steps, _limit_steps(probe),
+            probe.s_per_env_step * probe.steps_per_episode,
             float(np.mean(eval_counts)) if eval_counts else math.nan, probe.s_per_eval_episode, eval_s,
             sum(unit_s), sum(limit_s)), strict=True)))
     table = pd.DataFrame(rows, columns=list(GROUP_COLUMNS))

@@ -126,7 +126,8 @@ MIN_SWITCH_SEEDS = 3
 def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[int] | None = None) -> list[RunSpec]:
     """The one-switch study: the engineered model and, for each one-switch deviation, the
     engineered model with that deviation's restoring overrides alone, on ``city`` (default: the
-    profile's budget city, or the first with data) × ``seeds`` (default: the profile's seeds).
+    profile's budget city, or the first with data) × ``seeds`` (default: the profile's first
+    :data:`MIN_SWITCH_SEEDS`, as notebook 7 runs it).
 
     Raises
     ------
@@ -138,7 +139,7 @@ def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[in
     if city not in study.cities:
         raise ValueError(f"deviation_specs: city {city!r} has no data in the {study.name!r} study "
                          f"(available: {', '.join(study.cities)})")
-    seeds = tuple(int(s) for s in (study.profile.seeds if seeds is None else seeds))
+    seeds = tuple(int(s) for s in (study.profile.seeds[:MIN_SWITCH_SEEDS] if seeds is None else seeds))
     if len(seeds) < min(MIN_SWITCH_SEEDS, len(study.profile.seeds)):
         raise ValueError(f"deviation_specs: the one-switch study needs at least {MIN_SWITCH_SEEDS} seeds (or all "
                          f"of a profile with fewer, e.g. smoke's), got {list(seeds)}")

@@ -386,6 +386,16 @@ def held_out_evaluation(spec: RunSpec, configs: RunConfigs, learner) -> pd.DataF
     return run.evaluate(spec.city, run.greedy(learner))
 
 
+def planner_evaluation(spec: RunSpec, *, max_tasks: int) -> pd.DataFrame:
+    """The planner of ``spec``'s method driven through the first ``max_tasks`` held-out tasks of each of
+    its scenarios on its city (events of its overrides included), as its ``plan_eval`` run drives all of
+    them: the training-time estimate's probe of a planner's run."""
+    run = _Run(spec, get_study(spec.profile), run_configs(spec))
+    world = run.study.world(spec.city, run.configs.events)
+    tasks = held_out_tasks(world, scenarios=spec.scenarios or None, max_tasks=max_tasks)[1]
+    return run.evaluate(spec.city, planner(spec.method, world), tasks=tasks)
+
+
 def run_spec(spec: RunSpec) -> pd.DataFrame:
     """Run function of the grid: train (if learned) and evaluate; one row per evaluation episode.
 
