@@ -63,3 +63,21 @@ def test_entry_points_build_the_city_world():
     assert isinstance(venv, NavVectorEnv) and venv.reset(seed=0)[0]["roads"].shape[0] == 2
     with pytest.raises(TypeError, match="either world= .* or city="):
         make_env()
+
+
+def test_worlds_built_side_by_side_equal_those_built_one_by_one(tmp_path, monkeypatch):
+    from unav_core.world_building import load_worlds
+
+    alone = {city: load_world(city, radius_m=800.0, profile="smoke") for city in ("mosul", "erbil")}
+    monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path))  # a cold cache: the SUMO runs happen here, two at a time
+    together = load_worlds(["mosul", "erbil"], radius_m=800.0, profile="smoke", workers=2)
+    assert list(together) == ["mosul", "erbil"]
+    assert len(list((tmp_path / "traffic").iterdir())) == 4  # simulated here, not read from the shared cache
+    for city, world in together.items():
+        assert world.graph.city == city
+        for a, b in zip(alone[city].traffic, world.traffic, strict=True):
+            assert (a.level, a.interval_s) == (b.level, b.interval_s)
+            for name in ("speed", "density", "count", "covered"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        np.testing.assert_array_equal(alone[city].tasks.start, world.tasks.start)
+        np.testing.assert_array_equal(alone[city].tasks.goal, world.tasks.goal)

@@ -3,7 +3,8 @@
 The stage between the env and its users (agents, the study): :func:`load_world` assembles one
 city's :class:`~unav_core.env.NavWorld` from the earlier stages (road graph, SUMO traffic per
 level, events per scenario, the task set; every part cached on disk by content), and
-:func:`make_env` / :func:`make_vector_env` wrap it in the gymnasium envs. Importing this module
+:func:`load_worlds` builds several cities' worlds with their SUMO runs side by side, and
+:func:`make_env` / :func:`make_vector_env` wrap a world in the gymnasium envs. Importing this module
 registers ``IraqiUNav-v0``::
 
     import gymnasium as gym
@@ -13,6 +14,7 @@ registers ``IraqiUNav-v0``::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -24,13 +26,16 @@ from .maps.graph import RoadGraph, load_city_graph
 from .tasks.difficulty import DifficultyConfig, event_occupancy
 from .tasks.scenario_types import SCENARIOS
 from .tasks.scenarios import load_task_set
-from .traffic import TrafficSeries, load_traffic
+from .traffic import TrafficSeries, load_traffic, load_traffic_many
 from .traffic.events import EventsConfig, EventTimeline, sample_events
 from .validation import check_fields
 
 WORLD_SEED = 0
 """Seed of every city's SUMO demand, events and task set (shared by all runs of all methods):
 seeds vary the learner and the episodes, not the city."""
+
+TRAFFIC_LEVELS = tuple(sorted({s.traffic_level for s in SCENARIOS}))
+"""The SUMO demand levels a world simulates: those its scenarios drive in."""
 
 ENV_ID = "IraqiUNav-v0"
 """The gymnasium id of the navigation env."""
@@ -76,14 +81,29 @@ def load_world(city: str, *, radius_m: float | None = None, profile: str = "quic
     """
     prof = get_profile(profile)
     graph, _ = load_city_graph(city, radius_m=radius_m if radius_m is not None else prof.radius_m)
-    traffic = {lv: load_traffic(graph, lv, sim_seconds=prof.sumo_seconds, seed=seed)
-               for lv in sorted({s.traffic_level for s in SCENARIOS})}
+    traffic = {lv: load_traffic(graph, lv, sim_seconds=prof.sumo_seconds, seed=seed) for lv in TRAFFIC_LEVELS}
     today = _events(graph, traffic, TODAYS_RATES, seed)
     tasks = load_task_set(graph, n_tasks=prof.n_tasks, n_eval=prof.n_eval_tasks,
                           horizon_s=traffic["offpeak"].horizon_s, seed=seed,
                           occupancy={k: event_occupancy(ev) for k, ev in today.items()}, config=difficulty)
     events = today if rates == TODAYS_RATES else _events(graph, traffic, rates, seed)
     return NavWorld(graph, tasks, traffic=traffic, events=events)
+
+
+def load_worlds(cities: Sequence[str], *, radius_m: float | None = None, profile: str = "quick",
+                seed: int = WORLD_SEED, workers: int = 1) -> dict[str, NavWorld]:
+    """:func:`load_world` of each of ``cities`` (today's events), their SUMO runs first, ``workers`` at a time.
+
+    The SUMO runs (one per city and level, each in its own process) are most of a cold world's
+    build; :func:`~unav_core.traffic.load_traffic_many` runs them side by side and caches them, so
+    the worlds then assemble from the cache. The worlds equal those :func:`load_world` builds one
+    by one. Returns ``{city: world}`` in the order of ``cities``.
+    """
+    prof = get_profile(profile)
+    radius_m = radius_m if radius_m is not None else prof.radius_m
+    graphs = [load_city_graph(city, radius_m=radius_m)[0] for city in cities]
+    load_traffic_many(graphs, levels=TRAFFIC_LEVELS, sim_seconds=prof.sumo_seconds, seed=seed, workers=workers)
+    return {city: load_world(city, radius_m=radius_m, profile=profile, seed=seed) for city in cities}
 
 
 def _events(graph: RoadGraph, traffic: dict[str, TrafficSeries], rates: EventRates,

@@ -42,8 +42,9 @@ reward and learner; nothing is written to the cache), and predicts a run's time 
   a uniform sampler's ``indices``, else each world's training split).
 * **Planners** (``plan_eval`` runs) only evaluate: each (method, switches, city) is probed on the
   first :data:`PLANNER_PROBE_TASKS` held-out tasks of each of its scenarios
-  (:func:`~unav_core.study.runs.planner_evaluation`), and a run costs its evaluation episodes ×
-  the probe's seconds per episode (a planner that replans searches at every step).
+  (:func:`~unav_core.study.runs.planner_evaluation`), side by side with the other probes as the
+  grid's workers evaluate them, and a run costs its evaluation episodes × the probe's seconds per
+  episode (a planner that replans searches at every step).
 * **Held-out evaluation** after training: the probe's (first) learner is evaluated as the run
   evaluates its own city (greedy, every scenario's held-out tasks, side by side as its training
   was, on a grid worker's share of the cores:
@@ -67,6 +68,7 @@ records the estimate in ``timings.json`` beside the measured times.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
 import multiprocessing
@@ -262,38 +264,40 @@ def _env_steps_at(log: pd.DataFrame, update: int, total: int) -> int:
     return int(later.iloc[0]) if len(later) else total
 
 
-def _probe_copy(args: tuple[tuple[RunSpec, ...], int, int]) -> Probe:
-    return _probe_once(*args)
+def _probe_unit(args: tuple[tuple[RunSpec, ...], int, int]) -> Probe:
+    """One unit's probe: a planner's evaluation (:func:`_probe_planner`) or a learned unit's training."""
+    unit, episodes, threads = args
+    return _probe_planner(unit[0]) if unit[0].kind == "plan_eval" else _probe_once(unit, episodes, threads)
 
 
 def probe_units(units: Sequence[Sequence[RunSpec]], *, episodes: int, copies: int = 1, cores: int | None = None,
                 progress: bool = False) -> list[Probe]:
-    """Probe the training of each of ``units`` (a run alone, or runs that train as one population) for
-    ``episodes`` episodes, ``copies`` units side by side on ``cores`` cores (default:
-    ``os.cpu_count()``), each evaluating on its share of them.
+    """Probe each of ``units`` (a run alone, or runs that train as one population; a planner's
+    evaluation): learned units for ``episodes`` episodes, ``copies`` units side by side on
+    ``cores`` cores (default: ``os.cpu_count()``), each evaluating on its share of them.
 
-    The units train in forked processes once this process has built their worlds, so they start on
-    warm caches. Where the last round has fewer units than ``copies``, the first units train again
-    beside them (those second probes are dropped), so every probe shares the cores as the grid does.
+    Side by side, the units run in forked processes once this process has built the learned units'
+    worlds, so they start on warm caches. Where the last round has fewer units than ``copies``, the
+    first units run again beside them (those second probes are dropped), so every probe shares the
+    cores as the grid does.
     """
     threads = worker_threads(copies, cores)
     units = [tuple(u) for u in units]
-    with tqdm(total=len(units), desc="probes", disable=not progress) as bar:
+    padded = units + units[:-len(units) % copies]  # (-n) % copies units more make the last round whole
+    with contextlib.ExitStack() as stack:
+        bar = stack.enter_context(tqdm(total=len(units), desc="probes", disable=not progress))
         if copies == 1:
-            probes = []
-            for unit in units:
-                probes.append(_probe_once(unit, episodes, threads))
-                bar.update()
-            return probes
-        for unit in units:
-            training_env(unit[0], run_configs(unit[0]))  # builds the world once, in the study's cache the forks inherit
-        padded = units + units[:-len(units) % copies]  # (-n) % copies units more make the last round whole
-        with multiprocessing.get_context("fork").Pool(copies) as pool:
-            probes = []
-            for probe in pool.imap(_probe_copy, [(u, episodes, threads) for u in padded]):
-                probes.append(probe)
-                bar.update(int(len(probes) <= len(units)))
-        return probes[:len(units)]
+            probe_map = map
+        else:
+            for unit in units:  # builds the world once, in the study's cache the forks inherit
+                if unit[0].kind != "plan_eval":
+                    training_env(unit[0], run_configs(unit[0]))
+            probe_map = stack.enter_context(multiprocessing.get_context("fork").Pool(copies)).imap
+        probes = []
+        for probe in probe_map(_probe_unit, [(u, episodes, threads) for u in padded]):
+            probes.append(probe)
+            bar.update(int(len(probes) <= len(units)))
+    return probes[:len(units)]
 
 
 @dataclass(frozen=True)
@@ -399,11 +403,8 @@ def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]]
     for (_, *probe_key), (_, units) in group_units.items():
         for unit in units:
             needed.setdefault((*probe_key, len(unit)), unit)
-    planned = {k: u for k, u in needed.items() if k[0] == "plan_eval"}
-    learned = {k: u for k, u in needed.items() if k[0] != "plan_eval"}
-    probes = dict(zip(learned, probe_units(list(learned.values()), episodes=probe_episodes, copies=copies,
-                                           cores=cores, progress=progress), strict=True))
-    probes |= {k: _probe_planner(unit[0]) for k, unit in planned.items()}
+    probes = dict(zip(needed, probe_units(list(needed.values()), episodes=probe_episodes, copies=copies,
+                                          cores=cores, progress=progress), strict=True))
     durations = {notebook: ([], []) for notebook in by_notebook}  # per unit: expected, every episode at the limit
     rows = []
     for (notebook, kind, method, switches, city), runs in groups.items():

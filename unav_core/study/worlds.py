@@ -18,7 +18,7 @@ from ..env import NavWorld
 from ..maps.dataset import load_study_graphs
 from ..tasks.holdout import SpatialSplit, spatial_split
 from ..tasks.scenario_types import SCENARIOS
-from ..world_building import TODAYS_RATES, WORLD_SEED, EventRates, load_world
+from ..world_building import TODAYS_RATES, WORLD_SEED, EventRates, load_world, load_worlds
 
 
 @dataclass
@@ -86,9 +86,13 @@ class Study:
 
     def prepare(self) -> tuple[str, ...]:
         """Build (or load) every available city's world once, in this process, before grid workers
-        start: workers then only read the caches instead of racing to build the same SUMO network."""
-        for city in self.cities:
-            self.world(city)
+        start: workers then only read the caches instead of racing to build the same SUMO network.
+        The cities' SUMO runs go side by side, the profile's ``workers`` at a time
+        (:func:`~unav_core.world_building.load_worlds`)."""
+        todo = [city for city in self.cities if (city, TODAYS_RATES) not in self._worlds]
+        built = load_worlds(todo, radius_m=self.profile.radius_m, profile=self.name, seed=WORLD_SEED,
+                            workers=self.profile.workers)
+        self._worlds.update({(city, TODAYS_RATES): world for city, world in built.items()})
         return self.cities
 
 
