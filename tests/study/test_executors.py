@@ -147,7 +147,8 @@ def test_executor_arguments_are_checked(tmp_path):
 
 
 DRIVER = """
-import sys
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # raise even if started with SIGINT ignored
 sys.path.insert(0, sys.argv[1])
 from pathlib import Path
 import test_executors as t
@@ -161,7 +162,9 @@ t.run_grid(t._specs(Path(sys.argv[2]), [0, 1], slow_seeds=[0, 1]), t.sleepy_run,
 def test_workers_die_with_their_driver(tmp_path, executor, sig):
     """SIGKILL or SIGINT of the grid's driver mid-run: its workers (and a private Ray) leave no
     process behind. The SIGINT goes to the driver alone, so the driver itself must stop workers
-    that never saw it (a plain pool shutdown would wait for the running runs)."""
+    that never saw it (a plain pool shutdown would wait for the running runs). The driver makes
+    SIGINT raise first: a test session started as a background job hands its children SIGINT
+    ignored, which a terminal's Ctrl-C never meets."""
     (tmp_path / "flag").touch()
     env = {**os.environ, "UNAV_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(HERE)}
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, str(HERE), str(tmp_path), executor], env=env,
