@@ -39,7 +39,7 @@ from pathlib import Path
 from .cache import REPO_ROOT, atomic_write_text
 from .config import get_profile
 from .study.executors import EXECUTORS
-from .study.versioning import code_version
+from .study.versioning import library_version
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
@@ -118,7 +118,7 @@ def declared_parameters(pm, book: Path, parameters: dict) -> dict:
 
 
 def _stamp(book: Path, parameters: dict) -> str:
-    payload = json.dumps({"nb": hashlib.sha256(book.read_bytes()).hexdigest(), "code": code_version(),
+    payload = json.dumps({"nb": hashlib.sha256(book.read_bytes()).hexdigest(), "code": library_version(),
                           "params": parameters}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()
 
@@ -234,7 +234,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
     log(f"all {len(books)} notebooks in {total / 60:.1f} min; peak memory of the process tree "
         f"{memory.peak_bytes / 2**30:.2f} GiB")
     record.update(total_s=round(total, 1), peak_memory_gib=round(memory.peak_bytes / 2**30, 2),
-                  code_version=code_version())
+                  code_version=library_version())
     atomic_write_text(runs_dir / "timings.json", json.dumps(record, indent=2) + "\n")
     return done
 

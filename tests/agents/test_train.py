@@ -69,10 +69,20 @@ def test_same_seed_same_run_other_seed_other_run(nav_world):
     pd.testing.assert_frame_equal(a.log, b.log)
     assert not a.log["task_index"].equals(c.log["task_index"])
     log = a.log
-    assert len(log) >= 150 and log["episode"].tolist() == list(range(len(log)))
+    assert len(log) == 150 and log["episode"].tolist() == list(range(150))
     assert {"success", "collision", "path_length_m", "steps", "return", "level", "curriculum_level",
             "update", "env_step"} <= set(log.columns)
     assert (log["curriculum_level"] == -1).all()  # uniform sampler has no level
+
+
+@pytest.mark.parametrize("learner", [PPOConfig(), PPOConfig(schedule="episode", episode_minibatch=64),
+                                     SACConfig(learning_starts=256, gradient_steps=1)],
+                         ids=["rollout", "episode", "sac"])
+def test_a_budget_of_n_episodes_trains_and_records_exactly_n(nav_world, learner):
+    result = train(_env(nav_world, n=16), learner, config=TrainConfig(total_episodes=37, seed=1))
+    assert len(result.log) == 37 and result.log["episode"].tolist() == list(range(37))
+    if isinstance(learner, PPOConfig) and learner.schedule == "episode":
+        assert result.updates == 37  # one update per trained episode, none past the budget
 
 
 def test_non_finite_reward_stops_with_clear_error_and_keeps_last_checkpoint(nav_world, tmp_path):

@@ -21,7 +21,7 @@ from unav_core.report.provenance import (
     record_outputs,
 )
 from unav_core.report.tables import save_table
-from unav_core.study.versioning import code_version
+from unav_core.study.versioning import library_version
 
 
 def test_provenance_names_the_commit_library_profile_and_utc_date():
@@ -31,7 +31,7 @@ def test_provenance_names_the_commit_library_profile_and_utc_date():
                           check=True).stdout.strip()
     assert record["commit"] == head
     assert isinstance(record["dirty"], bool)
-    assert record["library"] == code_version()
+    assert record["library"] == library_version()
     assert record["profile"] == "quick"
     written = datetime.fromisoformat(record["date"])
     assert written.utcoffset().total_seconds() == 0 and before <= written <= datetime.now(UTC)
@@ -62,7 +62,7 @@ def test_output_status_tells_current_stale_modified_and_unknown(tmp_path):
     out.write_text("x\n1\n", encoding="utf-8")
     record_outputs([out], provenance("quick"))
     record = read_provenance(tmp_path)["t.csv"]
-    library = code_version()
+    library = library_version()
     assert output_status(out, record, library) == (CURRENT, "")
     status, detail = output_status(out, record, "0123456789abcdef")
     assert status == STALE and f"written by library {library}" in detail
@@ -81,7 +81,7 @@ def test_tables_and_figures_record_their_provenance(tmp_path):
     assert set(tables) == {"t.csv", "t.md"}
     figures = read_provenance(path.parent)
     assert set(figures) == {"f.png"} and figures["f.png"]["profile"] == "quick"
-    assert output_status(path, figures["f.png"], code_version())[0] == CURRENT
+    assert output_status(path, figures["f.png"], library_version())[0] == CURRENT
     md = (tmp_path / "paper_tables" / "t.md").read_text(encoding="utf-8")
     assert md.rstrip("\n").splitlines()[-1] == provenance_line(tables["t.md"])
 

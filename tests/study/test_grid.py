@@ -24,7 +24,7 @@ from unav_core.study.grid import (
     run_key,
 )
 from unav_core.study.methods import method_label, methods_in
-from unav_core.study.versioning import PACKAGE_DIR, code_version, source_digest
+from unav_core.study.versioning import PACKAGE_DIR, code_version, is_analysis_only, source_digest
 
 
 def random_walk_run(spec: RunSpec) -> pd.DataFrame:
@@ -226,3 +226,28 @@ def test_run_function_must_be_picklable_and_return_a_table(tmp_path):
 
 def _bad_columns_run(spec: RunSpec) -> dict:
     return {"seed": spec.seed}
+
+
+@pytest.mark.parametrize("edited, retrains", [
+    ("agents/ppo.py", True), ("env/core.py", True), ("tasks/curriculum.py", True),
+    ("report/tables/study_tables.py", False), ("study/stats.py", False), ("report/check/verdicts.py", False),
+])
+def test_run_keys_follow_the_code_that_trains(tmp_path, edited, retrains):
+    pkg = tmp_path / "pkg"
+    shutil.copytree(PACKAGE_DIR, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    runs_before, library_before = source_digest(pkg, training_only=True), source_digest(pkg)
+    with open(pkg / edited, "a") as fh:
+        fh.write("\n# edited\n")
+    assert (source_digest(pkg, training_only=True) != runs_before) is retrains
+    assert source_digest(pkg) != library_before  # the outputs' provenance sees every edit
+
+
+def test_the_run_function_imports_no_analysis_only_module():
+    script = ("import sys, unav_core.study.runs, unav_core.study.executors; "
+              "print('\\n'.join(m for m in sys.modules if m.startswith('unav_core')))")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    for module in proc.stdout.split():
+        relative = module.removeprefix("unav_core").lstrip(".").replace(".", "/")
+        for path in (f"{relative}.py", f"{relative}/__init__.py"):
+            if (PACKAGE_DIR / path).exists():
+                assert not is_analysis_only(path), f"{module} runs inside a run but is left out of its key"

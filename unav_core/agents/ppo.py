@@ -279,10 +279,16 @@ class PPO:
         return finished
 
     # ------------------------------------------------------------------ update
-    def update(self) -> dict[str, float]:
+    def update(self, *, max_episodes: int | None = None) -> dict[str, float]:
         """PPO update(s) on what the last :meth:`collect` gathered; returns mean loss terms (over the
         minibatches and members) and ``updates``, the number of PPO updates made (1 per rollout, or 1
         per finished episode).
+
+        Parameters
+        ----------
+        max_episodes
+            Episode schedule: update on at most this many of the finished episodes, in the order
+            they ended (the rest lie past the training budget and are dropped); ``None``: all.
 
         Raises
         ------
@@ -290,8 +296,9 @@ class PPO:
             If a loss or a gradient norm is NaN/inf (that minibatch's step is not applied).
         """
         if self.config.schedule == "episode":
-            sums, n_mb, n_updates = torch.zeros(6), 0, len(self._finished)
-            for episode in self._finished:  # in the order they ended: env order within a vector step
+            episodes = self._finished if max_episodes is None else self._finished[:max(max_episodes, 0)]
+            sums, n_mb, n_updates = torch.zeros(6), 0, len(episodes)
+            for episode in episodes:  # in the order they ended: env order within a vector step
                 s, n = self._update_episode(episode)
                 sums, n_mb = sums + s, n_mb + n
             self._finished = []

@@ -334,6 +334,11 @@ class _Run:
         return len(self.log) >= self.config.total_episodes
 
     @property
+    def remaining(self) -> int:
+        """Training episodes left in the budget."""
+        return max(self.config.total_episodes - len(self.log), 0)
+
+    @property
     def start_point(self) -> tuple[int, int] | None:
         """Where this run's training starts (members starting at one point can train together)."""
         return None if self.learner_state is None else (self.updates, self.env_steps)
@@ -351,7 +356,8 @@ class _Run:
     def record(self, infos: list[dict[str, np.ndarray]], vector_steps: int, updates: int, member: _MemberOf) -> None:
         """One iteration: its finished episodes, counters, due evaluation, snapshots and checkpoint."""
         before, updates_before = len(self.log), self.updates
-        for info in infos:
+        for info in infos:  # the budget is exact: episodes ending past it in the last step are not recorded
+            info = first_episodes(info, self.remaining)
             self.log.add(info, update=self.updates, env_step=self.env_steps, sampler=getattr(self.env, "sampler", None))
         self.env_steps += vector_steps * self.env.num_envs
         self.updates += updates
@@ -406,7 +412,7 @@ def _train_together(runs: list[_Run], learner_config: LearnerConfig,
         before = sum(len(r.log) for r in runs)
         try:
             infos = learner.collect(env)
-            metrics = learner.update()
+            metrics = learner.update(**_budget_limit(learner, runs))
         except NonFiniteError as err:
             kept = [str(r.ckpt) for r in runs if r.ckpt is not None and r.ckpt.exists()]
             raise TrainingDivergedError(f"update {runs[0].updates + 1}: {err}; " + (
@@ -471,6 +477,20 @@ def _member_episodes(infos: list[dict[str, np.ndarray]], runs: list[_Run], m: in
             del rows["world"]
         own.append(rows)
     return own
+
+
+def first_episodes(info: dict[str, np.ndarray], k: int) -> dict[str, np.ndarray]:
+    """``info["episode"]`` of one vector step with only its first ``k`` finished episodes (env order) marked done."""
+    done = np.asarray(info["done"], dtype=bool)
+    return info if done.sum() <= k else info | {"done": done & (np.cumsum(done) <= k)}
+
+
+def _budget_limit(learner: Learner, runs: list[_Run]) -> dict[str, int]:
+    """Keyword of ``learner.update`` that keeps a solo episode-schedule learner to its budget: no
+    update on an episode past the last one it trains (several can end in the last vector step)."""
+    if len(runs) == 1 and isinstance(learner, PPO) and learner.config.schedule == "episode":
+        return {"max_episodes": runs[0].remaining}
+    return {}
 
 
 def _collected_steps(learner: Learner) -> int:

@@ -8,7 +8,7 @@ A provenance record is ``{"commit", "dirty", "library", "profile", "date"}``:
     Whether the code paths (:data:`CODE_PATHS`) differed from that commit (uncommitted or untracked
     files); None outside a git checkout.
 ``library``
-    :func:`unav_core.study.versioning.code_version`, the digest of the ``unav_core`` sources on disk. This
+    :func:`unav_core.study.versioning.library_version`, the digest of the ``unav_core`` sources on disk. This
     is what decides staleness: an output whose library digest differs from the current one was
     made by other code.
 ``profile``
@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from ..cache import REPO_ROOT, atomic_write_text, file_digest
-from ..study.versioning import code_version
+from ..study.versioning import library_version
 
 PROVENANCE_FILE = "PROVENANCE.json"
 CODE_PATHS = ("unav_core", "notebooks", "pyproject.toml", "environment.lock")
@@ -54,7 +54,7 @@ def provenance(profile: str | None) -> dict[str, Any]:
         The study profile the output was computed with (None if unknown).
     """
     commit, dirty = _git_state()
-    return {"commit": commit, "dirty": dirty, "library": code_version(), "profile": profile,
+    return {"commit": commit, "dirty": dirty, "library": library_version(), "profile": profile,
             "date": datetime.now(UTC).isoformat(timespec="seconds")}
 
 

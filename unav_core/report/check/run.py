@@ -67,7 +67,7 @@ from pathlib import Path
 import pandas as pd
 
 from ...cache import REPO_ROOT, atomic_write_text
-from ...study.versioning import code_version
+from ...study.versioning import library_version
 from ..provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
 from .claims import judge_claim
 from .inputs import GENERATED_TABLES, CheckInputError, load_expected, load_generated
@@ -228,7 +228,7 @@ def output_provenance(folders: Sequence[Path]) -> pd.DataFrame:
     CheckInputError
         If a folder's provenance file is malformed.
     """
-    library = code_version()
+    library = library_version()
     rows = []
     for folder in (f for f in folders if f.is_dir()):
         try:
