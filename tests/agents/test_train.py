@@ -12,6 +12,7 @@ from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import TrainConfig, TrainingDivergedError, load_checkpoint, train
 from unav_core.env import NavVectorEnv
 from unav_core.study.evaluate import run_episodes
+from unav_core.study.run_health import run_health
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
 
 
@@ -83,6 +84,19 @@ def test_a_budget_of_n_episodes_trains_and_records_exactly_n(nav_world, learner)
     assert len(result.log) == 37 and result.log["episode"].tolist() == list(range(37))
     if isinstance(learner, PPOConfig) and learner.schedule == "episode":
         assert result.updates == 37  # one update per trained episode, none past the budget
+
+
+@pytest.mark.parametrize(("learner", "n_envs", "lagged"), [
+    (PPOConfig(schedule="episode", episode_minibatch=64), 1, False),  # Algorithm 1: one env, one policy per episode
+    (PPOConfig(schedule="episode", episode_minibatch=64), 8, True),  # vectorised: others' updates land in flight
+    (PPOConfig(), 8, False)], ids=["episode-1-env", "episode-8-envs", "rollout"])
+def test_the_run_records_its_policy_lag(nav_world, learner, n_envs, lagged):
+    result = train(_env(nav_world, n=n_envs), learner, config=TrainConfig(total_episodes=24, seed=2))
+    lag = result.log["policy_lag"].to_numpy()
+    assert np.isfinite(lag).all()
+    assert (lag.mean() > 1.0) if lagged else (lag == 0).all()
+    health = run_health(result.log)
+    assert health["policy_lag"] == pytest.approx(np.average(lag, weights=result.log["steps"]))
 
 
 def test_non_finite_reward_stops_with_clear_error_and_keeps_last_checkpoint(nav_world, tmp_path):

@@ -63,3 +63,13 @@ def test_the_documented_thresholds_pin_convergence_and_collapse():
     reaches = np.r_[np.zeros(100), np.tile([1, 0], 50)]
     assert run_health(_log(reaches))["convergence_episodes"] == 199.0
     assert not run_health(_log(np.r_[np.zeros(100), np.tile([1, 0], 49), np.zeros(2)]))["converged"]
+
+
+def test_policy_lag_is_step_weighted_and_the_level_reached_is_the_highest_played():
+    log = _log([True, False, True]).assign(steps=[10, 30, 60], policy_lag=[0.0, 2.0, 1.0],
+                                           curriculum_level=[0, 2, 1])
+    health = run_health(log)
+    assert health["policy_lag"] == pytest.approx((0 * 10 + 2 * 30 + 1 * 60) / 100)  # 1.2, not the plain mean 1.0
+    assert health["curriculum_level_reached"] == 2
+    bare = run_health(_log([True, False]))  # an older log: no lag, no level recorded
+    assert np.isnan(bare["policy_lag"]) and bare["curriculum_level_reached"] == -1

@@ -272,7 +272,7 @@ class PPO:
         while not self._finished:
             step, info = self._act_step(env)
             self.collected_steps += 1
-            self.store.add(pack(transition_columns(step), 1)[0], step["state"])
+            self.store.add(pack(transition_columns(step), 1)[0], step["state"], gradient_steps=self.optimizer.steps)
             if step["done"].any():
                 self._finished += self.store.pop(step["done"])
                 finished.append(info["episode"])
@@ -281,8 +281,11 @@ class PPO:
     # ------------------------------------------------------------------ update
     def update(self, *, max_episodes: int | None = None) -> dict[str, float]:
         """PPO update(s) on what the last :meth:`collect` gathered; returns mean loss terms (over the
-        minibatches and members) and ``updates``, the number of PPO updates made (1 per rollout, or 1
-        per finished episode).
+        minibatches and members), ``updates``, the number of PPO updates made (1 per rollout, or 1
+        per finished episode), and ``policy_lag``: the mean over the transitions learned from of the
+        gradient steps taken between the policy that acted a transition and the one entering its
+        update (0 under the rollout schedule and under Algorithm 1's one env; the vectorised episode
+        schedule's other episodes' updates land while an episode is in flight).
 
         Parameters
         ----------
@@ -298,14 +301,18 @@ class PPO:
         if self.config.schedule == "episode":
             episodes = self._finished if max_episodes is None else self._finished[:max(max_episodes, 0)]
             sums, n_mb, n_updates = torch.zeros(6), 0, len(episodes)
+            lag_sum, steps = 0.0, 0
             for episode in episodes:  # in the order they ended: env order within a vector step
+                lag_sum += (self.optimizer.steps - episode.acted_at) * len(episode)
+                steps += len(episode)
                 s, n = self._update_episode(episode)
                 sums, n_mb = sums + s, n_mb + n
             self._finished = []
+            lag = lag_sum / max(steps, 1)
         else:
-            (sums, n_mb), n_updates = self._update_rollout(), 1
+            (sums, n_mb), n_updates, lag = self._update_rollout(), 1, 0.0  # one policy acted the whole rollout
         names = ("total", "policy", "value", "entropy", "approx_kl", "clip_fraction")
-        return dict(zip(names, (sums / max(n_mb, 1)).tolist())) | {"updates": float(n_updates)}
+        return dict(zip(names, (sums / max(n_mb, 1)).tolist())) | {"updates": float(n_updates), "policy_lag": lag}
 
     def _update_rollout(self) -> tuple[torch.Tensor, int]:
         """The rollout schedule's update on the last rollout; returns summed loss terms and minibatches."""
@@ -402,7 +409,7 @@ class PPO:
         }
         if self.config.schedule == "episode":
             state["store"] = self.store.state_dict()
-            state["finished"] = [(e.rows, e.states) for e in self._finished]
+            state["finished"] = [(e.rows, e.states, e.acted_at) for e in self._finished]
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -417,7 +424,7 @@ class PPO:
         self._prev_action, self._prev_reward, self._starts = state["prev_action"], state["prev_reward"], state["starts"]
         if self.config.schedule == "episode":
             self.store.load_state_dict(state["store"])
-            self._finished = [Episode(rows, states) for rows, states in state["finished"]]
+            self._finished = [Episode(*episode) for episode in state["finished"]]
 
     def member(self, m: int) -> PPO:
         """Member ``m`` as a learner of its own (population of one) in exactly its current state:

@@ -79,6 +79,8 @@ class Episode:
     """``(T, F)``: step t's observation, previous action and reward, action, log-prob, value, reward."""
     states: torch.Tensor
     """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` where none are kept)."""
+    acted_at: float = 0.0
+    """Mean, over its steps, of the learner's gradient steps when each step was acted (the policy lag's input)."""
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
@@ -101,9 +103,11 @@ class EpisodeStore:
         self.rows = torch.zeros(num_envs, capacity, width)
         self.states = torch.zeros(num_envs, capacity, 2, state_size)
         self.length = np.zeros(num_envs, dtype=np.int64)
+        self.acted_at = np.zeros(num_envs)  # per env: sum over its episode's steps of the gradient steps then
 
-    def add(self, rows: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> None:
-        """Append one step of every env: ``rows (N, F)`` and the ``(N, H)`` states (h, c) entering it."""
+    def add(self, rows: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], *, gradient_steps: int = 0) -> None:
+        """Append one step of every env: ``rows (N, F)`` and the ``(N, H)`` states (h, c) entering it,
+        acted by the policy after ``gradient_steps`` gradient steps."""
         if int(self.length.max()) >= self.rows.shape[1]:  # grow by doubling (episodes end at the step limit)
             self.rows = torch.cat([self.rows, torch.zeros_like(self.rows)], 1)
             self.states = torch.cat([self.states, torch.zeros_like(self.states)], 1)
@@ -112,18 +116,21 @@ class EpisodeStore:
         if self.states.shape[-1]:
             self.states[env, t] = torch.stack([state[0], state[1]], 1)
         self.length += 1
+        self.acted_at += gradient_steps
 
     def pop(self, done: np.ndarray) -> list[Episode]:
         """The episodes that ended in this step (``done (N,)``), in env order; their envs start afresh."""
-        finished = [Episode(self.rows[i, :self.length[i]].clone(), self.states[i, :self.length[i]].clone())
-                    for i in np.flatnonzero(done)]
+        finished = [Episode(self.rows[i, :self.length[i]].clone(), self.states[i, :self.length[i]].clone(),
+                            float(self.acted_at[i] / self.length[i])) for i in np.flatnonzero(done)]
         self.length[done] = 0
+        self.acted_at[done] = 0.0
         return finished
 
     def state_dict(self) -> dict[str, Any]:
         """The in-flight transitions (for checkpoints)."""
         n = max(int(self.length.max()), 1)
-        return {"rows": self.rows[:, :n].clone(), "states": self.states[:, :n].clone(), "length": self.length.copy()}
+        return {"rows": self.rows[:, :n].clone(), "states": self.states[:, :n].clone(), "length": self.length.copy(),
+                "acted_at": self.acted_at.copy()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`."""
@@ -133,6 +140,7 @@ class EpisodeStore:
         n = state["rows"].shape[1]
         self.rows[:, :n], self.states[:, :n] = state["rows"], state["states"]
         self.length = np.asarray(state["length"], dtype=np.int64).copy()
+        self.acted_at = np.asarray(state["acted_at"], dtype=float).copy()
 
 
 @dataclass

@@ -353,12 +353,15 @@ class _Run:
         if hasattr(self.env, "set_progress"):
             self.env.set_progress(min(len(self.log) / self.schedule, 1.0))
 
-    def record(self, infos: list[dict[str, np.ndarray]], vector_steps: int, updates: int, member: _MemberOf) -> None:
-        """One iteration: its finished episodes, counters, due evaluation, snapshots and checkpoint."""
+    def record(self, infos: list[dict[str, np.ndarray]], vector_steps: int, updates: int, member: _MemberOf, *,
+               policy_lag: float = float("nan")) -> None:
+        """One iteration: its finished episodes (with the ``policy_lag`` of the update that learned from
+        them), counters, due evaluation, snapshots and checkpoint."""
         before, updates_before = len(self.log), self.updates
         for info in infos:  # the budget is exact: episodes ending past it in the last step are not recorded
             info = first_episodes(info, self.remaining)
-            self.log.add(info, update=self.updates, env_step=self.env_steps, sampler=getattr(self.env, "sampler", None))
+            self.log.add(info, update=self.updates, env_step=self.env_steps, sampler=getattr(self.env, "sampler", None),
+                         policy_lag=policy_lag)
         self.env_steps += vector_steps * self.env.num_envs
         self.updates += updates
         done = self.finished
@@ -418,9 +421,10 @@ def _train_together(runs: list[_Run], learner_config: LearnerConfig,
             raise TrainingDivergedError(f"update {runs[0].updates + 1}: {err}; " + (
                 f"the last good checkpoint is {', '.join(kept)}" if kept else "no checkpoint was written yet")) from err
         updates, steps = int(metrics.pop("updates", 1)), _collected_steps(learner)
+        lag = metrics.pop("policy_lag", float("nan"))  # NaN: an off-policy learner (SAC's replay buffer)
         for m, run in enumerate(runs):
             mine = infos if len(runs) == 1 else _member_episodes(infos, runs, m)
-            run.record(mine, steps, updates, _MemberOf(learner, m, len(runs)))
+            run.record(mine, steps, updates, _MemberOf(learner, m, len(runs)), policy_lag=lag)
         bar.update(sum(len(r.log) for r in runs) - before)
         bar.set_postfix(success=f"{np.mean([r.log.recent_success() for r in runs]):.2f}")
         if callback is not None:

@@ -21,11 +21,13 @@ class EpisodeLog:
         self.n = 0
         self._recent: list[float] = []
 
-    def add(self, info: dict[str, np.ndarray], *, update: int, env_step: int, sampler: Any) -> None:
+    def add(self, info: dict[str, np.ndarray], *, update: int, env_step: int, sampler: Any,
+            policy_lag: float = float("nan")) -> None:
+        """Append the episodes that ended in one vector step (``info["done"]`` marks them)."""
         done = np.asarray(info["done"], dtype=bool)
         k = int(done.sum())
         row = {"episode": np.arange(self.n, self.n + k), "update": np.full(k, update),
-               "env_step": np.full(k, env_step)}
+               "env_step": np.full(k, env_step), "policy_lag": np.full(k, float(policy_lag))}
         row |= {key: np.asarray(v)[done] for key, v in info.items() if key != "done"}
         row["curriculum_level"] = np.full(k, int(getattr(sampler, "level", -1)))
         for key, v in row.items():

@@ -102,7 +102,10 @@ def run_health(log: pd.DataFrame) -> dict[str, float | bool]:
     -------
     dict
         ``convergence_episodes`` (NaN: not converged), ``converged``, ``final_train_success``,
-        ``wait_fraction``, ``timeout_fraction``, ``collapsed``.
+        ``wait_fraction``, ``timeout_fraction``, ``collapsed``, ``policy_lag`` (mean over the
+        training transitions of the gradient steps between the policy that acted and the one its
+        update started from; NaN for an off-policy learner or a log without it) and
+        ``curriculum_level_reached`` (the highest level played, 0-based; −1 without a curriculum).
 
     Raises
     ------
@@ -118,4 +121,18 @@ def run_health(log: pd.DataFrame) -> dict[str, float | bool]:
     final = float(tail["success"].mean())
     return {"convergence_episodes": conv, "converged": bool(np.isfinite(conv)), "final_train_success": final,
             "wait_fraction": float(tail["waits"].sum() / max(tail["steps"].sum(), 1)),
-            "timeout_fraction": float(tail["truncated"].mean()), "collapsed": bool(final < COLLAPSE_SUCCESS)}
+            "timeout_fraction": float(tail["truncated"].mean()), "collapsed": bool(final < COLLAPSE_SUCCESS),
+            "policy_lag": _policy_lag(log), "curriculum_level_reached": _level_reached(log)}
+
+
+def _policy_lag(log: pd.DataFrame) -> float:
+    """Mean policy lag per training transition (episodes weighted by their steps); NaN where not recorded."""
+    if "policy_lag" not in log or log["policy_lag"].isna().all():
+        return float("nan")
+    lag, steps = log["policy_lag"].to_numpy(dtype=float), log["steps"].to_numpy(dtype=float)
+    return float(np.sum(lag * steps) / max(np.sum(steps), 1.0))
+
+
+def _level_reached(log: pd.DataFrame) -> int:
+    """The highest curriculum level a training log played (−1: no curriculum, or not logged)."""
+    return int(log["curriculum_level"].max()) if "curriculum_level" in log else -1
