@@ -15,10 +15,14 @@ SHARED = REPO_ROOT.parent / "shared" / "osm"
 FETCHED = REPO_ROOT / "data" / "fetched"
 
 
-def test_paths_beside_the_repository_become_relative_others_stay():
-    text = f"no file in {SHARED} and no osmnx download in {FETCHED}; km/h, https://a.org/x/y, /tmp/x/y"
+def test_paths_beside_the_repository_become_relative_others_stay(tmp_path):
+    text = f"no file in {SHARED} and no osmnx download in {FETCHED}; km/h, https://a.org/x/y"
     assert portable_text(text) == ("no file in ../shared/osm and no osmnx download in data/fetched; km/h, "
-                                   "https://a.org/x/y, /tmp/x/y")
+                                   "https://a.org/x/y")
+    # a clone at <tmp>/clone/repo: its parent's folders become relative, a path beside that parent stays
+    root, other = tmp_path / "clone" / "repo", tmp_path / "elsewhere" / "x" / "y"
+    text = f"no file in {root.parent / 'shared' / 'osm'} nor {root / 'data' / 'fetched'}; see {other}"
+    assert portable_text(text, root=root) == f"no file in ../shared/osm nor data/fetched; see {other}"
 
 
 def test_no_data_rows_carry_relative_reasons_and_the_scan_finds_what_is_left(tmp_path):

@@ -113,8 +113,8 @@ def test_bad_markers_name_the_file_and_the_fix(tmp_path, text, match):
 
 def test_the_repository_readme_block_equals_the_committed_tables():
     block = current_block(DEFAULT_README.read_text(encoding="utf-8"))
-    if block is None:
-        pytest.skip(f"{DEFAULT_README.name} has no {START} / {END} markers yet")
+    assert block is not None, (f"{DEFAULT_README.name} has lost its {START} / {END} markers (a failure, not a "
+                               "skip: the results block would silently go stale); put them back, run `unav readme`")
     assert block == results_block(DEFAULT_TABLES_DIR), "README's results block is out of date: run `unav readme`"
 
 
