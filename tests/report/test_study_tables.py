@@ -19,7 +19,8 @@ CITIES = ("baghdad", "mosul", "erbil")
 def _rows(method, city, seed, n_success, n=10, *, eval_city=None, eval_set="held_out", mode="greedy", collisions=0,
           conv=float("nan"), collapsed=False, scenario="congestion"):
     health = {"convergence_episodes": conv, "converged": bool(np.isfinite(conv)), "final_train_success": 0.5,
-              "wait_fraction": 0.1, "timeout_fraction": 0.2, "collapsed": collapsed}
+              "wait_fraction": 0.1, "timeout_fraction": 0.2, "collapsed": collapsed,
+              "train_episodes": 3000.0, "train_budget_episodes": 3000.0}
     if method.startswith("astar"):
         health = {}
     return [{"method": method, "city": city, "seed": seed, "eval_city": eval_city or city, "eval_set": eval_set,
@@ -90,16 +91,19 @@ def test_table5_lists_every_city_with_the_iqm_over_seeds(runs):
 
 def test_convergence_pools_every_city_and_counts_runs_that_never_converged(runs):
     t6 = study_tables.table6(runs).set_index("method")
-    # Common-yardstick convergence 500, 1000, 1000, 1500, 2500 (Erbil seed 0 never converged): the IQM
-    # trims one run from each end (25 % of 5) and averages 1000, 1000, 1500.
-    assert t6.loc["proposed", "convergence_episodes"] == pytest.approx((1000 + 1000 + 1500) / 3)
+    # Common-yardstick convergence 500, 1000, 1000, 1500, 2500 and Erbil seed 0 censored at its 3,000
+    # episodes: Kaplan-Meier S(500) = 5/6, S(1000) = 5/6 * 3/5 = 1/2, so the median is 1,000 episodes
+    # (the IQM over the converged runs, 1,167, would drop the censored run).
+    assert t6.loc["proposed", "convergence_episodes"] == pytest.approx(1000.0)
     assert t6.loc["proposed", "n_converged"] == 5 and t6.loc["proposed", "n_runs"] == 6
+    assert t6.loc["proposed", "fraction_converged_pct"] == pytest.approx(100 * 5 / 6)
+    assert t6.loc["proposed", "convergence_budget_episodes"] == 3000.0
     assert t6.loc["proposed", "convergence_yardstick"] == "common held-out evaluation"
 
 
 def test_the_common_yardstick_not_the_training_tasks_decides_convergence(episodes, runs):
     # on their own training tasks PPO-LSTM (700) converges before the proposed method (IQM 933);
-    # on the common held-out evaluations it is the other way round (2,000 against 1,167)
+    # on the common held-out evaluations it is the other way round (median 2,000 against 1,000)
     t6 = study_tables.table6(runs).set_index("method")
     assert t6.loc["ppo_lstm", "convergence_episodes"] == pytest.approx(2000.0)
     assert t6.loc["proposed", "convergence_episodes"] < t6.loc["ppo_lstm", "convergence_episodes"]
@@ -131,7 +135,9 @@ def test_table6_orders_methods_and_reports_n_collapses_and_the_stochastic_column
     assert t6.loc["astar", "success_rate_pct"] == pytest.approx(50.0)
     assert t6.loc["astar", "collision_rate_pct"] == pytest.approx(30.0)
     assert math.isnan(t6.loc["astar", "convergence_episodes"]) and math.isnan(t6.loc["astar", "n_collapsed"])
-    assert t6.loc["ppo_lstm", "n_runs"] == 4 and t6.loc["ppo_lstm", "n_collapsed"] == 1
+    # PPO-LSTM Mosul seed 1 (flagged collapsed on its training tasks) never rose above the untrained policy
+    assert t6.loc["ppo_lstm", "n_runs"] == 4 and t6.loc["ppo_lstm", "n_not_learned"] == 1
+    assert t6.loc["ppo_lstm", "n_collapsed"] == 0
     assert t6.loc["proposed", "success_rate_pct_stochastic"] == pytest.approx(50.0)
     # Every proposed run (90 or 70 %) beats every PPO run (60 %) in each city: P(X > Y) = 1.
     assert t6.loc["proposed", "success_rate_pct"] == pytest.approx(80.0)
@@ -147,10 +153,32 @@ def test_table7_has_a_row_per_city_and_method(runs):
     assert row["success_rate_pct"] == pytest.approx(60.0) and row["label"] == "DRL"
 
 
-def test_collapse_table_counts_collapsed_runs(runs):
+def test_collapse_table_tells_runs_that_never_learned_from_runs_that_collapsed(runs):
     c = study_tables.collapse_table(runs).set_index("method")
-    assert c.loc["ppo_lstm", "n_runs"] == 4 and c.loc["ppo_lstm", "n_collapsed"] == 1
-    assert c.loc["proposed", "n_collapsed"] == 0
+    # PPO-LSTM Mosul seed 1 stays at the untrained policy's 30 % on the yardstick: not learned, not collapsed
+    assert c.loc["ppo_lstm", "n_runs"] == 4 and c.loc["ppo_lstm", "n_not_learned"] == 1
+    assert c.loc["ppo_lstm", "n_collapsed"] == 0
+    assert c.loc["proposed", "n_collapsed"] == 0 and c.loc["proposed", "n_not_learned"] == 1  # Erbil seed 0
+    assert c.loc["ppo_lstm", "n_converged"] == 3 and c.loc["ppo_lstm", "fraction_converged_pct"] == 75.0
+
+
+def _evaluations(success: list[float], n_tasks: int = 60) -> pd.DataFrame:
+    return pd.DataFrame({"episodes": [500 * i for i in range(len(success))], "success_rate": success,
+                         "n_tasks": n_tasks})
+
+
+def test_a_run_at_the_untrained_policys_success_is_not_learned_not_collapsed():
+    # untrained 30 % of 60 tasks: Wilson 95 % upper end 0.4284; a run that stays at 30 % never learned
+    assert results.yardstick_health(_evaluations([0.3, 0.3, 0.3]))["health"] == results.NOT_LEARNED
+    # a best of 0.42 lies inside the untrained interval: still not learned, even though it then falls to 0
+    assert results.yardstick_health(_evaluations([0.3, 0.42, 0.0]))["health"] == results.NOT_LEARNED
+    # 0.44 is above it (learned); a fall of 0.2 to 0.24 is within the margin, of 0.21 to 0.23 beyond it
+    assert results.yardstick_health(_evaluations([0.3, 0.44, 0.24]))["health"] == results.LEARNED
+    assert results.yardstick_health(_evaluations([0.3, 0.44, 0.23]))["health"] == results.COLLAPSED
+    health = results.yardstick_health(_evaluations([0.0, 0.05, 0.05]))  # 0 of 60: upper end 0.0602
+    assert health["health"] == results.NOT_LEARNED and health["untrained_success_hi"] == pytest.approx(0.0602, abs=1e-4)
+    assert results.yardstick_health(_evaluations([0.3]))["health"] == results.NO_UNTRAINED
+    assert results.COLLAPSE_DROP == 0.2
 
 
 def test_generalization_uses_the_leave_one_city_out_model(runs):
@@ -190,22 +218,36 @@ def test_budget_table_and_plateau_statement():
 
 
 def test_intervals_say_what_they_cover(episodes, runs, tmp_path):
-    runs_only = study_tables.table6(runs).set_index("method")
-    both = study_tables.table6(runs, episodes=episodes).set_index("method")
-    assert runs_only.loc["proposed", "ci_covers"].startswith("runs within city only (excludes task sampling")
-    assert both.loc["proposed", "ci_covers"] == "runs within city and tasks (two-level bootstrap)"
-    assert both.loc["proposed", "success_rate_pct"] == runs_only.loc["proposed", "success_rate_pct"]
-    # the tasks add spread: the interval resampling them too is wider
-    width = both["success_rate_pct_hi"] - both["success_rate_pct_lo"]
-    assert width["proposed"] > (runs_only["success_rate_pct_hi"] - runs_only["success_rate_pct_lo"])["proposed"]
-    assert both.loc["astar", "seeds"] == "episode seeds only (planners are not trained)"
-    assert both.loc["proposed", "seeds"] == "training seeds (each trains its own model)"
-    # ppo has one run per city: no interval, and the row says why
-    assert math.isnan(both.loc["ppo", "success_rate_pct_lo"]) and both.loc["ppo", "ci_covers"].startswith("none")
-    assert math.isnan(both.loc["ppo", "p_proposed_better_lo"]) and both.loc["ppo", "p_proposed_better"] == 1.0
+    t6 = study_tables.table6(runs).set_index("method")
+    assert t6.equals(study_tables.table6(runs, episodes=episodes).set_index("method"))  # runs alone decide
+    # proposed: 6 runs, two per city -> IQM and the city-stratified bootstrap, widened to the tasks' Wilson interval
+    assert t6.loc["proposed", "estimator"] == "IQM"
+    assert t6.loc["proposed", "ci_covers"] == ("city-stratified percentile bootstrap over 6 runs, widened to the "
+                                               "Wilson interval over the 10 tasks every run drove")
+    # ppo: 3 runs, one per city -> the mean, Student t; all three at 60 %: t has zero width, Wilson over 10 tasks
+    # of 60 % is [31.3, 83.2]
+    assert t6.loc["ppo", "estimator"] == "mean"
+    assert t6.loc["ppo", "ci_covers"].startswith("Student t over 3 run means")
+    assert t6.loc["ppo", "success_rate_pct_lo"] == pytest.approx(31.27, abs=0.01)
+    assert t6.loc["ppo", "success_rate_pct_hi"] == pytest.approx(83.18, abs=0.01)
+    # P(proposed better) than ppo: 1, but with 1-2 runs per city no interval; the exact p beside it
+    assert math.isnan(t6.loc["ppo", "p_proposed_better_lo"]) and t6.loc["ppo", "p_proposed_better"] == 1.0
+    # per city 2 proposed runs above 1 ppo run: 1 of 3 relabellings as extreme, two-sided over 3 cities
+    assert t6.loc["ppo", "p_proposed_better_p"] == pytest.approx(2 / 27)
+    assert t6.loc["ppo_lstm", "p_proposed_better_p_holm"] >= t6.loc["ppo_lstm", "p_proposed_better_p"]
+    assert t6.loc["astar", "seeds"] == "episode seeds only (planners are not trained)"
+    assert t6.loc["proposed", "seeds"] == "training seeds (each trains its own model)"
     # path length drops runs without a success, and says how many it kept
-    assert both.loc["ppo_lstm", "n_runs"] == 4 and both.loc["ppo_lstm", "n_path_length_m"] == 3
-    t6 = study_tables.table6(runs, episodes=episodes)
-    _, md = save_table(t6, "table6_baselines", tmp_path)
+    assert t6.loc["ppo_lstm", "n_runs"] == 4 and t6.loc["ppo_lstm", "n_path_length_m"] == 3
+    _, md = save_table(study_tables.table6(runs), "table6_baselines", tmp_path)
     head = md.read_text(encoding="utf-8").split("| method |")[0]
-    assert "averaged over cities with equal weight" in head and "different cities per method" in head
+    assert "averaged over cities with equal weight" in head and "the IQM over runs from 4 runs on" in head
+
+
+def test_one_cell_has_one_interval_in_every_table(runs):
+    t7 = study_tables.table7(runs, REASONS)
+    t5 = study_tables.table5(runs, REASONS).set_index("city")
+    gen = study_tables.generalization_table(runs, REASONS).set_index("city")
+    cell = t7[(t7.city == "erbil") & (t7.method == "proposed")].iloc[0]
+    for col in ("success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi"):
+        assert t5.loc["erbil", col] == cell[col] == gen.loc["erbil", f"seen_{col}"]

@@ -186,3 +186,69 @@ def test_two_level_bootstrap_adds_the_spread_of_the_tasks():
     assert (sure.low, sure.high) == (100.0, 100.0)
     with pytest.raises(ValueError, match="stratum 'a' must be a finite"):
         two_level_bootstrap_ci({"a": np.ones(3)})
+
+
+# ------------------------------------------------------------------ small-n rules, tests, censored data
+def test_iqm_is_labelled_mean_below_four_runs():
+    from unav_core.study.stats import MIN_IQM_RUNS, point_label, strata_label
+    assert MIN_IQM_RUNS == 4
+    assert [point_label(n) for n in (1, 2, 3, 4, 9)] == ["mean", "mean", "mean", "IQM", "IQM"]
+    assert iqm([0.0, 1.0, 5.0]) == pytest.approx(2.0)  # n = 3 trims nothing: the mean
+    assert strata_label(1) == "one city" and strata_label(2) == "city-stratified"
+
+
+def test_t_interval_over_three_runs_has_width():
+    from unav_core.study.stats import t_interval
+    # mean 2, s = 1, t(2, 0.975) = 4.3027: 2 ± 4.3027 / sqrt(3) = 2 ± 2.4841
+    ci = t_interval([1.0, 2.0, 3.0])
+    assert (ci.point, ci.n) == (2.0, 3)
+    assert ci.low == pytest.approx(2 - 2.48414, abs=1e-4) and ci.high == pytest.approx(2 + 2.48414, abs=1e-4)
+    with pytest.raises(ValueError, match="at least 2"):
+        t_interval([1.0])
+
+
+def test_three_runs_all_above_three_give_the_exact_two_sided_p_of_one_tenth():
+    from scipy.stats import mannwhitneyu
+
+    from unav_core.study.stats import improvement_p_value
+    # 2 of the C(6, 3) = 20 relabellings are as extreme (all above, all below): p = 0.10, never below
+    assert improvement_p_value([4.0, 5.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(0.10)
+    assert mannwhitneyu([4, 5, 6], [1, 2, 3], method="exact").pvalue == pytest.approx(0.10)
+    # one stratum without ties: the exact Mann-Whitney p
+    x, y = [4.0, 1.5, 6.0, 7.0], [1.0, 2.0, 3.0, 0.5]
+    assert improvement_p_value(x, y) == pytest.approx(mannwhitneyu(x, y, method="exact").pvalue)
+    # two cities, each 3 above 3: only the two all-one-way relabellings of 400 are as extreme
+    assert improvement_p_value({"a": [4, 5, 6], "b": [4, 5, 6]}, {"a": [1, 2, 3], "b": [1, 2, 3]}) == 2 / 400
+    # too many relabellings to enumerate: Monte Carlo, (k + 1) / (N + 1) never 0
+    big = improvement_p_value(np.arange(15) + 100.0, np.arange(15.0))
+    assert 0 < big < 1e-3
+
+
+def test_holm_on_a_known_set_of_p_values():
+    from unav_core.study.stats import holm
+    # sorted 0.005, 0.01, 0.03, 0.04 (m = 4): 4*0.005 = 0.02, 3*0.01 = 0.03, 2*0.03 = 0.06, max(0.06, 0.04) = 0.06
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    adjusted = holm([0.2, np.nan, 0.9])  # NaN is not in the family (m = 2)
+    assert adjusted[0] == pytest.approx(0.4) and np.isnan(adjusted[1]) and adjusted[2] == pytest.approx(0.9)
+    assert holm([0.6, 0.7]).tolist() == [1.0, 1.0]  # capped at 1
+
+
+def test_fisher_exact_on_runs_converged():
+    from unav_core.study.stats import fisher_p_value
+    assert fisher_p_value(0, 15, 5, 15) == pytest.approx(0.042, abs=5e-4)
+    assert fisher_p_value(3, 3, 3, 3) == 1.0
+    with pytest.raises(ValueError, match="count"):
+        fisher_p_value(4, 3, 0, 3)
+
+
+def test_kaplan_meier_median_censors_runs_at_their_budget():
+    from unav_core.study.stats import kaplan_meier_median, logrank_test
+    # 3 of 5 converge at 100, 200, 300; 2 censored at 700: S = 0.8, 0.6, 0.4 -> the median is 300
+    km = kaplan_meier_median([100, 200, 300, np.nan, np.nan], [True, True, True, False, False], 700)
+    assert (km.point, km.n, km.events) == (300.0, 5, 3)
+    assert km.low == 100.0 and km.high == float("inf")  # the upper curve never reaches 1/2 within the budget
+    none = kaplan_meier_median([np.nan] * 5, [False] * 5, 700)  # none converged: beyond the budget, not "no data"
+    assert (none.point, none.low, none.events) == (float("inf"), float("inf"), 0)
+    # the statistic is positive where the first group converges sooner
+    stat, p = logrank_test([100, 200, 300, 0, 0], [1, 1, 1, 0, 0], 700, [500, 0, 0, 0, 0], [1, 0, 0, 0, 0], 700)
+    assert stat > 0 and p == pytest.approx(0.149, abs=1e-3)

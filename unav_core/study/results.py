@@ -2,19 +2,27 @@
 
 The paper's tables are built from these in :mod:`unav_core.report.tables.study_tables`.
 
-Statistics (Agarwal et al. 2021)
---------------------------------
+Statistics (Agarwal et al. 2021; issue 33)
+------------------------------------------
 The unit of every interval is a *run* — one (method, training city, seed) — never an episode:
 :func:`per_run` reduces a run's evaluation episodes to its metrics (one row per run in the
-long ``runs.csv``), and :func:`aggregate` reports, per group, the interquartile mean (IQM)
-over runs with a stratified-bootstrap 95 % CI (runs resampled within each city,
-:mod:`unav_core.study.stats`), with ``n_runs``, ``n_collapsed`` (training collapses,
-:mod:`unav_core.study.run_health`) and ``n_converged`` beside it. Collapsed runs are counted
-and kept. Convergence episodes are the IQM over the runs that converged, shown with
-``n_converged`` of ``n_runs``, all read off the runs' periodic greedy evaluations on one fixed
-held-out task set (``evaluations.csv``; :func:`with_common_convergence`,
-:func:`unav_core.study.run_health.common_convergence`): a group with a run that has no such
-evaluations reports "no common evaluation" and no convergence, never a training-task value.
+long ``runs.csv``), and :func:`aggregate` reports, per group, every metric's
+:func:`cell_interval`: one rule for every table, so a cell (method, city, budget, metric) has one
+interval wherever it is shown. The point is the interquartile mean (IQM) from 4 runs and the
+plain mean below (``estimator``); the interval is none below 2 runs, Student's t over run means
+below 4, the percentile bootstrap over runs (resampled within city) from 4; rates are widened to
+the Wilson interval over the tasks the runs drove, so no rate interval has zero width.
+
+Run labels are decided on the common held-out yardstick (``evaluations.csv``; the row at 0
+episodes is the untrained policy on the same tasks), never on a curriculum's training tasks:
+:func:`yardstick_health` calls a run "not learned" when its best yardstick success never rises
+above the untrained policy's Wilson interval and "collapsed" when it learned and then fell more
+than :data:`COLLAPSE_DROP` below its own best; the training-task flag ``collapsed`` of
+:mod:`unav_core.study.run_health` is kept in ``runs.csv`` for diagnosis only. Convergence is
+censored data (:func:`convergence_summary`): the fraction of runs that reached the criterion
+within the episodes they trained, and the Kaplan-Meier median episodes to it, runs that never
+reached it censored at their budget; a group with a run that has no common evaluations reports
+"no common evaluation" and no convergence, never a training-task value.
 
 Every per-city table lists all six cities; those without data are "no data" rows with the
 reason. The column names follow :mod:`unav_core.report.check`'s schema.
@@ -34,7 +42,17 @@ from .evaluate import episode_metrics
 from .grid import RunSpec, grid_workers, load_results, run_grid
 from .run_health import EVALUATION_COLUMNS, check_evaluations, common_convergence
 from .runs import generalization_specs, run_spec, study_specs, train_dir, with_aliases
-from .stats import iqm, stratified_bootstrap_ci, two_level_bootstrap_ci
+from .stats import (
+    MIN_BOOTSTRAP_RUNS,
+    MIN_INTERVAL_RUNS,
+    kaplan_meier_median,
+    point_label,
+    proportion_ci,
+    strata_label,
+    stratified_bootstrap_ci,
+    t_interval,
+    wilson_bounds,
+)
 from .worlds import Study, get_study
 
 METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio")
@@ -111,14 +129,17 @@ def evaluation_logs(specs: Sequence[RunSpec]) -> pd.DataFrame:
 
 def with_common_convergence(runs: pd.DataFrame, evaluations: pd.DataFrame) -> pd.DataFrame:
     """``runs`` with ``convergence_episodes`` and ``converged`` read off each learned run's common
-    evaluations (:func:`~unav_core.study.run_health.common_convergence`) and ``convergence_yardstick``
-    saying whether it had them (:data:`COMMON_YARDSTICK`) or not (:data:`NO_COMMON_EVALUATION`:
-    both left empty). Only the rows of the main training runs (``eval_set`` ``held_out``, on any
-    city) are matched: the leave-one-city-out and spatial hold-out rows share a method, city and
-    seed with a main run but come from trainings of their own. Planners' rows stay empty.
+    evaluations (:func:`~unav_core.study.run_health.common_convergence`), its :func:`yardstick_health`
+    columns (``health``: not learned, collapsed or learned) and ``convergence_yardstick`` saying
+    whether it had them (:data:`COMMON_YARDSTICK`) or not (:data:`NO_COMMON_EVALUATION`: all left
+    empty). Only the rows of the main training runs (``eval_set`` ``held_out``, on any city) are
+    matched: the leave-one-city-out and spatial hold-out rows share a method, city and seed with a
+    main run but come from trainings of their own. Planners' rows stay empty.
     """
     out = runs.copy()
-    by_run = {key: common_convergence(g) for key, g in evaluations.groupby(["method", "city", "seed"])}
+    groups = dict(list(evaluations.groupby(["method", "city", "seed"])))
+    by_run = {key: common_convergence(g) for key, g in groups.items()}
+    health = {key: yardstick_health(g) for key, g in groups.items()}
     learned = out["collapsed"].notna() if "collapsed" in out else pd.Series(False, index=out.index)
     main = (out["eval_set"] == "held_out").to_numpy() if "eval_set" in out else np.ones(len(out), dtype=bool)
     keys = list(zip(out["method"], out["city"], out["seed"]))
@@ -127,7 +148,10 @@ def with_common_convergence(runs: pd.DataFrame, evaluations: pd.DataFrame) -> pd
     out["convergence_episodes"] = np.where(has, conv, np.nan)
     out["converged"] = pd.array([bool(np.isfinite(c)) if h else pd.NA for c, h in zip(conv, has)], dtype="boolean")
     out["convergence_yardstick"] = np.where(has, COMMON_YARDSTICK, np.where(learned, NO_COMMON_EVALUATION, ""))
-    return out
+    empty = yardstick_health(evaluations.iloc[:0]) | {"health": ""}
+    labels = pd.DataFrame([health[k] if h else empty for k, h in zip(keys, has)], index=out.index,
+                          columns=list(empty))
+    return pd.concat([out.drop(columns=[c for c in labels if c in out]), labels], axis=1)
 
 
 def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -146,34 +170,89 @@ def per_run(episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-TASK_OUTCOMES = {"success_rate_pct": "success", "collision_rate_pct": "collision"}
-"""Metrics that are a run's mean per-task outcome (×100), and the episode column of that outcome:
-their intervals can resample the tasks too (:func:`unav_core.study.stats.two_level_bootstrap_ci`)."""
+TASK_OUTCOMES = ("success_rate_pct", "collision_rate_pct")
+"""Metrics that are a run's mean per-task outcome (×100): their interval also covers the sampling of
+the tasks (the Wilson interval of the cell's rate over one run's tasks, :func:`cell_interval`)."""
 MAY_DROP = ("path_length_m", "path_ratio", "travel_time_s")
 """Metrics a run may lack (no successful episode): each gets its own ``n_<metric>``."""
-COVERS_RUNS_AND_TASKS = "runs within city and tasks (two-level bootstrap)"
-COVERS_RUNS = "runs within city only (excludes task sampling: every run of a city drives the same tasks)"
-COVERS_NOTHING = "none: one run per city, so resampling cannot show spread"
+TOO_FEW_RUNS = "too few runs"
+
+
+@dataclass(frozen=True)
+class CellInterval:
+    """The one estimate of a table cell (method, city, budget, metric) every table reuses.
+
+    ``point`` is the IQM from :data:`~unav_core.study.stats.MIN_IQM_RUNS` runs on and the plain
+    mean below (``estimator`` says which); ``covers`` says what the interval covers, with its n.
+    """
+
+    point: float
+    low: float
+    high: float
+    n: int
+    estimator: str
+    covers: str
+
+
+def cell_interval(scores_by_stratum: Mapping[str, np.ndarray], *, tasks: int | None = None,
+                  confidence: float = 0.95, seed: int = 0) -> CellInterval:
+    """Estimate and 95 % interval of one cell from its runs' scores, by one rule for every table.
+
+    * fewer than :data:`~unav_core.study.stats.MIN_INTERVAL_RUNS` runs: no interval
+      (:data:`TOO_FEW_RUNS`);
+    * fewer than :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs, or one run in some
+      stratum: Student's t over the run means (:func:`~unav_core.study.stats.t_interval`), which
+      does not collapse at n = 3 as a percentile bootstrap does;
+    * otherwise the percentile bootstrap of the IQM over runs, resampled within each stratum
+      ("city-stratified" only over more than one city);
+    * with ``tasks`` (a rate in %, each run driving the same ``tasks`` tasks) the interval is
+      widened to contain the Wilson interval of the cell's rate over ``tasks`` trials: the
+      sampling of the tasks, shared by all runs, which no spread over runs shows (a cell whose
+      runs all score 0 % is then [0, 0.6] at 600 tasks, not [0, 0]); clipped to [0, 100].
+    """
+    strata = {k: np.asarray(v, dtype=float) for k, v in scores_by_stratum.items()}
+    pooled = np.concatenate(list(strata.values()))
+    n = int(pooled.size)
+    if n < MIN_INTERVAL_RUNS:
+        return CellInterval(float(pooled.mean()), float("nan"), float("nan"), n, point_label(n),
+                            f"{TOO_FEW_RUNS} (n={n} < {MIN_INTERVAL_RUNS})")
+    if n < MIN_BOOTSTRAP_RUNS or min(v.size for v in strata.values()) < 2:
+        ci = t_interval(pooled, confidence)
+        covers = f"Student t over {n} run means (runs only)"
+    else:
+        ci = stratified_bootstrap_ci(strata, n_boot=2000, confidence=confidence, seed=seed)
+        covers = f"{strata_label(len(strata))} percentile bootstrap over {n} runs"
+    low, high = ci.low, ci.high
+    if tasks is not None:
+        w_lo, w_hi = wilson_bounds(min(max(ci.point / 100.0, 0.0), 1.0), tasks, confidence)
+        low, high = max(0.0, min(low, 100 * w_lo)), min(100.0, max(high, 100 * w_hi))
+        covers += f", widened to the Wilson interval over the {tasks} tasks every run drove"
+    return CellInterval(float(ci.point), float(low), float(high), n, point_label(n), covers)
+
+
+def _tasks_per_run(grp: pd.DataFrame) -> int | None:
+    """The fewest evaluation episodes of a run of ``grp`` (each task driven once), None if unknown."""
+    if "episodes" not in grp or not grp["episodes"].notna().all():
+        return None
+    return int(grp["episodes"].min())
 
 
 def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = METRICS, *,
-              strata: str = "city", episodes: pd.DataFrame | None = None) -> pd.DataFrame:
-    """IQM over runs with stratified-bootstrap 95 % CIs per group ``by``.
+              strata: str = "city") -> pd.DataFrame:
+    """Per group ``by``, every metric's :func:`cell_interval` (one rule, so a cell has one interval in every table).
 
-    Per metric: ``<metric>`` (IQM), ``<metric>_lo``, ``<metric>_hi`` (and ``n_<metric>`` for the
-    metrics of :data:`MAY_DROP`: the runs that have a value); per group ``n_runs``,
-    ``n_collapsed`` and ``n_converged`` (learned methods; NaN for planners),
-    ``convergence_episodes`` (IQM over converged runs, NaN if none converged) and ``ci_covers``:
-    what the success and collision intervals resample. With ``episodes`` (the runs' evaluation
-    episodes, with ``task_index``) those intervals are two-level (runs, then tasks); without, they
-    resample runs only. A group with one run per stratum gets no interval (blank bounds).
+    Per metric: ``<metric>`` (the point), ``<metric>_lo``, ``<metric>_hi`` (blank with too few
+    runs) and, for the metrics of :data:`MAY_DROP`, ``n_<metric>`` (the runs that have a value);
+    per group ``n_runs``, ``estimator`` ("IQM" or "mean"), ``ci_covers`` (what the success
+    interval covers, with its n), :func:`health_counts` and :func:`convergence_summary`
+    (learned methods; NaN for planners).
     """
     rows = []
     for key, grp in runs.groupby(list(by), sort=False, dropna=False):
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
         row["n_runs"] = len(grp)
-        single = int(grp.groupby(strata).size().max()) == 1
-        covers = COVERS_NOTHING if single else COVERS_RUNS
+        row["estimator"] = point_label(len(grp))
+        covers = ""
         for m in metrics:
             ok = grp[np.isfinite(grp[m].to_numpy(dtype=float))]
             if m in MAY_DROP:
@@ -181,59 +260,107 @@ def aggregate(runs: pd.DataFrame, by: Sequence[str], metrics: Sequence[str] = ME
             if not len(ok):
                 row[m] = row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
                 continue
-            tasks = task_outcomes(ok, episodes, m, strata) if m in TASK_OUTCOMES and not single else None
-            if tasks is not None:
-                ci = two_level_bootstrap_ci(tasks)
-                covers = COVERS_RUNS_AND_TASKS
-            else:
-                ci = stratified_bootstrap_ci({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)})
+            ci = cell_interval({s: g[m].to_numpy(dtype=float) for s, g in ok.groupby(strata)},
+                               tasks=_tasks_per_run(ok) if m in TASK_OUTCOMES else None)
             row[m], row[f"{m}_lo"], row[f"{m}_hi"] = ci.point, ci.low, ci.high
-            if int(ok.groupby(strata).size().max()) == 1:
-                row[f"{m}_lo"] = row[f"{m}_hi"] = float("nan")
+            covers = covers or ci.covers
         row["ci_covers"] = covers
         learned = "collapsed" in grp and grp["collapsed"].notna().all()
-        row["n_collapsed"] = int(grp["collapsed"].astype(bool).sum()) if learned else float("nan")
-        row.update(convergence_summary(grp) if learned else {"n_converged": float("nan"),
-                                                      "convergence_episodes": float("nan"),
-                                                      "convergence_yardstick": ""})
+        row.update(health_counts(grp) if learned else {"n_not_learned": float("nan"),
+                                                       "n_collapsed": float("nan")})
+        row.update(convergence_summary(grp) if learned else dict.fromkeys(CONVERGENCE_COLUMNS, float("nan"))
+                   | {"convergence_yardstick": ""})
         rows.append(row)
     return pd.DataFrame(rows)
 
 
+CONVERGENCE_COLUMNS = ("n_converged", "fraction_converged_pct", "fraction_converged_pct_lo",
+                       "fraction_converged_pct_hi", "convergence_episodes", "convergence_episodes_lo",
+                       "convergence_episodes_hi", "convergence_budget_episodes")
+"""What :func:`convergence_summary` reports (besides ``convergence_yardstick``)."""
+
+
+def run_budgets(grp: pd.DataFrame) -> np.ndarray:
+    """Training episodes each run of ``grp`` trained (``train_episodes``, else its budget): where a run
+    that never reached the convergence criterion is censored."""
+    for column in ("train_episodes", "train_budget_episodes"):
+        if column in grp and grp[column].notna().all():
+            return grp[column].to_numpy(dtype=float)
+    return np.full(len(grp), np.nan)
+
+
 def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
-    """``n_converged``, ``convergence_episodes`` (IQM over converged runs) and ``convergence_yardstick``
-    of a group of learned runs: empty, saying so, unless every run has its common evaluations."""
-    common = "convergence_yardstick" in grp and (grp["convergence_yardstick"] == COMMON_YARDSTICK).all()
-    if not common:
-        return {"n_converged": float("nan"), "convergence_episodes": float("nan"),
-                "convergence_yardstick": NO_COMMON_EVALUATION}
-    conv = grp["convergence_episodes"].to_numpy(dtype=float)
-    conv = conv[np.isfinite(conv)]
-    return {"n_converged": len(conv), "convergence_episodes": float(iqm(conv)) if len(conv) else float("nan"),
-            "convergence_yardstick": COMMON_YARDSTICK}
+    """Convergence of a group of learned runs as censored data (runs that never reach the criterion
+    on the common yardstick are censored at the episodes they trained, :func:`run_budgets`).
 
-
-def task_outcomes(runs: pd.DataFrame, episodes: pd.DataFrame | None, metric: str, strata: str = "city"
-                  ) -> dict[str, np.ndarray] | None:
-    """Stratum -> ``(n_runs, n_tasks)`` per-task outcomes (×100) of ``runs``'s evaluation episodes.
-
-    None when there are no episodes, they lack ``task_index``, or the runs of a stratum did not
-    all drive the same tasks once each (then only runs can be resampled).
+    ``n_converged``; ``fraction_converged_pct`` with its Wilson interval over the runs;
+    ``convergence_episodes``: the Kaplan-Meier median episodes to the criterion with its interval
+    (:func:`~unav_core.study.stats.kaplan_meier_median`; ``inf``: beyond the budget, fewer than
+    half the runs converged); ``convergence_budget_episodes``: the most episodes a run trained;
+    ``convergence_yardstick``. All empty, saying so, unless every run has its common evaluations
+    and a known budget.
     """
-    if episodes is None or "task_index" not in episodes:
-        return None
-    keys = [k for k in RUN_KEYS if k in runs and k in episodes]
-    mine = episodes.merge(runs[keys].drop_duplicates(), on=keys)
-    out = {}
-    for stratum, grp in mine.groupby(strata, sort=False):
-        if grp.duplicated([*keys, "task_index"]).any():
-            return None
-        wide = grp.pivot_table(index=keys, columns="task_index", values=TASK_OUTCOMES[metric], aggfunc="mean")
-        if wide.isna().to_numpy().any():
-            return None
-        out[stratum] = 100.0 * wide.to_numpy(dtype=float)
-    n_runs = sum(len(m) for m in out.values())
-    return out if n_runs == len(runs) else None
+    common = "convergence_yardstick" in grp and (grp["convergence_yardstick"] == COMMON_YARDSTICK).all()
+    budgets = run_budgets(grp)
+    if not common or not len(grp) or not np.isfinite(budgets).all():
+        return dict.fromkeys(CONVERGENCE_COLUMNS, float("nan")) | {"convergence_yardstick": NO_COMMON_EVALUATION}
+    conv = grp["convergence_episodes"].to_numpy(dtype=float)
+    reached = np.isfinite(conv)
+    frac = proportion_ci(int(reached.sum()), len(grp))
+    km = kaplan_meier_median(np.where(reached, conv, budgets), reached, budgets)
+    return {"n_converged": int(reached.sum()), "fraction_converged_pct": 100 * frac.point,
+            "fraction_converged_pct_lo": 100 * frac.low, "fraction_converged_pct_hi": 100 * frac.high,
+            "convergence_episodes": km.point, "convergence_episodes_lo": km.low, "convergence_episodes_hi": km.high,
+            "convergence_budget_episodes": float(budgets.max()), "convergence_yardstick": COMMON_YARDSTICK}
+
+
+NOT_LEARNED, COLLAPSED, LEARNED = "not learned", "collapsed", "learned"
+NO_UNTRAINED = "no untrained evaluation"
+COLLAPSE_DROP = 0.2
+"""Fall of a run's final yardstick success below its own best (a fraction: 20 points) beyond which
+it counts as collapsed; measured on the yardstick, never on the curriculum's training tasks."""
+UNTRAINED_CONFIDENCE = 0.95
+"""Coverage of the Wilson interval of the untrained policy's yardstick success."""
+
+
+def yardstick_health(evaluations: pd.DataFrame) -> dict[str, Any]:
+    """One run's label from its yardstick evaluations (``evaluations.csv``; the row at 0 episodes is
+    the untrained policy on the same tasks).
+
+    * :data:`NOT_LEARNED`: its best yardstick success after training began is not above the upper
+      end of the :data:`UNTRAINED_CONFIDENCE` Wilson interval of the untrained policy's success
+      (over ``n_tasks`` tasks): it never did better than the untrained policy;
+    * :data:`COLLAPSED`: it learned, and its final yardstick success lies more than
+      :data:`COLLAPSE_DROP` below its own best;
+    * :data:`LEARNED` otherwise; :data:`NO_UNTRAINED` without an evaluation at 0 episodes and one after.
+
+    Returns
+    -------
+    dict
+        ``health``, ``untrained_success``, ``untrained_success_hi``, ``best_yardstick_success`` and
+        ``final_yardstick_success`` (fractions; NaN where unknown).
+    """
+    ev = evaluations.sort_values("episodes", kind="stable")
+    start, trained = ev[ev["episodes"] == 0], ev[ev["episodes"] > 0]
+    if start.empty or trained.empty:
+        return {"health": NO_UNTRAINED, "untrained_success": float("nan"), "untrained_success_hi": float("nan"),
+                "best_yardstick_success": float("nan"), "final_yardstick_success": float("nan")}
+    untrained = float(start["success_rate"].iloc[0])
+    _, upper = wilson_bounds(untrained, float(start["n_tasks"].iloc[0]), UNTRAINED_CONFIDENCE)
+    best, final = float(trained["success_rate"].max()), float(trained["success_rate"].iloc[-1])
+    label = NOT_LEARNED if best <= upper + 1e-12 else COLLAPSED if best - final > COLLAPSE_DROP + 1e-12 else LEARNED
+    return {"health": label, "untrained_success": untrained, "untrained_success_hi": upper,
+            "best_yardstick_success": best, "final_yardstick_success": final}
+
+
+def health_counts(grp: pd.DataFrame) -> dict[str, float]:
+    """``n_not_learned`` and ``n_collapsed`` of a group of learned runs (:func:`yardstick_health`);
+    NaN unless every run has the label (a run without its yardstick evaluations has none)."""
+    known = "health" in grp and grp["health"].isin([NOT_LEARNED, COLLAPSED, LEARNED]).all()
+    if not known or not len(grp):
+        return {"n_not_learned": float("nan"), "n_collapsed": float("nan")}
+    return {"n_not_learned": int((grp["health"] == NOT_LEARNED).sum()),
+            "n_collapsed": int((grp["health"] == COLLAPSED).sum())}
 
 
 def own_city_runs(runs: pd.DataFrame, methods: Sequence[str], *, mode: str = "greedy") -> pd.DataFrame:

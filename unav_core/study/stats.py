@@ -13,7 +13,10 @@ the point: that is no evidence of precision, only of n = 1, which the caller mus
 
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Callable, Hashable, Mapping
+from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
@@ -348,3 +351,199 @@ def format_interval(point: float, low: float, high: float, n: int, *, scale: flo
     if not np.isfinite(point):
         return f"n/a (n={n})"
     return f"{point * scale:.{digits}f} [{low * scale:.{digits}f}, {high * scale:.{digits}f}] (n={n})"
+
+
+# ------------------------------------------------------------------ small-n rules (issue 33)
+MIN_IQM_RUNS = 4
+"""Fewest runs for which the point estimate is called "IQM": below it ``trim_mean(.., 0.25)`` trims
+nothing (``floor(n / 4) = 0``) and the estimate is the plain mean, labelled "mean"."""
+MIN_INTERVAL_RUNS = 2
+"""Fewest runs for any interval over runs: with one run there is no run-to-run spread ("too few runs")."""
+MIN_BOOTSTRAP_RUNS = 4
+"""Fewest runs for a percentile bootstrap over runs; from :data:`MIN_INTERVAL_RUNS` up to this the
+interval is Student's t over the run means (:func:`t_interval`), which does not collapse at n = 3."""
+EXACT_PERMUTATIONS = 200_000
+"""Largest number of relabellings :func:`improvement_p_value` enumerates exactly; beyond, Monte Carlo."""
+MONTE_CARLO_PERMUTATIONS = 20_000
+"""Random relabellings of :func:`improvement_p_value` when exact enumeration is too large."""
+
+
+def point_label(n: int) -> str:
+    """``"IQM"`` from :data:`MIN_IQM_RUNS` runs on, else ``"mean"`` (what :func:`iqm` then computes)."""
+    return "IQM" if n >= MIN_IQM_RUNS else "mean"
+
+
+def strata_label(n_strata: int) -> str:
+    """``"city-stratified"`` only over more than one stratum; one stratum is ``"one city"``."""
+    return "city-stratified" if n_strata > 1 else "one city"
+
+
+def t_interval(scores: ArrayLike, confidence: float = 0.95) -> Interval:
+    """Mean of the run scores with Student's t interval, ``mean ± t(n-1) s / sqrt(n)``.
+
+    It covers run-to-run spread only (runs as independent draws); its width stays positive
+    whenever two runs differ, unlike a percentile bootstrap of 3 runs.
+
+    Raises
+    ------
+    ValueError
+        With fewer than :data:`MIN_INTERVAL_RUNS` scores or a confidence outside (0, 1).
+    """
+    values = np.asarray(scores, dtype=float).ravel()
+    if values.size < MIN_INTERVAL_RUNS:
+        raise ValueError(f"t_interval: {values.size} run(s); an interval over runs needs at least "
+                         f"{MIN_INTERVAL_RUNS}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"t_interval: confidence={confidence} must lie strictly between 0 and 1")
+    mean, sem = float(values.mean()), float(values.std(ddof=1) / np.sqrt(values.size))
+    half = float(sps.t.ppf(0.5 + confidence / 2, values.size - 1)) * sem
+    return Interval(mean, mean - half, mean + half, int(values.size))
+
+
+def _subset_improvements(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) of every relabelling of the pooled ``x`` and ``y`` into groups of their sizes."""
+    pooled, n = np.concatenate([x, y]), x.size
+    picks = np.array(list(combinations(range(pooled.size), n)), dtype=int)
+    mask = np.zeros((len(picks), pooled.size), dtype=bool)
+    mask[np.arange(len(picks))[:, None], picks] = True
+    xs = np.where(mask, pooled, np.nan)
+    ys = np.where(~mask, pooled, np.nan)
+    diff = xs[:, :, None] - ys[:, None, :]
+    valid = np.isfinite(diff)
+    return ((diff > 0) + 0.5 * (diff == 0)).sum(axis=(1, 2)) / valid.sum(axis=(1, 2))
+
+
+def improvement_p_value(x_runs_by_task: Scores, y_runs_by_task: Scores, *, seed: int = 0) -> float:
+    """Two-sided permutation p of P(X > Y) (:func:`probability_of_improvement`'s point) against 1/2.
+
+    Runs are relabelled X or Y within each task (stratum), keeping each task's counts; the p is the
+    share of relabellings whose P(X > Y) lies at least as far from 1/2 as the observed one. Over one
+    stratum without ties this is the exact two-sided Mann-Whitney p (3 runs all above 3: 2/20 = 0.10);
+    ties count 1/2 as in the statistic. All relabellings are enumerated when there are at most
+    :data:`EXACT_PERMUTATIONS`, else :data:`MONTE_CARLO_PERMUTATIONS` random ones (p = (k + 1) / (N + 1)).
+    """
+    xs = _strata(x_runs_by_task, "improvement_p_value (x)")
+    ys = _strata(y_runs_by_task, "improvement_p_value (y)")
+    if set(xs) != set(ys):
+        raise ValueError("improvement_p_value: X and Y cover different tasks; compare them on the tasks both have")
+    tasks = list(xs)
+    observed = float(np.mean([_pairwise_improvement(xs[t], ys[t]) for t in tasks]))
+    sizes = [math.comb(xs[t].size + ys[t].size, xs[t].size) for t in tasks]
+    far = abs(observed - 0.5) - 1e-12
+    if math.prod(sizes) <= EXACT_PERMUTATIONS:
+        total = np.zeros(1)
+        for t in tasks:
+            total = (total[:, None] + _subset_improvements(xs[t], ys[t])[None, :]).ravel()
+        return float(np.mean(np.abs(total / len(tasks) - 0.5) >= far))
+    rng = np.random.default_rng(seed)
+    total = np.zeros(MONTE_CARLO_PERMUTATIONS)
+    for t in tasks:
+        pooled = np.concatenate([xs[t], ys[t]])
+        perm = rng.permuted(np.broadcast_to(pooled, (MONTE_CARLO_PERMUTATIONS, pooled.size)), axis=1)
+        total += _pairwise_improvement(perm[:, :xs[t].size], perm[:, xs[t].size:])
+    hits = int(np.sum(np.abs(total / len(tasks) - 0.5) >= far))
+    return (hits + 1) / (MONTE_CARLO_PERMUTATIONS + 1)
+
+
+def holm(p_values: ArrayLike) -> np.ndarray:
+    """Holm-Bonferroni adjusted p-values (step-down; NaN entries are left out of the family and stay NaN).
+
+    The k-th smallest of m p-values becomes ``max_{j<=k} min(1, (m - j + 1) p_(j))``; rejecting
+    where the adjusted p is at most alpha controls the family-wise error rate at alpha.
+    """
+    p = np.asarray(p_values, dtype=float).ravel()
+    out = np.full(p.shape, np.nan)
+    finite = np.flatnonzero(np.isfinite(p))
+    order = finite[np.argsort(p[finite], kind="stable")]
+    m = len(order)
+    scaled = np.minimum(1.0, (m - np.arange(m)) * p[order])
+    out[order] = np.maximum.accumulate(scaled)
+    return out
+
+
+def fisher_p_value(converged_a: int, n_a: int, converged_b: int, n_b: int) -> float:
+    """Two-sided Fisher exact p of two fractions (e.g. runs converged: 0 of 15 against 5 of 15, p = 0.042).
+
+    Raises
+    ------
+    ValueError
+        If a count lies outside ``[0, n]`` or a group has no runs.
+    """
+    for k, n in ((converged_a, n_a), (converged_b, n_b)):
+        if n < 1 or not 0 <= k <= n:
+            raise ValueError(f"fisher_p_value: {k} of {n} is not a count of a non-empty group")
+    table = [[converged_a, n_a - converged_a], [converged_b, n_b - converged_b]]
+    return float(sps.fisher_exact(table).pvalue)
+
+
+class CensoredMedian(NamedTuple):
+    """Kaplan-Meier median time to an event with its interval; ``inf`` where it lies beyond the budget."""
+
+    point: float
+    low: float
+    high: float
+    n: int
+    events: int
+
+
+def _censored(times: ArrayLike, events: ArrayLike, budget: ArrayLike) -> sps.CensoredData:
+    t, e = np.asarray(times, dtype=float).ravel(), np.asarray(events, dtype=bool).ravel()
+    b = np.broadcast_to(np.asarray(budget, dtype=float), t.shape)
+    if t.size == 0:
+        raise ValueError("censored data: no runs given")
+    if np.any(e & ~np.isfinite(t)):
+        raise ValueError("censored data: a run that reached the criterion needs its episode")
+    return sps.CensoredData(uncensored=t[e], right=b[~e])
+
+
+def _first_at_or_below(quantiles: np.ndarray, probabilities: np.ndarray, level: float) -> float:
+    hit = np.flatnonzero(np.nan_to_num(probabilities, nan=1.0) <= level + 1e-12)
+    return float(quantiles[hit[0]]) if len(hit) else float("inf")
+
+
+def kaplan_meier_median(times: ArrayLike, events: ArrayLike, budget: ArrayLike, *,
+                        confidence: float = 0.95) -> CensoredMedian:
+    """Kaplan-Meier median episodes to a criterion, runs that never reached it censored at their budget.
+
+    The interval is the set of times at which the pointwise log-log interval of the survival curve
+    contains 1/2 (Brookmeyer and Crowley): its low end is where the curve's lower bound first
+    reaches 1/2, its high end where the upper bound does; ``inf`` where that is not within the
+    budget (fewer than half the runs reached the criterion: the median lies beyond the budget).
+
+    Parameters
+    ----------
+    times
+        Per run, the training episodes at which it reached the criterion (ignored where it did not).
+    events
+        Per run, whether it reached the criterion.
+    budget
+        Training episodes of each run (a scalar for all): where a run that did not is censored.
+    confidence
+        Coverage of the interval.
+    """
+    data = _censored(times, events, budget)
+    reached = np.asarray(events, dtype=bool).ravel()
+    n, k = int(reached.size), int(reached.sum())
+    if k == 0:
+        return CensoredMedian(float("inf"), float("inf"), float("inf"), n, 0)
+    sf = sps.ecdf(data).sf
+    with warnings.catch_warnings():  # undefined (NaN) where the curve reaches 0: read as not reaching 1/2
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ci = sf.confidence_interval(confidence, method="log-log")
+    q = sf.quantiles
+    return CensoredMedian(_first_at_or_below(q, sf.probabilities, 0.5),
+                          _first_at_or_below(q, ci.low.probabilities, 0.5),
+                          _first_at_or_below(q, ci.high.probabilities, 0.5), n, k)
+
+
+def logrank_test(times_a: ArrayLike, events_a: ArrayLike, budget_a: ArrayLike, times_b: ArrayLike,
+                 events_b: ArrayLike, budget_b: ArrayLike) -> tuple[float, float]:
+    """Two-sided log-rank test of two groups' times to a criterion (censored at the budgets).
+
+    Returns
+    -------
+    tuple
+        ``(statistic, p)``: the statistic is positive where group a reaches the criterion sooner.
+    """
+    res = sps.logrank(_censored(times_a, events_a, budget_a), _censored(times_b, events_b, budget_b))
+    return float(res.statistic), float(res.pvalue)

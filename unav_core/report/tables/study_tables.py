@@ -2,8 +2,9 @@
 
 Every builder takes the per-run table of :func:`unav_core.study.results.per_run` (and, where it
 lists cities, the no-data reasons) and returns one ``pandas.DataFrame`` for
-:func:`unav_core.report.tables.save_table`; the statistics are those of
-:func:`unav_core.study.results.aggregate` (IQM over runs, city-stratified bootstrap CIs). Every
+:func:`unav_core.report.tables.save_table`; every cell's estimate and interval is
+:func:`unav_core.study.results.cell_interval` of its runs (IQM from 4 runs, the mean below; the
+interval rule stated in ``ci_covers``), so a cell shown by several tables has one interval. Every
 per-city table lists all six cities; those without data are "no data" rows with the reason.
 The column names follow :mod:`unav_core.report.check`'s schema.
 """
@@ -18,8 +19,25 @@ import pandas as pd
 from ...maps.city_rows import complete_cities
 from ...study.evaluate import generalization_score
 from ...study.methods import get_method, method_label, methods_in
-from ...study.results import aggregate, convergence_summary, own_city_runs, per_run, seen_city_runs, unseen_city_runs
-from ...study.stats import format_interval, iqm, performance_profile, probability_of_improvement
+from ...study.results import (
+    CONVERGENCE_COLUMNS,
+    aggregate,
+    convergence_summary,
+    health_counts,
+    own_city_runs,
+    per_run,
+    seen_city_runs,
+    unseen_city_runs,
+)
+from ...study.stats import (
+    MIN_BOOTSTRAP_RUNS,
+    format_interval,
+    holm,
+    improvement_p_value,
+    iqm,
+    performance_profile,
+    probability_of_improvement,
+)
 from ...tasks.scenario_types import SCENARIOS
 
 
@@ -29,17 +47,27 @@ def _order(df: pd.DataFrame, methods: Sequence[str]) -> pd.DataFrame:
 
 
 INTERVALS_HEADER = (
-    "IQM over runs with 95 % CIs (city-stratified bootstrap); rows pooled over cities take the IQM over all "
-    "their runs, so its middle half may come from different cities per method (success rates share one 0-100 "
-    "scale, so no per-city normalisation is applied). `ci_covers` says what the success and collision intervals "
-    "resample; path-length intervals resample runs only, over the runs with a successful episode "
-    "(`n_path_length_m`). Rows with one run per city have no interval. `seeds` says what a run's seed varies.")
+    "`estimator`: the IQM over runs from 4 runs on, the plain mean below (an IQM of 3 trims nothing). 95 % "
+    "intervals by one rule for every table (`ci_covers` states it with its n): no interval below 2 runs (too few "
+    "runs); Student t over the run means below 4 runs or with one run in a city; from 4 runs the percentile "
+    "bootstrap of the IQM, resampled within city (city-stratified only over more than one city). Success and "
+    "collision intervals are widened to contain the Wilson interval of the rate over the tasks every run drove "
+    "(task sampling, shared by the runs), so no rate interval has zero width. Rows pooled over cities take the "
+    "IQM over all their runs. Convergence (learned methods, common held-out yardstick): runs that never reach "
+    "it are censored at the episodes they trained; `fraction_converged_pct` with its Wilson interval and "
+    "`convergence_episodes` the Kaplan-Meier median with its interval (inf: beyond the budget, fewer than half "
+    "converged). `n_not_learned`: runs whose best yardstick success never rose above the untrained policy's "
+    "interval; `n_collapsed`: runs that fell more than 20 points below their own best on the yardstick. "
+    "`seeds` says what a run's seed varies.")
 """The header line of every table over runs (written above the Markdown table by ``save_table``)."""
 P_BETTER_HEADER = (
     "`p_proposed_better`: probability that a run of the proposed method has a higher held-out success than a "
     "run of the row's method, P(X > Y) with ties counted 1/2 (Mann-Whitney U / nm), computed within each city "
-    "over all pairs of the two methods' runs and averaged over cities with equal weight (not pooled over all "
-    "pairs across cities); its CI resamples both methods' runs within city.")
+    "and averaged over cities with equal weight. Its bootstrap interval is shown only with at least "
+    f"{MIN_BOOTSTRAP_RUNS} runs per city on both sides (3 runs against 3 resample to [1, 1]); beside it the "
+    "two-sided permutation p of P(X > Y) = 1/2 with runs relabelled within city (over one city without ties the "
+    "exact Mann-Whitney p: 3 runs all above 3 give 0.10): `p_proposed_better_p`, and Holm-adjusted over the "
+    "table's comparisons `p_proposed_better_p_holm`.")
 """Table 6's header line for :func:`~unav_core.study.stats.probability_of_improvement`."""
 LEARNED_SEEDS = "training seeds (each trains its own model)"
 PLANNER_SEEDS = "episode seeds only (planners are not trained)"
@@ -54,45 +82,70 @@ def _labels(df: pd.DataFrame, table: str) -> pd.DataFrame:
 
 
 def table5(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Table 5: the proposed method per city (SR, CR, path length, convergence episodes); with
-    ``episodes`` the success and collision CIs also resample tasks (:func:`aggregate`)."""
-    df = complete_cities(aggregate(own_city_runs(runs, ["proposed"]), ["city"], episodes=episodes), reasons)
+    """Table 5: the proposed method per city (SR, CR, path length, convergence episodes).
+
+    ``episodes`` is accepted for the notebooks' calls and not read: a cell's interval comes from its
+    runs alone (:func:`~unav_core.study.results.cell_interval`), the same in every table.
+    """
+    df = complete_cities(aggregate(own_city_runs(runs, ["proposed"]), ["city"]), reasons)
     df.attrs["header"] = INTERVALS_HEADER
     return df
 
 
+def improvement_against(runs: pd.DataFrame, subject: str, methods: Sequence[str]) -> pd.DataFrame:
+    """P(a run of ``subject`` beats a run of each method) on held-out success, per method of ``methods``.
+
+    Columns ``method``, ``p_better`` (within city, averaged over cities), ``p_better_lo`` /
+    ``p_better_hi`` (its bootstrap interval, blank below :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS`
+    runs per city on either side), ``p_value`` (:func:`~unav_core.study.stats.improvement_p_value`) and
+    ``p_holm`` (Holm-adjusted over the methods compared); NaN for ``subject`` itself and methods
+    sharing no city with it.
+    """
+    def by_city(method: str) -> dict[str, np.ndarray]:
+        own = runs[runs["method"] == method]
+        return {c: g["success_rate_pct"].to_numpy(dtype=float) for c, g in own.groupby("city")}
+
+    mine, rows = by_city(subject), []
+    for m in methods:
+        other = by_city(m)
+        common = sorted(set(mine) & set(other))
+        if m == subject or not common:
+            rows.append({"method": m, "p_better": float("nan"), "p_better_lo": float("nan"),
+                         "p_better_hi": float("nan"), "p_value": float("nan")})
+            continue
+        x, y = {c: mine[c] for c in common}, {c: other[c] for c in common}
+        ci = probability_of_improvement(x, y)
+        enough = min(min(len(x[c]), len(y[c])) for c in common) >= MIN_BOOTSTRAP_RUNS
+        rows.append({"method": m, "p_better": ci.point, "p_better_lo": ci.low if enough else float("nan"),
+                     "p_better_hi": ci.high if enough else float("nan"), "p_value": improvement_p_value(x, y)})
+    out = pd.DataFrame(rows)
+    out["p_holm"] = holm(out["p_value"]) if len(out) else []
+    return out
+
+
 def table6(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Table 6: every method pooled over the available cities (IQM over runs, strata = cities), the
-    stochastic-policy success (sensitivity) and P(proposed run > method run) with its CI (blank
-    where the method has one run per city)."""
+    """Table 6: every method pooled over the available cities (strata = cities), the
+    stochastic-policy success (sensitivity) and P(proposed run > method run) with its interval and
+    exact p (:func:`improvement_against`); ``episodes`` as in :func:`table5`."""
     methods = methods_in("table6")
-    df = _order(aggregate(own_city_runs(runs, methods), ["method"], episodes=episodes), methods)
+    df = _order(aggregate(own_city_runs(runs, methods), ["method"]), methods)
     stoch = aggregate(own_city_runs(runs, methods, mode="stochastic"), ["method"], ["success_rate_pct"])
     df = df.merge(stoch[["method", "success_rate_pct", "n_runs"]].rename(
         columns={"success_rate_pct": "success_rate_pct_stochastic", "n_runs": "n_runs_stochastic"}),
         on="method", how="left")
-    main = own_city_runs(runs, methods)
-    prop = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == "proposed"].groupby("city")}
-    poi = []
-    for m in df["method"]:
-        other = {c: g["success_rate_pct"].to_numpy() for c, g in main[main["method"] == m].groupby("city")}
-        common = sorted(set(prop) & set(other))
-        if m == "proposed" or not common:
-            poi.append((float("nan"),) * 3)
-            continue
-        ci = probability_of_improvement({c: prop[c] for c in common}, {c: other[c] for c in common})
-        single = max(len(other[c]) for c in common) == 1
-        poi.append((ci.point, float("nan"), float("nan")) if single else (ci.point, ci.low, ci.high))
-    df["p_proposed_better"], df["p_proposed_better_lo"], df["p_proposed_better_hi"] = zip(*poi)
+    poi = improvement_against(own_city_runs(runs, methods), "proposed", list(df["method"]))
+    df = df.merge(poi.rename(columns={"p_better": "p_proposed_better", "p_better_lo": "p_proposed_better_lo",
+                                      "p_better_hi": "p_proposed_better_hi", "p_value": "p_proposed_better_p",
+                                      "p_holm": "p_proposed_better_p_holm"}), on="method", how="left")
     df = _labels(df, "table6")
     df.attrs["header"] = f"{INTERVALS_HEADER}\n\n{P_BETTER_HEADER}"
     return df
 
 
 def table7(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Table 7: per city and method, SR (and CR, path length)."""
+    """Table 7: per city and method, SR (and CR, path length); ``episodes`` as in :func:`table5`."""
     methods = methods_in("table7")
-    df = aggregate(own_city_runs(runs, methods), ["city", "method"], episodes=episodes)
+    df = aggregate(own_city_runs(runs, methods), ["city", "method"])
     order = {m: i for i, m in enumerate(methods)}
     df = df.sort_values("method", key=lambda s: s.map(order), kind="stable")
     df = complete_cities(df, reasons, per={"method": list(methods)})
@@ -100,22 +153,22 @@ def table7(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFram
 
 
 def table8(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Table 8: the full model and its ablations, pooled over the available cities."""
+    """Table 8: the full model and its ablations, pooled over the available cities; ``episodes`` as
+    in :func:`table5`."""
     methods = methods_in("table8")
-    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"], episodes=episodes), methods), "table8")
+    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"]), methods), "table8")
 
 
 def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per learned method: runs, collapsed runs (final training success < 5 %), converged runs (on the
-    common evaluations, or "no common evaluation"), and the median wait and timeout fractions at
-    the end of training."""
+    """Per learned method: runs, runs that never learned and runs that collapsed (both on the common
+    yardstick, :func:`~unav_core.study.results.yardstick_health`; never on the curriculum's training
+    tasks), convergence as censored data (:func:`~unav_core.study.results.convergence_summary`), and
+    the median final training success, wait and timeout fractions at the end of training (diagnosis)."""
     main = own_city_runs(runs, [m for m in methods_in("table6") + methods_in("table8") if get_method(m).learned])
     rows = []
     for m, g in main.groupby("method", sort=False):
-        conv = convergence_summary(g)
-        rows.append({"method": m, "label": method_label(m), "n_runs": len(g),
-                     "n_collapsed": int(g["collapsed"].astype(bool).sum()),
-                     "n_converged": conv["n_converged"], "convergence_yardstick": conv["convergence_yardstick"],
+        rows.append({"method": m, "label": method_label(m), "n_runs": len(g), **health_counts(g),
+                     **convergence_summary(g),
                      "median_final_train_success_pct": 100 * float(g["final_train_success"].median()),
                      "median_wait_fraction_pct": 100 * float(g["wait_fraction"].median()),
                      "median_timeout_fraction_pct": 100 * float(g["timeout_fraction"].median())})
@@ -123,8 +176,8 @@ def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def convergence_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Convergence episodes (IQM over converged runs, ``n_converged`` of ``n_runs``) and held-out
-    success per learned method and city."""
+    """Convergence as censored data (fraction converged, Kaplan-Meier median episodes, ``n_converged``
+    of ``n_runs``) and held-out success per learned method and city."""
     learned = [m for m in dict.fromkeys(methods_in("table6") + methods_in("table8")) if get_method(m).learned]
     df = aggregate(own_city_runs(runs, learned), ["method", "city"], ("success_rate_pct",))
     return _labels(df, "table6")
@@ -198,13 +251,13 @@ def transfer_matrix(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Held-out success against training episodes per method (IQM over seeds, CI, n), from the snapshots
-    of the budget runs, with ``gain_pct``: the change from the previous budget. Collapse and
+    """Held-out success against training episodes per method (IQM or mean over seeds, CI, n), from the
+    snapshots of the budget runs, with ``gain_pct``: the change from the previous budget. Health and
     convergence columns are left out: a snapshot's run records them for its full training only."""
     b = runs[runs["eval_set"] == "held_out"].dropna(subset=["budget_episodes"])
     df = aggregate(b, ["method", "budget_episodes"], ("success_rate_pct", "collision_rate_pct"))
     # a snapshot's runs carry their full run's training health: not this budget's, so left out
-    df = df.drop(columns=["n_collapsed", "n_converged", "convergence_episodes"])
+    df = df.drop(columns=["n_not_learned", "n_collapsed", "convergence_yardstick", *CONVERGENCE_COLUMNS])
     df = df.sort_values(["method", "budget_episodes"], kind="stable").reset_index(drop=True)
     df["gain_pct"] = df.groupby("method")["success_rate_pct"].diff()
     return _labels(df, "table6")
