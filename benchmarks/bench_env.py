@@ -26,6 +26,7 @@ import os
 import time
 
 import numpy as np
+from machine import describe, machine
 
 
 def _world(city: str, traffic: str, profile: str):
@@ -77,6 +78,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.pin:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    print(describe(machine()), flush=True)
     world = _world(args.city, args.traffic, args.profile)
     g = world.graph
     print(f"{args.city}: {g.n_nodes} nodes, {g.n_edges} edges, {len(world.tasks)} tasks, traffic={args.traffic}, "

@@ -11,6 +11,8 @@ import os
 import tempfile
 import time
 
+from machine import describe, machine
+
 from unav_core.maps.cities import CITIES
 from unav_core.maps.sources import NoDataError, find_source
 
@@ -19,6 +21,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
+    print(describe(machine()), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["UNAV_CACHE_DIR"] = tmp
         from unav_core.maps.graph import load_city_graph

@@ -12,7 +12,8 @@ once, not per grid.
 Targets: Ray with 2 workers >= 1.8x Ray with 1; overhead per run <= 1 s. The
 machine may be shared: the load average at the start is recorded with the results.
 
-Writes ``benchmarks/results/bench_grid.json`` (commit, date, CPU model, cores, load, rows).
+Writes ``benchmarks/results/bench_grid.json`` (the machine record of ``machine.py``: commit, date, CPU
+model, cores, load; then the rows).
 
 Usage::
 
@@ -24,20 +25,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import pandas as pd
 import pyarrow.parquet as pq
+from machine import describe, machine, results_path, write_results
 
-from unav_core.cache import atomic_write_text
 from unav_core.study.grid import RunSpec, result_path, run_grid
 
-RESULTS = Path(__file__).resolve().parent / "results" / "bench_grid.json"
+RESULTS = results_path("bench_grid")
 
 
 def short_run(spec: RunSpec) -> dict:
@@ -78,19 +76,6 @@ def measure(specs: list[RunSpec], executor: str, workers: int) -> dict:
             "mean_run_cpu_s": round(cpu_s / n, 3), "overhead_per_run_s": round(overhead, 3)}
 
 
-def machine() -> dict:
-    """Commit, date, CPU model, cores and load average of this measurement."""
-    cpu = platform.processor()
-    if Path("/proc/cpuinfo").exists():
-        models = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")]
-        cpu = models[0] if models else cpu
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
-    return {"commit": commit, "date": datetime.now(UTC).isoformat(timespec="seconds"), "cpu": cpu,
-            "cores": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2)}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=8)
@@ -102,6 +87,7 @@ def main() -> None:
     torch.set_num_threads(1)  # the in-process baseline (local, 1 worker) gets one thread like the workers
 
     info = machine()
+    print(describe(info), flush=True)
     specs = [RunSpec("plan_eval", "astar", "erbil", seed, (), "smoke", {"steps": args.steps})
              for seed in range(args.runs)]
     rows = [measure(specs, "local", 1), measure(specs, "local", 2)]
@@ -119,8 +105,7 @@ def main() -> None:
           f"worst overhead per run {worst:.2f} s (target <= 1 s)")
     result = {**info, "runs": args.runs, "steps": args.steps, "ray_init_s": round(ray_start_s, 2),
               "rows": rows, "speedup_2_vs_1": speedup, "worst_overhead_per_run_s": worst}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(RESULTS, json.dumps(result, indent=2) + "\n")
+    write_results(RESULTS, result)
     print(f"wrote {RESULTS}")
 
 

@@ -12,7 +12,8 @@ costs a sigmoid and one fused multiply-add). This prints, in CPU seconds of one 
   sequences, 90 inputs, 128 units) beside ``torch.nn.LSTM``'s (oneDNN) on the same inputs
   (no resets, which ``nn.LSTM`` cannot do).
 
-Figures go to ``benchmarks/results/bench_lstm.json`` with the CPU model.
+Figures go to ``benchmarks/results/bench_lstm.json`` with the machine record of ``machine.py`` (commit,
+date, CPU model, cores, load, torch).
 
 Usage::
 
@@ -21,16 +22,14 @@ Usage::
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 
 import torch
+from machine import describe, machine, results_path, write_results
 
 from unav_core.agents.lstm import MemberLSTM, masked_lstm
-from unav_core.cache import atomic_path
 
-RESULTS = Path(__file__).parent / "results" / "bench_lstm.json"
+RESULTS = results_path("bench_lstm")
 N_IN, HIDDEN = 90, 128  # the Curriculum LSTM-PPO core: x_t of Eq. 11 and the LSTM width
 
 
@@ -78,9 +77,9 @@ def lstm_probe(steps: int, batch: int) -> dict[str, float]:
 
 def main() -> None:
     torch.set_num_threads(1)
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), "unknown")
-    results = {"cpu": cpu, "torch": torch.__version__, "activation_gelems": {}, "lstm_forward_backward": {}}
+    info = machine()
+    print(describe(info), flush=True)
+    results = {**info, "activation_gelems": {}, "lstm_forward_backward": {}}
     for batch in (8, 64, 256):
         r = results["activation_gelems"][f"{batch}x{HIDDEN}"] = activation_probe(batch)
         print(f"{batch:4d} x {HIDDEN}: tanh {r['tanh']:.2f}, sigmoid {r['sigmoid']:.2f}, 2σ(2z) − 1 "
@@ -89,9 +88,8 @@ def main() -> None:
         r = results["lstm_forward_backward"][f"L{steps}xB{batch}"] = lstm_probe(steps, batch)
         print(f"L = {steps:2d}, B = {batch:2d}: masked_lstm {r['masked_lstm_ms']:.2f} ms, nn.LSTM "
               f"{r['torch_nn_lstm_ms']:.2f} ms per forward + backward (CPU time, 1 thread)", flush=True)
-    with atomic_path(RESULTS) as tmp:
-        tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
-    print(f"{cpu}; figures in {RESULTS}")
+    write_results(RESULTS, results)
+    print(f"figures in {RESULTS}")
 
 
 if __name__ == "__main__":

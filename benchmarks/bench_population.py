@@ -11,8 +11,11 @@ at 64-transition minibatches, which SAC's minibatches of 64 transitions are too)
 whose learner does not train as a population (``trains_as_population``) is reported as skipped,
 with that reason. Both rates of a configuration are measured in the same run; the machine's load
 average is recorded because other work on the machine disturbs absolute rates more than ratios.
-Results go to ``benchmarks/results/bench_population.json`` (commit, date, CPU model, load
-average); ``bench_train.py`` records the same ratios in ``bench_train.json``.
+This script owns the population figures: its world (Erbil within 800 m, the smoke profile's tasks),
+sizes and configurations are the measurement. Results go to ``benchmarks/results/bench_population.json``
+(with the machine record of ``machine.py``: commit, date, CPU model, cores, load);
+``bench_train.py`` runs the same measurement (:func:`population_figures`, its defaults) and records it
+under ``populations`` in ``bench_train.json``.
 
 Usage::
 
@@ -33,18 +36,17 @@ from typing import Any
 
 import numpy as np
 import torch
-from bench_train import machine
+from machine import describe, machine, results_path, write_results
 
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import LearnerConfig, make_learner, trains_as_population
-from unav_core.cache import atomic_path
 from unav_core.env import NavVectorEnv
 from unav_core.env.multi import MultiWorldVectorEnv
 from unav_core.tasks.curriculum import UniformSampler
 from unav_core.world_building import load_world
 
-RESULTS = Path(__file__).parent / "results" / "bench_population.json"
+RESULTS = results_path("bench_population")
 
 CONFIGS: dict[str, tuple[LearnerConfig, float]] = {
     "sac": (SACConfig(), 1.7),
@@ -57,6 +59,12 @@ LSTM-PPO with 64-transition minibatches (8 sequences × 8 steps)."""
 
 ENVS_PER_MEMBER = 64
 """Envs per member (and per solo run): the profiles' ``num_envs``."""
+
+CITY, RADIUS_M, PROFILE = "erbil", 800.0, "smoke"
+"""The measurement's world: the city, cropped to this radius, with the profile's tasks."""
+
+MEMBERS, ENV_STEPS = 5, 19_200
+"""Members of each population (and solo runs compared), and env steps per member in each timed measurement."""
 
 
 def _member_env(world, n: int) -> NavVectorEnv:
@@ -104,8 +112,8 @@ def bench_config(world, config: LearnerConfig, target: float, *, members: int, n
                else {"gradient_steps_per_round": config.gradient_steps})}
 
 
-def bench_populations(world, names: Sequence[str] = tuple(CONFIGS), *, members: int = 5,
-                      num_envs: int = ENVS_PER_MEMBER, env_steps: int = 19_200) -> dict[str, dict[str, Any]]:
+def bench_populations(world, names: Sequence[str] = tuple(CONFIGS), *, members: int = MEMBERS,
+                      num_envs: int = ENVS_PER_MEMBER, env_steps: int = ENV_STEPS) -> dict[str, dict[str, Any]]:
     """:func:`bench_config` of each named configuration of :data:`CONFIGS`, printed as it finishes
     (one torch thread; the caller's thread count is restored)."""
     before = torch.get_num_threads()
@@ -125,28 +133,35 @@ def bench_populations(world, names: Sequence[str] = tuple(CONFIGS), *, members: 
     return out
 
 
+def population_figures(names: Sequence[str] = tuple(CONFIGS), *, city: str = CITY, radius_m: float = RADIUS_M,
+                       members: int = MEMBERS, num_envs: int = ENVS_PER_MEMBER, env_steps: int = ENV_STEPS
+                       ) -> dict[str, Any]:
+    """The measurement as ``bench_population.json`` records it, less the machine: the world and sizes,
+    and :func:`bench_populations` on that world under ``configs``."""
+    world = load_world(city, radius_m=radius_m, profile=PROFILE)
+    return {"world": {"city": city, "radius_m": radius_m, "profile": PROFILE}, "members": members,
+            "envs_per_member": num_envs, "env_steps_per_member": env_steps,
+            "configs": bench_populations(world, names, members=members, num_envs=num_envs, env_steps=env_steps)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--city", default="erbil")
-    parser.add_argument("--radius-m", type=float, default=800.0)
-    parser.add_argument("--members", type=int, default=5)
+    parser.add_argument("--city", default=CITY)
+    parser.add_argument("--radius-m", type=float, default=RADIUS_M)
+    parser.add_argument("--members", type=int, default=MEMBERS)
     parser.add_argument("--num-envs", type=int, default=ENVS_PER_MEMBER, help="envs per member (the profiles' 64)")
-    parser.add_argument("--env-steps", type=int, default=19_200,
+    parser.add_argument("--env-steps", type=int, default=ENV_STEPS,
                         help="env steps per member in each timed measurement (whole rounds, at least one)")
     parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=tuple(CONFIGS))
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON file for the figures")
     args = parser.parse_args()
-    world = load_world(args.city, radius_m=args.radius_m, profile="smoke")
     info = machine()
-    configs = bench_populations(world, args.configs, members=args.members, num_envs=args.num_envs,
-                                env_steps=args.env_steps)
-    results = {"machine": {**info, "load_average": os.getloadavg()},
-               "world": {"city": args.city, "radius_m": args.radius_m, "profile": "smoke"},
-               "members": args.members, "envs_per_member": args.num_envs, "env_steps_per_member": args.env_steps,
-               "configs": configs}
+    print(describe(info), flush=True)
+    figures = population_figures(args.configs, city=args.city, radius_m=args.radius_m, members=args.members,
+                                 num_envs=args.num_envs, env_steps=args.env_steps)
+    results = {"machine": {**info, "load_average": os.getloadavg()}, **figures}
     print(json.dumps(results, indent=2))
-    with atomic_path(args.out) as tmp:
-        tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    write_results(args.out, results)
 
 
 if __name__ == "__main__":

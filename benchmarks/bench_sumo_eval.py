@@ -16,7 +16,7 @@ same tasks, same seed, ``--workers`` SUMO processes at a time, no progress cache
   policy's own SUMO runs: the design before the runs were shared);
 * ``shared``: one call with all five policies, every SUMO run carrying the egos of all of them.
 
-Printed and written to ``--out`` (JSON, with commit, date, CPU model and cores): per design the
+Printed and written to ``--out`` (JSON, with commit, date, CPU model, cores and load): per design the
 end-to-end wall seconds, SUMO runs, summed simulated and in-child wall seconds, episodes, and per
 policy its success rate and the share of episodes in which another ego led it (``ego_follow_pct``).
 Timings are noisy on a shared machine: compare the rows of one run.
@@ -25,31 +25,11 @@ Timings are noisy on a shared machine: compare the rows of one run.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
-import subprocess
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+from machine import describe, machine, results_path, write_results
 
 
 def _policies(world, folder: Path) -> dict:
@@ -88,10 +68,11 @@ def main() -> None:
     parser.add_argument("--profile", default="quick")
     parser.add_argument("--per-scenario", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bench_sumo_eval.json"))
+    parser.add_argument("--out", type=Path, default=results_path("bench_sumo_eval"))
     args = parser.parse_args()
+    info = machine()
+    print(describe(info), flush=True)
 
-    from unav_core.cache import atomic_write_text
     from unav_core.config import get_profile
     from unav_core.sumo_eval import demand_routes, evaluate_closed_loop
     from unav_core.sumo_eval.compare import closed_loop_tasks, closed_loop_world
@@ -127,12 +108,12 @@ def main() -> None:
               f"{r['run_wall_s']:10.1f}  {pol}")
     speedup = results["separate"]["wall_s"] / results["shared"]["wall_s"]
     print(f"shared runs: {speedup:.2f}x faster end to end")
-    report = {"benchmark": "bench_sumo_eval", "commit": _commit(),
-              "date": datetime.now(UTC).isoformat(timespec="seconds"), "cpu_model": _cpu_model(),
-              "cores": os.cpu_count(), "city": args.city, "profile": args.profile, "tasks": int(len(idx)),
+    report = {"benchmark": "bench_sumo_eval", "commit": info["commit"], "date": info["date"],
+              "cpu_model": info["cpu"], "cores": info["cores"], "load_average_1min": info["load_average_1min"],
+              "city": args.city, "profile": args.profile, "tasks": int(len(idx)),
               "tasks_per_scenario": args.per_scenario, "workers": args.workers, "policies": list(policies),
               "setup_s": setup, "designs": results, "speedup": speedup}
-    atomic_write_text(args.out, json.dumps(report, indent=2) + "\n")
+    write_results(args.out, report)
     print(f"wrote {args.out}")
 
 

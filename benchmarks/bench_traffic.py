@@ -19,6 +19,8 @@ import os
 import tempfile
 import time
 
+from machine import describe, machine
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -30,6 +32,7 @@ def main() -> None:
     parser.add_argument("--microscopic", action="store_true", help="SUMO's microscopic model (default: mesoscopic)")
     parser.add_argument("--keep-cache", action="store_true")
     args = parser.parse_args()
+    print(describe(machine()), flush=True)
     if not args.keep_cache:
         os.environ["UNAV_CACHE_DIR"] = tempfile.mkdtemp(prefix="bench_traffic-")
 

@@ -8,16 +8,17 @@ update, counted by ``torch.utils.flop_counter``), its fraction of a matmul probe
 the same run, and the peak RSS of the process. Then the same env and network size under
 sb3-contrib's RecurrentPPO (a benchmark-only dependency, 4 epochs of 4 minibatches per 32-step
 rollout); two worker processes training side by side against one (aggregate env-steps/s);
-population training against solo runs for each configuration of ``bench_population.py``, on
-this run's world (``--population-members`` members of 64 envs each; ``--no-populations`` skips it); the wall time
-of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the compiled arrays against
+population training against solo runs, the measurement ``bench_population.py`` owns, run as that
+script runs it (its world and sizes, ``--population-members`` members; ``--no-populations`` skips it); the wall
+time of one 10,000-episode LSTM-PPO run (``--full``); and A* queries/s on the compiled arrays against
 networkx ``astar_path`` with identical costs and heuristic.
 
 Targets: Curriculum LSTM-PPO >= 25k env-steps/s on one core, >= 3.5x RecurrentPPO,
 PPO (MLP) >= 60k, discrete SAC >= 20k, two workers >= 1.8x one, populations >= 1.4x solo
 runs at the engineered minibatch and >= 1.7x at 64-transition minibatches. The machine is shared:
 compare the ratios measured within one run (the load average is recorded). All figures go
-to ``benchmarks/results/bench_train.json`` (commit, date, CPU model, cores).
+to ``benchmarks/results/bench_train.json`` (with the machine record of ``machine.py``: commit, date,
+CPU model, cores, load, torch).
 
 Usage::
 
@@ -28,26 +29,23 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import math
 import multiprocessing
 import os
-import platform
 import resource
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from bench_population import population_figures
+from machine import REPO, describe, machine, results_path, write_results
 from torch.utils.flop_counter import FlopCounterMode
 
 from unav_core.agents.astar import GraphSearch
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import TrainConfig, make_learner, train
-from unav_core.cache import atomic_path
 from unav_core.env import NavVectorEnv
 from unav_core.maps.graph import load_city_graph
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
@@ -60,8 +58,7 @@ def _env(world, n, *, curriculum):
     return NavVectorEnv(n, world=world, sampler=sampler)
 
 
-REPO = Path(__file__).resolve().parent.parent
-RESULTS = REPO / "benchmarks" / "results" / "bench_train.json"
+RESULTS = results_path("bench_train")
 LEARNERS = (("Curriculum LSTM-PPO", PPOConfig(), True), ("LSTM-PPO, 32-step seq", PPOConfig(bptt_steps=32), True),
             ("PPO (MLP)", PPOConfig(use_lstm=False), False), ("discrete SAC", SACConfig(), False))
 
@@ -263,18 +260,6 @@ def _portable(value: object) -> str:
     return str(value)
 
 
-def machine() -> dict[str, object]:
-    """Commit (and whether the code differs from it), date, CPU model, cores and load of this run."""
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), platform.processor())
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
-    modified = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "unav_core", "benchmarks"], cwd=REPO).returncode
-    return {"commit": commit, "code_modified_since_commit": modified != 0,
-            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "cpu": cpu, "cores": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
-            "torch": torch.__version__}
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--city", default="erbil")
@@ -294,8 +279,7 @@ def main() -> None:
     world = load_world(args.city, radius_m=args.radius_m, profile=args.profile)
     info = machine()
     print(f"world: {args.city} r={args.radius_m:.0f} m, {world.graph.n_nodes} nodes, {len(world.tasks)} tasks; "
-          f"N = {args.num_envs} envs, 1 torch thread; {info['cpu']}, {info['cores']} cores, "
-          f"load average {info['load_average_1min']:.1f} at the start", flush=True)
+          f"N = {args.num_envs} envs, 1 torch thread; {describe(info)} at the start", flush=True)
     probe = matmul_probe_gflops()
     elementwise = elementwise_probe_gelems()
     print(f"matmul probe: {probe:.1f} GFLOP/s (fp32, 1 thread); elementwise probe (G elements/s): "
@@ -317,11 +301,7 @@ def main() -> None:
     if not args.no_workers:
         results["workers"] = bench_two_workers(world, args.num_envs, args.episodes)
     if not args.no_populations:
-        # imported here: bench_population imports this module's machine(), a cycle at the top of either
-        from bench_population import bench_populations
-
-        results["populations"] = {"members": args.population_members,
-                                  "configs": bench_populations(world, members=args.population_members)}
+        results["populations"] = population_figures(members=args.population_members)
     ours, theirs = bench_astar(args.city, args.queries)
     results["astar"] = {"queries_per_s": ours, "networkx_queries_per_s": theirs}
     if args.full:
@@ -331,8 +311,7 @@ def main() -> None:
               f"{r.env_steps / r.wall_s:.0f}/s, final curriculum level {r.log['curriculum_level'].iloc[-1]})")
     results["peak_rss_mb"] = peak_rss_mb()
     results["load_average_1min_end"] = os.getloadavg()[0]
-    with atomic_path(args.out) as tmp:
-        tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    write_results(args.out, results)
     print(f"peak RSS {results['peak_rss_mb']:.0f} MB; load average {results['load_average_1min_end']:.1f} at the end; "
           f"figures in {args.out}")
 

@@ -11,6 +11,10 @@ so a function-local import cannot hide a cycle or a backward dependency. Importi
 depends on that package's ``__init__`` as well. A registered entry point (a string
 ``"unav_core.x.y:name"`` given as ``entry_point=`` or ``vector_entry_point=``, e.g. to
 ``gymnasium.register``) counts as an import of ``unav_core.x.y``: gymnasium imports it later.
+
+The benchmark scripts (``benchmarks/*.py``, which import one another by module name:
+``from machine import machine``) are in the cycle check too, and the machine probe and result
+writing live in one leaf module, ``benchmarks/machine.py``, that imports no other script.
 """
 
 from __future__ import annotations
@@ -24,6 +28,9 @@ import networkx as nx
 
 PACKAGE = "unav_core"
 ROOT = Path(__file__).resolve().parents[1] / PACKAGE
+BENCHMARKS = ROOT.parent / "benchmarks"
+BENCHMARK_LEAF = "machine"
+"""The benchmarks' one module for the machine probe and result writing; it imports no other script."""
 
 STAGE_RANK = {"maps": 0, "traffic": 1, "tasks": 2, "env": 3, "world_building": 4, "agents": 5, "study": 6,
               "report": 7, "sumo_eval": 7, "reproduce": 8, "cli": 9}
@@ -143,6 +150,26 @@ def import_edges() -> tuple[Edge, ...]:
     return tuple(sorted(edges, key=str))
 
 
+def benchmark_edges() -> tuple[Edge, ...]:
+    """Every import of one benchmark script by another, as ``benchmarks.<script>`` module names (the
+    scripts run with ``benchmarks/`` on ``sys.path``, so they import one another by bare name)."""
+    scripts = {p.stem for p in BENCHMARKS.glob("*.py")}
+    edges: set[Edge] = set()
+    for path in sorted(BENCHMARKS.glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        kinds = _kinds(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [a.name.split(".")[0] for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names = [node.module.split(".")[0]]
+            else:
+                continue
+            edges |= {Edge(f"benchmarks.{path.stem}", f"benchmarks.{name}", node.lineno, kinds[node.lineno])
+                      for name in names if name in scripts and name != path.stem}
+    return tuple(sorted(edges, key=str))
+
+
 def _stage(module: str) -> str:
     parts = module.split(".")
     top = parts[1] if len(parts) > 1 else "__init__"
@@ -217,6 +244,23 @@ def test_no_stage_imports_a_later_stage():
     assert not found, "imports of a later stage:\n" + "\n".join(found)
 
 
+def test_the_scanner_sees_the_benchmarks_imports_of_each_other():
+    edges = {(e.importer, e.imported, e.kind) for e in benchmark_edges()}
+    assert ("benchmarks.bench_train", "benchmarks.bench_population", "module") in edges
+    assert ("benchmarks.bench_train", f"benchmarks.{BENCHMARK_LEAF}", "module") in edges
+
+
+def test_every_benchmark_script_uses_the_one_machine_probe():
+    leaf = f"benchmarks.{BENCHMARK_LEAF}"
+    edges = benchmark_edges()
+    assert not [str(e) for e in edges if e.importer == leaf], f"{leaf} must import no other benchmark script"
+    scripts = {f"benchmarks.{p.stem}" for p in BENCHMARKS.glob("bench_*.py")}
+    assert scripts and scripts == {e.importer for e in edges if e.imported == leaf}, "a script without the probe"
+    copies = [p.name for p in sorted(BENCHMARKS.glob("bench_*.py"))
+              if any(probe in p.read_text(encoding="utf-8") for probe in ("/proc/cpuinfo", '"rev-parse"'))]
+    assert not copies, f"a copy of the machine probe (use {BENCHMARK_LEAF}.py): {copies}"
+
+
 def test_no_import_cycle():
-    found = cycles(import_edges())
+    found = cycles(import_edges() + benchmark_edges())
     assert not found, f"import cycles: {found}"
