@@ -76,7 +76,10 @@ def test_values_and_claims_get_the_right_verdicts(tmp_path):
     assert claims.loc["baselines_success_order", "holds"] is False  # sac 60 < ppo 75
     assert claims.loc["astar_highest_collision", "holds"] is True
     assert claims.loc["headline_success", "holds"] is True  # 92 inside [83.8, 96.0]
-    assert claims.loc["headline_success", "verdict"] == "reproduced"  # its interval [90, 94] too
+    # its interval [90, 94] lies inside the band at the assumed n = 100 and at 500 ([88.1, 94.1]), not at
+    # 1,000 ([89.0, 93.5]): the paper states no n, so the verdict flips with it and is inconclusive
+    assert claims.loc["headline_success", "verdict"] == "inconclusive"
+    assert "n=100: reproduced; n=500: reproduced; n=1000: inconclusive" in claims.loc["headline_success", "detail"]
     assert claims.loc["table6_convergence_labels", ["verdict", "holds"]].tolist() == ["inconclusive", True]
     assert claims.loc["erbil_best_city", "holds"] is False and "3 of 6 with data" in claims.loc["erbil_best_city",
                                                                                                "detail"]
@@ -87,7 +90,8 @@ def test_values_and_claims_get_the_right_verdicts(tmp_path):
 
     text = (tables / "check_report.md").read_text(encoding="utf-8")
     assert text == report.markdown
-    assert "| astar | success_rate_pct | 71 | 70 | 68 | 72 | -1.00 | [60.96, 79.49] | reproduced |" in text
+    assert ("| astar | success_rate_pct | 71 | 70 | 68 | 72 | -1.00 | [60.96, 79.49] | n=100: reproduced; "
+            "n=500: reproduced; n=1000: reproduced | reproduced |") in text
     assert "`table8_ablation.csv`" in text.split("## Claims")[0]  # listed as not generated
     assert "[deviations.md](deviations.md)" in text
     assert report.exit_code == 0

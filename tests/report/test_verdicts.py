@@ -108,3 +108,80 @@ def test_resamples_give_no_interval_with_one_run_per_city():
     runs = _runs({"ppo": [50.0, 60.0]})
     cell = RunResamples(runs, n_boot=50).cell("table6_baselines", {"method": "ppo"}, "success_rate_pct")
     assert cell.shape == (50,) and cell.min() >= 50.0 and cell.max() <= 62.0
+
+
+# ------------------------------------------------------------- issue 33: multiplicity, censoring, budget, bands
+def test_support_becomes_two_bootstrap_p_values():
+    assert v.support_p_values(1.0) == (1 / 2001, 1.0)
+    assert v.support_p_values(0.0) == (1.0, 1 / 2001)
+    assert v.support_p_values(0.5) == (1001 / 2001, 1001 / 2001)
+    assert all(np.isnan(v.support_p_values(float("nan"))))
+    assert (v.ALPHA, v.PAPER_TRAIN_EPISODES, v.SENSITIVITY_N) == (0.05, 10_000, (100, 500, 1000))
+
+
+def test_holm_over_the_claim_family_decides_the_verdicts():
+    claims = pd.DataFrame({"id": list("abcd"), "verdict": ["x"] * 4, "p_holds": [0.01, 0.04, 0.03, np.nan],
+                           "p_fails": [0.9, 0.9, 0.9, np.nan]})
+    out = v.family_verdicts(claims).set_index("id")
+    # m = 3 (d has no p): 3 * 0.01 = 0.03; 2 * 0.03 = 0.06; max(0.06, 0.04) = 0.06
+    assert out["p_holds_holm"].tolist()[:3] == pytest.approx([0.03, 0.06, 0.06])
+    assert out["verdict"].tolist() == ["reproduced", "inconclusive", "inconclusive", "x"]  # raw b, c would pass
+    assert v.adjusted_verdict(0.5, 0.05) == "contradicted" and v.adjusted_verdict(np.nan, np.nan) == "inconclusive"
+
+
+def test_a_band_the_papers_n_does_not_fix_is_inconclusive_when_the_verdict_flips():
+    tol = {"binomial": {"n": 100, "rounding": 0.5}, "unit": "percentage points"}
+    # [90, 94] around 91.4: inside at n = 100 and 500, not at 1,000 ([89.0, 93.5])
+    assert v.sensitivity_verdict(90.0, 94.0, 91.4, tol) == (
+        "inconclusive", "n=100: reproduced; n=500: reproduced; n=1000: inconclusive")
+    assert v.sensitivity_verdict(91.0, 92.0, 91.4, tol)[0] == "reproduced"  # inside at every n
+    assert v.sensitivity_verdict(90.0, 94.0, 91.4, {**tol, "binomial": {**tol["binomial"], "stated": True}}) == (
+        "reproduced", "")
+    assert v.sensitivity_verdict(320.0, 500.0, 420.0, {"rel": 0.25}) == ("reproduced", "")  # band [315, 525]
+
+
+def test_runs_that_trained_less_than_the_paper_cannot_test_a_claim():
+    assert v.budget_verdict("contradicted", "d", 700.0) == (
+        "not testable at this budget",
+        "d; runs trained 700 of the paper's 10,000 episodes: contradicted at this budget")
+    assert v.budget_verdict("contradicted", "d", 10_000.0) == ("contradicted", "d")
+    assert v.budget_verdict("no data", "d", 700.0) == ("no data", "d")
+
+
+def _converging(converged: dict[str, int], budget: float = 10_000.0) -> pd.DataFrame:
+    """15 runs per method (5 seeds x 3 cities); the first ``converged[m]`` reach the yardstick at 5,000."""
+    runs = _runs({m: [10.0] * 5 for m in converged})
+    rank = runs.groupby("method").cumcount()
+    runs["convergence_episodes"] = np.where(rank < runs["method"].map(converged), 5000.0, np.nan)
+    return runs.assign(convergence_yardstick="common held-out evaluation", train_episodes=budget,
+                       train_budget_episodes=budget)
+
+
+def test_convergence_claims_are_decided_on_censored_runs(tmp_path):
+    # "proposed converges in fewer episodes than PPO and SAC": proposed 0 of 15 converged, PPO 0 of 15, SAC 5 of 15
+    _write(tmp_path, _converging({"proposed": 0, "ppo": 0, "sac": 5}))
+    claim = run_check(tmp_path / "paper_tables", DEFAULT_EXPECTED_DIR, echo=False).claims.set_index("id").loc[
+        "table6_convergence_labels"]
+    assert "proposed 0/15 converged (median > 10,000)" in claim["detail"]
+    assert "proposed sooner than sac: Fisher exact p = 0.0421 (the other way)" in claim["detail"]
+    # p_fails = 2 pairs x 0.0421; the claim is not supported (p_holds = 1) and not refuted after adjustment
+    assert claim["p_fails"] == pytest.approx(2 * 0.0421456, abs=1e-5) and claim["p_holds"] == 1.0
+    assert (claim["verdict"], claim["holds"]) == ("inconclusive", False)
+
+
+def test_convergence_where_both_converge_is_a_log_rank_test(tmp_path):
+    from unav_core.report.check.convergence import pair_test
+    a = (np.array([100.0, 200.0, 300.0, np.nan]), np.array([True, True, True, False]), np.full(4, 700.0))
+    b = (np.array([600.0, np.nan, np.nan, np.nan]), np.array([True, False, False, False]), np.full(4, 700.0))
+    p, direction, test = pair_test(a, b)
+    assert (direction, test) == (1, "log-rank") and 0 < p < 0.2
+    p, direction, test = pair_test(a, (b[0], np.zeros(4, dtype=bool), b[2]))
+    assert (direction, test) == (1, "Fisher exact") and p == pytest.approx(0.1428, abs=1e-3)  # 3/4 vs 0/4
+
+
+def test_a_study_trained_less_than_the_paper_is_not_testable(tmp_path):
+    _write(tmp_path, _converging({"proposed": 0, "ppo": 0, "sac": 5}, budget=700.0))
+    claims = run_check(tmp_path / "paper_tables", DEFAULT_EXPECTED_DIR, echo=False).claims.set_index("id")
+    assert claims.loc["table6_convergence_labels", "verdict"] == "not testable at this budget"
+    assert "runs trained 700 of the paper's 10,000 episodes: inconclusive at this budget" in claims.loc[
+        "table6_convergence_labels", "detail"]

@@ -16,10 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .convergence import convergence_judgement, is_convergence_claim
 from .inputs import lookup
-from .support import RunResamples
+from .support import RunResamples, trained_episodes
 from .values import value_judgement
-from .verdicts import NO_DATA, claim_verdict
+from .verdicts import NO_DATA, budget_verdict, claim_verdict, support_p_values
 
 Values = dict[str, np.ndarray]
 """Cell label -> its value (a scalar for the point estimate, ``(n_boot,)`` for the resamples)."""
@@ -39,14 +40,21 @@ def judge_claim(claim: dict, generated: dict[str, pd.DataFrame | None], toleranc
                 resamples: RunResamples) -> dict:
     """Judge one claim of ``claims.yaml`` on the generated tables (None where not generated).
 
-    Returns a row ``id, claim, source, verdict, support, holds, detail`` of
+    Returns a row ``id, claim, source, verdict, support, holds, p_holds, p_fails, detail`` of
     :attr:`unav_core.report.check.CheckReport.claims`: ``support`` is the share of resamples in
-    which the claim holds (NaN without runs), ``holds`` whether it holds on the tables' values.
+    which the claim holds (NaN without runs), ``holds`` whether it holds on the tables' values,
+    ``p_holds`` / ``p_fails`` its unadjusted p-values (:mod:`.verdicts`; NaN for value claims and
+    without evidence). Convergence claims are judged on the runs as censored data
+    (:mod:`.convergence`). The verdict is before the family's Holm adjustment and the budget rule
+    (:func:`.verdicts.family_verdicts`, :func:`.verdicts.budget_verdict`, applied by the caller).
     """
     row = {"id": claim["id"], "claim": claim["text"], "source": claim["source"], "verdict": NO_DATA,
-           "support": float("nan"), "holds": None}
+           "support": float("nan"), "holds": None, "p_holds": float("nan"), "p_fails": float("nan")}
     table = generated[claim["table"]]
-    if table is None:
+    censored = convergence_judgement(claim, resamples) if is_convergence_claim(claim) else None
+    if censored is not None:
+        row |= censored
+    elif table is None:
         row["detail"] = f"{claim['table']}.csv not generated"
     elif claim["rule"] == "value":
         row |= value_judgement(float(claim["paper"]), claim["table"], table, {claim["key"]: claim["subject"]},
@@ -62,6 +70,16 @@ def judge_claim(claim: dict, generated: dict[str, pd.DataFrame | None], toleranc
     return row
 
 
+def budget_rule(claims: pd.DataFrame, resamples: RunResamples) -> pd.DataFrame:
+    """``claims`` with every claim on the runs' tables :data:`~.verdicts.NOT_TESTABLE` where the
+    runs trained fewer episodes than the paper (:func:`.verdicts.budget_verdict`)."""
+    budget = trained_episodes(resamples.runs)
+    out = claims.copy()
+    for i, r in out.iterrows():
+        out.loc[i, "verdict"], out.loc[i, "detail"] = budget_verdict(r["verdict"], r["detail"], budget)
+    return out
+
+
 def _support(claim: dict, judged: Judgement, table: pd.DataFrame, resamples: RunResamples) -> dict:
     point = {label: np.asarray(lookup(table, claim["table"], where, claim["metric"])[0])
              for label, where in judged.cells.items()}
@@ -71,8 +89,9 @@ def _support(claim: dict, judged: Judgement, table: pd.DataFrame, resamples: Run
     detail = judged.detail
     if lacking:
         detail += "; no runs to resample for " + ", ".join(lacking) + " (support unknown)"
+    p_holds, p_fails = support_p_values(support)
     return {"verdict": claim_verdict(None if lacking else support), "support": support,
-            "holds": bool(judged.holds(point)), "detail": detail}
+            "holds": bool(judged.holds(point)), "p_holds": p_holds, "p_fails": p_fails, "detail": detail}
 
 
 def _values(claim: dict, table: pd.DataFrame, keys: Sequence[str], *, group: str | None = None

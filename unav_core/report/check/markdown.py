@@ -15,7 +15,8 @@ from .inputs import GENERATED_TABLES
 from .paths import PathHit
 from .verdicts import band_text, rules_text, verdict_summary
 
-CLAIM_COLUMNS = ["id", "claim", "source", "verdict", "support", "holds", "detail"]
+CLAIM_COLUMNS = ["id", "claim", "source", "verdict", "support", "holds", "p_holds", "p_holds_holm", "p_fails",
+                 "p_fails_holm", "detail"]
 """Columns of :attr:`unav_core.report.check.CheckReport.claims`."""
 DEVIATIONS_NAME = "deviations.md"
 """Where the artifact differs from the paper (written beside the report by
@@ -45,7 +46,9 @@ def render_report(values: pd.DataFrame, claims: pd.DataFrame, spec: dict, missin
     ]
     if missing:
         parts.append("Tables not generated: " + ", ".join(f"`{m}.csv`" for m in missing) + ".\n")
-    shown_claims = claims.assign(support=claims["support"].map(_show_support)).drop(columns="holds")
+    shown_claims = claims.assign(support=claims["support"].map(_show_support),
+                                 **{c: claims[c].map(_show_p) for c in ("p_holds", "p_holds_holm", "p_fails",
+                                                                         "p_fails_holm")}).drop(columns="holds")
     parts += ["## Claims\n", to_markdown(shown_claims), "## Values\n"]
     shown = values.assign(**{c: values[c].map(_show) for c in ("paper", "generated", "low", "high")},
                           difference=values["difference"].map(_show_difference),
@@ -77,6 +80,10 @@ def _portability(absolute: list[PathHit]) -> str:
 
 def _show_support(value: Any) -> str:
     return "" if value is None or pd.isna(value) else f"{100 * value:.0f}%"
+
+
+def _show_p(value: Any) -> str:
+    return "" if value is None or pd.isna(value) else f"{value:.3g}"
 
 
 def _show_difference(value: Any) -> str:

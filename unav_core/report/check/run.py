@@ -34,13 +34,15 @@ verdicts. Further columns (confidence intervals, labels, ...) are allowed and ig
 Verdicts
 --------
 ``reproduced``, ``contradicted``, ``inconclusive`` (decided by :mod:`.verdicts`: a claim by its
-support, the share of city-stratified bootstrap resamples of ``runs.csv`` in which it holds; a
-value by its interval against the paper's band), ``no data`` (table, row or value missing, or the
-row marked "no data") and, for values, ``not compared`` (the paper gives a qualitative label or no
-unit; a claim checks it instead). Claims over methods need every method they name; claims over
-cities are judged on the cities with data and say which those were. ``runs.csv`` (one row per
-run and evaluation, :func:`unav_core.study.results.per_run`) is read beside the tables; without
-it every claim is inconclusive (nothing to resample).
+Holm-adjusted p-values over the claim family, from its support, the share of bootstrap resamples of
+``runs.csv`` in which it holds, or for convergence claims from exact tests on the censored runs
+(:mod:`.convergence`); a value by its interval against the paper's band, at every n the band may
+assume), ``not testable at this budget`` (runs that trained fewer episodes than the paper),
+``no data`` (table, row or value missing, or the row marked "no data") and, for values, ``not compared``
+(the paper gives a qualitative label or no unit; a claim checks it instead). Claims over methods
+need every method they name; claims over cities are judged on the cities with data and say which
+those were. ``runs.csv`` (one row per run and evaluation, :func:`unav_core.study.results.per_run`)
+is read beside the tables; without it every claim is inconclusive (nothing to resample).
 
 Portability
 -----------
@@ -69,13 +71,13 @@ import pandas as pd
 from ...cache import REPO_ROOT, atomic_write_text
 from ...study.versioning import library_version
 from ..provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
-from .claims import judge_claim
+from .claims import budget_rule, judge_claim
 from .inputs import GENERATED_TABLES, CheckInputError, load_expected, load_generated
 from .markdown import CLAIM_COLUMNS, render_report
 from .paths import PathHit, absolute_paths
 from .support import RunResamples, read_runs
 from .values import compare_values
-from .verdicts import CONTRADICTED, INCONCLUSIVE
+from .verdicts import CONTRADICTED, INCONCLUSIVE, NOT_TESTABLE, family_verdicts
 
 DEFAULT_TABLES_DIR = REPO_ROOT / "paper_tables"
 DEFAULT_EXPECTED_DIR = DEFAULT_TABLES_DIR / "expected"
@@ -93,10 +95,12 @@ class CheckReport:
     ----------
     values
         One row per compared paper value: ``table, row, column, paper, generated, low, high,
-        difference, band, verdict, support, note`` (:func:`.values.compare_values`).
+        difference, band, band_sensitivity, verdict, support, note`` (:func:`.values.compare_values`).
     claims
-        One row per claim: ``id, claim, source, verdict, support, holds, detail``
-        (:func:`.claims.judge_claim`).
+        One row per claim: ``id, claim, source, verdict, support, holds, p_holds, p_holds_holm,
+        p_fails, p_fails_holm, detail`` (:func:`.claims.judge_claim`; the verdicts from the
+        Holm-adjusted p-values over the claim family, :func:`.verdicts.family_verdicts`, then the
+        budget rule, :func:`.claims.budget_rule`).
     missing_tables
         Generated tables that do not exist.
     outputs
@@ -123,11 +127,11 @@ class CheckReport:
 
     @property
     def exit_code(self) -> int:
-        """0, or 1 with ``strict`` when a value or claim is contradicted or inconclusive, a compared
+        """0, or 1 with ``strict`` when a value or claim is contradicted, inconclusive or not testable, a compared
         table is missing or not current, or an output holds an absolute path."""
         names = self.outputs["output"].str.rsplit("/", n=1).str[-1]
         compared = names.isin([f"{t}.csv" for t in GENERATED_TABLES])
-        unsettled = (CONTRADICTED, INCONCLUSIVE)
+        unsettled = (CONTRADICTED, INCONCLUSIVE, NOT_TESTABLE)
         failed = self.values["verdict"].isin(unsettled).any() or self.claims["verdict"].isin(unsettled).any() or bool(
             self.missing_tables) or (self.outputs.loc[compared, "status"] != CURRENT).any() or bool(self.absolute)
         return int(self.strict and failed)
@@ -170,8 +174,8 @@ def compare_tables(generated_dir: str | Path = DEFAULT_TABLES_DIR, expected_dir:
     generated = {name: load_generated(generated_dir / f"{name}.csv") for name in GENERATED_TABLES}
     resamples = RunResamples(read_runs(generated_dir))
     values = compare_values(spec, expected, generated, resamples)
-    claims = pd.DataFrame([judge_claim(c, generated, spec["tolerances"], resamples) for c in spec["claims"]],
-                          columns=CLAIM_COLUMNS)
+    judged = pd.DataFrame([judge_claim(c, generated, spec["tolerances"], resamples) for c in spec["claims"]])
+    claims = budget_rule(family_verdicts(judged), resamples)[CLAIM_COLUMNS]
     missing = [name for name, table in generated.items() if table is None]
     return values, claims, missing, spec
 

@@ -68,18 +68,26 @@ class RunResamples:
             return None
         return bootstrap_distribution(by, statistic, n_boot=self.n_boot, rng=rng, allow_nan=True)
 
-    def _compute(self, table: str, where: dict, metric: str, name: str) -> np.ndarray | None:
-        runs, rng = self.runs, self._rng(name)
+    def cell_runs(self, table: str, where: Mapping[str, str]) -> pd.DataFrame | None:
+        """The runs behind the cell at row ``where`` of ``table`` (selected as the table builders
+        select them), or None for a table that is not one cell's runs or without runs."""
+        runs = self.runs
+        if runs is None:
+            return None
         if table in ("table6_baselines", "table8_ablation"):
-            return self._resample(own_city_runs(runs, [where["method"]]), metric, "city", rng)
+            return own_city_runs(runs, [where["method"]])
         if table == "table5_cities":
-            return self._resample(own_city_runs(runs[runs["city"] == where["city"]], ["proposed"]), metric, "city", rng)
+            return own_city_runs(runs[runs["city"] == where["city"]], ["proposed"])
         if table == "table7_city_methods":
-            return self._resample(own_city_runs(runs[runs["city"] == where["city"]], [where["method"]]), metric,
-                                  "city", rng)
+            return own_city_runs(runs[runs["city"] == where["city"]], [where["method"]])
+        return None
+
+    def _compute(self, table: str, where: dict, metric: str, name: str) -> np.ndarray | None:
+        rng = self._rng(name)
         if table == "generalization":
             return self._generalization(where["city"], metric, rng)
-        return None
+        runs = self.cell_runs(table, where)
+        return None if runs is None else self._resample(runs, metric, "city", rng)
 
     def _generalization(self, city: str, metric: str, rng: np.random.Generator) -> np.ndarray | None:
         """The columns of :func:`unav_core.report.tables.study_tables.generalization_table`: seen and unseen
@@ -116,3 +124,13 @@ def read_runs(folder: Path) -> pd.DataFrame | None:
     if "budget_episodes" in runs:  # snapshots of the budget runs are not the tables' runs
         runs = runs[runs["budget_episodes"].isna()]
     return runs
+
+
+def trained_episodes(runs: pd.DataFrame | None) -> float | None:
+    """The fewest episodes a learned run of ``runs`` was budgeted to train (``train_budget_episodes``),
+    None without runs or the column."""
+    if runs is None or "train_budget_episodes" not in runs:
+        return None
+    budgets = runs["train_budget_episodes"].to_numpy(dtype=float)
+    budgets = budgets[np.isfinite(budgets)]
+    return float(budgets.min()) if budgets.size else None
