@@ -52,6 +52,16 @@ class Profile:
         The training-budget curve (notebook 13): on ``budget_city`` (or the first available city),
         ``budget_seeds`` seeds of one long run of ``budget_episodes`` episodes per method, with
         its held-out success evaluated at each of ``budget_checkpoints`` (episode counts).
+    table8_cities
+        Cities on which Table 8's ablations (the methods only Table 8 shows) train; ``None``: every
+        city with data. The full model and the engineered model train on every city for Tables 5–7.
+    generalization_cities
+        Cities held out by leave-one-city-out and spatial hold-out runs (``None``: every city with data).
+    ladders
+        Keys of the mechanism ladders notebook 14 trains (``None``: all of them); the others are
+        listed with their size and the profile that trains them.
+    one_switch
+        Whether notebook 7 trains the one-switch study (:func:`~unav_core.study.fidelity.deviation_specs`).
     closed_loop_tasks, closed_loop_window_s, closed_loop_radius_m
         Closed-loop SUMO evaluation (notebook 12): held-out tasks per city and scenario, taken
         from those starting within the first ``closed_loop_window_s`` seconds of the traffic
@@ -80,6 +90,10 @@ class Profile:
     budget_seeds: int = 5
     budget_episodes: int = 30_000
     budget_checkpoints: tuple[int, ...] = (1000, 3000, 10_000, 30_000)
+    table8_cities: tuple[str, ...] | None = None
+    generalization_cities: tuple[str, ...] | None = None
+    ladders: tuple[str, ...] | None = None
+    one_switch: bool = True
     closed_loop_tasks: int = 2
     closed_loop_window_s: float = 600.0
     closed_loop_radius_m: float | None = 1500.0
@@ -90,15 +104,17 @@ PROFILES: dict[str, Profile] = {
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None, budget_seeds=1,
                      budget_episodes=600, budget_checkpoints=(200, 600)),
-    # quick: the paper's networks, hyperparameters and 5 seeds on the 3 cities with data, at 7 % of
-    # its training budget (700 episodes per run; the budget curve of notebook 13 continues Baghdad's
-    # runs to 1,400). The as-written Proposed Method (Algorithm 1's update after every episode, the
-    # local-map encoder) costs 0.057 s per training episode on a 2-core AMD EPYC, 5.3x the engineered
-    # model: at the paper's 10,000 episodes the study would take about 11.5 h on 2 cores, not the 2 h
-    # this profile must fit. Every table states its scale; the `paper` profile trains the full budget.
-    "quick": Profile("quick", train_episodes=700, yardstick_every_episodes=175, sumo_seconds=1800.0,
-                     n_eval_tasks=100, closed_loop_tasks=5,
-                     budget_episodes=1_400, budget_checkpoints=(175, 350, 700, 1400)),
+    # quick: the paper's networks, hyperparameters and training budget (10,000 episodes per run) on the
+    # 3 cities with data x 3 seeds, at the breadth that fits 2 hours on 2 cores (register entry
+    # `quick_breadth`). Floors kept: Tables 5-7 for every method; closed-loop SUMO (it trains nothing);
+    # the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000 episodes). Moved to
+    # the `paper` profile, floors dropped from the lowest up with their estimate on a 2-core AMD EPYC
+    # (`unav estimate`, probes of 200 episodes): leave-one-city-out and spatial hold-out (about 19 min
+    # per held-out city on 2 workers), Table 8's ablations and the one-switch study on Baghdad (about 46
+    # and 45 min), the mechanism ladders (about 350 min). Every table states its n.
+    "quick": Profile("quick", seeds=(0, 1, 2), sumo_seconds=1800.0, n_eval_tasks=100, closed_loop_tasks=5,
+                     budget_seeds=3, budget_episodes=10_000, budget_checkpoints=(1000, 3000, 10_000),
+                     table8_cities=(), generalization_cities=(), ladders=("budget",), one_switch=False),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),

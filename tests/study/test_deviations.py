@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -64,9 +65,9 @@ def test_every_paper_value_matches_the_defaults_or_has_a_register_entry():
     assert uncovered_paper_values() == []
     rows = paper_value_rows().set_index("key")
     assert rows.loc["ppo.learning_rate", "matches"] and rows.loc["ppo.gamma", "matches"]
-    assert not rows.loc["train.total_episodes", "matches"]  # the quick profile trains 7 % of the budget
-    assert rows.loc["profile.train_episodes", "artifact"] == 700
-    assert "profile.train_episodes" in get_deviation("training_budget").config_keys
+    assert rows.loc["train.total_episodes", "matches"]  # the quick profile trains the paper's 10,000 episodes
+    assert rows.loc["profile.train_episodes", "artifact"] == 10_000 and rows.loc["profile.train_episodes", "matches"]
+    assert get_deviation("quick_breadth").not_restorable  # breadth is the profile's, never the episodes
     assert rows.loc["optimizer", "artifact"] == "Adam" and rows.loc["optimizer", "matches"]
     assert not rows.loc["env.observe_position", "matches"]  # the engineered default is off
     assert not rows.loc["curriculum.window", "matches"]  # named without a value: always explained
@@ -124,7 +125,8 @@ def test_the_rendered_register_has_one_row_per_entry_and_the_effects(tmp_path):
 
 
 def test_deviation_specs_flip_one_switch_at_a_time():
-    study = Study(QUICK, ("erbil", "baghdad"), {})
+    assert deviation_specs(Study(QUICK, ("erbil", "baghdad"), {})) == []  # quick moves it to the paper profile
+    study = Study(replace(QUICK, one_switch=True), ("erbil", "baghdad"), {})
     specs = deviation_specs(study, seeds=(0, 1, 2))
     assert len(specs) == 3 * (1 + len(one_switch_deviations()))
     assert deviation_specs(study) == specs  # by default the profile's first 3 seeds, as notebook 7 runs it

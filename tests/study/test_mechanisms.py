@@ -22,7 +22,6 @@ from unav_core.report.tables.mechanism_tables import (
 from unav_core.study.grid import run_key
 from unav_core.study.mechanisms import (
     LADDERS,
-    QUICK_LADDER_EPISODES,
     Condition,
     Ladder,
     condition_of,
@@ -71,9 +70,9 @@ def test_within_a_ladder_every_condition_trains_at_one_scale(key):
             own = [s for s in specs if condition_of(get_ladder(key), study, _frame(s)).iloc[0] == cond.label]
             assert {(s.city, s.seed) for s in own} == {(c, sd) for c in scale.cities for sd in scale.seeds}
     quick = ladder_scale(_study(), get_ladder(key))
-    assert quick.cities == ("baghdad",) and quick.seeds == (0, 1, 2) and quick.episodes == QUICK_LADDER_EPISODES
+    assert quick.cities == ("baghdad",) and quick.seeds == (0, 1, 2) and quick.episodes == 10_000  # the paper's
     assert ladder_scale(_study(PAPER), get_ladder(key)).episodes == PAPER.train_episodes
-    assert f"{QUICK_LADDER_EPISODES:,} episodes per run" in scale_statement(_study(), get_ladder(key))
+    assert "10,000 episodes per run" in scale_statement(_study(), get_ladder(key))
 
 
 def _frame(spec) -> pd.DataFrame:

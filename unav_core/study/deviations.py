@@ -339,16 +339,22 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "As printed the equations are not the methods they name (LSTM, GAE).",
         not_restorable="typos: the printed forms are not the named methods"),
     Deviation(
-        "training_budget", "Training episodes of the quick profile",
-        "Training configuration: 'Training Episodes: 10,000'; training performance: 'trained fo 10.000 episodes'.",
-        "The quick profile (`make reproduce`'s default) trains 700 episodes per run, 7 % of the paper's "
-        "budget; notebook 13 continues Baghdad's runs to 1,400. The paper profile trains 10,000 (its budget "
-        "curve to 100,000). Every table states its profile.",
-        "The as-written Proposed Method (an update after every episode, the local-map encoder) costs 0.057 s "
-        "per training episode on a 2-core AMD EPYC: the quick study at 10,000 episodes would take about "
-        "11.5 h on 2 cores, against the 2 h the quick profile must fit (1,000 episodes were estimated at 1.6 h "
-        "of training alone). A verdict of the quick profile is one about the 700-episode model.",
-        restore={"train.total_episodes": 10_000}, config_keys=("train.total_episodes", "profile.train_episodes")),
+        "quick_breadth", "Breadth of the quick profile",
+        "Training configuration: 'Training Episodes: 10,000' for every model; Table 8's ablations; "
+        "leave-one-city-out generalization; no number of seeds.",
+        "The quick profile (`make reproduce`'s default) trains every learned run the paper's 10,000 episodes, "
+        "on the 3 cities with data x 3 seeds: Tables 5-7 for every method, closed-loop SUMO, and the budget "
+        "curve from the main runs' own snapshots (1,000 / 3,000 / 10,000). It does not train Table 8's four "
+        "ablations, the one-switch study, the leave-one-city-out and spatial hold-outs, or the mechanism "
+        "ladders but the budget curve; the paper profile trains all of them on every city x 5 seeds (its "
+        "budget curve to 100,000 episodes). Every table states its n.",
+        "Two hours on 2 cores at 10,000 episodes per run: `unav estimate` (2-core AMD EPYC, probes of 200 "
+        "episodes) puts Tables 5-7 at about 99 min of training and evaluation on 2 workers; Table 8's "
+        "ablations on Baghdad would add about 46 min, the one-switch study about 45, the hold-outs about "
+        "19 per held-out city and the ladders about 350. The as-written model costs 0.048 s per training "
+        "episode (the engineered 0.009): floors are dropped from the lowest up, never episodes.",
+        not_restorable="the breadth is the profile's (`Profile.table8_cities`, `generalization_cities`, `ladders`, "
+                       "`one_switch`), not a run's override: `make reproduce PROFILE=paper` trains all of it"),
     Deviation(
         "convergence_criterion", "Convergence: the first common evaluation at 50 % success",
         "Tables 5, 6 and 8: convergence in episodes ('420 episodes') or as 'Fast' / 'Medium' — no criterion "

@@ -135,6 +135,8 @@ def deviation_specs(study: Study, *, city: str | None = None, seeds: Sequence[in
         If the city has no data in the study or fewer than :data:`MIN_SWITCH_SEEDS` seeds are
         given (a profile with fewer seeds, the CI-sized smoke profile, runs with all of its own).
     """
+    if not study.profile.one_switch:
+        return []
     city = city or (study.profile.budget_city if study.profile.budget_city in study.cities else study.cities[0])
     if city not in study.cities:
         raise ValueError(f"deviation_specs: city {city!r} has no data in the {study.name!r} study "
@@ -161,8 +163,16 @@ def one_switch_study(profile: str, *, city: str | None = None, seeds: Sequence[i
         If a run failed (its error is recorded; the next call retries it).
     """
     study = get_study(profile)
-    study.prepare()
     specs = deviation_specs(study, city=city, seeds=seeds)
+    if not specs:
+        table = pd.DataFrame(columns=["variant", "success_rate_pct", "collision_rate_pct", "n_runs"])
+        table.attrs["header"] = (
+            f"Not trained in the {study.name!r} profile (its `one_switch` is off; register entry `quick_breadth`): "
+            f"the one-switch study trains the engineered model and each of its {len(one_switch_deviations())} "
+            f"switches alone on one city x {MIN_SWITCH_SEEDS} seeds at {study.profile.train_episodes:,} episodes "
+            "per run; `make reproduce PROFILE=paper` runs it.")
+        return table
+    study.prepare()
     run_grid(specs, run_spec, workers=grid_workers(study.profile, workers, executor), progress=progress,
              executor=executor, address=address).raise_on_failure()
     return one_switch_table(load_results(specs))
@@ -230,7 +240,10 @@ def _restore(key: str) -> dict[str, Any]:
 
 
 def measured_effects(table: pd.DataFrame) -> dict[str, str]:
-    """Deviation key → its measured effect, one line, from :func:`one_switch_table`'s rows."""
+    """Deviation key → its measured effect, one line, from :func:`one_switch_table`'s rows (none
+    where the profile does not train the one-switch study)."""
+    if table.empty:
+        return {}
     base = table[table["variant"] == BASELINE].iloc[0]
 
     def interval(r: dict, name: str, *, digits: int = 1) -> str:

@@ -8,11 +8,13 @@ scale its runs train at (:class:`LadderScale`). :func:`mechanism_specs` turns a 
 :mod:`unav_core.report.tables.mechanism_tables` turns into a table and one sentence.
 
 Scale (stated on every table by :func:`scale_statement`): the ``quick`` profile runs ladders that
-compare within themselves on one city (the profile's budget city) × its first 3 seeds at
-:data:`QUICK_LADDER_EPISODES` episodes; other profiles on all their cities × all seeds at the
-profile's episodes. Every condition of a ladder trains at that one scale, so its comparison stays
-fair. The budget ladder is the budget curve (``budget`` runs, :func:`~unav_core.study.runs.budget_specs`)
-at the profile's budget. A smaller crop of the city (issue 21 suggests 2.5 km) is *not* possible
+compare within themselves on one city (the profile's budget city) × its first 3 seeds; other
+profiles on all their cities × all seeds; every run at the profile's training episodes (the paper's
+10,000 in ``quick`` and ``paper``). Every condition of a ladder trains at that one scale, so its
+comparison stays fair. A profile trains only the ladders of its ``Profile.ladders``
+(:func:`ladder_runs`); the others are listed with their size and where they run. The budget
+ladder is the budget curve (``budget`` runs, :func:`~unav_core.study.runs.budget_specs`) at the
+profile's budget. A smaller crop of the city (issue 21 suggests 2.5 km) is *not* possible
 here: the study area is a property of the profile (``Profile.radius_m``), not an override.
 
 The dynamics ladder's rate levels re-sample a world's events at multiplied rates (run-config
@@ -35,10 +37,6 @@ from .overrides import build_configs
 from .runs import budget_city, budget_specs, run_spec
 from .worlds import Study, get_study
 
-QUICK_LADDER_EPISODES = 700
-"""Training episodes of a ladder run in the ``quick`` profile at most (the ladders compare within
-themselves, so all their conditions share this budget; at the quick profile's own 700 episodes a
-ladder's reference condition is the main grid's run, trained once)."""
 QUICK_LADDER_SEEDS = 3
 """Seeds of a ladder in the ``quick`` profile (issue 21: at least 3)."""
 SMOKE_CONDITIONS = 2
@@ -89,7 +87,7 @@ class Ladder:
     kind
         ``"train_eval"`` (each condition trained and evaluated) or ``"budget"`` (the budget curve).
     compare_within
-        The ladder compares only within itself, so the quick profile may shorten its runs.
+        The ladder compares only within itself (its conditions against its reference).
     contrast
         ``(a, b)``: also compare method ``a`` with method ``b`` within each condition that trains
         both (the memory ladder: the LSTM against the memoryless policy).
@@ -231,8 +229,13 @@ def ladder_scale(study: Study, ladder: Ladder, *, cities: Sequence[str] | None =
         raise ValueError(f"mechanism ladder {ladder.key!r}: needs at least 3 seeds, the {study.name!r} "
                          f"profile has {list(prof.seeds)}")
     cities = tuple(cities) if cities else (budget_city(study),) if quick else study.cities
-    episodes = QUICK_LADDER_EPISODES if quick and ladder.compare_within else prof.train_episodes
-    return LadderScale(cities, seeds, min(episodes, prof.train_episodes))
+    return LadderScale(cities, seeds, prof.train_episodes)
+
+
+def ladder_runs(study: Study, key: str) -> bool:
+    """Whether ``study``'s profile trains the ladder ``key`` (its ``Profile.ladders``; ``None``: every ladder)."""
+    get_ladder(key)
+    return study.profile.ladders is None or key in study.profile.ladders
 
 
 def ladder_conditions(study: Study, ladder: Ladder) -> tuple[Condition, ...]:

@@ -22,7 +22,7 @@ from .budget import budget_methods
 from .estimate import TrainingEstimate, estimate_training
 from .fidelity import deviation_specs
 from .grid import RunSpec
-from .mechanisms import LADDERS, mechanism_specs
+from .mechanisms import LADDERS, ladder_runs, mechanism_specs
 from .runs import budget_specs, generalization_specs, study_specs
 from .worlds import Study, get_study
 
@@ -52,10 +52,10 @@ def notebook_runs(study: Study, budget_methods: Sequence[str] = DEFAULT_BUDGET_M
                   ) -> dict[str, list[RunSpec]]:
     """Every run the notebooks of ``study``'s profile train or evaluate, by the notebook (file name)
     that calls for it, in the order they run (a run listed twice is trained once, by the first). A
-    mechanism ladder the profile is too small for (fewer than 3 seeds) is left out, as notebook 14
-    cannot run it."""
+    mechanism ladder the profile does not train (``Profile.ladders``) or is too small for (fewer than
+    3 seeds) is left out, as notebook 14 does not run it."""
     ladders = []
-    for key in LADDERS:
+    for key in filter(lambda k: ladder_runs(study, k), LADDERS):
         with contextlib.suppress(ValueError):
             ladders += mechanism_specs(study, key)
     return {"04_training.ipynb": study_specs(study) + generalization_specs(study),

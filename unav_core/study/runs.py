@@ -70,7 +70,7 @@ from ..tasks.tasksets import TaskSet
 from .evaluate import evaluate_scenarios, held_out_tasks, run_episodes
 from .executors import Populations
 from .grid import RunSpec, run_key
-from .methods import aliases, get_method, planner_methods, trained_methods
+from .methods import Method, aliases, get_method, planner_methods, trained_methods
 from .overrides import RunConfigs, build_configs
 from .run_health import run_health
 from .spec import RunKind
@@ -96,6 +96,8 @@ def study_specs(study: Study, *, methods: tuple[str, ...] | None = None,
     for city in study.cities:
         for key in methods:
             method = get_method(get_method(key).trained_as)
+            if not trains_on(study, method, city):
+                continue
             kind = "train_eval" if method.learned else "plan_eval"
             seeds = study.profile.seeds if method.seeds == "all" else study.profile.seeds[:1]
             specs += [RunSpec(kind, method.key, city, int(s), study.scenario_keys, study.name, dict(overrides or {}))
@@ -103,11 +105,25 @@ def study_specs(study: Study, *, methods: tuple[str, ...] | None = None,
     return list(dict.fromkeys(specs))
 
 
+def trains_on(study: Study, method: Method, city: str) -> bool:
+    """Whether the main grid runs ``method`` on ``city``: Table 8's own ablations only on the profile's
+    ``table8_cities`` (every method of another table on every city)."""
+    cities = study.profile.table8_cities
+    return cities is None or method.tables != {"table8"} or city in cities
+
+
+def generalization_cities(study: Study) -> tuple[str, ...]:
+    """The cities that leave-one-city-out and spatial hold-out runs hold out: the profile's
+    ``generalization_cities`` that have data (every city with data by default)."""
+    wanted = study.profile.generalization_cities
+    return study.cities if wanted is None else tuple(c for c in study.cities if c in wanted)
+
+
 def generalization_specs(study: Study, *, overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
     """Leave-one-city-out runs (needs two cities with data) and spatial hold-out runs of
-    :data:`PROPOSED_METHOD`."""
+    :data:`PROPOSED_METHOD`, holding out each of :func:`generalization_cities`."""
     specs = []
-    for city in study.cities:
+    for city in generalization_cities(study):
         kinds = ("loco", "spatial") if len(study.cities) > 1 else ("spatial",)
         specs += [RunSpec(kind, PROPOSED_METHOD, city, int(s), study.scenario_keys, study.name,
                           dict(overrides or {}))
