@@ -153,3 +153,18 @@ def test_shared_file_copy_loads_like_the_original(data_dir):
     shutil.copy(src, data_dir / "mosul.roads.geojson.gz")
     g, report = load_city_graph("mosul", radius_m=700.0)
     assert not report.cache_hit and g.n_nodes > 50
+
+
+def test_a_failed_download_is_one_line_that_says_what_to_do(monkeypatch, tmp_path):
+    from unav_core.maps.sources import fetch_city
+
+    monkeypatch.setenv("UNAV_OSM_DIR", str(tmp_path / "osm"))
+    monkeypatch.setenv("UNAV_CACHE_DIR", str(tmp_path / "cache"))
+    try:
+        fetch_city("basra", timeout_s=5.0)  # the real download: these machines reach no Overpass server
+    except NoDataError as err:
+        message = str(err)
+    else:
+        pytest.skip("OpenStreetMap is reachable from this machine: no failed download to read")
+    assert "\n" not in message and "Max retries" not in message and "HTTPSConnectionPool" not in message
+    assert "basra.osm" in message and str(tmp_path / "osm") in message and "unav data fetch basra" in message

@@ -70,6 +70,10 @@ def test_policy_lag_is_step_weighted_and_the_level_reached_is_the_highest_played
                                            curriculum_level=[0, 2, 1])
     health = run_health(log)
     assert health["policy_lag"] == pytest.approx((0 * 10 + 2 * 30 + 1 * 60) / 100)  # 1.2, not the plain mean 1.0
-    assert health["curriculum_level_reached"] == 2
+    assert health["curriculum_level_reached"] == 2 and health["curriculum_level_first_episode"] == 1
+    assert health["curriculum_episodes_at_level"] == 1 and health["curriculum_success_at_level"] == 0.0
+    stalled = run_health(_log([False, True, True, False]).assign(curriculum_level=[0, 1, 1, 1]))
+    assert (stalled["curriculum_level_first_episode"], stalled["curriculum_episodes_at_level"]) == (1, 3)
+    assert stalled["curriculum_success_at_level"] == pytest.approx(2 / 3)
     bare = run_health(_log([True, False]))  # an older log: no lag, no level recorded
     assert np.isnan(bare["policy_lag"]) and bare["curriculum_level_reached"] == -1

@@ -138,13 +138,27 @@ def fetch_city(city: str | City, *, timeout_s: float = 20.0) -> Path:
     try:
         G = ox.graph_from_point((city.lat, city.lon), dist=city.radius_m,
                                 network_type="drive", simplify=False, retain_all=True)
-    except Exception as exc:  # osmnx raises requests / Overpass / empty-graph errors
-        raise NoDataError(f"no road data for {city.name}: osmnx fetch failed "
-                          f"({type(exc).__name__}: {exc})") from exc
+    except Exception as exc:  # osmnx raises requests / Overpass / empty-graph errors (chained for the detail)
+        raise NoDataError(f"no road data for {city.name}: the osmnx download from the Overpass API failed "
+                          f"({_one_line(exc)}); put {city.key}.osm in {osm_dir()} (or point UNAV_OSM_DIR at "
+                          f"a folder with it), or run `unav data fetch {city.key}` where OpenStreetMap is "
+                          "reachable") from exc
     target = fetched_dir() / f"{city.key}.graphml"
     with atomic_path(target) as tmp:
         ox.save_graphml(G, tmp)
     return target
+
+
+def _one_line(exc: Exception) -> str:
+    """A download error in a few words: no connection, or the error's type and its first line."""
+    import requests
+
+    if isinstance(exc, requests.ConnectionError):
+        return "no connection to the server"
+    if isinstance(exc, requests.Timeout):
+        return "the request timed out"
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {first[:120]}" if first else type(exc).__name__
 
 
 def load_raw_graph(source: RoadSource) -> nx.MultiDiGraph:

@@ -105,7 +105,9 @@ def run_health(log: pd.DataFrame) -> dict[str, float | bool]:
         ``wait_fraction``, ``timeout_fraction``, ``collapsed``, ``policy_lag`` (mean over the
         training transitions of the gradient steps between the policy that acted and the one its
         update started from; NaN for an off-policy learner or a log without it) and
-        ``curriculum_level_reached`` (the highest level played, 0-based; −1 without a curriculum).
+        ``curriculum_level_reached`` (the highest level played, 0-based; −1 without a curriculum) with
+        ``curriculum_level_first_episode``, ``curriculum_episodes_at_level`` and
+        ``curriculum_success_at_level`` (where it was first played, how long, its training success).
 
     Raises
     ------
@@ -122,7 +124,7 @@ def run_health(log: pd.DataFrame) -> dict[str, float | bool]:
     return {"convergence_episodes": conv, "converged": bool(np.isfinite(conv)), "final_train_success": final,
             "wait_fraction": float(tail["waits"].sum() / max(tail["steps"].sum(), 1)),
             "timeout_fraction": float(tail["truncated"].mean()), "collapsed": bool(final < COLLAPSE_SUCCESS),
-            "policy_lag": _policy_lag(log), "curriculum_level_reached": _level_reached(log)}
+            "policy_lag": _policy_lag(log), **_level_reached(log)}
 
 
 def _policy_lag(log: pd.DataFrame) -> float:
@@ -133,6 +135,15 @@ def _policy_lag(log: pd.DataFrame) -> float:
     return float(np.sum(lag * steps) / max(np.sum(steps), 1.0))
 
 
-def _level_reached(log: pd.DataFrame) -> int:
-    """The highest curriculum level a training log played (−1: no curriculum, or not logged)."""
-    return int(log["curriculum_level"].max()) if "curriculum_level" in log else -1
+def _level_reached(log: pd.DataFrame) -> dict[str, float]:
+    """The highest curriculum level a training log played (−1: no curriculum, or not logged), the
+    episode it was first played at, the episodes played there and their training success."""
+    if "curriculum_level" not in log or int(log["curriculum_level"].max()) < 0:
+        return {"curriculum_level_reached": -1, "curriculum_level_first_episode": float("nan"),
+                "curriculum_episodes_at_level": float("nan"), "curriculum_success_at_level": float("nan")}
+    level = log["curriculum_level"].to_numpy()
+    top = int(level.max())
+    at = level == top
+    return {"curriculum_level_reached": top, "curriculum_level_first_episode": float(np.argmax(at)),
+            "curriculum_episodes_at_level": float(at.sum()),
+            "curriculum_success_at_level": float(log["success"].to_numpy(dtype=float)[at].mean())}
