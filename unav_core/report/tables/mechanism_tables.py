@@ -1,17 +1,22 @@
 """The mechanism ladders' tables and findings (issue 21, notebook 14).
 
 :func:`mechanism_table` turns one ladder's evaluation episodes
-(:func:`unav_core.study.mechanisms.mechanism_study`) into one row per (condition, method): IQM
-held-out success and collision rate over runs with city-stratified bootstrap CIs, ``n_runs``, and
-the probability that a run of the row beats a run of the same method in the ladder's reference
-condition (:func:`~unav_core.study.stats.probability_of_improvement`, with its CI); for a ladder
-with a ``contrast`` ``(a, b)``, the rows of ``a`` also carry P(a beats b) within their condition
-(``contrast_p_better``), which :func:`contrast_sentence` summarises.
+(:func:`unav_core.study.mechanisms.mechanism_study`) into one row per (condition, method): held-out
+success and collision rate over runs (:func:`~unav_core.study.results.cell_interval`, the interval
+every table gives the cell: IQM from 4 runs, the mean below), ``n_runs``, and the probability that
+a run of the row beats a run of the same method in the ladder's reference condition
+(:func:`~unav_core.study.stats.probability_of_improvement`; its bootstrap interval only from
+:data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city) with its two-sided permutation p
+(:func:`~unav_core.study.stats.improvement_p_value`: the exact Mann-Whitney p over one city, 0.10
+at best for 3 runs against 3); for a ladder with a ``contrast`` ``(a, b)``, the rows of ``a`` also
+carry P(a beats b) within their condition (``contrast_p_better``), which :func:`contrast_sentence`
+summarises.
 
-:func:`finding_sentence` states the ladder's finding in one sentence. The rule: a row *differs*
-from its reference where the :data:`~unav_core.report.check.verdicts.CONFIDENCE` interval of its
-P(improvement) excludes 0.5 (a coin flip) — better if it lies above, worse if below; otherwise
-the data show no difference. The same confidence as the verdicts of ``unav check``; a point
+The ladder is one family: every p of its table (against the reference and of the contrast) is
+Holm-adjusted over the table (``..._p_holm`` beside the raw ``..._p``). :func:`finding_sentence`
+states the ladder's finding in one sentence. The rule: a row *differs* from its reference where
+its adjusted p is at most :data:`~unav_core.report.check.verdicts.ALPHA` — better if P(improvement)
+lies above 0.5 (a coin flip), worse if below; otherwise the data show no difference. A point
 estimate alone never makes a finding.
 """
 
@@ -28,16 +33,22 @@ import pandas as pd  # noqa: E402
 
 from ...study.mechanisms import Ladder  # noqa: E402
 from ...study.methods import method_label  # noqa: E402
-from ...study.results import per_run  # noqa: E402
-from ...study.stats import format_interval, probability_of_improvement, stratified_bootstrap_ci  # noqa: E402
-from ..check.verdicts import CONFIDENCE  # noqa: E402
+from ...study.results import cell_interval, per_run  # noqa: E402
+from ...study.stats import (  # noqa: E402
+    MIN_BOOTSTRAP_RUNS,
+    format_interval,
+    holm,
+    improvement_p_value,
+    iqm,
+    probability_of_improvement,
+)
+from ..check.verdicts import ALPHA, CONFIDENCE  # noqa: E402
 
 COIN_FLIP = 0.5
 """P(improvement) of two conditions that do not differ."""
 MIN_RUNS_PER_CITY = 2
-"""Fewest runs per city on either side for a P(improvement) interval: with one run per city the
-city-stratified bootstrap has no run-to-run spread to resample, and its zero-width interval would
-make a finding of a single pair of runs (the interval is then left blank: no difference claimed)."""
+"""Fewest runs per city on either side for any finding: with one run per city there is no
+run-to-run spread (and one run against one has p = 1); the sentence then says so."""
 BETTER, WORSE, NO_DIFFERENCE = "better", "worse", "no difference"
 
 
@@ -45,14 +56,30 @@ def _by_city(df: pd.DataFrame, metric: str, sign: float = 1.0) -> dict[str, np.n
     return {c: sign * g[metric].to_numpy(dtype=float) for c, g in df.groupby("city")}
 
 
-def _p_better(mine: pd.DataFrame, other: pd.DataFrame, common: list[str]) -> tuple[float, float, float]:
-    """P(a run of ``mine`` beats one of ``other``) on held-out success, with its interval (blank
-    below :data:`MIN_RUNS_PER_CITY`)."""
+def _p_better(mine: pd.DataFrame, other: pd.DataFrame, common: list[str]) -> tuple[float, float, float, float]:
+    """P(a run of ``mine`` beats one of ``other``) on held-out success, its interval (blank below
+    :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city on either side) and its
+    two-sided permutation p."""
     a, b = _by_city(mine, "success_rate_pct"), _by_city(other, "success_rate_pct")
-    ci = probability_of_improvement({c: a[c] for c in common}, {c: b[c] for c in common}, confidence=CONFIDENCE)
-    if min(min(len(a[c]), len(b[c])) for c in common) < MIN_RUNS_PER_CITY:
-        return ci.point, float("nan"), float("nan")
-    return ci.point, ci.low, ci.high
+    x, y = {c: a[c] for c in common}, {c: b[c] for c in common}
+    ci = probability_of_improvement(x, y, confidence=CONFIDENCE)
+    p = improvement_p_value(x, y)
+    if min(min(len(x[c]), len(y[c])) for c in common) < MIN_BOOTSTRAP_RUNS:
+        return ci.point, float("nan"), float("nan"), p
+    return ci.point, ci.low, ci.high, p
+
+
+def _adjust(table: pd.DataFrame, columns: tuple[str, ...]) -> pd.DataFrame:
+    """``table`` with ``<column>_p_holm`` for each ``<column>_p`` of ``columns``: Holm over all of
+    them together (the ladder's family), and ``difference`` from the adjusted p against the reference."""
+    present = [c for c in columns if f"{c}_p" in table]
+    raw = np.concatenate([table[f"{c}_p"].to_numpy(dtype=float) for c in present]) if present else np.array([])
+    adjusted = np.split(holm(raw), len(present)) if present else []
+    table = table.assign(**{f"{c}_p_holm": a for c, a in zip(present, adjusted)})
+    if "p_better_success_p_holm" in table:
+        table["difference"] = [difference(p, q) for p, q in zip(table["p_better_success"],
+                                                                 table["p_better_success_p_holm"])]
+    return table
 
 
 def mechanism_table(episodes: pd.DataFrame, ladder: Ladder, *, scale: str = "") -> pd.DataFrame:
@@ -90,25 +117,32 @@ def mechanism_table(episodes: pd.DataFrame, ladder: Ladder, *, scale: str = "") 
     table = pd.DataFrame(rows)
     if ladder.contrast is not None:
         table = _with_contrast(table, runs, ladder.contrast)
+    table = _adjust(table, ("p_better_success", "contrast_p_better"))
     table.attrs.update(contrast=ladder.contrast, ladder=ladder.key, reference=ref, question=ladder.question,
-                       header=(f"{ladder.question} {scale} IQM over runs, {CONFIDENCE:.0%} city-stratified "
-                               f"bootstrap CIs; P(better): a run of the row beats a run of the same method in "
-                               f"'{ref}'.").strip())
+                       header=(f"{ladder.question} {scale} {_INTERVALS} P(better): a run of the row beats a run of "
+                               f"the same method in '{ref}'. {_FAMILY}").strip())
     return table
+
+
+_INTERVALS = ("Per cell the IQM over runs from 4 runs, the mean below (`estimator`), with the interval every table "
+              f"gives the cell ({CONFIDENCE:.0%}; `ci_covers` states it).")
+_FAMILY = (f"P(better) with its two-sided permutation p (`_p`; exact Mann-Whitney over one city) and, the ladder "
+           f"being one family, Holm-adjusted over the table (`_p_holm`); its interval only from {MIN_BOOTSTRAP_RUNS} "
+           f"runs per city; a difference where the adjusted p is at most {ALPHA:g}.")
 
 
 def _with_contrast(table: pd.DataFrame, runs: pd.DataFrame, contrast: tuple[str, str]) -> pd.DataFrame:
     a, b = contrast
     table = table.assign(contrast_method=None, contrast_p_better=np.nan, contrast_p_better_lo=np.nan,
-                         contrast_p_better_hi=np.nan)
+                         contrast_p_better_hi=np.nan, contrast_p_better_p=np.nan)
     for i, row in table[table["method"] == a].iterrows():
         mine = runs[(runs["condition"] == row["condition"]) & (runs["method"] == a)]
         other = runs[(runs["condition"] == row["condition"]) & (runs["method"] == b)]
         common = sorted(set(mine["city"]) & set(other["city"]))
         if not common:
             continue
-        table.loc[i, ["contrast_method", "contrast_p_better", "contrast_p_better_lo", "contrast_p_better_hi"]] = \
-            [b, *_p_better(mine, other, common)]
+        table.loc[i, ["contrast_method", "contrast_p_better", "contrast_p_better_lo", "contrast_p_better_hi",
+                      "contrast_p_better_p"]] = [b, *_p_better(mine, other, common)]
     return table
 
 
@@ -128,14 +162,15 @@ def contrast_sentence(table: pd.DataFrame) -> str:
         raise ValueError(f"contrast_sentence({table.attrs.get('ladder')!r}): no condition trains both contrasted "
                          f"methods {contrast}")
     a, b = (method_label(m) for m in contrast)
-    verdict = [difference(lo, hi) for lo, hi in zip(rows["contrast_p_better_lo"], rows["contrast_p_better_hi"])]
+    verdict = [difference(p, q) for p, q in zip(rows["contrast_p_better"], rows["contrast_p_better_p_holm"])]
     said = {d: [c for c, v in zip(rows["condition"], verdict) if v == d] for d in (BETTER, WORSE)}
     n = int(rows["n_runs"].min())
-    if not np.isfinite(rows["contrast_p_better_lo"].astype(float)).any():
+    if n < MIN_RUNS_PER_CITY:
         return f"{a} vs {b}: no finding — fewer than {MIN_RUNS_PER_CITY} runs per city (n={n} runs each)."
     if not said[BETTER] and not said[WORSE]:
         return (f"{a} vs {b}: no difference found in any of {len(rows)} conditions (P({a} better) "
-                f"{rows['contrast_p_better'].min():.2f}–{rows['contrast_p_better'].max():.2f}, n={n} runs each).")
+                f"{rows['contrast_p_better'].min():.2f}–{rows['contrast_p_better'].max():.2f}, Holm-adjusted p "
+                f">= {rows['contrast_p_better_p_holm'].min():.2g}, n={n} runs each).")
     parts = [f"{a} beats {b} where {'; '.join(said[BETTER])}" if said[BETTER] else "",
              f"loses to it where {'; '.join(said[WORSE])}" if said[WORSE] else ""]
     return (f"{a} vs {b}: {', '.join(p for p in parts if p)}; no difference in the other "
@@ -165,7 +200,7 @@ def selection_table(episodes: pd.DataFrame, ladder: Ladder) -> pd.DataFrame:
     ref, rows, chosen_runs = ladder.reference.label, [], {}
     for method in ladder.methods:
         order = [c.label for c in ladder.conditions if method in ladder.methods_of(c)]
-        score = {c: stratified_bootstrap_ci(_by_city(g, "success_rate_pct"), confidence=CONFIDENCE).point
+        score = {c: float(iqm(g["success_rate_pct"].to_numpy(dtype=float)))
                  for c, g in val[val["method"] == method].groupby("condition")}
         if not score:
             continue
@@ -176,15 +211,22 @@ def selection_table(episodes: pd.DataFrame, ladder: Ladder) -> pd.DataFrame:
         rows.append({**row, "validation_success_pct": score[chosen], "configurations": len(score)})
         chosen_runs[method] = mine
     table = pd.DataFrame(rows)
+    lowest = None
     if len(table) >= 2:  # is the lowest selection below the next lowest? P(next beats lowest), the same rule
         low, nxt = table.nsmallest(2, "success_rate_pct")["method"]
         common = sorted(set(chosen_runs[low]["city"]) & set(chosen_runs[nxt]["city"]))
-        table.attrs["lowest"] = (low, nxt, *_p_better(chosen_runs[nxt], chosen_runs[low], common))
+        lowest = (low, nxt, *_p_better(chosen_runs[nxt], chosen_runs[low], common))
+    # one family: the selections against the defaults and the lowest against the next
+    raw = np.append(table["p_better_success_p"].to_numpy(dtype=float), lowest[-1] if lowest else np.nan)
+    adjusted = holm(raw)
+    table["p_better_success_p_holm"] = adjusted[:-1]
+    table["difference"] = [difference(p, q) for p, q in zip(table["p_better_success"], adjusted[:-1])]
+    if lowest:
+        table.attrs["lowest"] = (*lowest, float(adjusted[-1]))
     table.attrs.update(ladder=ladder.key, reference=ref,
-                       header=(f"Each method's configuration selected on its validation split (IQM validation "
-                               f"success, the first of ties), then read on the held-out tasks: IQM over runs, "
-                               f"{CONFIDENCE:.0%} city-stratified bootstrap CIs; P(better): a run of the selection "
-                               f"beats a run of '{ref}'."))
+                       header=(f"Each method's configuration selected on its validation split (validation "
+                               f"success, the first of ties), then read on the held-out tasks. {_INTERVALS} "
+                               f"P(better): a run of the selection beats a run of '{ref}'. {_FAMILY}"))
     return table
 
 
@@ -203,14 +245,14 @@ def selection_sentence(table: pd.DataFrame) -> str:
         "; ".join(state(r) for _, r in table.iterrows())
     if "lowest" not in table.attrs:
         return said + "."
-    low, nxt, p, lo, hi = table.attrs["lowest"]
+    low, nxt, p, lo, hi, p_raw, p_holm = table.attrs["lowest"]
     n = int(table["n_runs"].min())
-    if not np.isfinite(lo):
-        return (f"{said} — lowest after selection: {method_label(low)}, no interval against {method_label(nxt)} "
-                f"(fewer than {MIN_RUNS_PER_CITY} runs per city, n={n}).")
-    below = {BETTER: "below", WORSE: "above", NO_DIFFERENCE: "not distinguishable from"}[difference(lo, hi)]
+    if n < MIN_RUNS_PER_CITY:
+        return (f"{said} — lowest after selection: {method_label(low)}, no test against {method_label(nxt)} "
+                f"(fewer than {MIN_RUNS_PER_CITY} runs, n={n}).")
+    below = {BETTER: "below", WORSE: "above", NO_DIFFERENCE: "not distinguishable from"}[difference(p, p_holm)]
     return (f"{said} — lowest after selection: {method_label(low)}, {below} {method_label(nxt)} "
-            f"(P({method_label(nxt)} better) {format_interval(p, lo, hi, n, scale=1, digits=2)}).")
+            f"(P({method_label(nxt)} better) {_p_text(p, lo, hi, n)}, p = {p_raw:.2g}, Holm {p_holm:.2g}).")
 
 
 def _runs_with_condition(held: pd.DataFrame) -> pd.DataFrame:
@@ -221,29 +263,34 @@ def _runs_with_condition(held: pd.DataFrame) -> pd.DataFrame:
 def _row(df: pd.DataFrame, ref: pd.DataFrame, condition: str, method: str, *, is_reference: bool) -> dict[str, Any]:
     row: dict[str, Any] = {"condition": condition, "method": method, "label": method_label(method),
                            "n_runs": len(df)}
+    tasks = int(df["episodes"].min()) if "episodes" in df else None
     for metric in ("success_rate_pct", "collision_rate_pct"):
-        ci = stratified_bootstrap_ci(_by_city(df, metric), confidence=CONFIDENCE)
+        ci = cell_interval(_by_city(df, metric), tasks=tasks, confidence=CONFIDENCE)
         row[metric], row[f"{metric}_lo"], row[f"{metric}_hi"] = ci.point, ci.low, ci.high
+        row.setdefault("estimator", ci.estimator)
+        row.setdefault("ci_covers", ci.covers)
     common = sorted(set(df["city"]) & set(ref["city"]))
+    names = ("p_better_success", "p_better_success_lo", "p_better_success_hi", "p_better_success_p")
     if is_reference or not common:
-        row["p_better_success"] = row["p_better_success_lo"] = row["p_better_success_hi"] = float("nan")
-        row["reference_success_pct"] = float("nan")
+        row.update(dict.fromkeys(names, float("nan")), reference_success_pct=float("nan"))
     else:
-        row["p_better_success"], row["p_better_success_lo"], row["p_better_success_hi"] = _p_better(df, ref, common)
-        row["reference_success_pct"] = stratified_bootstrap_ci(
-            {c: _by_city(ref, "success_rate_pct")[c] for c in common}, confidence=CONFIDENCE).point
-    row["difference"] = difference(row["p_better_success_lo"], row["p_better_success_hi"])
+        row.update(zip(names, _p_better(df, ref, common)))
+        row["reference_success_pct"] = cell_interval({c: _by_city(ref, "success_rate_pct")[c] for c in common}).point
     return row
 
 
-def difference(p_low: float, p_high: float) -> str:
-    """:data:`BETTER` / :data:`WORSE` where the P(improvement) interval excludes a coin flip, else
-    :data:`NO_DIFFERENCE` (also without an interval)."""
-    if np.isfinite(p_low) and p_low > COIN_FLIP:
-        return BETTER
-    if np.isfinite(p_high) and p_high < COIN_FLIP:
-        return WORSE
-    return NO_DIFFERENCE
+def difference(p_better: float, p_adjusted: float) -> str:
+    """:data:`BETTER` / :data:`WORSE` where the family-adjusted p of P(improvement) = 1/2 is at most
+    :data:`~unav_core.report.check.verdicts.ALPHA` and P(improvement) lies above / below a coin
+    flip, else :data:`NO_DIFFERENCE` (also without a p)."""
+    if not (np.isfinite(p_adjusted) and p_adjusted <= ALPHA + 1e-12):
+        return NO_DIFFERENCE
+    return BETTER if p_better > COIN_FLIP else WORSE if p_better < COIN_FLIP else NO_DIFFERENCE
+
+
+def _p_text(p: float, lo: float, hi: float, n: int) -> str:
+    """P(better) with its interval where there is one, else the point and n."""
+    return format_interval(p, lo, hi, n, scale=1, digits=2) if np.isfinite(lo) else f"{p:.2f} (n={n})"
 
 
 def finding_sentence(table: pd.DataFrame) -> str:
@@ -265,9 +312,11 @@ def finding_sentence(table: pd.DataFrame) -> str:
 
     def state(r: pd.Series) -> str:
         n = int(r["n_runs"])
-        return (f"{r['condition']} ({r['label']}): success {format_interval(r['success_rate_pct'], r['success_rate_pct_lo'], r['success_rate_pct_hi'], n, scale=1)} "  # noqa: E501
-                f"vs {r['reference_success_pct']:.1f}, P(better) "
-                f"{format_interval(r['p_better_success'], r['p_better_success_lo'], r['p_better_success_hi'], n, scale=1, digits=2)}")  # noqa: E501
+        success = format_interval(r["success_rate_pct"], r["success_rate_pct_lo"], r["success_rate_pct_hi"], n,
+                                  scale=1)
+        return (f"{r['condition']} ({r['label']}): success {success} vs {r['reference_success_pct']:.1f}, P(better) "
+                f"{_p_text(r['p_better_success'], r['p_better_success_lo'], r['p_better_success_hi'], n)}, "
+                f"p = {r['p_better_success_p']:.2g}, Holm {r['p_better_success_p_holm']:.2g}")
 
     better, worse = rows[rows["difference"] == BETTER], rows[rows["difference"] == WORSE]
     if len(better):
@@ -278,12 +327,13 @@ def finding_sentence(table: pd.DataFrame) -> str:
         low = worse.loc[worse["p_better_success"].idxmin()]
         return (f"{name} ladder: no condition beats '{ref}' and {low['condition']} loses to it — "
                 f"{state(low)}; {len(worse)} of {len(rows)} conditions worse.")
-    if not np.isfinite(rows["p_better_success_lo"].astype(float)).any():
+    if int(rows["n_runs"].max()) < MIN_RUNS_PER_CITY:
         return (f"{name} ladder: no finding — fewer than {MIN_RUNS_PER_CITY} runs per city, so no "
-                f"interval of P(better) than '{ref}' (n={int(rows['n_runs'].min())} runs per condition).")
-    closest = rows.loc[(rows["p_better_success"] - COIN_FLIP).abs().idxmax()]
-    return (f"{name} ladder: no difference found — every condition's {CONFIDENCE:.0%} interval "
-            f"of P(better) than '{ref}' contains {COIN_FLIP:g} (furthest: {state(closest)}).")
+                f"test of P(better) than '{ref}' (n={int(rows['n_runs'].min())} runs per condition).")
+    closest = rows.loc[rows["p_better_success_p"].astype(float).idxmin()]
+    return (f"{name} ladder: no difference found — no condition's Holm-adjusted p of P(better) than '{ref}' "
+            f"= {COIN_FLIP:g} is at most {ALPHA:g} over the ladder's {len(rows)} comparisons (closest: "
+            f"{state(closest)}).")
 
 
 def mechanism_figure(table: pd.DataFrame) -> plt.Figure:
