@@ -50,7 +50,8 @@ def test_four_runs_above_four_differ_alone_but_not_in_a_family_of_two():
     # 2 of C(8, 4) = 70 relabellings as extreme: p = 0.0286 <= 0.05, one comparison: Holm leaves it
     assert alone["p_better_success_p"] == pytest.approx(2 / 70) and alone["p_better_success_p_holm"] == \
         pytest.approx(2 / 70)
-    assert alone["difference"] == BETTER and np.isfinite(alone["p_better_success_lo"])
+    assert alone["difference"] == BETTER  # decided by the p: the fully separated runs resample to [1, 1], left blank
+    assert np.isnan(alone["p_better_success_lo"])
     family = _table(TWO, {"ref": [1, 1, 2, 2], "flag": [6, 7, 8, 9], "other": [6, 7, 8, 9]})
     # two comparisons at p = 2/70 each: Holm gives 2 * 2/70 = 0.057 > 0.05 to both, so neither differs
     assert family["p_better_success_p_holm"].dropna().tolist() == pytest.approx([4 / 70, 4 / 70])

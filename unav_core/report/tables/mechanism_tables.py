@@ -58,13 +58,13 @@ def _by_city(df: pd.DataFrame, metric: str, sign: float = 1.0) -> dict[str, np.n
 
 def _p_better(mine: pd.DataFrame, other: pd.DataFrame, common: list[str]) -> tuple[float, float, float, float]:
     """P(a run of ``mine`` beats one of ``other``) on held-out success, its interval (blank below
-    :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city on either side) and its
-    two-sided permutation p."""
+    :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city on either side, or of zero
+    width: fully separated runs) and its two-sided permutation p."""
     a, b = _by_city(mine, "success_rate_pct"), _by_city(other, "success_rate_pct")
     x, y = {c: a[c] for c in common}, {c: b[c] for c in common}
     ci = probability_of_improvement(x, y, confidence=CONFIDENCE)
     p = improvement_p_value(x, y)
-    if min(min(len(x[c]), len(y[c])) for c in common) < MIN_BOOTSTRAP_RUNS:
+    if min(min(len(x[c]), len(y[c])) for c in common) < MIN_BOOTSTRAP_RUNS or ci.high <= ci.low:
         return ci.point, float("nan"), float("nan"), p
     return ci.point, ci.low, ci.high, p
 

@@ -64,7 +64,8 @@ P_BETTER_HEADER = (
     "`p_proposed_better`: probability that a run of the proposed method has a higher held-out success than a "
     "run of the row's method, P(X > Y) with ties counted 1/2 (Mann-Whitney U / nm), computed within each city "
     "and averaged over cities with equal weight. Its bootstrap interval is shown only with at least "
-    f"{MIN_BOOTSTRAP_RUNS} runs per city on both sides (3 runs against 3 resample to [1, 1]); beside it the "
+    f"{MIN_BOOTSTRAP_RUNS} runs per city on both sides and not of zero width (3 runs against 3 resample to [1, 1]); "
+    "beside it the "
     "two-sided permutation p of P(X > Y) = 1/2 with runs relabelled within city (over one city without ties the "
     "exact Mann-Whitney p: 3 runs all above 3 give 0.10): `p_proposed_better_p`, and Holm-adjusted over the "
     "table's comparisons `p_proposed_better_p_holm`.")
@@ -97,7 +98,8 @@ def improvement_against(runs: pd.DataFrame, subject: str, methods: Sequence[str]
 
     Columns ``method``, ``p_better`` (within city, averaged over cities), ``p_better_lo`` /
     ``p_better_hi`` (its bootstrap interval, blank below :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS`
-    runs per city on either side), ``p_value`` (:func:`~unav_core.study.stats.improvement_p_value`) and
+    runs per city on either side or where it has zero width: the runs are fully separated and
+    resampling shows no spread), ``p_value`` (:func:`~unav_core.study.stats.improvement_p_value`) and
     ``p_holm`` (Holm-adjusted over the methods compared); NaN for ``subject`` itself and methods
     sharing no city with it.
     """
@@ -115,7 +117,7 @@ def improvement_against(runs: pd.DataFrame, subject: str, methods: Sequence[str]
             continue
         x, y = {c: mine[c] for c in common}, {c: other[c] for c in common}
         ci = probability_of_improvement(x, y)
-        enough = min(min(len(x[c]), len(y[c])) for c in common) >= MIN_BOOTSTRAP_RUNS
+        enough = min(min(len(x[c]), len(y[c])) for c in common) >= MIN_BOOTSTRAP_RUNS and ci.high > ci.low
         rows.append({"method": m, "p_better": ci.point, "p_better_lo": ci.low if enough else float("nan"),
                      "p_better_hi": ci.high if enough else float("nan"), "p_value": improvement_p_value(x, y)})
     out = pd.DataFrame(rows)
