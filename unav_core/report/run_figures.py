@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ..study.stats import stratified_bootstrap_ci  # noqa: E402
+from ..study.results import cell_interval  # noqa: E402
 
 LINE_STYLES = ("-", "--", "-.", ":")
 """Cycled per method, so that curves lying on one another stay distinguishable."""
@@ -21,7 +21,9 @@ def learning_curves_figure(evaluations: pd.DataFrame, *, labels: dict[str, str],
     """Figure 3: held-out success of the periodic greedy evaluations on the common task set, per method.
 
     Left against training episodes, right against environment steps (mean over the runs at each
-    evaluation). Lines: IQM over runs; bands: its 95 % CI (runs resampled within city). A method
+    evaluation). Lines: IQM over runs (the mean below 4 runs); bands: the 95 % interval every table
+    gives a cell (:func:`~unav_core.study.results.cell_interval`, widened to the Wilson interval over
+    the yardstick's tasks). A method
     that is an alias of another (its runs are the other's, e.g. "without curriculum" = PPO-LSTM)
     is drawn once, labelled with both names, so that neither hides under the other.
 
@@ -50,8 +52,9 @@ def learning_curves_figure(evaluations: pd.DataFrame, *, labels: dict[str, str],
     for i, (method, grp) in enumerate((m, g) for m, g in evaluations.groupby("method", sort=False) if m in present):
         rows = []
         for episodes, point in grp.groupby("episodes"):
-            ci = stratified_bootstrap_ci({c: 100 * g["success_rate"].to_numpy(dtype=float)
-                                          for c, g in point.groupby("city")}, n_boot=1000)
+            tasks = int(point["n_tasks"].min()) if "n_tasks" in point else None
+            ci = cell_interval({c: 100 * g["success_rate"].to_numpy(dtype=float) for c, g in point.groupby("city")},
+                               tasks=tasks)
             rows.append((episodes, float(point["env_steps"].mean()), ci.point, ci.low, ci.high))
         ep, steps, mid, low, high = np.array(rows).T
         n_runs = grp.groupby(["city", "seed"]).ngroups
@@ -66,7 +69,7 @@ def learning_curves_figure(evaluations: pd.DataFrame, *, labels: dict[str, str],
     ax_ep.set_ylim(0, 100)
     for ax in (ax_ep, ax_st):
         ax.grid(alpha=0.3)
-    ax_ep.set_title("Greedy evaluations: IQM over runs, band 95 % CI")
+    ax_ep.set_title("Greedy evaluations: IQM over runs (mean below 4), band 95 % interval")
     ax_st.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
     fig.tight_layout()
     return fig
