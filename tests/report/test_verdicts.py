@@ -102,12 +102,22 @@ def test_without_runs_a_claim_that_holds_is_inconclusive(tmp_path):
     assert "support unknown" in claim["detail"]
 
 
-def test_resamples_give_no_interval_with_one_run_per_city():
-    runs = _runs({"oracle": [99.0]})
-    assert RunResamples(runs).cell("table6_baselines", {"method": "oracle"}, "success_rate_pct") is None
+def test_resamples_follow_the_rule_of_the_cells_interval():
+    one = _runs({"oracle": [99.0]})
+    assert RunResamples(one.iloc[:1]).cell("table6_baselines", {"method": "oracle"}, "success_rate_pct") is None
+    # one run per city (99, 100, 101 -> mean 100, s = 1): draws from the mean's t distribution, clipped to 100
+    cell = RunResamples(one).cell("table6_baselines", {"method": "oracle"}, "collision_rate_pct")
+    assert cell is not None and np.all(cell == 2.0)  # all three runs at 2 %: s = 0
+    t = RunResamples(_runs({"ppo": [40.0]})).cell("table6_baselines", {"method": "ppo"}, "success_rate_pct")
+    assert np.median(t) == pytest.approx(41.0, abs=0.1) and t.min() < 40.0 < 42.0 < t.max()
+    # 2 runs per city, 6 runs: the city-stratified bootstrap of the IQM, within the runs' range
     runs = _runs({"ppo": [50.0, 60.0]})
     cell = RunResamples(runs, n_boot=50).cell("table6_baselines", {"method": "ppo"}, "success_rate_pct")
     assert cell.shape == (50,) and cell.min() >= 50.0 and cell.max() <= 62.0
+    # with the tasks known (10 per run) every draw is a share of 10 tasks: the tasks' sampling added
+    tasks = RunResamples(runs.assign(episodes=10), n_boot=200).cell("table6_baselines", {"method": "ppo"},
+                                                                   "success_rate_pct")
+    assert set(np.unique(tasks)) <= set(np.arange(0.0, 101.0, 10.0)) and tasks.std() > cell.std()
 
 
 # ------------------------------------------------------------- issue 33: multiplicity, censoring, budget, bands

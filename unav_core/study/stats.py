@@ -547,3 +547,29 @@ def logrank_test(times_a: ArrayLike, events_a: ArrayLike, budget_a: ArrayLike, t
     """
     res = sps.logrank(_censored(times_a, events_a, budget_a), _censored(times_b, events_b, budget_b))
     return float(res.statistic), float(res.pvalue)
+
+
+def t_draws(scores: ArrayLike, *, n_boot: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n_boot,)`` draws of the mean of the runs from the sampling distribution behind
+    :func:`t_interval`: ``mean + s / sqrt(n) T`` with ``T`` Student's t on ``n - 1`` degrees of freedom.
+
+    The resampling counterpart of :func:`t_interval` where a percentile bootstrap of so few runs
+    would only permute the same values (``unav check`` reads a claim's support from it).
+
+    Raises
+    ------
+    ValueError
+        With fewer than :data:`MIN_INTERVAL_RUNS` scores.
+    """
+    values = np.asarray(scores, dtype=float).ravel()
+    if values.size < MIN_INTERVAL_RUNS:
+        raise ValueError(f"t_draws: {values.size} run(s); needs at least {MIN_INTERVAL_RUNS}")
+    sem = values.std(ddof=1) / np.sqrt(values.size)
+    return values.mean() + sem * rng.standard_t(values.size - 1, size=n_boot)
+
+
+def task_draws(rates_pct: ArrayLike, tasks: int, rng: np.random.Generator) -> np.ndarray:
+    """Each rate (in %) redrawn as the share of ``tasks`` binomial trials: the sampling of the tasks
+    that the Wilson widening of a rate's interval stands for, applied to resampled cell values."""
+    p = np.clip(np.asarray(rates_pct, dtype=float) / 100.0, 0.0, 1.0)
+    return 100.0 * rng.binomial(tasks, p) / tasks

@@ -1,12 +1,14 @@
 """Table cells recomputed from bootstrap resamples of the runs: the evidence behind every claim's support.
 
-A cell of a generated table (e.g. Table 6's success rate of ``proposed``) is an IQM over runs;
-:class:`RunResamples` redraws those runs :data:`~.verdicts.SUPPORT_RESAMPLES` times with replacement
-within each city (the stratified bootstrap of :mod:`unav_core.study.stats`) and returns the cell's
-value in every resample. The runs of a cell are selected exactly as the table builders of
-:mod:`unav_core.study.results` select them. Each cell is resampled with its own seed (from
-:data:`~.verdicts.SUPPORT_SEED` and the cell's name), so the resamples of one cell do not depend
-on which other cells a claim names; cells of different methods or cities are independent.
+A cell of a generated table (e.g. Table 6's success rate of ``proposed``) is an IQM (or, below 4
+runs, a mean) over runs; :class:`RunResamples` redraws it :data:`~.verdicts.SUPPORT_RESAMPLES`
+times by the same rule as the cell's interval (:func:`unav_core.study.results.cell_interval`: the
+runs drawn with replacement within each city from 4 runs, the mean's Student t distribution below,
+rates redrawn over their tasks), so that claim support and value verdicts resample alike. The runs
+of a cell are selected exactly as the table builders of :mod:`unav_core.study.results` select them.
+Each cell is resampled with its own seed (from :data:`~.verdicts.SUPPORT_SEED` and the cell's
+name), so the resamples of one cell do not depend on which other cells a claim names; cells of
+different methods or cities are independent.
 """
 
 from __future__ import annotations
@@ -18,8 +20,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...study.results import own_city_runs, seen_city_runs, unseen_city_runs
-from ...study.stats import bootstrap_distribution, iqm, iqm_of_finite
+from ...study.results import TASK_OUTCOMES, own_city_runs, seen_city_runs, unseen_city_runs
+from ...study.stats import (
+    MIN_BOOTSTRAP_RUNS,
+    MIN_INTERVAL_RUNS,
+    bootstrap_distribution,
+    iqm,
+    iqm_of_finite,
+    t_draws,
+    task_draws,
+)
 from .inputs import CheckInputError
 from .verdicts import SUPPORT_RESAMPLES, SUPPORT_SEED
 
@@ -48,8 +58,11 @@ class RunResamples:
 
     def cell(self, table: str, where: Mapping[str, str], metric: str) -> np.ndarray | None:
         """``(n_boot,)`` values of the cell ``metric`` at row ``where`` of ``table``, or None when
-        the runs cannot give it (no runs, a table not built from runs, no run for the row, or a
-        single run per city, whose resamples all equal the data)."""
+        the runs cannot give it (no runs, a table not built from runs, no run for the row, or
+        fewer than two runs). The resamples follow the rule of the cell's interval: the city-stratified
+        bootstrap of the IQM from 4 runs (with at least 2 per city), draws of the mean from its
+        Student t distribution below, and for success and collision rates each draw redrawn over
+        the tasks the runs drove (binomial), as the interval is widened to cover them."""
         name = f"{table}|{'|'.join(f'{k}={v}' for k, v in sorted(where.items()))}|{metric}"
         if name not in self._cache:
             self._cache[name] = None if self.runs is None else self._compute(table, dict(where), metric, name)
@@ -59,14 +72,27 @@ class RunResamples:
         return np.random.default_rng([self.seed, zlib.crc32(name.encode("utf-8"))])
 
     def _resample(self, runs: pd.DataFrame, metric: str, strata: str, rng: np.random.Generator) -> np.ndarray | None:
+        """The cell's resamples by the rule of its interval (:func:`~unav_core.study.results.cell_interval`)."""
         if not len(runs) or metric not in runs:
             return None
         values = runs[metric].to_numpy(dtype=float)
-        statistic = iqm if np.isfinite(values).all() else iqm_of_finite
+        finite = np.isfinite(values)
         by = {s: values[(runs[strata] == s).to_numpy()] for s in dict.fromkeys(runs[strata])}
-        if max(v.size for v in by.values()) == 1:  # one run per city: every resample is the data
+        if not finite.all():  # convergence episodes: the IQM over the runs that converged
+            if max(v.size for v in by.values()) == 1:
+                return None
+            return bootstrap_distribution(by, iqm_of_finite, n_boot=self.n_boot, rng=rng, allow_nan=True)
+        if values.size < MIN_INTERVAL_RUNS:
             return None
-        return bootstrap_distribution(by, statistic, n_boot=self.n_boot, rng=rng, allow_nan=True)
+        if values.size < MIN_BOOTSTRAP_RUNS or min(v.size for v in by.values()) < 2:
+            boot = t_draws(values, n_boot=self.n_boot, rng=rng)
+        else:
+            boot = bootstrap_distribution(by, iqm, n_boot=self.n_boot, rng=rng)
+        if metric in TASK_OUTCOMES:  # a rate: within [0, 100], and redrawn over its tasks where known
+            boot = np.clip(boot, 0.0, 100.0)
+            if "episodes" in runs and runs["episodes"].notna().all():
+                boot = task_draws(boot, int(runs["episodes"].min()), rng)
+        return boot
 
     def cell_runs(self, table: str, where: Mapping[str, str]) -> pd.DataFrame | None:
         """The runs behind the cell at row ``where`` of ``table`` (selected as the table builders
