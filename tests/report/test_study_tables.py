@@ -251,3 +251,24 @@ def test_one_cell_has_one_interval_in_every_table(runs):
     cell = t7[(t7.city == "erbil") & (t7.method == "proposed")].iloc[0]
     for col in ("success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi"):
         assert t5.loc["erbil", col] == cell[col] == gen.loc["erbil", f"seen_{col}"]
+
+
+def test_the_cell_interval_rule_at_each_n():
+    from unav_core.study.stats import MIN_BOOTSTRAP_RUNS, MIN_INTERVAL_RUNS
+    assert (MIN_INTERVAL_RUNS, MIN_BOOTSTRAP_RUNS) == (2, 4)
+    one = results.cell_interval({"a": np.array([40.0])})
+    assert np.isnan(one.low) and one.covers == "too few runs (n=1 < 2)" and one.estimator == "mean"
+    # 3 runs 10, 20, 30: mean 20, s = 10, t(2) = 4.3027 -> 20 ± 24.84
+    three = results.cell_interval({"a": np.array([10.0, 20.0, 30.0])})
+    assert (three.point, three.estimator) == (20.0, "mean")
+    assert (three.low, three.high) == pytest.approx((20 - 24.841, 20 + 24.841), abs=1e-3)
+    # one run in a city: t over all runs even at n = 4
+    assert results.cell_interval({"a": np.array([1.0, 2.0, 3.0]), "b": np.array([4.0])}).covers.startswith(
+        "Student t over 4 run means")
+    four = results.cell_interval({"a": np.array([1.0, 2.0]), "b": np.array([3.0, 4.0])})
+    assert four.estimator == "IQM" and four.covers == "city-stratified percentile bootstrap over 4 runs"
+    assert results.cell_interval({"a": np.array([1.0, 2.0, 3.0, 4.0])}).covers.startswith("one city percentile")
+    # every run at 0 % of 600 tasks: not [0, 0] but the Wilson interval of 0/600, [0, 0.636]
+    zero = results.cell_interval({"a": np.zeros(5)}, tasks=600)
+    assert (zero.low, zero.high) == pytest.approx((0.0, 100 * 3.8415 / (600 + 3.8415)), abs=1e-3)
+    assert zero.covers.endswith("widened to the Wilson interval over the 600 tasks every run drove")
