@@ -162,6 +162,19 @@ def test_collapse_table_tells_runs_that_never_learned_from_runs_that_collapsed(r
     assert c.loc["ppo_lstm", "n_converged"] == 3 and c.loc["ppo_lstm", "fraction_converged_pct"] == 75.0
 
 
+def test_a_median_beyond_the_budget_is_an_interval_from_the_budget_up():
+    grp = pd.DataFrame({"convergence_episodes": [np.nan, np.nan, 500.0], "train_episodes": [700.0, 720.0, 700.0],
+                        "convergence_yardstick": "common held-out evaluation"})
+    conv = results.convergence_summary(grp)  # 1 of 3 converged: S = 2/3 after 500, never 1/2
+    assert conv["n_converged"] == 1 and conv["convergence_episodes"] == float("inf")
+    # the lower curve of S reaches 1/2 at 500: the median may be as low as 500, and has no upper end
+    assert (conv["convergence_episodes_lo"], conv["convergence_episodes_hi"]) == (500.0, float("inf"))
+    none = results.convergence_summary(grp.assign(convergence_episodes=np.nan))  # 0 of 3: above the budget
+    assert (none["convergence_episodes"], none["convergence_episodes_lo"]) == (float("inf"), 720.0)
+    assert none["fraction_converged_pct"] == 0.0 and none["fraction_converged_pct_hi"] > 0
+    assert conv["convergence_budget_episodes"] == 720.0
+
+
 def _evaluations(success: list[float], n_tasks: int = 60) -> pd.DataFrame:
     return pd.DataFrame({"episodes": [500 * i for i in range(len(success))], "success_rate": success,
                          "n_tasks": n_tasks})

@@ -195,3 +195,10 @@ def test_a_study_trained_less_than_the_paper_is_not_testable(tmp_path):
     assert claims.loc["table6_convergence_labels", "verdict"] == "not testable at this budget"
     assert "runs trained 700 of the paper's 10,000 episodes: inconclusive at this budget" in claims.loc[
         "table6_convergence_labels", "detail"]
+
+
+def test_a_median_beyond_the_budget_is_judged_from_the_budget_up():
+    # "more than 720 episodes" against the paper's 420 (band [315, 525]): contradicted; "more than 400": open
+    assert v.value_verdict(720.0, float("inf"), (315.0, 525.0)) == "contradicted"
+    assert v.value_verdict(400.0, float("inf"), (315.0, 525.0)) == "inconclusive"
+    assert v.value_verdict(float("nan"), float("inf"), (315.0, 525.0)) == "inconclusive"

@@ -296,7 +296,8 @@ def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
     ``n_converged``; ``fraction_converged_pct`` with its Wilson interval over the runs;
     ``convergence_episodes``: the Kaplan-Meier median episodes to the criterion with its interval
     (:func:`~unav_core.study.stats.kaplan_meier_median`; ``inf``: beyond the budget, fewer than
-    half the runs converged); ``convergence_budget_episodes``: the most episodes a run trained;
+    half the runs converged, and then the interval's low end is the budget: the median is known to
+    lie above it, no more); ``convergence_budget_episodes``: the most episodes a run trained;
     ``convergence_yardstick``. All empty, saying so, unless every run has its common evaluations
     and a known budget.
     """
@@ -308,9 +309,10 @@ def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
     reached = np.isfinite(conv)
     frac = proportion_ci(int(reached.sum()), len(grp))
     km = kaplan_meier_median(np.where(reached, conv, budgets), reached, budgets)
+    low = km.low if np.isfinite(km.low) else float(budgets.max())  # beyond the budget: at least the budget
     return {"n_converged": int(reached.sum()), "fraction_converged_pct": 100 * frac.point,
             "fraction_converged_pct_lo": 100 * frac.low, "fraction_converged_pct_hi": 100 * frac.high,
-            "convergence_episodes": km.point, "convergence_episodes_lo": km.low, "convergence_episodes_hi": km.high,
+            "convergence_episodes": km.point, "convergence_episodes_lo": low, "convergence_episodes_hi": km.high,
             "convergence_budget_episodes": float(budgets.max()), "convergence_yardstick": COMMON_YARDSTICK}
 
 
