@@ -285,3 +285,11 @@ def test_the_cell_interval_rule_at_each_n():
     zero = results.cell_interval({"a": np.zeros(5)}, tasks=600)
     assert (zero.low, zero.high) == pytest.approx((0.0, 100 * 3.8415 / (600 + 3.8415)), abs=1e-3)
     assert zero.covers.endswith("widened to the Wilson interval over the 600 tasks every run drove")
+
+
+def test_performance_profile_bands_have_width_at_three_runs(runs):
+    prof = study_tables.performance_profiles(runs, ["ppo"], np.array([50.0]))  # 3 PPO runs, all at 60 %
+    row = prof.iloc[0]
+    # all 3 above 50 %: the fraction 1 with the Wilson interval of 3/3, [0.438, 1], not the bootstrap's [1, 1]
+    assert (row["fraction"], row["n_runs"]) == (1.0, 3)
+    assert row["lo"] == pytest.approx(0.4385, abs=1e-3) and row["hi"] == pytest.approx(1.0)

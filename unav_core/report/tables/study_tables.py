@@ -37,6 +37,7 @@ from ...study.stats import (
     iqm,
     performance_profile,
     probability_of_improvement,
+    wilson_bounds,
 )
 from ...tasks.scenario_types import SCENARIOS
 
@@ -286,13 +287,19 @@ def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> di
 
 
 def performance_profiles(runs: pd.DataFrame, methods: Sequence[str], thresholds: np.ndarray) -> pd.DataFrame:
-    """Fraction of runs (and its stratified-bootstrap CI) whose held-out success exceeds each threshold."""
+    """Fraction of runs whose held-out success exceeds each threshold, with a pointwise 95 % band: the
+    stratified bootstrap's (from :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs) widened to
+    the Wilson interval of the fraction over the runs, so that it has width at every n (3 runs all
+    above a threshold give [0.44, 1], not [1, 1])."""
     main = own_city_runs(runs, methods)
     rows = []
     for m, g in main.groupby("method", sort=False):
         band = performance_profile({c: x["success_rate_pct"].to_numpy() for c, x in g.groupby("city")}, thresholds)
-        rows += [{"method": m, "label": method_label(m), "threshold_pct": t, "fraction": p, "lo": lo, "hi": hi,
-                  "n_runs": band.n} for t, p, lo, hi in zip(band.thresholds, band.point, band.low, band.high)]
+        for t, p, lo, hi in zip(band.thresholds, band.point, band.low, band.high):
+            w_lo, w_hi = wilson_bounds(float(p), band.n)
+            lo, hi = (min(lo, w_lo), max(hi, w_hi)) if band.n >= MIN_BOOTSTRAP_RUNS else (w_lo, w_hi)
+            rows.append({"method": m, "label": method_label(m), "threshold_pct": t, "fraction": p, "lo": lo,
+                         "hi": hi, "n_runs": band.n})
     return pd.DataFrame(rows)
 
 
