@@ -293,3 +293,13 @@ def test_performance_profile_bands_have_width_at_three_runs(runs):
     # all 3 above 50 %: the fraction 1 with the Wilson interval of 3/3, [0.438, 1], not the bootstrap's [1, 1]
     assert (row["fraction"], row["n_runs"]) == (1.0, 3)
     assert row["lo"] == pytest.approx(0.4385, abs=1e-3) and row["hi"] == pytest.approx(1.0)
+
+
+def test_convergence_counts_only_within_the_budget():
+    # a run that trained to 731 episodes on a 700-episode budget and reached the criterion at 731 did not
+    # converge within the budget: censored at 700, like the two that never reached it
+    grp = pd.DataFrame({"convergence_episodes": [731.0, np.nan, np.nan], "train_episodes": [736.0, 705.0, 700.0],
+                        "train_budget_episodes": 700.0, "convergence_yardstick": "common held-out evaluation"})
+    conv = results.convergence_summary(grp)
+    assert conv["n_converged"] == 0 and conv["convergence_episodes"] == float("inf")
+    assert conv["convergence_budget_episodes"] == 700.0

@@ -281,17 +281,17 @@ CONVERGENCE_COLUMNS = ("n_converged", "fraction_converged_pct", "fraction_conver
 
 
 def run_budgets(grp: pd.DataFrame) -> np.ndarray:
-    """Training episodes each run of ``grp`` trained (``train_episodes``, else its budget): where a run
-    that never reached the convergence criterion is censored."""
-    for column in ("train_episodes", "train_budget_episodes"):
+    """Each run's training budget (``train_budget_episodes``, else the episodes it trained): where a
+    run that did not reach the convergence criterion within it is censored."""
+    for column in ("train_budget_episodes", "train_episodes"):
         if column in grp and grp[column].notna().all():
             return grp[column].to_numpy(dtype=float)
     return np.full(len(grp), np.nan)
 
 
 def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
-    """Convergence of a group of learned runs as censored data (runs that never reach the criterion
-    on the common yardstick are censored at the episodes they trained, :func:`run_budgets`).
+    """Convergence of a group of learned runs as censored data (runs that do not reach the criterion
+    on the common yardstick within their budget are censored at it, :func:`run_budgets`).
 
     ``n_converged``; ``fraction_converged_pct`` with its Wilson interval over the runs;
     ``convergence_episodes``: the Kaplan-Meier median episodes to the criterion with its interval
@@ -306,7 +306,7 @@ def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
     if not common or not len(grp) or not np.isfinite(budgets).all():
         return dict.fromkeys(CONVERGENCE_COLUMNS, float("nan")) | {"convergence_yardstick": NO_COMMON_EVALUATION}
     conv = grp["convergence_episodes"].to_numpy(dtype=float)
-    reached = np.isfinite(conv)
+    reached = np.isfinite(conv) & (conv <= budgets)  # within the budget (a run may train a few episodes past it)
     frac = proportion_ci(int(reached.sum()), len(grp))
     km = kaplan_meier_median(np.where(reached, conv, budgets), reached, budgets)
     low = km.low if np.isfinite(km.low) else float(budgets.max())  # beyond the budget: at least the budget

@@ -2,11 +2,11 @@
 
 A claim that one method (or group of cities) converges in fewer episodes than another is a set of
 pairs ``(a, b)``: "a reaches the criterion sooner than b". Each pair is tested on the runs of the
-two cells (``runs.csv``: ``convergence_episodes`` on the common yardstick, NaN for a run that
-never reached it, censored at the episodes it trained): the log-rank test where both cells have a
-run that converged, else the Fisher exact test on the fraction converged (0 of 15 against 5 of
-15: p = 0.042). So a cell where no run converged is evidence (its median lies beyond the budget),
-never "no data" while runs exist.
+two cells (``runs.csv``: ``convergence_episodes`` on the common yardstick, NaN for a run that never
+reached it; a run that did not reach it within its budget is censored there): the log-rank test
+where both cells have a run that converged, else the Fisher exact test on the fraction converged (0
+of 15 against 5 of 15: p = 0.042). So a cell where no run converged is evidence (its median lies
+beyond the budget), never "no data" while runs exist.
 
 The claim holds only if every pair goes its way: ``p_holds`` is the largest pair p among pairs in
 the claimed direction (1 if any pair goes the other way; an intersection-union test), ``p_fails``
@@ -52,7 +52,7 @@ def censored_runs(runs: pd.DataFrame | None) -> tuple[np.ndarray, np.ndarray, np
     if not (runs["convergence_yardstick"] == COMMON_YARDSTICK).all() or not np.isfinite(budgets).all():
         return None
     episodes = runs["convergence_episodes"].to_numpy(dtype=float)
-    return episodes, np.isfinite(episodes), budgets
+    return episodes, np.isfinite(episodes) & (episodes <= budgets), budgets
 
 
 def pair_test(a: tuple[np.ndarray, np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray, np.ndarray]

@@ -55,7 +55,7 @@ INTERVALS_HEADER = (
     "collision intervals are widened to contain the Wilson interval of the rate over the tasks every run drove "
     "(task sampling, shared by the runs), so no rate interval has zero width. Rows pooled over cities take the "
     "IQM over all their runs. Convergence (learned methods, common held-out yardstick): runs that never reach "
-    "it are censored at the episodes they trained; `fraction_converged_pct` with its Wilson interval and "
+    "it within their budget are censored there; `fraction_converged_pct` with its Wilson interval and "
     "`convergence_episodes` the Kaplan-Meier median with its interval (inf: beyond the budget, fewer than half "
     "converged). `n_not_learned`: runs whose best yardstick success never rose above the untrained policy's "
     "interval; `n_collapsed`: runs that fell more than 20 points below their own best on the yardstick. "
