@@ -7,9 +7,11 @@
   with each switch of the paper's explicit reading flipped alone, on one city × seeds.
 * :func:`one_switch_study`: runs the missing runs of :func:`deviation_specs` and returns
   :func:`one_switch_table`.
-* :func:`one_switch_table`: from those runs' evaluation episodes, per variant the IQM held-out
-  success and collision rate over runs (stratified-bootstrap CIs) and the probability that a run
-  of the variant beats a run of the engineered model (:mod:`unav_core.study.stats`);
+* :func:`one_switch_table`: from those runs' evaluation episodes, per variant the held-out
+  success and collision rate over runs (:func:`~unav_core.study.results.cell_interval`, the
+  interval every table gives a cell) and the probability that a run of the variant beats a run of
+  the engineered model with its two-sided permutation p, Holm-adjusted over the study's
+  comparisons (:mod:`unav_core.study.stats`);
   :func:`measured_effects` turns it into the register's effect column.
 """
 
@@ -40,9 +42,9 @@ from .deviations import (
 from .grid import RunSpec, grid_workers, load_results, run_grid
 from .methods import get_method
 from .overrides import build_configs
-from .results import own_city_runs, per_run
+from .results import cell_interval, own_city_runs, per_run
 from .runs import run_spec
-from .stats import format_interval, probability_of_improvement, stratified_bootstrap_ci
+from .stats import MIN_BOOTSTRAP_RUNS, format_interval, holm, improvement_p_value, probability_of_improvement
 from .worlds import Study, get_study
 
 BASELINE = "engineered"
@@ -186,10 +188,13 @@ def _variant_of_overrides() -> dict[str, str]:
 
 
 def one_switch_table(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Per variant (the engineered model, then each one-switch deviation): IQM held-out success and
-    collision rate (%) over runs with 95 % CIs, ``n_runs``, and ``p_better_success`` /
-    ``p_fewer_collisions``: the probability that a run of the variant beats a run of the engineered
-    model, with CIs (strata: the training city).
+    """Per variant (the engineered model, then each one-switch deviation): held-out success and
+    collision rate (%) over runs with the cell's 95 % interval (IQM from 4 runs, the mean below:
+    ``estimator``), ``n_runs``, and ``p_better_success`` / ``p_fewer_collisions``: the probability
+    that a run of the variant beats a run of the engineered model (strata: the training city), its
+    bootstrap interval (only from :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city
+    and not of zero width), its two-sided permutation p (``_p``) and that p Holm-adjusted over all
+    the table's comparisons (``_p_holm``: one family).
 
     Parameters
     ----------
@@ -220,19 +225,26 @@ def one_switch_table(episodes: pd.DataFrame) -> pd.DataFrame:
         row: dict[str, Any] = {"variant": key, "overrides": json.dumps(_restore(key), sort_keys=True),
                                "n_runs": len(df)}
         for metric in ("success_rate_pct", "collision_rate_pct"):
-            ci = stratified_bootstrap_ci(by_city(df, metric))
+            ci = cell_interval(by_city(df, metric), tasks=int(df["episodes"].min()))
             row[metric], row[f"{metric}_lo"], row[f"{metric}_hi"] = ci.point, ci.low, ci.high
+            row["estimator"] = ci.estimator
         for name, metric, sign in (("p_better_success", "success_rate_pct", 1.0),
                                    ("p_fewer_collisions", "collision_rate_pct", -1.0)):
-            if key == BASELINE:
-                row[name] = row[f"{name}_lo"] = row[f"{name}_hi"] = float("nan")
-                continue
             common = sorted(set(df["city"]) & set(base["city"]))
-            ci = probability_of_improvement({c: by_city(df, metric, sign)[c] for c in common},
-                                            {c: by_city(base, metric, sign)[c] for c in common})
-            row[name], row[f"{name}_lo"], row[f"{name}_hi"] = ci.point, ci.low, ci.high
+            if key == BASELINE or not common:
+                row.update(dict.fromkeys((name, f"{name}_lo", f"{name}_hi", f"{name}_p"), float("nan")))
+                continue
+            x = {c: by_city(df, metric, sign)[c] for c in common}
+            y = {c: by_city(base, metric, sign)[c] for c in common}
+            ci = probability_of_improvement(x, y)
+            shown = min(min(len(x[c]), len(y[c])) for c in common) >= MIN_BOOTSTRAP_RUNS and ci.high > ci.low
+            row.update({name: ci.point, f"{name}_lo": ci.low if shown else float("nan"),
+                        f"{name}_hi": ci.high if shown else float("nan"), f"{name}_p": improvement_p_value(x, y)})
         rows.append(row)
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    names = ("p_better_success", "p_fewer_collisions")
+    adjusted = np.split(holm(np.concatenate([table[f"{n}_p"].to_numpy(dtype=float) for n in names])), len(names))
+    return table.assign(**{f"{n}_p_holm": a for n, a in zip(names, adjusted)})
 
 
 def _restore(key: str) -> dict[str, Any]:
@@ -249,8 +261,12 @@ def measured_effects(table: pd.DataFrame) -> dict[str, str]:
     def interval(r: dict, name: str, *, digits: int = 1) -> str:
         return format_interval(r[name], r[f"{name}_lo"], r[f"{name}_hi"], int(r["n_runs"]), scale=1, digits=digits)
 
+    def p_better(r: dict, name: str) -> str:
+        shown = interval(r, name, digits=2) if np.isfinite(r[f"{name}_lo"]) else f"{r[name]:.2f} (n={int(r['n_runs'])})"
+        return f"{shown}, p = {r[f'{name}_p']:.2g}, Holm {r[f'{name}_p_holm']:.2g}"
+
     return {r["variant"]: (f"success {interval(r, 'success_rate_pct')} vs engineered {base['success_rate_pct']:.1f}; "
-                           f"P(better) {interval(r, 'p_better_success', digits=2)}; "
+                           f"P(better) {p_better(r, 'p_better_success')}; "
                            f"collisions {interval(r, 'collision_rate_pct')} vs {base['collision_rate_pct']:.1f}; "
-                           f"P(fewer) {interval(r, 'p_fewer_collisions', digits=2)}")
+                           f"P(fewer) {p_better(r, 'p_fewer_collisions')}")
             for r in table[table["variant"] != BASELINE].to_dict("records")}
