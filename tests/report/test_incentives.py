@@ -58,7 +58,8 @@ def test_table_matches_the_hand_computed_episodes(line_world):
     r = RewardConfig()  # schedule "progress" from w = 0, reaching w = 1 at 30 % of training
     table = incentive_table(line_world, shaping_forms(r), progress=(0.0, 1.0), collision_steps=(1, 2))
     assert tuple(table.columns) == TABLE_COLUMNS
-    assert len(table) == 2 * 3 * 4 and (table["n_tasks"] == 1).all() and (table["level"] == line_world.tasks.level[0]).all()
+    assert len(table) == 2 * 3 * 4 and (table["n_tasks"] == 1).all()
+    assert (table["level"] == line_world.tasks.level[0]).all()  # the one task is the top level
     for p, w in ((0.0, 0.0), (1.0, 1.0)):
         for shaping, expected in _hand_returns(r, w).items():
             for (outcome, step), value in expected.items():
@@ -83,7 +84,8 @@ def test_literal_eq5_pays_a_first_step_collision_far_more_than_a_timeout(line_wo
     assert ret["potential", "timeout"] == pytest.approx(-2.24, abs=1e-9)
     assert ret["potential", "timeout"] > ret["potential", "collision"]
     sentence = incentive_sentence(table)
-    assert "under paper shaping at training progress 1: success at level 4" in sentence
+    assert sentence == ("Before any training, a return-maximising agent prefers, at training progress 1, success at "
+                        "every level under paper, potential and none shaping.")
     assert incentive_figure(table).axes
 
 

@@ -312,16 +312,32 @@ def _level_runs(levels: Sequence[int]) -> str:
     return ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs)
 
 
+def _preference(grp: pd.DataFrame, levels: list[int]) -> str:
+    """``"success at every level"`` or e.g. ``"success at level 0, collision at step 1 at levels 1–4"``."""
+    if grp["preferred"].nunique() == 1 and sorted(grp["level"].tolist()) == levels:
+        return f"{grp['preferred'].iloc[0]} at every level"
+    return ", ".join(f"{label} at level{'s' if len(g) > 1 else ''} {_level_runs(sorted(g['level'].tolist()))}"
+                     for label, g in grp.groupby("preferred", sort=False))
+
+
+def _joined(names: Sequence[str]) -> str:
+    """``"a"``, ``"a and b"``, ``"a, b and c"``."""
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
 def incentive_sentence(table: pd.DataFrame) -> str:
     """One sentence: which outcome a return-maximising agent prefers at each level under each shaping
-    form and training progress of :func:`incentive_table`."""
+    form and training progress of :func:`incentive_table` (forms with the same preferences together)."""
     pref = preferred_outcomes(table)
+    levels = sorted(set(pref["level"].tolist()))
     clauses = []
-    for (p, shaping), grp in pref.groupby(["progress", "shaping"], sort=False):
-        parts = [f"{label} at level{'s' if len(g) > 1 else ''} {_level_runs(sorted(g['level'].tolist()))}"
-                 for label, g in grp.groupby("preferred", sort=False)]
-        clauses.append(f"under {shaping} shaping at training progress {p:g}: {', '.join(parts)}")
-    return "Before any training, a return-maximising agent prefers " + "; ".join(clauses) + "."
+    for p, at_p in pref.groupby("progress", sort=False):
+        forms: dict[str, list[str]] = {}
+        for shaping, grp in at_p.groupby("shaping", sort=False):
+            forms.setdefault(_preference(grp, levels), []).append(str(shaping))
+        clauses.append(f"at training progress {p:g}, " + "; ".join(f"{pattern} under {_joined(names)} shaping"
+                                                                  for pattern, names in forms.items()))
+    return "Before any training, a return-maximising agent prefers, " + "; ".join(clauses) + "."
 
 
 def incentive_figure(table: pd.DataFrame) -> plt.Figure:
@@ -336,6 +352,7 @@ def incentive_figure(table: pd.DataFrame) -> plt.Figure:
             for (outcome, step), line in cell.groupby(["outcome", "step"], dropna=False, sort=False):
                 ax.plot(line["level"], line["mean_return"], marker="o", label=outcome_label(outcome, step))
             ax.axhline(0.0, color="0.7", lw=0.8)
+            ax.set_xticks(sorted(set(cell["level"].tolist())))
             ax.set_title(f"{shaping} shaping, progress {p:g}", fontsize=9)
             ax.set_xlabel("curriculum level")
             ax.set_ylabel("mean episode return")
