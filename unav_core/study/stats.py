@@ -401,16 +401,14 @@ def t_interval(scores: ArrayLike, confidence: float = 0.95) -> Interval:
 
 
 def _subset_improvements(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """P(X > Y) of every relabelling of the pooled ``x`` and ``y`` into groups of their sizes."""
-    pooled, n = np.concatenate([x, y]), x.size
-    picks = np.array(list(combinations(range(pooled.size), n)), dtype=int)
-    mask = np.zeros((len(picks), pooled.size), dtype=bool)
-    mask[np.arange(len(picks))[:, None], picks] = True
-    xs = np.where(mask, pooled, np.nan)
-    ys = np.where(~mask, pooled, np.nan)
-    diff = xs[:, :, None] - ys[:, None, :]
-    valid = np.isfinite(diff)
-    return ((diff > 0) + 0.5 * (diff == 0)).sum(axis=(1, 2)) / valid.sum(axis=(1, 2))
+    """P(X > Y) of every relabelling of the pooled ``x`` and ``y`` into groups of their sizes.
+
+    P = U / (n m) with U the rank sum of the X group less n (n + 1) / 2; midranks count a tie 1/2.
+    """
+    ranks = sps.rankdata(np.concatenate([x, y]))
+    picks = np.array(list(combinations(range(ranks.size), x.size)), dtype=int)
+    u = ranks[picks].sum(axis=1) - x.size * (x.size + 1) / 2
+    return u / (x.size * y.size)
 
 
 def improvement_p_value(x_runs_by_task: Scores, y_runs_by_task: Scores, *, seed: int = 0) -> float:

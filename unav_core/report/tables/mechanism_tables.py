@@ -216,13 +216,12 @@ def selection_table(episodes: pd.DataFrame, ladder: Ladder) -> pd.DataFrame:
         low, nxt = table.nsmallest(2, "success_rate_pct")["method"]
         common = sorted(set(chosen_runs[low]["city"]) & set(chosen_runs[nxt]["city"]))
         lowest = (low, nxt, *_p_better(chosen_runs[nxt], chosen_runs[low], common))
-    # one family: the selections against the defaults and the lowest against the next
-    raw = np.append(table["p_better_success_p"].to_numpy(dtype=float), lowest[-1] if lowest else np.nan)
-    adjusted = holm(raw)
-    table["p_better_success_p_holm"] = adjusted[:-1]
-    table["difference"] = [difference(p, q) for p, q in zip(table["p_better_success"], adjusted[:-1])]
-    if lowest:
-        table.attrs["lowest"] = (*lowest, float(adjusted[-1]))
+    if not table.empty:  # one family: the selections against the defaults and the lowest against the next
+        adjusted = holm(np.append(table["p_better_success_p"].to_numpy(dtype=float), lowest[-1] if lowest else np.nan))
+        table["p_better_success_p_holm"] = adjusted[:-1]
+        table["difference"] = [difference(p, q) for p, q in zip(table["p_better_success"], adjusted[:-1])]
+        if lowest:
+            table.attrs["lowest"] = (*lowest, float(adjusted[-1]))
     table.attrs.update(ladder=ladder.key, reference=ref,
                        header=(f"Each method's configuration selected on its validation split (validation "
                                f"success, the first of ties), then read on the held-out tasks. {_INTERVALS} "
