@@ -21,10 +21,10 @@ class Profile:
     Parameters
     ----------
     name
-        ``smoke`` (CI, minutes), ``quick`` (README default: 5 seeds and the 3 cities with data at 7 % of
-        the paper's training budget, a smaller evaluation; at most two hours on 2 cores) or ``paper``
-        (the paper's training budget, the paper-scale evaluation, SUMO recordings and closed-loop
-        study).
+        ``smoke`` (CI, minutes: tiny worlds, a few hundred episodes), ``quick`` (README default: the
+        paper's 10,000 episodes per run on the 3 cities with data x 3 seeds, a smaller evaluation and
+        the breadth that fits two hours on 2 cores) or ``paper`` (the paper's training budget at full
+        breadth, the paper-scale evaluation, SUMO recordings and closed-loop study).
     cities
         Cities to attempt; all six by default, those without data become "no data" rows.
     radius_m
