@@ -151,10 +151,34 @@ def main(argv: list[str] | None = None) -> int:
         return cmd_check(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
-        return int(args.fn(args) or 0)
+        if args.fn is cmd_reproduce:  # reproduce guards itself and says which notebook it stopped in
+            return int(args.fn(args) or 0)
+        from .reproduce import stop_signals_interrupt
+
+        with stop_signals_interrupt():
+            return int(args.fn(args) or 0)
+    except KeyboardInterrupt:
+        print(f"stopped: `unav {_command_name(args)}` was interrupted (SIGINT or SIGTERM). {_RESUME[args.command]}",
+              file=sys.stderr)
+        return 130
     except (ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+
+
+_RESUME = {
+    "data": "Finished cities stay cached (written atomically); run the same command again to build the rest.",
+    "train": "Run the same command again to resume from the run's last checkpoint.",
+    "evaluate": "Nothing was written; run the same command again.",
+    "estimate": "Nothing was written; run the same command again (world caches already built are kept).",
+    "readme": "Run the same command again (the README is written atomically).",
+}
+"""What a stopped command kept and how to go on, per top-level command (``check`` and ``reproduce``
+guard themselves)."""
+
+
+def _command_name(args: argparse.Namespace) -> str:
+    return " ".join(filter(None, (args.command, getattr(args, "action", None))))
 
 
 if __name__ == "__main__":
