@@ -1,7 +1,7 @@
 """The verdicts of ``unav check``, the thresholds that decide them, and the paper's tolerance bands.
 
 Every rule that turns numbers into a verdict lives here, so that changing one changes it
-everywhere and fails a test (``tests/report/test_verdicts.py``).
+everywhere and fails a test (``tests/report/check/test_verdicts.py``).
 
 Claims (orderings, extremes, comparisons, thresholds)
     The claim is judged in :data:`SUPPORT_RESAMPLES` city-stratified bootstrap resamples of the
