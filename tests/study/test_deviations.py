@@ -162,6 +162,9 @@ def test_the_one_switch_table_compares_each_switch_with_the_engineered_model():
     assert table.loc["shaping_form", "p_fewer_collisions"] == pytest.approx(1.0)
     assert np.isnan(table.loc[BASELINE, "p_better_success"]) and table.loc["shaping_form", "n_runs"] == 3
     effects = measured_effects(table.reset_index())
-    assert set(effects) == {"shaping_form"} and effects["shaping_form"].startswith("success 100.0 [100.0, 100.0] (n=3)")
+    assert set(effects) == {"shaping_form"} and effects["shaping_form"].startswith(
+        # the cell interval at 3 runs: Student t over the run means, widened to the Wilson interval of the
+        # 4 tasks of one run (4 / (4 + 1.96^2) = 0.510), never the zero-width [100, 100] of the old bootstrap
+        "success 100.0 [51.0, 100.0] (n=3) vs engineered 50.0; P(better) 1.00 (n=3), p = 0.1, Holm 0.2")
     with pytest.raises(ValueError, match="no runs of the engineered model"):
         one_switch_table(pd.concat(frames[1::2], ignore_index=True))

@@ -128,18 +128,24 @@ def _table(ref: list[int], flag: list[int]) -> pd.DataFrame:
 
 
 def test_a_gap_a_loss_and_a_coin_flip_give_three_findings():
-    gap, loss, flip = _table([1, 1, 2], [3, 4, 4]), _table([3, 4, 4], [1, 1, 2]), _table([1, 2, 3], [3, 2, 1])
+    gap, loss = _table([1, 1, 2, 1, 2], [3, 4, 4, 3, 4]), _table([3, 4, 4, 3, 4], [1, 1, 2, 1, 2])
+    flip = _table([1, 2, 3], [3, 2, 1])
     assert gap.set_index("condition").loc["flag", "p_better_success"] == pytest.approx(1.0)
+    assert gap.set_index("condition").loc["flag", "p_better_success_p"] == pytest.approx(2 / 252)  # exact, 5 vs 5
     assert gap.set_index("condition").loc["flag", "difference"] == BETTER
     assert loss.set_index("condition").loc["flag", "difference"] == WORSE
     assert flip.set_index("condition").loc["flag", "p_better_success"] == pytest.approx(0.5)
     assert flip.set_index("condition").loc["flag", "difference"] == NO_DIFFERENCE
     sentences = [finding_sentence(t) for t in (gap, loss, flip)]
-    assert sentences[0].startswith("Toy ladder: flag beats 'ref'") and "(n=3)" in sentences[0]
+    assert sentences[0].startswith("Toy ladder: flag beats 'ref'") and "(n=5)" in sentences[0]
     assert "loses to it" in sentences[1]
     assert "no difference found" in sentences[2]
     assert len(set(sentences)) == 3
-    assert gap.loc[0, "success_rate_pct"] == pytest.approx(100 * (4 / 12))  # IQM of 3 runs = their mean
+    assert gap.loc[0, "success_rate_pct"] == pytest.approx(100 * (4 / 12))  # IQM of 5 runs: the middle 3
+    # 3 runs all above 3: the two-sided exact p cannot go below 2 / 20 = 0.10, so no finding at n = 3
+    few = _table([1, 1, 2], [3, 4, 4]).set_index("condition").loc["flag"]
+    assert few["p_better_success"] == pytest.approx(1.0) and few["p_better_success_p"] == pytest.approx(0.10)
+    assert few["difference"] == NO_DIFFERENCE
     assert "Scale: toy." in gap.attrs["header"]
     gap.attrs["ladder"] = "fair_baselines"  # a two-word ladder key is named as words
     assert finding_sentence(gap).startswith("Fair baselines ladder: flag beats 'ref'")
@@ -168,18 +174,18 @@ def _selection_episodes(runs: dict[tuple[str, str], tuple[list[int], list[int]]]
 
 def test_the_selection_reads_validation_only_then_reports_held_out():
     episodes = _selection_episodes({
-        ("ppo", "defaults"): ([1, 1, 1], [1, 1, 2]), ("ppo", "a"): ([3, 3, 3], [3, 4, 4]),
+        ("ppo", "defaults"): ([1] * 5, [1, 1, 2, 1, 2]), ("ppo", "a"): ([3] * 5, [3, 4, 4, 3, 4]),
         # b wins on the held-out tasks but loses on validation: a held-out selection would pick it
-        ("sac", "defaults"): ([2, 2, 2], [1, 1, 1]), ("sac", "b"): ([1, 1, 1], [4, 4, 4])})
+        ("sac", "defaults"): ([2] * 5, [1] * 5), ("sac", "b"): ([1] * 5, [4] * 5)})
     selected = selection_table(episodes, SELECT)
     table = selected.set_index("method")
     assert table.loc["ppo", "condition"] == "a" and table.loc["sac", "condition"] == "defaults"
     assert table.loc["ppo", "validation_success_pct"] == pytest.approx(75.0)
-    assert table.loc["ppo", "success_rate_pct"] == pytest.approx(100 * 11 / 12)  # IQM of 3 runs = their mean
+    assert table.loc["ppo", "success_rate_pct"] == pytest.approx(100 * 11 / 12)  # IQM of 5 runs: the middle 3
     assert table.loc["ppo", "difference"] == BETTER and table.loc["sac", "difference"] == NO_DIFFERENCE
     assert table.loc["sac", "success_rate_pct"] == pytest.approx(25.0)
     sentence = selection_sentence(selected)
-    assert "lowest after selection: SAC, below PPO" in sentence and "(n=3)" in sentence
+    assert "lowest after selection: SAC, below PPO" in sentence and "(n=5)" in sentence
     tie = _selection_episodes({("ppo", "defaults"): ([2, 2, 2], [1, 1, 1]), ("ppo", "a"): ([2, 2, 2], [4, 4, 4])})
     assert selection_table(tie, SELECT).loc[0, "condition"] == "defaults"  # a tie keeps the first in ladder order
     with pytest.raises(ValueError, match="no validation episodes"):
@@ -240,8 +246,8 @@ def test_the_contrast_compares_two_methods_within_each_condition():
     def eps(method, condition, ks):
         return pd.concat([_episodes(condition, s, k).assign(method=method) for s, k in enumerate(ks)])
 
-    frames = [eps("ppo_lstm", "ref", [1, 2, 3]), eps("ppo", "ref", [3, 2, 1]),
-              eps("ppo_lstm", "flag", [3, 4, 4]), eps("ppo", "flag", [1, 1, 2])]
+    frames = [eps("ppo_lstm", "ref", [1, 2, 3, 2, 2]), eps("ppo", "ref", [3, 2, 1, 2, 2]),
+              eps("ppo_lstm", "flag", [3, 4, 4, 3, 4]), eps("ppo", "flag", [1, 1, 2, 1, 2])]
     table = mechanism_table(pd.concat(frames, ignore_index=True), pair).set_index(["condition", "method"])
     assert table.loc[("flag", "ppo_lstm"), "contrast_p_better"] == pytest.approx(1.0)
     assert table.loc[("ref", "ppo_lstm"), "contrast_p_better"] == pytest.approx(0.5)
