@@ -1,5 +1,5 @@
 """Figures over runs: learning curves on the common yardstick (Figure 3), performance profiles
-(Agarwal et al. 2021) and the training-budget curve."""
+(Agarwal et al. 2021), the training-budget curve and the curriculum level of each training episode."""
 
 from __future__ import annotations
 
@@ -110,4 +110,43 @@ def budget_figure(budget: pd.DataFrame, *, city: str) -> plt.Figure:
     ax.grid(alpha=0.3, which="both")
     ax.set_title(f"Training budget — {city.title()}")
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
+    return fig
+
+
+def curriculum_progress_figure(logs: pd.DataFrame, *, labels: dict[str, str], n_levels: int) -> plt.Figure:
+    """The curriculum's level after each training episode (the sampler's frontier), per curriculum run
+    (one panel per method, one line per city and seed), so a reader sees where runs stall.
+
+    Parameters
+    ----------
+    logs
+        Training logs (:func:`unav_core.study.runs.training_logs`: ``method``, ``city``, ``seed``,
+        ``episode``, ``curriculum_level``); runs without a curriculum (level −1) are left out.
+    labels
+        Method key -> panel title.
+    n_levels
+        The curriculum's number of levels (the y axis runs over all of them).
+    """
+    logs = logs[logs["curriculum_level"] >= 0]
+    methods = list(dict.fromkeys(logs["method"]))
+    fig, axes = plt.subplots(1, max(len(methods), 1), figsize=(5.5 * max(len(methods), 1), 3.6), sharey=True,
+                             squeeze=False)
+    if not methods:
+        axes[0, 0].text(0.5, 0.5, "no curriculum run", ha="center", va="center", transform=axes[0, 0].transAxes)
+        return fig
+    for ax, method in zip(axes[0], methods):
+        runs = logs[logs["method"] == method].groupby(["city", "seed"], sort=True)
+        for i, ((city, seed), run) in enumerate(runs):
+            run = run.sort_values("episode")
+            jitter = 0.06 * (i - (runs.ngroups - 1) / 2)  # runs at one level stay distinguishable
+            ax.step(run["episode"], run["curriculum_level"] + jitter, where="post", lw=1.0,
+                    color=f"C{i % 10}", label=f"{city} seed {seed}")
+        ax.set_title(f"{labels.get(method, method)} (n={runs.ngroups} runs)")
+        ax.set_xlabel("training episode")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("curriculum level (0-based)")
+    axes[0, 0].set_yticks(range(n_levels))
+    axes[0, 0].set_ylim(-0.5, n_levels - 0.5)
+    axes[0, -1].legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
+    fig.tight_layout()
     return fig
