@@ -21,11 +21,11 @@ from .provenance import provenance, record_outputs  # noqa: E402
 from .tables import ODBL_ATTRIBUTION  # noqa: E402
 
 
-def plot_no_data(ax: plt.Axes, name: str, reason: str) -> None:
-    """Fill ``ax`` with a "no data" panel for a city, with the reason wrapped."""
+def plot_no_data(ax: plt.Axes, name: str, reason: str, *, label: str = "no data") -> None:
+    """Fill ``ax`` with a ``label`` panel ("no data": a city; "not trained": a ladder), the reason wrapped."""
     import textwrap
 
-    ax.text(0.5, 0.5, "no data\n\n" + textwrap.fill(reason, 38), ha="center", va="center",
+    ax.text(0.5, 0.5, f"{label}\n\n" + textwrap.fill(reason, 38), ha="center", va="center",
             fontsize=8, transform=ax.transAxes, color="#555555")
     ax.set_title(name)
     ax.set_xticks([])

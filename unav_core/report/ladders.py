@@ -2,8 +2,9 @@
 
 :class:`LadderRuns` holds one notebook's settings (profile, cities, overrides, where runs train,
 where outputs go) and the findings collected so far; :meth:`LadderRuns.run` does one ladder. A
-ladder the profile does not train (``Profile.ladders``) is not trained: its table says so, with
-its size, and its finding names the profile that trains it.
+ladder the profile does not train (``Profile.ladders``) is not trained: its table, selection table
+and figure say so, with its size (so no output of an earlier profile's run stays behind), and its
+finding names the profile that trains it.
 """
 
 from __future__ import annotations
@@ -13,11 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import pandas as pd
 
 from ..study import mechanisms
 from ..study.worlds import Study, get_study
-from .figures import save_figure
+from .figures import plot_no_data, save_figure
 from .tables import ODBL_ATTRIBUTION, save_table
 from .tables.mechanism_tables import (
     contrast_sentence,
@@ -98,6 +100,11 @@ class LadderRuns:
         table = pd.DataFrame(columns=["condition", "method", "success_rate_pct", "n_runs"])
         table.attrs["header"] = self.findings[key]
         self._save(table, f"mechanism_{key}")
+        if mechanisms.get_ladder(key).select_on_validation:  # the selection table too, so no older one stays
+            self._save(table.rename(columns={"condition": "selected_condition"}), f"mechanism_{key}_selected")
+        fig, ax = plt.subplots(figsize=(6.0, 2.4))
+        plot_no_data(ax, f"{key.replace('_', ' ').capitalize()} ladder", self.findings[key], label="not trained")
+        save_figure(fig, Path(self.out_dir) / "figures" / f"fig_mechanism_{key}.png", profile=self.profile)
         print(self.findings[key])
         return table
 

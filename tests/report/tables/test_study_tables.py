@@ -203,6 +203,25 @@ def test_generalization_uses_the_leave_one_city_out_model(runs):
     assert pd.isna(gen.loc["mosul", "success_rate_pct"])
 
 
+def test_runs_the_profile_does_not_train_are_rows_that_say_so_and_the_check_reads_the_reason(runs):
+    from unav_core.report.check.inputs import lookup
+
+    why = study_tables.not_trained_reason("quick", "table8_cities")
+    t8 = study_tables.table8(runs, not_trained=why).set_index("method")
+    ablations = [m for m in methods_in("table8") if m not in set(runs["method"])]
+    assert ablations and (t8.loc[ablations, "status"] == study_tables.STATUS_NOT_TRAINED).all()
+    assert t8.loc["proposed", "status"] == "ok" and t8.loc["proposed", "success_rate_pct"] == pytest.approx(80.0)
+    table = t8.reset_index()
+    table.attrs["file"] = "table8_ablation.csv"
+    assert lookup(table, "table8_ablation", {"method": ablations[0]}, "success_rate_pct") == (None, why)
+    assert "`Profile.table8_cities`, register entry `quick_breadth`" in why
+    assert "status" not in study_tables.table8(runs)  # without a reason the table is as before
+    gen = study_tables.generalization_table(runs, REASONS, not_trained="hold-outs not trained").set_index("city")
+    assert gen.loc["erbil", "status"] == "ok" and gen.loc["erbil", "generalization_score"] == pytest.approx(0.5)
+    assert gen.loc["mosul", ["status", "reason"]].tolist() == ["not trained", "hold-outs not trained"]
+    assert gen.loc["basra", "status"] == "no data"
+
+
 def test_transfer_matrix_uses_single_city_models(runs):
     m = study_tables.transfer_matrix(runs)
     assert m.loc["baghdad", "erbil"] == pytest.approx(40.0) and m.loc["erbil", "erbil"] == pytest.approx(80.0)

@@ -3,6 +3,7 @@ import math
 import pandas as pd
 import pytest
 
+from unav_core.cache import REPO_ROOT
 from unav_core.report.provenance import provenance_line, read_provenance
 from unav_core.report.tables import ODBL_ATTRIBUTION, save_table, to_markdown
 
@@ -26,6 +27,17 @@ def test_save_table_round_trips_csv_and_writes_markdown_with_footer(tmp_path):
     assert ODBL_ATTRIBUTION not in csv.read_text(encoding="utf-8")
     # no temp files
     assert sorted(p.name for p in csv.parent.iterdir()) == ["PROVENANCE.json", "table_x.csv", "table_x.md"]
+
+
+def test_save_table_writes_paths_beside_the_repository_relative(tmp_path):
+    shared = REPO_ROOT.parent / "shared" / "osm"
+    df = pd.DataFrame({"city": ["basra"], "n": [0], "reason": [f"put basra.osm in {shared} (or set UNAV_OSM_DIR)"]})
+    df.attrs["header"] = f"Road data from {shared}."
+    csv, md = save_table(df, "table_y", tmp_path)
+    assert pd.read_csv(csv).loc[0, "reason"] == "put basra.osm in ../shared/osm (or set UNAV_OSM_DIR)"
+    text = md.read_text(encoding="utf-8")
+    assert str(shared) not in text and text.startswith("Road data from ../shared/osm.")
+    assert df.loc[0, "reason"].startswith(f"put basra.osm in {shared}")  # the caller's frame is left as it was
 
 
 def test_save_table_rejects_bad_names_and_duplicate_columns(tmp_path):

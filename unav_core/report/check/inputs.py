@@ -18,6 +18,7 @@ import yaml
 from ...maps.cities import CITIES
 from ...maps.city_rows import STATUS_NO_DATA, portable_text
 from ...study.methods import METHODS
+from ..tables.study_tables import STATUS_NOT_TRAINED
 
 GENERATED_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
     "table2_dataset": ("Table 2", ("city",)),
@@ -191,9 +192,10 @@ def lookup(table: pd.DataFrame | None, name: str, where: dict[str, str],
     if not mask.any():
         return None, f"no row {label} in {file}"
     row = table[mask].iloc[0]
-    if str(row.get("status", "")).strip() == STATUS_NO_DATA:
+    status = str(row.get("status", "")).strip()
+    if status in (STATUS_NO_DATA, STATUS_NOT_TRAINED):
         reason = row.get("reason")
-        return None, portable_text(reason) if isinstance(reason, str) and reason else f"row {label} marked no data"
+        return None, portable_text(reason) if isinstance(reason, str) and reason else f"row {label} marked {status}"
     if column not in table:
         return None, f"no column {column!r} in {file}"
     value = pd.to_numeric(row[column], errors="coerce")

@@ -5,7 +5,9 @@ by ``unav check``) and ``<name>.md`` (the same rows as a Markdown table, with an
 line such as :data:`ODBL_ATTRIBUTION`, then a provenance line); both files are recorded in
 ``paper_tables/PROVENANCE.json`` (:mod:`unav_core.report.provenance`). Tables over cities list
 all six registry cities in registry order; a city without data is a row with
-``status = "no data"`` and its ``reason``.
+``status = "no data"`` and its ``reason``. Paths beside the repository in a table's text (a "no
+data" reason naming ``/…/shared/osm``) are written relative to it
+(:func:`unav_core.maps.city_rows.portable_text`), so no output differs by where the clone sits.
 """
 
 from __future__ import annotations
@@ -17,11 +19,18 @@ from typing import Any
 import pandas as pd
 
 from ...cache import atomic_path, atomic_write_text
+from ...maps.city_rows import portable_text
 from ..provenance import provenance, provenance_line, record_outputs
 
 ODBL_ATTRIBUTION = "Road data © OpenStreetMap contributors, ODbL 1.0"
 """Footer every table or figure derived from the road data must carry."""
 
+
+
+def _portable(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with every text cell passed through :func:`~unav_core.maps.city_rows.portable_text`."""
+    text = [c for c in df.columns if df[c].dtype == object or pd.api.types.is_string_dtype(df[c])]
+    return df.assign(**{c: df[c].map(lambda v: portable_text(v) if isinstance(v, str) else v) for c in text})
 
 
 def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str | None = None,
@@ -63,11 +72,13 @@ def save_table(df: pd.DataFrame, name: str, out_dir: str | Path, *, footer: str 
         raise ValueError(f"table {name!r} has duplicate columns {dupes}: rename them before saving")
     folder = Path(out_dir) / "paper_tables"
     csv_path, md_path = folder / f"{name}.csv", folder / f"{name}.md"
+    header = header if header is not None else df.attrs.get("header")
+    header = portable_text(header) if header else header
+    df = _portable(df)
     with atomic_path(csv_path) as tmp:
         df.to_csv(tmp, index=False)
     record = provenance(profile)
     notes = [line for line in (footer, provenance_line(record)) if line]
-    header = header if header is not None else df.attrs.get("header")
     top = f"{header}\n\n" if header else ""
     atomic_write_text(md_path, top + to_markdown(df, digits=digits) + "".join(f"\n{line}\n" for line in notes))
     record_outputs([csv_path, md_path], record)

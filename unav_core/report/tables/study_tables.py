@@ -155,11 +155,22 @@ def table7(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFram
     return _labels(df, "table7")
 
 
-def table8(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
+STATUS_NOT_TRAINED = "not trained"
+"""``status`` of a row whose runs the profile does not train (its ``reason`` says where they run)."""
+
+
+def table8(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None, not_trained: str | None = None
+           ) -> pd.DataFrame:
     """Table 8: the full model and its ablations, pooled over the available cities; ``episodes`` as
-    in :func:`table5`."""
+    in :func:`table5`. With ``not_trained`` (why, e.g. the profile's breadth), each method of the
+    table without runs is a row with ``status`` :data:`STATUS_NOT_TRAINED` and that ``reason``."""
     methods = methods_in("table8")
-    return _labels(_order(aggregate(own_city_runs(runs, methods), ["method"]), methods), "table8")
+    df = aggregate(own_city_runs(runs, methods), ["method"])
+    if not_trained is not None:
+        missing = [m for m in methods if m not in set(df["method"])]
+        df = pd.concat([df.assign(status="ok", reason=""), pd.DataFrame(
+            {"method": missing, "status": STATUS_NOT_TRAINED, "reason": not_trained})], ignore_index=True)
+    return _labels(_order(df, methods), "table8")
 
 
 def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
@@ -200,12 +211,14 @@ def scenario_table(episodes: pd.DataFrame) -> pd.DataFrame:
     return _labels(df, "table6")
 
 
-def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
+def generalization_table(runs: pd.DataFrame, reasons: dict[str, str], *, not_trained: str | None = None
+                         ) -> pd.DataFrame:
     """Leave-one-city-out generalization of the proposed method, per held-out city.
 
     ``seen_success_rate_pct``: the runs trained on the city itself (IQM, CI); ``success_rate_pct``:
     the runs of ONE model trained on all other available cities, evaluated on this one;
-    ``generalization_score`` = unseen ÷ seen (IQMs).
+    ``generalization_score`` = unseen ÷ seen (IQMs). With ``not_trained`` (why), a city with seen
+    runs and no hold-out runs gets ``status`` :data:`STATUS_NOT_TRAINED` and that ``reason``.
     """
     prop = runs[(runs["method"] == "proposed") & (runs["action_mode"] == "greedy")]
     rows = []
@@ -224,8 +237,19 @@ def generalization_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.Data
                        success_rate_pct_hi=u["success_rate_pct_hi"], collision_rate_pct=u["collision_rate_pct"],
                        n_runs=u["n_runs"], n_collapsed=u["n_collapsed"],
                        generalization_score=generalization_score(u["success_rate_pct"], s["success_rate_pct"]))
+        elif not_trained is not None:
+            row.update(status=STATUS_NOT_TRAINED, reason=not_trained)
         rows.append(row)
-    return complete_cities(pd.DataFrame(rows), reasons)
+    df = pd.DataFrame(rows)
+    if "status" in df:
+        df = df.assign(status=df["status"].fillna("ok"), reason=df["reason"].fillna(""))
+    return complete_cities(df, reasons)
+
+
+def not_trained_reason(profile: str, field: str) -> str:
+    """Why a table's runs are missing when ``profile``'s ``Profile.<field>`` leaves them out."""
+    return (f"not trained in the {profile!r} profile (`Profile.{field}`, register entry `quick_breadth`); "
+            "`make reproduce PROFILE=paper` trains it")
 
 
 def spatial_table(runs: pd.DataFrame, reasons: dict[str, str]) -> pd.DataFrame:
