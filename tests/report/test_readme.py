@@ -61,6 +61,8 @@ def test_compact_table_shows_intervals_runs_and_collapses_by_hand():
     lines = compact_table(table).splitlines()
     assert lines[2] == "| A* | 87.6 [86.8, 88.4] | 10.8 [10.1, 11.5] | 15 |  |"
     assert lines[3] == "| PPO | 73.2 | 1.5 [1.2, 1.8] | 15 | 2 |"  # no interval: the point alone
+    untrained = pd.concat([table, pd.DataFrame({"label": ["Without LSTM"], "status": ["not trained"]})])
+    assert compact_table(untrained).splitlines()[4] == "| Without LSTM |  |  | not trained |  |"
 
 
 def test_update_rewrites_only_the_block_and_is_idempotent(tmp_path):

@@ -43,10 +43,14 @@ def _interval(row: pd.Series, metric: str) -> str:
 def compact_table(table: pd.DataFrame) -> str:
     """A Markdown table of ``table`` (Table 6 or 8 as its CSV holds it): label (else method), success
     and collisions with their 95 % intervals, ``n_runs`` and ``n_collapsed`` (blank where absent:
-    planners do not collapse)."""
+    planners do not collapse); a row whose ``status`` is not "ok" (not trained, no data) says so in
+    the runs column."""
     rows = [COMPACT_HEADER]
     for _, r in table.iterrows():
         runs, collapsed = ("" if pd.isna(r.get(c)) else str(int(r[c])) for c in ("n_runs", "n_collapsed"))
+        status = r.get("status")
+        if isinstance(status, str) and status not in ("", "ok"):
+            runs = status
         rows.append(f"| {r['label'] if 'label' in r else r['method']} | {_interval(r, 'success_rate_pct')} "
                     f"| {_interval(r, 'collision_rate_pct')} | {runs} | {collapsed} |")
     return "\n".join(rows)

@@ -237,13 +237,17 @@ def test_budget_table_and_plateau_statement():
     assert (b["n_runs"] == 3).all()
     # a snapshot's runs carry their full run's health: not this budget's, so no such column
     assert not {"n_collapsed", "n_converged", "convergence_episodes"} & set(b.columns)
-    still = study_tables.plateau_statement(b)["proposed"]  # +3.3 > 2 points from 10,000 to 30,000
+    still = study_tables.plateau_statement(b)["proposed"]  # +3.3 > 2 points from 10,000 to 30,000: inside the noise
     last, before = b.iloc[3], b.iloc[2]
-    assert still == (f"still improving at 30,000 episodes ({last['success_rate_pct']:.1f} "
+    assert last["success_rate_pct_lo"] <= before["success_rate_pct_hi"]
+    assert still == (f"inconclusive whether still improving at 30,000 episodes ({last['success_rate_pct']:.1f} "
                      f"[{last['success_rate_pct_lo']:.1f}, {last['success_rate_pct_hi']:.1f}] (n=3) % "
                      "held-out success, "
                      f"from 70.0 [{before['success_rate_pct_lo']:.1f}, {before['success_rate_pct_hi']:.1f}] (n=3) % "
-                     "held-out success at 10,000)")
+                     "held-out success at 10,000; the two intervals overlap)")
+    clear = b.copy()  # the same budgets with 30,000 episodes at 100 % [95, 100]: a gain beyond both intervals
+    clear.loc[3, ["success_rate_pct", "success_rate_pct_lo", "success_rate_pct_hi"]] = [100.0, 95.0, 100.0]
+    assert study_tables.plateau_statement(clear)["proposed"].startswith("still improving at 30,000 episodes (100.0")
     assert last["success_rate_pct"] == pytest.approx(100 * 22 / 30)  # IQM of 3 runs = their mean
     assert study_tables.plateau_statement(b, tolerance_pct=4.0)["proposed"] == "plateaus by 10,000 episodes (70.0 [" \
         f"{before['success_rate_pct_lo']:.1f}, {before['success_rate_pct_hi']:.1f}] (n=3) % held-out success)"

@@ -292,8 +292,10 @@ def budget_table(runs: pd.DataFrame) -> pd.DataFrame:
 
 def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> dict[str, str]:
     """Per method, where its held-out success stops improving: the first budget after which no later
-    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one;
-    each budget named with its IQM, 95 % interval and number of runs (:func:`budget_table`'s columns)."""
+    budget adds more than ``tolerance_pct`` points (IQM), or that it still improves at the last one
+    ("inconclusive whether still improving" where the last budget's 95 % interval overlaps the one
+    before: a gain inside the noise); each budget named with its IQM, 95 % interval and number of
+    runs (:func:`budget_table`'s columns)."""
     def success(r: pd.Series) -> str:
         return format_interval(r["success_rate_pct"], r["success_rate_pct_lo"], r["success_rate_pct_hi"],
                                int(r["n_runs"]), scale=1) + " % held-out success"
@@ -306,7 +308,10 @@ def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> di
             out[m] = f"plateaus by {int(eps[at]):,} episodes ({success(g.iloc[at])})"
         else:
             before = f", from {success(g.iloc[at - 1])} at {int(eps[at - 1]):,}" if at else ""
-            out[m] = f"still improving at {int(eps[at]):,} episodes ({success(g.iloc[at])}{before})"
+            inside_noise = at and g.iloc[at]["success_rate_pct_lo"] <= g.iloc[at - 1]["success_rate_pct_hi"]
+            verdict = "inconclusive whether still improving" if inside_noise else "still improving"
+            out[m] = (f"{verdict} at {int(eps[at]):,} episodes ({success(g.iloc[at])}{before}"
+                      + ("; the two intervals overlap)" if inside_noise else ")"))
     return out
 
 
