@@ -124,7 +124,7 @@ def _stamp(book: Path, parameters: dict) -> str:
 
 
 @contextmanager
-def stop_signals_interrupt() -> Iterator[None]:
+def _stop_signals_interrupt() -> Iterator[None]:
     """Make SIGINT and SIGTERM raise :class:`KeyboardInterrupt` here, even where the shell that
     started this process ignores SIGINT (background jobs); the old handlers come back after."""
     if threading.current_thread() is not threading.main_thread():
@@ -205,7 +205,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
         record["estimate"] = training.record()
     to_run = [b.name for b in books if force or not _up_to_date(b, parameters, runs_dir)]
     done: list[Path] = []
-    with stop_signals_interrupt(), _PeakMemory() as memory:
+    with _stop_signals_interrupt(), _PeakMemory() as memory:
         for i, book in enumerate(books, 1):
             t0 = time.perf_counter()
             try:
