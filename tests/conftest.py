@@ -35,3 +35,16 @@ def small_worlds():
     return {city: load_world(city, radius_m=800.0, profile="smoke",
                              difficulty=DifficultyConfig(min_distance_m=200.0, max_distance_m=700.0))
             for city in ("baghdad", "mosul", "erbil")}
+
+
+@pytest.fixture(scope="session")
+def sumo_crop():
+    """The closed-loop SUMO tests' world: Erbil within 700 m of the centre, its SUMO off-peak traffic
+    (10 min) and tasks."""
+    from unav_core.tasks.scenarios import load_task_set
+    from unav_core.traffic import load_traffic
+
+    graph, _ = load_city_graph("erbil", radius_m=700.0)
+    traffic = load_traffic(graph, "offpeak", sim_seconds=600.0, seed=0)
+    tasks = load_task_set(graph, n_tasks=60, n_eval=3, horizon_s=traffic.horizon_s, seed=0)
+    return graph, traffic, tasks

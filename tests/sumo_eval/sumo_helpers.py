@@ -1,6 +1,6 @@
-"""Shared by the closed-loop SUMO tests: the Erbil crop's world, the env's observation to compare
-with, and the scripted policies. The policies run in the SUMO child process, which imports them from
-this module by name, and report what they saw through files."""
+"""Shared by the closed-loop SUMO tests (the Erbil crop is ``sumo_crop`` in tests/conftest.py): its
+world, the env's observation to compare with, and the scripted policies. The policies run in the SUMO
+child process, which imports them from this module by name, and report what they saw through files."""
 
 from __future__ import annotations
 

@@ -16,10 +16,10 @@ from unav_core.agents.astar import AStarPlanner
 from unav_core.sumo_eval import ClosedLoopConfig, evaluate_closed_loop
 
 
-def test_policies_share_one_sumo_run_spread_in_time(crop):
+def test_policies_share_one_sumo_run_spread_in_time(sumo_crop):
     """Two policies in one call drive in the same SUMO runs (one per batch, as one policy alone);
     their copies of a task start ego_spacing_s apart, the later slot rotating from task to task."""
-    world = world_of(crop)
+    world = world_of(sumo_crop)
     tasks = world.tasks.indices(split="eval")[:2]
     alone = evaluate_closed_loop(world, AStarPlanner, tasks, seed=0)
     shared = evaluate_closed_loop(world, {"a": AStarPlanner, "b": AStarPlanner}, tasks, seed=0)
@@ -38,8 +38,8 @@ def test_policies_share_one_sumo_run_spread_in_time(crop):
         evaluate_closed_loop(world, {}, tasks, seed=0)
 
 
-def test_a_crashed_simulation_fails_only_the_episodes_under_way(crop, tmp_path):
-    world = world_of(crop)
+def test_a_crashed_simulation_fails_only_the_episodes_under_way(sumo_crop, tmp_path):
+    world = world_of(sumo_crop)
     tasks = world.tasks.indices(split="eval")[:6]
     victim = int(tasks[np.argsort(world.tasks.traffic_time_s[tasks])[1]])
     df = evaluate_closed_loop(world, functools.partial(KillsSumo, task=victim), tasks, seed=0,

@@ -14,8 +14,8 @@ from unav_core.agents.astar import AStarPlanner
 from unav_core.sumo_eval import ClosedLoopConfig, ClosedLoopError, evaluate_closed_loop
 
 
-def test_astar_reaches_its_goal_in_sumo_and_the_route_is_the_graph_path(crop):
-    world = world_of(crop)
+def test_astar_reaches_its_goal_in_sumo_and_the_route_is_the_graph_path(sumo_crop):
+    world = world_of(sumo_crop)
     tasks = world.tasks.indices(split="eval")[:2]
     df = evaluate_closed_loop(world, AStarPlanner, tasks, seed=0)
     assert df["task_index"].tolist() == tasks.tolist()
@@ -37,8 +37,8 @@ def test_astar_reaches_its_goal_in_sumo_and_the_route_is_the_graph_path(crop):
     assert again.drop(columns=["trace_lonlat"]).equals(df.drop(columns=["trace_lonlat"]))  # deterministic
 
 
-def test_bad_input_is_rejected_with_a_clear_error(crop):
-    world = world_of(crop)
+def test_bad_input_is_rejected_with_a_clear_error(sumo_crop):
+    world = world_of(sumo_crop)
     with pytest.raises(ValueError, match="ClosedLoopConfig.step_length_s must be a finite number > 0, got 0"):
         ClosedLoopConfig(step_length_s=0)
     with pytest.raises(ValueError, match="ClosedLoopConfig.max_restarts must be a finite number >= 0, got -1"):

@@ -18,7 +18,7 @@ AS_WRITTEN_STATE = EnvConfig(local_map="ego_graph", observe_position=True)
 
 @pytest.mark.parametrize(("env_cfg", "schedule"), [(EnvConfig(), "rollout"), (AS_WRITTEN_STATE, "episode")],
                          ids=["engineered", "as_written"])
-def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path, env_cfg, schedule):
+def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(sumo_crop, tmp_path, env_cfg, schedule):
     """The learned-policy path: a train.py checkpoint (one short update) of a learner trained on 4
     envs, loaded into a learner of one env, copied per episode, its LSTM fed r_{t-1} by the closed
     loop; as written (local map, position, Algorithm 1's store of episodes in flight) the ego builds
@@ -28,7 +28,7 @@ def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(crop, tmp_path, en
     from unav_core.env import NavVectorEnv
     from unav_core.sumo_eval.compare import CheckpointPolicy
 
-    world = world_of(crop)
+    world = world_of(sumo_crop)
     cfg = PPOConfig(use_lstm=True, schedule=schedule, bptt_steps=0 if schedule == "episode" else 8)
     train(NavVectorEnv(4, world=world, config=env_cfg), cfg, config=TrainConfig(total_episodes=4), out_dir=tmp_path)
     tasks = world.tasks.indices(split="eval")[:2]

@@ -15,8 +15,8 @@ from unav_core.agents.astar import AStarPlanner
 from unav_core.sumo_eval import evaluate_closed_loop
 
 
-def test_wait_holds_the_vehicle_at_the_junction_for_one_interval(crop, tmp_path):
-    world = world_of(crop)
+def test_wait_holds_the_vehicle_at_the_junction_for_one_interval(sumo_crop, tmp_path):
+    world = world_of(sumo_crop)
     task = int(world.tasks.indices(split="eval")[0])
     plain = evaluate_closed_loop(world, AStarPlanner, [task], seed=0)
     waits = evaluate_closed_loop(world, functools.partial(Waits, out=str(tmp_path)), [task], seed=0)
@@ -31,8 +31,8 @@ def test_wait_holds_the_vehicle_at_the_junction_for_one_interval(crop, tmp_path)
     assert times[k] - times[k - 1] >= world.interval_s  # one interval standing (plus driving to the stop)
 
 
-def test_a_removed_ego_is_a_failed_episode_and_the_others_are_kept(crop, tmp_path):
-    world = world_of(crop)
+def test_a_removed_ego_is_a_failed_episode_and_the_others_are_kept(sumo_crop, tmp_path):
+    world = world_of(sumo_crop)
     tasks = world.tasks.indices(split="eval")[:2]
     df = evaluate_closed_loop(world, RemovesItself, tasks, seed=0, progress_dir=tmp_path)
     assert df["failed"].all() and (df["reason"] == "ego removed").all()

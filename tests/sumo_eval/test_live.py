@@ -21,10 +21,10 @@ from unav_core.traffic import sumo_network
 from unav_core.traffic.events import EventTimeline
 
 
-def test_live_observation_matches_the_env_and_actions_become_the_route(crop, tmp_path):
+def test_live_observation_matches_the_env_and_actions_become_the_route(sumo_crop, tmp_path):
     """Events on the start node's out-roads: obstacle and closure seen live as in the env; every
     chosen road's SUMO edges end the vehicle's route at the next decision."""
-    graph, traffic, tasks = crop
+    graph, traffic, tasks = sumo_crop
     net = sumo_network(graph)
     covered = net.covered
     long_enough = np.array([bool(p) and all(net.sumo_length[s] > 20 for s in p) for p in net.graph_to_sumo])
@@ -39,7 +39,7 @@ def test_live_observation_matches_the_env_and_actions_become_the_route(crop, tmp
     obstacle, closed = np.zeros((1, T, m), np.int8), np.zeros((1, T, m), bool)
     obstacle[:, :, e_obst] = 1  # a stopped vehicle
     closed[:, :, e_closed] = True
-    world = world_of(crop, EventTimeline(traffic.interval_s, obstacle, closed, np.zeros(5)))
+    world = world_of(sumo_crop, EventTimeline(traffic.interval_s, obstacle, closed, np.zeros(5)))
     env_first = env_obs(world, task, NO_MISS)
     df = evaluate_closed_loop(world, functools.partial(Recorder, out=str(tmp_path)), [task], seed=0,
                               env_config=NO_MISS)
