@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from unav_core.config import get_profile
 from unav_core.report.tables import save_table, study_tables
 from unav_core.study import results
 from unav_core.study.methods import methods_in
@@ -206,7 +207,8 @@ def test_generalization_uses_the_leave_one_city_out_model(runs):
 def test_runs_the_profile_does_not_train_are_rows_that_say_so_and_the_check_reads_the_reason(runs):
     from unav_core.report.check.inputs import lookup
 
-    why = study_tables.not_trained_reason("quick", "table8_cities")
+    why = study_tables.not_trained_reason(get_profile("quick"), "table8_cities")
+    assert study_tables.not_trained_reason(get_profile("paper"), "table8_cities") is None
     t8 = study_tables.table8(runs, not_trained=why).set_index("method")
     ablations = [m for m in methods_in("table8") if m not in set(runs["method"])]
     assert ablations and (t8.loc[ablations, "status"] == study_tables.STATUS_NOT_TRAINED).all()

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from ...config import Profile
 from ...maps.city_rows import complete_cities
 from ...study.evaluate import generalization_score
 from ...study.methods import get_method, method_label, methods_in
@@ -246,9 +247,12 @@ def generalization_table(runs: pd.DataFrame, reasons: dict[str, str], *, not_tra
     return complete_cities(df, reasons)
 
 
-def not_trained_reason(profile: str, field: str) -> str:
-    """Why a table's runs are missing when ``profile``'s ``Profile.<field>`` leaves them out."""
-    return (f"not trained in the {profile!r} profile (`Profile.{field}`, register entry `quick_breadth`); "
+def not_trained_reason(profile: Profile, field: str) -> str | None:
+    """Why a table's runs are missing where ``profile.<field>`` is empty (no city trains them); None
+    where the profile trains them (``None`` means every city with data)."""
+    if getattr(profile, field) != ():
+        return None
+    return (f"not trained in the {profile.name!r} profile (`Profile.{field}`, register entry `quick_breadth`); "
             "`make reproduce PROFILE=paper` trains it")
 
 
