@@ -37,7 +37,8 @@ class Profile:
         Training episodes between two greedy evaluations on the run's common yardstick
         (``TrainConfig.eval_every_episodes``: convergence and the learning curves of Fig. 3).
     num_envs
-        Parallel environments in the batched env during training.
+        Parallel environments in the batched env during training (PPO's episode schedule: one, as
+        Algorithm 1, :func:`~unav_core.study.runs.envs_per_run`).
     sumo_seconds
         Simulated seconds of SUMO traffic per demand level (recorded after the warm-up). The
         quick profile records half an hour: a 5 km core's peak hour alone takes SUMO 4–7 minutes

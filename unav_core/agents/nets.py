@@ -220,8 +220,11 @@ class GoalEncoder(nn.Module):
         return self.net(obs["goal"])
 
 
-def masked_logits(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def masked_logits(logits: torch.Tensor, mask: torch.Tensor, *, check: bool = True) -> torch.Tensor:
     """Set the logits of invalid actions to the lowest float so softmax gives them 0 (Eq. 18).
+
+    ``check=False`` skips the check below (a host read): for masks checked when they were acted on
+    (an update's replay).
 
     Raises
     ------
@@ -229,7 +232,7 @@ def masked_logits(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         If some row has no valid action.
     """
     valid = mask > 0.5
-    if not bool(valid.any(-1).all()):
+    if check and not bool(valid.any(-1).all()):
         raise ValueError("an action mask row has no valid action; the env must always allow one (wait)")
     return logits.masked_fill(~valid, torch.finfo(logits.dtype).min)
 
@@ -307,19 +310,20 @@ class ActorCritic(nn.Module):
         onehot = onehot * (prev_action >= 0).unsqueeze(-1)
         return torch.cat([self.phi(obs), self.psi(obs), onehot, prev_reward.unsqueeze(-1)], dim=-1)
 
-    def heads(self, h: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Masked actor logits (Eq. 18) and critic value (Eq. 19) from the core output h_t."""
-        return masked_logits(self.actor(h), mask), self.critic(h).squeeze(-1)
+    def heads(self, h: torch.Tensor, mask: torch.Tensor, *, check: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """Masked actor logits (Eq. 18; ``check`` as in :func:`masked_logits`) and critic value (Eq. 19)
+        from the core output h_t."""
+        return masked_logits(self.actor(h), mask, check=check), self.critic(h).squeeze(-1)
 
     def step(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
-             state: tuple[torch.Tensor, torch.Tensor]):
+             state: tuple[torch.Tensor, torch.Tensor], *, check: bool = True):
         """One time step for every member's envs: ``(logits (S, n, |A|), value (S, n), new_state)``."""
         if self.use_lstm:
             h, c = self.lstm.step(self.lstm_input(obs, prev_action, prev_reward), *state)
             state = (h, c)
         else:
             h = self.mlp(torch.cat([self.phi(obs), self.psi(obs)], dim=-1))
-        logits, value = self.heads(h, obs["action_mask"])
+        logits, value = self.heads(h, obs["action_mask"], check=check)
         return logits, value, state
 
     def replay(self, obs: dict[str, torch.Tensor], prev_action: torch.Tensor, prev_reward: torch.Tensor,
@@ -341,8 +345,8 @@ class ActorCritic(nn.Module):
             ``(S, B, H)`` hidden and cell states stored at each sequence's first step (truncated BPTT).
         """
         if not self.use_lstm:
-            return self.step(obs, prev_action, prev_reward, h0)[:2]
+            return self.step(obs, prev_action, prev_reward, h0, check=False)[:2]
         S, B = h0[0].shape[:2]
         x = self.lstm_input(obs, prev_action, prev_reward).view(S, -1, B, self.lstm.input_size).transpose(0, 1)
         core = self.lstm.replay(x, h0[0], h0[1], None if keep is None else keep.transpose(0, 1))
-        return self.heads(core.transpose(0, 1).reshape(S, x.shape[0] * B, -1), obs["action_mask"])
+        return self.heads(core.transpose(0, 1).reshape(S, x.shape[0] * B, -1), obs["action_mask"], check=False)

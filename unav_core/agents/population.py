@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 import torch
@@ -62,7 +61,7 @@ def stack_members(modules: Sequence[nn.Module]) -> nn.Module:
         if any(p.shape[1:] != parts[0].shape[1:] for p in parts):
             raise ValueError(f"stack_members: parameter {name!r} has different shapes across members")
         param.data = torch.cat(parts, dim=0)
-    stacked.members = sum(int(m.members) for m in modules)
+    _set_members(stacked, sum(int(m.members) for m in modules))
     return stacked
 
 
@@ -71,40 +70,20 @@ def member_slice(module: nn.Module, start: int, stop: int) -> nn.Module:
     part = copy.deepcopy(module)
     for param in part.parameters():
         param.data = param.data[start:stop].clone()
-    part.members = stop - start
+    _set_members(part, stop - start)
     return part
+
+
+def _set_members(module: nn.Module, members: int) -> None:
+    """Record ``members`` on ``module`` and every submodule that counts its members (e.g. the LSTM core)."""
+    for sub in module.modules():
+        if hasattr(sub, "members"):
+            sub.members = members
 
 
 def by_member(x: torch.Tensor, members: int) -> torch.Tensor:
     """View rows ``(S·N, ...)`` laid out member by member as ``(S, N, ...)``."""
     return x.view(members, x.shape[0] // members, *x.shape[1:])
-
-
-def member_flat(flat: torch.Tensor, params: Sequence[torch.Tensor], start: int, stop: int) -> torch.Tensor:
-    """Members ``start:stop`` of a flat buffer laid out as ``params`` (e.g. Adam's moments of a
-    :class:`~unav_core.agents.optim.FlatAdam` over stacked parameters), as a flat buffer of theirs."""
-    parts, offset = [], 0
-    for p in params:
-        parts.append(flat[offset:offset + p.numel()].view(p.shape)[start:stop].reshape(-1))
-        offset += p.numel()
-    return torch.cat(parts)
-
-
-def stack_flats(flats: Sequence[torch.Tensor], params: Sequence[torch.Tensor]) -> torch.Tensor:
-    """The inverse of :func:`member_flat`: one flat buffer laid out as the stacked ``params`` from
-    the members' own flat buffers (each laid out as its share of every parameter, in order)."""
-    members = len(flats)
-    parts, offsets = [], [0] * members
-    for p in params:
-        share = p.numel() // members
-        for m, flat in enumerate(flats):
-            parts.append(flat[offsets[m]:offsets[m] + share])
-            offsets[m] += share
-    return torch.cat(parts)
-
-
-MOMENTS = ("exp_avg", "exp_avg_sq")
-"""The flat buffers of a :class:`~unav_core.agents.optim.FlatAdam` that hold one value per parameter entry."""
 
 
 def check_member(m: int, members: int) -> None:
@@ -116,15 +95,3 @@ def check_member(m: int, members: int) -> None:
 def module_rows(module: nn.Module, start: int, stop: int) -> dict[str, torch.Tensor]:
     """Rows ``start:stop`` of the member axis of every tensor in a stacked ``module``'s state dict (cloned)."""
     return {name: t[start:stop].clone() for name, t in module.state_dict().items()}
-
-
-def optimizer_rows(opt: Any, start: int, stop: int) -> dict[str, Any]:
-    """Rows ``start:stop`` of a :class:`~unav_core.agents.optim.FlatAdam` over stacked parameters, as the
-    state dict of one over theirs alone: its step count and its moments (:func:`member_flat`)."""
-    return {"steps": opt.steps, **{k: member_flat(getattr(opt, k), opt.params, start, stop) for k in MOMENTS}}
-
-
-def stack_optimizer_states(states: Sequence[dict[str, Any]], opt: Any) -> dict[str, Any]:
-    """The inverse of :func:`optimizer_rows`: the state dict of ``opt`` (over the stacked parameters) from the
-    members' own optimiser states, in member order (they share one step count)."""
-    return {"steps": states[0]["steps"], **{k: stack_flats([s[k] for s in states], opt.params) for k in MOMENTS}}

@@ -45,18 +45,22 @@ time-major in one :func:`~unav_core.agents.lstm.masked_lstm` call (state zeroed 
 inside a sequence, as the rollout did); inputs and targets sit in one matrix (a minibatch is one gather).
 
 ``"episode"`` (Algorithm 1, lines 7–20): one PPO update per finished episode, on that episode's
-transitions alone — GAE over the episode (Eq. 21–22; it ends at its last step), ``update_epochs``
-passes in minibatches of ``episode_minibatch`` transitions (the last one of a pass holds the
-rest), each minibatch a gradient step on the clipped loss (Eq. 23–26). Vectorised form: the N envs
-step together; after each vector step, every episode that ended in it gets its update, in env
-order, before the next vector step. So #updates = #finished episodes and each update has the
-gradient steps Algorithm 1's sequential loop gives that episode (``update_epochs ×
-ceil(T / episode_minibatch)``): the ratio of updates and gradient steps to episodes is
-Algorithm 1's exactly. What differs is policy lag: an episode in flight while others' updates land
-was driven partly by older policies (its stored log-probs are theirs, so Eq. 20's ratio is taken
-against the behaviour policy, as PPO defines it); Algorithm 1's one env drives each episode with one
-policy. Advantages are normalised per episode (a minibatch may hold one transition). The recurrent
-replay starts every episode from the zero state (:mod:`unav_core.agents.ppo_episodes`).
+transitions alone — GAE over the episode (Eq. 21–22 as one product, :func:`episode_gae`; it ends at its
+last step), ``update_epochs`` passes in minibatches of ``episode_minibatch`` transitions (the last one
+of a pass holds the rest; with one minibatch no permutation is drawn), each minibatch a gradient step
+on the clipped loss (Eq. 23–26), the whole episode replayed for each (the memory's gradient spans it).
+Algorithm 1 drives one env, so every world of the env holds one vehicle and each member drives its
+own: an *episode-synchronous population*. Every env row drives one episode; a row whose episode has
+ended waits (its env is not stepped) until every row's has; then each member learns from its own
+episode — one update batched over the member axis (a member whose episode is shorter takes fewer
+gradient steps: its minibatches are padded with weight 0 and its Adam rows do not step where it has
+none). The policy that acted an episode is the one that learns from it: the policy lag, counted per
+episode as gradient steps between acting and learning (``policy_lag`` in the log), is 0. A member has
+the parameters, Adam state, advantage normalisation (per episode), gradient-norm clip, action stream,
+minibatch order, curriculum and env it would have alone (tested against a solo run). With several
+rows per member (a member's env over several worlds) a member learns from its episodes in the order
+they ended. The recurrent replay starts every episode from the zero state
+(:mod:`unav_core.agents.ppo_episodes`).
 """
 
 from __future__ import annotations
@@ -77,7 +81,7 @@ from .nets import (
     sample_actions,
     to_tensors,
 )
-from .optim import FlatAdam, optimizer_step
+from .optim import FlatAdam, optimizer_step, stack_row_states
 from .policy import PPOPolicy
 from .population import (
     by_member,
@@ -85,15 +89,13 @@ from .population import (
     member_seeds,
     member_slice,
     module_rows,
-    optimizer_rows,
     stack_members,
-    stack_optimizer_states,
 )
 from .ppo_config import SCHEDULES, PPOConfig
 from .ppo_episodes import (
     Episode,
     EpisodeStore,
-    episode_replay,
+    member_replay,
     observation,
     observation_fields,
     pack,
@@ -101,9 +103,25 @@ from .ppo_episodes import (
     transition_columns,
     unpack,
 )
-from .ppo_loss import gae, ppo_loss
+from .ppo_loss import episode_gae, gae, ppo_loss
 
-__all__ = ["PPO", "PPOConfig", "SCHEDULES", "gae", "ppo_loss"]
+__all__ = ["PPO", "PPOConfig", "SCHEDULES", "check_one_vehicle_per_world", "episode_gae", "gae", "ppo_loss"]
+
+def check_one_vehicle_per_world(env: gym.vector.VectorEnv) -> None:
+    """Refuse an env that Algorithm 1's episode schedule cannot drive: one with a world of several vehicles
+    (a row waiting for the others must be left unstepped, and a world steps its vehicles together).
+
+    Raises
+    ------
+    ValueError
+        Naming the worlds' sizes and what to build instead.
+    """
+    sizes = [part.num_envs for part in getattr(env, "envs", [env])]
+    if any(size != 1 for size in sizes):
+        raise ValueError(f"PPOConfig.schedule='episode' (Algorithm 1) drives one vehicle per world; this env's worlds "
+                         f"have {sizes}: build each member's env with num_envs=1 (a MultiWorldVectorEnv to train "
+                         "several members or worlds at once)")
+
 
 class PPO:
     """The PPO learner (LSTM or MLP core) over a batched navigation env; one learner or a population.
@@ -122,14 +140,13 @@ class PPO:
 
     Attributes
     ----------
-    collected_steps
-        Vector steps of the last :meth:`collect` (under the episode schedule: until an episode ended).
+    collected_env_steps
+        Env steps of each member's rows in the last :meth:`collect`.
 
     Raises
     ------
     ValueError
-        If ``num_envs`` is not a multiple of the number of members, or several members are asked
-        for under the episode schedule.
+        If ``num_envs`` is not a multiple of the number of members.
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, num_envs: int, *, config: PPOConfig | None = None,
@@ -140,25 +157,23 @@ class PPO:
         S = self.members = len(self.seeds)
         if self.num_envs % S:
             raise ValueError(f"num_envs ({self.num_envs}) must be a multiple of the population size ({S})")
-        if S > 1 and config.schedule == "episode":
-            raise ValueError("the episode schedule trains one learner per run: give one seed")
         self.shapes = ObsShapes.from_space(observation_space)
         nets = []
         for s in self.seeds:  # member m is initialised as a learner of seed s_m alone would be
             torch.manual_seed(s)
             nets.append(ActorCritic(self.shapes, config.net, use_lstm=config.use_lstm))
         self.net = stack_members(nets)
-        self.optimizer = FlatAdam(self.net.parameters(), lr=config.learning_rate, eps=1e-5, members=S)
+        self.optimizer = FlatAdam(self.net.parameters(), lr=config.learning_rate, eps=1e-5, rows=S)
         self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self._obs: dict[str, np.ndarray] | None = None
         self._begin_episodes()
-        self.collected_steps = 0
+        self.collected_env_steps = [0] * S
         if config.schedule == "episode":
             self._layout = row_layout(self.shapes)
-            width = max(b for _, b in self._layout.values())
+            self._width = max(b for _, b in self._layout.values())
             self._state_size = config.net.core_dim if config.use_lstm else 0
-            self.store = EpisodeStore(self.num_envs, width, self._state_size if config.bptt_steps else 0)
+            self.store = EpisodeStore(self.num_envs, self._width, self._state_size if config.bptt_steps else 0)
             self._finished: list[Episode] = []
         else:
             self._alloc()
@@ -202,32 +217,50 @@ class PPO:
                                              self._state)
         return logits.reshape(self.num_envs, -1), value.reshape(-1), state
 
-    def _act_step(self, env: gym.vector.VectorEnv) -> tuple[dict[str, Any], dict[str, Any]]:
+    def _act_step(self, env: gym.vector.VectorEnv, active: np.ndarray | None = None
+                  ) -> tuple[dict[str, Any], dict[str, Any]]:
         """One vector step: act, step the env, carry the state on; returns the transition and the env's info.
 
         The transition holds the step's inputs (``obs``, ``prev_action``, ``prev_reward``,
         ``starts``, the LSTM ``state`` entering it, ``(N, H)`` each) and outcome (``action``,
-        ``logp``, ``value``, scaled ``reward``, ``done``).
+        ``logp``, ``value``, scaled ``reward``, ``done``). ``active`` (bool ``(N,)``, episode schedule):
+        the rows that step; the others wait where they are (env not stepped, no action drawn for a
+        member none of whose rows steps) and report ``done`` False.
         """
         obs = to_tensors(self._obs)
         step = {"obs": obs, "prev_action": self._prev_action, "prev_reward": self._prev_reward,
                 "starts": self._starts, "state": tuple(s.reshape(self.num_envs, -1) for s in self._state)}
+        waiting = active is not None and not active.all()
+        acting = [True] * self.members if not waiting else active.reshape(self.members, -1).any(-1).tolist()
         with torch.no_grad():
             logits, value, state = self._net_step(obs)
-            action = torch.cat([sample_actions(lg, gen) for lg, gen in
-                                zip(self._by_member(logits), self.generators)])  # each member its own stream
+            action = torch.cat([sample_actions(lg, gen) if on else torch.zeros(len(lg), dtype=torch.int64)
+                                for lg, gen, on in zip(self._by_member(logits), self.generators, acting)])
             logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
-        next_obs, reward, terminated, truncated, info = env.step(action.numpy())
+        if waiting:
+            next_obs, reward, terminated, truncated, info = env.step_rows(action.numpy(), active)
+        else:
+            next_obs, reward, terminated, truncated, info = env.step(action.numpy())
         check_finite_reward(reward)
         reward_t = torch.as_tensor(reward, dtype=torch.float32) * self.config.reward_scale
         done = np.logical_or(terminated, truncated)  # the step limit is terminal (time_frac is observed)
         keep = torch.from_numpy(~done)
         member_keep = self._by_member(keep).unsqueeze(-1)
-        self._state = tuple(s * member_keep for s in state)  # reset h, c at episode starts
-        self._prev_action = torch.where(keep, action, -1)
-        self._prev_reward = torch.where(keep, reward_t, 0.0)
-        self._starts = done
-        self._obs = next_obs
+        state = tuple(s * member_keep for s in state)  # reset h, c at episode starts
+        prev_action, prev_reward = torch.where(keep, action, -1), torch.where(keep, reward_t, 0.0)
+        if waiting:  # the waiting rows keep their state, inputs and observation
+            moved = torch.from_numpy(active)
+            state = tuple(torch.where(self._by_member(moved).unsqueeze(-1), new, old)
+                          for new, old in zip(state, self._state))
+            prev_action = torch.where(moved, prev_action, self._prev_action)
+            prev_reward = torch.where(moved, prev_reward, self._prev_reward)
+            done = np.where(active, done, self._starts)
+            next_obs = {k: np.where(active.reshape(-1, *[1] * (v.ndim - 1)), v, self._obs[k])
+                        for k, v in next_obs.items()}
+        self._state, self._prev_action, self._prev_reward = state, prev_action, prev_reward
+        self._starts, self._obs = done, next_obs
+        if waiting:
+            done = done & active
         return step | {"action": action, "logp": logp, "value": value, "reward": reward_t, "done": done}, info
 
     def collect(self, env: gym.vector.VectorEnv) -> list[dict[str, np.ndarray]]:
@@ -244,6 +277,7 @@ class PPO:
         if self.config.schedule == "episode":
             return self._collect_episodes(env)
         cfg = self.config
+        self.collected_env_steps = [cfg.rollout_steps * self.num_envs // self.members] * self.members
         L = cfg.sequence_steps
         finished = []
         for t in range(cfg.rollout_steps):
@@ -263,56 +297,71 @@ class PPO:
                 finished.append(info["episode"])
         with torch.no_grad():
             self._next_value = self._net_step(to_tensors(self._obs))[1]
-        self.collected_steps = cfg.rollout_steps
         return finished
 
     def _collect_episodes(self, env: gym.vector.VectorEnv) -> list[dict[str, np.ndarray]]:
-        """Episode schedule: step until at least one episode has ended; keep every env's transitions."""
-        finished, self.collected_steps = [], 0
-        while not self._finished:
-            step, info = self._act_step(env)
-            self.collected_steps += 1
-            self.store.add(pack(transition_columns(step), 1)[0], step["state"], gradient_steps=self.optimizer.steps)
+        """Episode schedule (Algorithm 1, lines 7–18, every row at once): step until every row's episode has
+        ended, a row whose episode has ended waiting for the others; keep each episode's transitions."""
+        check_one_vehicle_per_world(env)
+        active = np.ones(self.num_envs, dtype=bool)
+        n = self.num_envs // self.members
+        finished, steps = [], np.zeros(self.num_envs, dtype=np.int64)
+        while active.any():
+            acted_at = np.repeat(np.asarray(self.optimizer.row_steps, dtype=float), n)
+            step, info = self._act_step(env, active)
+            self.store.add(pack(transition_columns(step), 1)[0], step["state"], acted_at, active)
+            steps += active
             if step["done"].any():
                 self._finished += self.store.pop(step["done"])
                 finished.append(info["episode"])
+                active &= ~step["done"]
+        self.collected_env_steps = steps.reshape(self.members, -1).sum(-1).tolist()
         return finished
 
     # ------------------------------------------------------------------ update
-    def update(self, *, max_episodes: int | None = None) -> dict[str, float]:
+    def update(self, *, max_episodes: int | Sequence[int] | None = None) -> dict[str, float]:
         """PPO update(s) on what the last :meth:`collect` gathered; returns mean loss terms (over the
-        minibatches and members), ``updates``, the number of PPO updates made (1 per rollout, or 1
-        per finished episode), and ``policy_lag``: the mean over the transitions learned from of the
+        minibatches and members), ``updates``, the number of PPO updates each member made (1 per rollout,
+        or 1 per finished episode), and ``policy_lag``: the mean over the transitions learned from of the
         gradient steps taken between the policy that acted a transition and the one entering its
-        update (0 under the rollout schedule and under Algorithm 1's one env; the vectorised episode
-        schedule's other episodes' updates land while an episode is in flight).
+        update (0 under the rollout schedule and Algorithm 1's episode schedule with one row per member;
+        with several, a row's episode waits for the updates on its member's episodes that ended before).
 
         Parameters
         ----------
         max_episodes
-            Episode schedule: update on at most this many of the finished episodes, in the order
-            they ended (the rest lie past the training budget and are dropped); ``None``: all.
+            Episode schedule: update each member on at most this many of its finished episodes (one
+            count, or one per member), in the order they ended (the rest lie past the training budget
+            and are dropped); ``None``: all.
 
         Raises
         ------
         NonFiniteError
             If a loss or a gradient norm is NaN/inf (that minibatch's step is not applied).
         """
-        if self.config.schedule == "episode":
-            episodes = self._finished if max_episodes is None else self._finished[:max(max_episodes, 0)]
-            sums, n_mb, n_updates = torch.zeros(6), 0, len(episodes)
-            lag_sum, steps = 0.0, 0
-            for episode in episodes:  # in the order they ended: env order within a vector step
-                lag_sum += (self.optimizer.steps - episode.acted_at) * len(episode)
-                steps += len(episode)
-                s, n = self._update_episode(episode)
-                sums, n_mb = sums + s, n_mb + n
-            self._finished = []
-            lag = lag_sum / max(steps, 1)
-        else:
-            (sums, n_mb), n_updates, lag = self._update_rollout(), 1, 0.0  # one policy acted the whole rollout
         names = ("total", "policy", "value", "entropy", "approx_kl", "clip_fraction")
-        return dict(zip(names, (sums / max(n_mb, 1)).tolist())) | {"updates": float(n_updates), "policy_lag": lag}
+        if self.config.schedule == "rollout":  # one policy acted the whole rollout
+            sums, n_mb = self._update_rollout()
+            return dict(zip(names, (sums / max(n_mb, 1)).tolist())) | {"updates": 1.0, "policy_lag": 0.0}
+        n = self.num_envs // self.members
+        limits = [max_episodes] * self.members if max_episodes is None or isinstance(max_episodes, int) \
+            else list(max_episodes)
+        own = [[e for e in self._finished if e.row // n == m] for m in range(self.members)]  # in the order they ended
+        own = [episodes if limit is None else episodes[:max(limit, 0)] for episodes, limit in zip(own, limits)]
+        self._finished = []
+        sums, n_mb, lag_sum, lag_steps = torch.zeros(6), 0, 0.0, 0
+        for k in range(max((len(e) for e in own), default=0)):  # each member's k-th episode, all at once
+            batch = [episodes[k] if k < len(episodes) else None for episodes in own]
+            steps_now = self.optimizer.row_steps
+            for m, episode in enumerate(batch):
+                if episode is not None:
+                    lag_sum += (steps_now[m] - episode.acted_at) * len(episode)
+                    lag_steps += len(episode)
+            s, k_mb = self._update_members(batch)
+            sums, n_mb = sums + s, n_mb + k_mb
+        updates = max((len(e) for e in own), default=0)
+        return dict(zip(names, (sums / max(n_mb, 1)).tolist())) | {"updates": float(updates),
+                                                                   "policy_lag": lag_sum / max(lag_steps, 1)}
 
     def _update_rollout(self) -> tuple[torch.Tensor, int]:
         """The rollout schedule's update on the last rollout; returns summed loss terms and minibatches."""
@@ -353,49 +402,81 @@ class PPO:
                 n_mb += 1
         return sums, n_mb
 
-    def _update_episode(self, episode: Episode) -> tuple[torch.Tensor, int]:
-        """Algorithm 1, lines 19–20, on one finished episode; returns summed loss terms and minibatches."""
-        cfg = self.config
-        T = len(episode)
-        col = unpack(episode.rows, self._layout, self.shapes)
-        dones = torch.zeros(T, 1)
-        dones[-1] = 1.0  # the episode ends at its last step (terminal, or the step limit: terminal too)
-        advantages, returns = gae(col["reward"].unsqueeze(1), col["value"].unsqueeze(1), dones, torch.zeros(1),
-                                  gamma=cfg.gamma, lam=cfg.gae_lambda)  # Eq. 21–22 over this episode
-        advantages, returns = advantages[:, 0], returns[:, 0]
-        if cfg.norm_adv:
-            advantages = (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-8)
-        targets = {"action": col["action"], "logp": col["logp"], "ret": returns}
-        replay = episode_replay(episode, cfg.bptt_steps, self._state_size)
-        rcol = {k: v.unsqueeze(0) for k, v in unpack(replay.rows, self._layout, self.shapes).items()}  # 1 member
-        h0 = tuple(h.unsqueeze(0) for h in replay.h0)
-        sums, n_mb = torch.zeros(6), 0
-        for _ in range(cfg.update_epochs):
-            order = self.rngs[0].permutation(T)
-            for lo in range(0, T, cfg.episode_minibatch):
-                steps = torch.from_numpy(np.sort(order[lo:lo + cfg.episode_minibatch]))
-                # the whole episode replayed (the memory's gradient spans it), the loss on the minibatch's steps
-                logits, values = self.net.replay(observation(rcol), rcol["prev_action"].long(), rcol["prev_reward"],
-                                                 None, h0)
-                rows = replay.position[steps]
-                mb_targets = {k: v[steps].unsqueeze(0) for k, v in targets.items()}
-                sums += self._gradient_step(logits[:, rows], values[:, rows], mb_targets,
-                                            advantages[steps].unsqueeze(0))
-                n_mb += 1
-        return sums, n_mb
+    def _update_members(self, episodes: list[Episode | None]) -> tuple[torch.Tensor, int]:
+        """Algorithm 1, lines 19–20, for every member on its own episode (``None``: that member has none and
+        does not change); returns the summed loss terms (means over the members stepping) and gradient steps."""
+        cfg, S = self.config, self.members
+        lengths = [len(e) if e is not None else 0 for e in episodes]
+        T = max(lengths)
+        valid = torch.arange(T).unsqueeze(0) < torch.tensor(lengths).unsqueeze(1)  # (S, T)
+        rows = torch.zeros(S, T, self._width)
+        for m, episode in enumerate(episodes):
+            if episode is not None:
+                rows[m, :len(episode)] = episode.rows
+        col = unpack(rows, self._layout, self.shapes)
+        advantages, returns = episode_gae(col["reward"], col["value"], valid, gamma=cfg.gamma,
+                                          lam=cfg.gae_lambda)  # Eq. 21–22 over each member's episode
+        if cfg.norm_adv:  # per member, over its episode
+            w = valid.float()
+            count = w.sum(-1, keepdim=True).clamp(min=1.0)
+            mean = (advantages * w).sum(-1, keepdim=True) / count
+            std = ((((advantages - mean) * w) ** 2).sum(-1, keepdim=True) / count).sqrt()
+            advantages = (advantages - mean) / (std + 1e-8)
+        targets = {"action": col["action"].long(), "logp": col["logp"], "ret": returns, "adv": advantages}
+        replay = member_replay(episodes, cfg.bptt_steps, self._width, self._state_size)
+        rcol = unpack(replay.rows, self._layout, self.shapes)
+        plan = [self._minibatches(m, t) for m, t in enumerate(lengths)]  # each member's gradient steps
+        member = torch.arange(S).unsqueeze(1)
+        sums, n_steps = torch.zeros(6), 0
+        for g in range(max(len(p) for p in plan)):
+            active = [g < len(p) for p in plan]
+            size = max(len(p[g]) for p, on in zip(plan, active) if on)
+            steps = torch.zeros(S, size, dtype=torch.int64)
+            weights = torch.zeros(S, size)
+            for m, (p, on) in enumerate(zip(plan, active)):
+                if on:
+                    steps[m, :len(p[g])] = p[g]
+                    weights[m, :len(p[g])] = 1.0
+            # the whole episode replayed (the memory's gradient spans it), the loss on the minibatch's steps
+            logits, values = self.net.replay(observation(rcol), rcol["prev_action"].long(), rcol["prev_reward"],
+                                             None, replay.h0)
+            at = replay.position[steps]
+            mb = {k: v[member, steps] for k, v in targets.items()}
+            sums += self._gradient_step(logits[member, at], values[member, at], mb, mb["adv"], weights=weights,
+                                        active=active)
+            n_steps += 1
+        return sums, n_steps
+
+    def _minibatches(self, m: int, T: int) -> list[torch.Tensor]:
+        """Member ``m``'s minibatches of an update on its episode of ``T`` steps (none for 0): ``update_epochs``
+        passes, each in its own order (member ``m``'s minibatch RNG; no order needed for one minibatch), cut
+        into minibatches of ``episode_minibatch`` steps (sorted)."""
+        cfg, plan = self.config, []
+        for _ in range(cfg.update_epochs if T else 0):
+            order = self.rngs[m].permutation(T) if cfg.episode_minibatch < T else np.arange(T)
+            plan += [torch.from_numpy(np.sort(order[lo:lo + cfg.episode_minibatch]))
+                     for lo in range(0, T, cfg.episode_minibatch)]
+        return plan
 
     def _gradient_step(self, logits: torch.Tensor, values: torch.Tensor, col: dict[str, torch.Tensor],
-                       adv: torch.Tensor) -> torch.Tensor:
-        """One clipped-PPO gradient step (Eq. 20, 23–26) on every member's minibatch (``(S, M)`` inputs):
-        the members' losses summed (their parameters are disjoint, so each gets its own gradient), each
-        member's gradient clipped by its own norm. Returns the loss terms, means over the members."""
+                       adv: torch.Tensor, *, weights: torch.Tensor | None = None,
+                       active: Sequence[bool] | None = None) -> torch.Tensor:
+        """One clipped-PPO gradient step (Eq. 20, 23–26) on every member's minibatch (``(S, M)`` inputs,
+        0/1 ``weights`` where the minibatches are padded): the members' losses summed (their parameters are
+        disjoint, so each gets its own gradient), each member's gradient clipped by its own norm; only the
+        ``active`` members step. Returns the loss terms, means over the members stepping."""
         cfg = self.config
         new_logp = torch.log_softmax(logits, -1).gather(-1, col["action"].long().unsqueeze(-1)).squeeze(-1)
         loss = ppo_loss(new_logp, col["logp"], adv, values, col["ret"], masked_entropy(logits),
-                        clip_coef=cfg.clip_coef, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef)
-        optimizer_step(loss.total.sum(), self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss")
-        return torch.stack([loss.total, loss.policy, loss.value, loss.entropy, loss.approx_kl,
-                            loss.clip_fraction]).detach().mean(-1)
+                        clip_coef=cfg.clip_coef, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, weights=weights)
+        optimizer_step(loss.total.sum(), self.optimizer, max_grad_norm=cfg.max_grad_norm, what="PPO loss",
+                       active=active)
+        terms = torch.stack([loss.total, loss.policy, loss.value, loss.entropy, loss.approx_kl,
+                             loss.clip_fraction]).detach()
+        if active is None:
+            return terms.mean(-1)
+        on = torch.tensor(active, dtype=terms.dtype)
+        return (terms * on).sum(-1) / on.sum()
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:
@@ -407,10 +488,7 @@ class PPO:
             "obs": self._obs, "state": self._state, "prev_action": self._prev_action,
             "prev_reward": self._prev_reward, "starts": self._starts,
         }
-        if self.config.schedule == "episode":
-            state["store"] = self.store.state_dict()
-            state["finished"] = [(e.rows, e.states, e.acted_at) for e in self._finished]
-        return state
+        return state  # under the episode schedule no episode is in flight between collect/update pairs
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`."""
@@ -422,9 +500,6 @@ class PPO:
             rng.bit_generator.state = saved
         self._obs, self._state = state["obs"], state["state"]
         self._prev_action, self._prev_reward, self._starts = state["prev_action"], state["prev_reward"], state["starts"]
-        if self.config.schedule == "episode":
-            self.store.load_state_dict(state["store"])
-            self._finished = [Episode(*episode) for episode in state["finished"]]
 
     def member(self, m: int) -> PPO:
         """Member ``m`` as a learner of its own (population of one) in exactly its current state:
@@ -441,7 +516,7 @@ class PPO:
         n = self.num_envs // self.members
         rows = slice(m * n, (m + 1) * n)
         return {
-            "net": module_rows(self.net, m, m + 1), "optimizer": optimizer_rows(self.optimizer, m, m + 1),
+            "net": module_rows(self.net, m, m + 1), "optimizer": self.optimizer.rows_state_dict(m, m + 1),
             "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
             "obs": None if self._obs is None else {k: v[rows].copy() for k, v in self._obs.items()},
             "state": tuple(s[m:m + 1].clone() for s in self._state), "prev_action": self._prev_action[rows].clone(),
@@ -455,15 +530,10 @@ class PPO:
         Raises
         ------
         ValueError
-            If the number of states is not the population's, or the members are at different points
-            of training (optimiser steps differ: they cannot step together).
+            If the number of states is not the population's.
         """
         if len(states) != self.members:
             raise ValueError(f"got {len(states)} member states for a population of {self.members}")
-        steps = sorted({s["optimizer"]["steps"] for s in states})
-        if len(steps) > 1:
-            raise ValueError(f"members are at different points of training (optimiser steps {steps}); "
-                             "train them in separate populations")
 
         def cat(key: str) -> Any:
             parts = [s[key] for s in states]
@@ -471,7 +541,7 @@ class PPO:
 
         self.load_state_dict({
             "net": {k: torch.cat([s["net"][k] for s in states]) for k in states[0]["net"]},
-            "optimizer": stack_optimizer_states([s["optimizer"] for s in states], self.optimizer),
+            "optimizer": stack_row_states([s["optimizer"] for s in states]),
             "generators": [g for s in states for g in s["generators"]],
             "rngs": [r for s in states for r in s["rngs"]],
             "obs": None if states[0]["obs"] is None else

@@ -26,8 +26,8 @@ class PPOConfig:
     schedule
         ``"rollout"`` (default): one update per rollout of N envs × ``rollout_steps`` steps
         (CleanRL). ``"episode"``: Algorithm 1's schedule, one update per finished episode on its
-        transitions (module docstring: the vectorised form and why it keeps Algorithm 1's ratio
-        of updates and gradient steps to episodes).
+        transitions, one vehicle per world; a population's members step episode-synchronously
+        (:mod:`unav_core.agents.ppo`), policy lag 0.
     batch_size
         Rollout schedule: the paper's "batch size 64" read as **sequences per minibatch** — a
         sequence is ``bptt_steps`` consecutive steps of one env, so a minibatch holds

@@ -2,12 +2,14 @@
 
 With ``PPOConfig.schedule = "episode"`` the learner keeps, per env, the transitions of the episode
 that env is driving (:class:`EpisodeStore`); when an episode ends, its transitions become one
-:class:`Episode`, and the learner runs one PPO update on it alone (:mod:`unav_core.agents.ppo`).
+:class:`Episode`, and the learner runs one PPO update on it alone (:mod:`unav_core.agents.ppo`;
+a population's members' episodes in one batched update).
 
-An episode is replayed as the rollout drove it (:func:`episode_replay`): with truncated BPTT
+An episode is replayed as the rollout drove it (:func:`member_replay`, one episode per member of a
+population at once): with truncated BPTT
 (``bptt_steps = L > 0``) its T steps are cut into ``C = ceil(T / L)`` sequences of L steps, each
 starting from the LSTM state stored at its first step (zeros for the first: Algorithm 1, line 9),
-the last one padded by repeating the final step (padded outputs never enter a loss, and a step's
+the last one padded (padded outputs never enter a loss, and a step's
 output depends only on earlier steps); with whole-episode memory (``bptt_steps = 0``) the episode
 is one sequence of T steps from the zero state, so the gradient of any step's loss reaches every
 earlier step of the episode. No episode starts inside these sequences, so they are replayed by
@@ -80,14 +82,16 @@ class Episode:
     states: torch.Tensor
     """``(T, 2, H)``: (h, c) entering step t (zeros at t = 0; ``H = 0`` where none are kept)."""
     acted_at: float = 0.0
-    """Mean, over its steps, of the learner's gradient steps when each step was acted (the policy lag's input)."""
+    """Mean, over its steps, of its member's gradient steps when each step was acted (the policy lag's input)."""
+    row: int = 0
+    """The env row that drove it."""
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
 
 
 class EpisodeStore:
-    """Per-env transitions of the episodes in flight (every env is always inside one episode).
+    """Per-env transitions of the episodes in flight.
 
     Parameters
     ----------
@@ -105,68 +109,65 @@ class EpisodeStore:
         self.length = np.zeros(num_envs, dtype=np.int64)
         self.acted_at = np.zeros(num_envs)  # per env: sum over its episode's steps of the gradient steps then
 
-    def add(self, rows: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], *, gradient_steps: int = 0) -> None:
-        """Append one step of every env: ``rows (N, F)`` and the ``(N, H)`` states (h, c) entering it,
-        acted by the policy after ``gradient_steps`` gradient steps."""
+    def add(self, rows: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], gradient_steps: np.ndarray,
+            active: np.ndarray) -> None:
+        """Append one step of the ``active`` envs (bool ``(N,)``): ``rows (N, F)`` and the ``(N, H)`` states
+        (h, c) entering it, acted by policies after ``gradient_steps (N,)`` gradient steps (their members')."""
         if int(self.length.max()) >= self.rows.shape[1]:  # grow by doubling (episodes end at the step limit)
             self.rows = torch.cat([self.rows, torch.zeros_like(self.rows)], 1)
             self.states = torch.cat([self.states, torch.zeros_like(self.states)], 1)
-        env, t = torch.arange(len(self.length)), torch.from_numpy(self.length)
-        self.rows[env, t] = rows
+        env = np.flatnonzero(active)
+        t = torch.from_numpy(self.length[env])
+        env_t = torch.from_numpy(env)
+        self.rows[env_t, t] = rows[env_t]
         if self.states.shape[-1]:
-            self.states[env, t] = torch.stack([state[0], state[1]], 1)
-        self.length += 1
-        self.acted_at += gradient_steps
+            self.states[env_t, t] = torch.stack([state[0][env_t], state[1][env_t]], 1)
+        self.length[env] += 1
+        self.acted_at[env] += gradient_steps[env]
 
     def pop(self, done: np.ndarray) -> list[Episode]:
         """The episodes that ended in this step (``done (N,)``), in env order; their envs start afresh."""
         finished = [Episode(self.rows[i, :self.length[i]].clone(), self.states[i, :self.length[i]].clone(),
-                            float(self.acted_at[i] / self.length[i])) for i in np.flatnonzero(done)]
+                            float(self.acted_at[i] / self.length[i]), int(i)) for i in np.flatnonzero(done)]
         self.length[done] = 0
         self.acted_at[done] = 0.0
         return finished
 
-    def state_dict(self) -> dict[str, Any]:
-        """The in-flight transitions (for checkpoints)."""
-        n = max(int(self.length.max()), 1)
-        return {"rows": self.rows[:, :n].clone(), "states": self.states[:, :n].clone(), "length": self.length.copy(),
-                "acted_at": self.acted_at.copy()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict`."""
-        capacity = max(self.rows.shape[1], state["rows"].shape[1])
-        self.rows = torch.zeros(self.rows.shape[0], capacity, self.rows.shape[2])
-        self.states = torch.zeros(self.states.shape[0], capacity, 2, self.states.shape[3])
-        n = state["rows"].shape[1]
-        self.rows[:, :n], self.states[:, :n] = state["rows"], state["states"]
-        self.length = np.asarray(state["length"], dtype=np.int64).copy()
-        self.acted_at = np.asarray(state["acted_at"], dtype=float).copy()
-
 
 @dataclass
-class EpisodeReplay:
-    """An episode laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call (no episode
-    starts inside its sequences: sequence 0 starts from the zero state).
+class MemberReplay:
+    """One episode per member laid out for one :meth:`~unav_core.agents.nets.ActorCritic.replay` call (no
+    episode starts inside its sequences: each episode's sequence 0 starts from the zero state).
 
-    ``rows`` are time-major over C sequences of L steps (row ``l·C + c`` is step ``c·L + l``,
-    the last sequence padded); ``position[t]`` is the row of step t.
+    Each member's episode is cut into C sequences of L steps (the shortest episodes padded with zero
+    rows, which come after their last step and so change none of its outputs); ``rows`` are time-major,
+    row ``l·C + c`` of a member is its step ``c·L + l``, and ``position[t]`` is the row of step t.
     """
 
     rows: torch.Tensor
+    """``(S, L·C, F)``."""
     h0: tuple[torch.Tensor, torch.Tensor]
-    """``(C, H)`` hidden and cell states entering each sequence's first step."""
+    """``(S, C, H)`` hidden and cell states entering each sequence's first step."""
     position: torch.Tensor
+    """``(T,)``, T the longest episode's length."""
 
 
-def episode_replay(episode: Episode, bptt_steps: int, state_size: int) -> EpisodeReplay:
-    """Cut ``episode`` into sequences of ``bptt_steps`` steps, each from the state stored at its start
-    (0: one sequence, the whole episode, from the zero state of size ``state_size``: no states need be stored)."""
-    T = len(episode)
+def member_replay(episodes: list[Episode | None], bptt_steps: int, width: int, state_size: int) -> MemberReplay:
+    """Cut each member's episode (``None``: that member has none; zero rows) into sequences of ``bptt_steps``
+    steps, each from the state stored at its start (0: one sequence, the whole episode, from the zero state
+    of size ``state_size``: no states need be stored); ``width`` is F."""
+    S = len(episodes)
+    T = max(len(e) for e in episodes if e is not None)
     L = T if bptt_steps == 0 else min(bptt_steps, T)
     C = math.ceil(T / L)
-    step = torch.arange(C * L).clamp(max=T - 1)  # padding repeats the last step
-    rows = episode.rows[step.view(C, L).T.reshape(-1)]  # time-major: row l·C + c = step c·L + l
+    rows = torch.zeros(S, C * L, width)
+    states = torch.zeros(S, C * L, 2, state_size)
+    for m, e in enumerate(episodes):
+        if e is not None:
+            rows[m, :len(e)] = e.rows
+            if bptt_steps:
+                states[m, :len(e)] = e.states
+    rows = rows.view(S, C, L, width).transpose(1, 2).reshape(S, L * C, width)  # time-major
+    starts = states[:, ::L]  # (S, C, 2, H): the state stored at each sequence's first step; zeros at the start
     t = torch.arange(T)
-    # (C, 2, H): the state stored at each sequence's first step; zeros at the episode's start
-    starts = episode.states[::L] if bptt_steps else torch.zeros(1, 2, state_size)
-    return EpisodeReplay(rows, (starts[:, 0], starts[:, 1]), (t % L) * C + t // L)
+    return MemberReplay(rows, (starts[:, :, 0], starts[:, :, 1]), (t % L) * C + t // L)

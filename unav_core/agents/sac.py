@@ -49,16 +49,14 @@ from .nets import (
     sample_actions,
     to_tensors,
 )
-from .optim import FlatAdam, flatten_parameters, optimizer_step
+from .optim import FlatAdam, flatten_parameters, optimizer_step, stack_row_states
 from .population import (
     by_member,
     check_member,
     member_seeds,
     member_slice,
     module_rows,
-    optimizer_rows,
     stack_members,
-    stack_optimizer_states,
 )
 
 
@@ -254,11 +252,11 @@ class SAC:
         self.q_target = copy.deepcopy(self.q)
         self.log_alpha = torch.full((S,), float(np.log(config.initial_alpha)), requires_grad=True)
         lr = config.learning_rate
-        self.actor_opt = FlatAdam(self.actor.parameters(), lr=lr)
-        self.q_opt = FlatAdam(self.q.parameters(), lr=lr)
-        self.alpha_opt = FlatAdam([self.log_alpha], lr=lr)
+        self.actor_opt = FlatAdam(self.actor.parameters(), lr=lr, rows=S)
+        self.q_opt = FlatAdam(self.q.parameters(), lr=lr, rows=2 * S)
+        self.alpha_opt = FlatAdam([self.log_alpha], lr=lr, rows=S)
         # Target critics in one flat buffer laid out as q_opt's, so the soft update is one lerp.
-        self.target_flat = flatten_parameters(list(self.q_target.parameters()))
+        self.target_flat = flatten_parameters(list(self.q_target.parameters()), rows=2 * S)
         self.replay = _Replay(self.shapes, config.buffer_size, members=S)
         self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
@@ -385,9 +383,9 @@ class SAC:
         return {  # the twin critics hold 2 rows per member
             "actor": module_rows(self.actor, m, m + 1), "q": module_rows(self.q, 2 * m, 2 * m + 2),
             "q_target": module_rows(self.q_target, 2 * m, 2 * m + 2),
-            "actor_opt": optimizer_rows(self.actor_opt, m, m + 1),
-            "q_opt": optimizer_rows(self.q_opt, 2 * m, 2 * m + 2),
-            "alpha_opt": optimizer_rows(self.alpha_opt, m, m + 1),
+            "actor_opt": self.actor_opt.rows_state_dict(m, m + 1),
+            "q_opt": self.q_opt.rows_state_dict(2 * m, 2 * m + 2),
+            "alpha_opt": self.alpha_opt.rows_state_dict(m, m + 1),
             "replay": {"pos": self.replay.pos, "size": size, "rows": self.replay.rows[m:m + 1, :size].clone()},
             "log_alpha": self.log_alpha.detach()[m:m + 1].clone(),
             "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
@@ -406,7 +404,7 @@ class SAC:
         """
         if len(states) != self.members:
             raise ValueError(f"got {len(states)} member states for a population of {self.members}")
-        points = {(s["replay"]["pos"], s["replay"]["size"], s["actor_opt"]["steps"]) for s in states}
+        points = {(s["replay"]["pos"], s["replay"]["size"], tuple(s["actor_opt"]["steps"])) for s in states}
         if len(points) > 1:
             raise ValueError(f"members are at different points of training (replay position, size, optimiser "
                              f"steps: {sorted(points)}); train them in separate populations")
@@ -422,7 +420,7 @@ class SAC:
             {k: np.concatenate([s["obs"][k] for s in states]) for k in states[0]["obs"]}
         self.load_state_dict({
             **{k: modules(k) for k in ("actor", "q", "q_target")},
-            **{k: stack_optimizer_states([s[k] for s in states], getattr(self, k))
+            **{k: stack_row_states([s[k] for s in states])
                for k in ("actor_opt", "q_opt", "alpha_opt")},
             "replay": {"pos": replay["pos"], "size": replay["size"], "rows": cat("replay", "rows")},
             "log_alpha": cat("log_alpha"), "generators": [g for s in states for g in s["generators"]],

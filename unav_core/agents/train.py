@@ -157,7 +157,7 @@ class TrainResult:
 
 def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int | Sequence[int]) -> Learner:
     """Build the learner a config describes for ``env``'s spaces and number of envs (a sequence of
-    seeds: a population, :func:`trains_as_population` learners only)."""
+    seeds: a population)."""
     _check_learner_config(config)
     learner = PPO if isinstance(config, PPOConfig) else SAC
     return learner(env.single_observation_space, env.num_envs, config=config, seed=seed)
@@ -166,13 +166,6 @@ def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int 
 def _check_learner_config(config: Any) -> None:
     if not isinstance(config, PPOConfig | SACConfig):
         raise TypeError(f"learner config must be a PPOConfig or SACConfig, got {type(config).__name__}")
-
-
-def trains_as_population(config: LearnerConfig) -> bool:
-    """Whether runs of this learner that differ only by seed can train together (:func:`train_population`):
-    SAC, and PPO under the rollout schedule (Algorithm 1's episode schedule updates each member at its own
-    episodes' ends, so its runs train alone)."""
-    return isinstance(config, SACConfig) or config.schedule == "rollout"
 
 
 @dataclass(frozen=True)
@@ -247,7 +240,7 @@ def train_population(members: Sequence[Member], learner_config: LearnerConfig, *
     members
         The runs, with equal ``TrainConfig`` apart from ``seed`` (distinct) and equal ``num_envs``.
     learner_config
-        One learner config for all; more than one member needs :func:`trains_as_population`.
+        One learner config for all.
     resume, callback
         As in :func:`train`; ``callback(update, metrics)`` gets the members' update count (equal
         within a population) and the learner's metrics (means over the members).
@@ -260,18 +253,14 @@ def train_population(members: Sequence[Member], learner_config: LearnerConfig, *
     Raises
     ------
     ValueError
-        If the members differ in more than their seeds, or several members have a learner that
-        does not train as a population; and as :func:`train`.
+        If the members differ in more than their seeds; and as :func:`train`.
     """
     _check_learner_config(learner_config)
     if not members:
         raise ValueError("train_population needs at least one member")
-    seeds = member_seeds([m.config.seed for m in members])
+    member_seeds([m.config.seed for m in members])  # distinct seeds
     if len({replace(m.config, seed=0) for m in members}) > 1 or len({m.env.num_envs for m in members}) > 1:
         raise ValueError("population members must differ only by seed (TrainConfig and num_envs equal)")
-    if len(seeds) > 1 and not trains_as_population(learner_config):
-        raise ValueError(f"{type(learner_config).__name__} does not train as a population; train its seeds "
-                         "one by one")
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(members[0].config.torch_threads)
     _set_deterministic_algorithms(True)
@@ -339,9 +328,9 @@ class _Run:
         return max(self.config.total_episodes - len(self.log), 0)
 
     @property
-    def start_point(self) -> tuple[int, int] | None:
-        """Where this run's training starts (members starting at one point can train together)."""
-        return None if self.learner_state is None else (self.updates, self.env_steps)
+    def start_point(self) -> int | None:
+        """Where this run's training starts, its update count (members starting at one point can train together)."""
+        return None if self.learner_state is None else self.updates
 
     def begin(self, member: _MemberOf) -> None:
         """After the env's reset: the policy before training is evaluated."""
@@ -353,7 +342,7 @@ class _Run:
         if hasattr(self.env, "set_progress"):
             self.env.set_progress(min(len(self.log) / self.schedule, 1.0))
 
-    def record(self, infos: list[dict[str, np.ndarray]], vector_steps: int, updates: int, member: _MemberOf, *,
+    def record(self, infos: list[dict[str, np.ndarray]], env_steps: int, updates: int, member: _MemberOf, *,
                policy_lag: float = float("nan")) -> None:
         """One iteration: its finished episodes (with the ``policy_lag`` of the update that learned from
         them), counters, due evaluation, snapshots and checkpoint."""
@@ -362,7 +351,7 @@ class _Run:
             info = first_episodes(info, self.remaining)
             self.log.add(info, update=self.updates, env_step=self.env_steps, sampler=getattr(self.env, "sampler", None),
                          policy_lag=policy_lag)
-        self.env_steps += vector_steps * self.env.num_envs
+        self.env_steps += env_steps
         self.updates += updates
         done = self.finished
         if self.evals.after_iteration(member, episodes=len(self.log), env_steps=self.env_steps,
@@ -420,11 +409,11 @@ def _train_together(runs: list[_Run], learner_config: LearnerConfig,
             kept = [str(r.ckpt) for r in runs if r.ckpt is not None and r.ckpt.exists()]
             raise TrainingDivergedError(f"update {runs[0].updates + 1}: {err}; " + (
                 f"the last good checkpoint is {', '.join(kept)}" if kept else "no checkpoint was written yet")) from err
-        updates, steps = int(metrics.pop("updates", 1)), _collected_steps(learner)
+        updates, steps = int(metrics.pop("updates", 1)), _collected_env_steps(learner)
         lag = metrics.pop("policy_lag", float("nan"))  # NaN: an off-policy learner (SAC's replay buffer)
         for m, run in enumerate(runs):
             mine = infos if len(runs) == 1 else _member_episodes(infos, runs, m)
-            run.record(mine, steps, updates, _MemberOf(learner, m, len(runs)), policy_lag=lag)
+            run.record(mine, steps[m], updates, _MemberOf(learner, m, len(runs)), policy_lag=lag)
         bar.update(sum(len(r.log) for r in runs) - before)
         bar.set_postfix(success=f"{np.mean([r.log.recent_success() for r in runs]):.2f}")
         if callback is not None:
@@ -489,17 +478,20 @@ def first_episodes(info: dict[str, np.ndarray], k: int) -> dict[str, np.ndarray]
     return info if done.sum() <= k else info | {"done": done & (np.cumsum(done) <= k)}
 
 
-def _budget_limit(learner: Learner, runs: list[_Run]) -> dict[str, int]:
-    """Keyword of ``learner.update`` that keeps a solo episode-schedule learner to its budget: no
-    update on an episode past the last one it trains (several can end in the last vector step)."""
-    if len(runs) == 1 and isinstance(learner, PPO) and learner.config.schedule == "episode":
-        return {"max_episodes": runs[0].remaining}
+def _budget_limit(learner: Learner, runs: list[_Run]) -> dict[str, list[int]]:
+    """Keyword of ``learner.update`` that keeps an episode-schedule learner's members to their budgets: no
+    update on an episode past the last one a member trains (a member with several rows can end several
+    in its last round)."""
+    if isinstance(learner, PPO) and learner.config.schedule == "episode":
+        return {"max_episodes": [r.remaining for r in runs]}
     return {}
 
 
-def _collected_steps(learner: Learner) -> int:
-    """Vector steps the learner's last ``collect`` took (PPO's episode schedule: until an episode ended)."""
-    return learner.collected_steps if isinstance(learner, PPO) else learner.config.rollout_steps
+def _collected_env_steps(learner: Learner) -> list[int]:
+    """Env steps of each member's rows in the learner's last ``collect``."""
+    if isinstance(learner, PPO):
+        return learner.collected_env_steps
+    return [learner.config.rollout_steps * learner.num_envs // learner.members] * learner.members
 
 
 def _set_deterministic_algorithms(mode: bool) -> None:

@@ -88,10 +88,30 @@ class MultiWorldVectorEnv(VectorEnv):
         return _cat([r[0] for r in results]), {"action_mask": self.action_masks()}
 
     def step(self, actions):
+        return self.step_rows(actions, None)
+
+    def step_rows(self, actions, active: np.ndarray | None):
+        """:meth:`step` of the parts whose vehicles are ``active`` (bool ``(Σ N_i,)``, one value per part;
+        ``None``: all). The others are not stepped at all (vehicles, traffic clock, sampler and RNG stay
+        as they are): their rows come back with zero observations and rewards, no episode ending.
+
+        Raises
+        ------
+        ValueError
+            If ``actions`` has the wrong shape, or ``active`` differs within a part.
+        """
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
-        parts = [env.step(actions[a:b]) for env, a, b in zip(self.envs, self.bounds[:-1], self.bounds[1:])]
+        spans = list(zip(self.bounds[:-1], self.bounds[1:]))
+        if active is None:
+            stepping = [True] * len(self.envs)
+        else:
+            stepping = [bool(active[a]) for a, _ in spans]
+            if any(bool(active[a:b].any()) != bool(active[a:b].all()) for a, b in spans):
+                raise ValueError("step_rows: a part's vehicles step together; give one active value per part")
+        parts = [env.step(actions[a:b]) if on else self._waiting(env)
+                 for env, (a, b), on in zip(self.envs, spans, stepping)]
         obs = _cat([p[0] for p in parts])
         reward, terminated, truncated = (np.concatenate([p[k] for p in parts]) for k in (1, 2, 3))
         info: dict[str, Any] = {"action_mask": np.concatenate([p[4]["action_mask"] for p in parts])}
@@ -101,6 +121,13 @@ class MultiWorldVectorEnv(VectorEnv):
                                       for p in parts])
             info["_final_obs"] = terminated | truncated
         return obs, reward, terminated, truncated, info
+
+    def _waiting(self, env: NavVectorEnv) -> tuple:
+        """What a part that is not stepped contributes to :meth:`step_rows`."""
+        n, no = env.num_envs, np.zeros(env.num_envs, dtype=bool)
+        obs = {k: np.zeros((n, *space.shape), dtype=space.dtype)
+               for k, space in self.single_observation_space.spaces.items()}
+        return obs, np.zeros(n), no, no, {"action_mask": env.action_masks()}
 
     def _episode(self, i: int, info: dict[str, Any]) -> dict[str, np.ndarray]:
         n = self.sizes[i]

@@ -184,10 +184,11 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "One PPO update per 64 envs × 32 steps = 2,048-transition rollout (about 250 updates in 10,000 "
         "episodes), 4 epochs of 4 minibatches.",
         "Vectorised rollouts are CleanRL's standard form and what makes 10,000 episodes fit the 2-core "
-        "budget. ppo.schedule='episode' updates once per finished episode on its transitions, minibatches "
-        "of ppo.episode_minibatch = 64 transitions; vectorised, the N envs step together and each episode "
-        "that ends gets its update before the next step, so updates and gradient steps per episode equal "
-        "Algorithm 1's (only the policy lag of episodes in flight differs, agents/ppo.py); "
+        "budget. ppo.schedule='episode' is Algorithm 1 exactly: one env per run, one update per finished "
+        "episode on its transitions, minibatches of ppo.episode_minibatch = 64 transitions, policy lag 0 "
+        "(recorded per episode in the log); a run's seeds train as an episode-synchronous population (each "
+        "member drives its own episode, then one update batched over the members learns each member's own, "
+        "agents/ppo.py); "
         f"{_SWITCHED_ON}.",
         {"ppo.schedule": "episode"}, config_keys=("ppo.schedule",), one_switch=True),
     Deviation(

@@ -10,8 +10,7 @@ reward and learner; nothing is written to the cache), and predicts a run's time 
     run seconds = (episodes × steps per episode + extra env steps) × seconds per env step.
 
 * **Units of work, as the grid cuts them.** The grid trains runs that differ only by seed as one
-  population where their learner trains as one
-  (:func:`~unav_core.agents.train.trains_as_population`), at most the profile's seeds together,
+  population, at most the profile's seeds together,
   every other run alone: :func:`~unav_core.study.executors.units_of` with the study's rule
   (``run_spec.populations``: :func:`~unav_core.study.runs.population_key`). The estimate cuts
   each group's runs still to do with the same call, and a group's probe trains one of its units:

@@ -51,6 +51,7 @@ import numpy as np
 import pandas as pd
 
 from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
+from ..agents.ppo_config import PPOConfig
 from ..agents.train import (
     Member,
     TrainConfig,
@@ -58,10 +59,10 @@ from ..agents.train import (
     load_snapshot,
     train,
     train_population,
-    trains_as_population,
 )
 from ..agents.train_evals import Evaluations, yardstick_tasks
 from ..cache import cache_dir
+from ..config import Profile
 from ..env import NavVectorEnv, NavWorld
 from ..env.multi import MultiWorldVectorEnv
 from ..tasks.curriculum import CurriculumSampler, UniformSampler
@@ -217,10 +218,18 @@ def validation_tasks(tasks: TaskSet, per_scenario: int) -> np.ndarray:
     return np.concatenate([tasks.indices(split="train", scenario=sc.key)[:per_scenario] for sc in SCENARIOS])
 
 
+def envs_per_run(profile: Profile, configs: RunConfigs) -> int:
+    """Vehicles a run drives at once: the profile's ``num_envs``, or under PPO's episode schedule
+    Algorithm 1's one (one per world of a leave-one-city-out run; its seeds train as one
+    episode-synchronous population, :mod:`unav_core.agents.ppo`)."""
+    learner = configs.learner
+    return 1 if isinstance(learner, PPOConfig) and learner.schedule == "episode" else profile.num_envs
+
+
 def training_env(spec: RunSpec, configs: RunConfigs) -> NavVectorEnv | MultiWorldVectorEnv:
     """The env a run trains in (see the module docstring for what each kind trains on)."""
     study = get_study(spec.profile)
-    n = study.profile.num_envs
+    n = envs_per_run(study.profile, configs)
     if spec.kind == "loco":
         others = [c for c in study.cities if c != spec.city]
         if not others:
@@ -426,10 +435,9 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
 def population_key(spec: RunSpec) -> tuple[RunSpec, TrainConfig] | None:
     """Runs with the same key train as one population (:func:`run_population`): one kind that trains
     and evaluates, method, city, scenarios, profile and overrides, the same training settings but the
-    seed (e.g. the budget curve's snapshots are kept by some seeds only), with a learner that trains
-    as a population (:func:`~unav_core.agents.train.trains_as_population`); ``None``: the run trains alone."""
+    seed (e.g. the budget curve's snapshots are kept by some seeds only); ``None``: the run trains alone."""
     configs = run_configs(spec)
-    if spec.kind not in ("train_eval", "loco", "spatial") or not trains_as_population(configs.learner):
+    if spec.kind not in ("train_eval", "loco", "spatial"):
         return None
     return replace(spec, seed=0), replace(configs.train, seed=0)
 
