@@ -107,15 +107,15 @@ PROFILES: dict[str, Profile] = {
                      budget_episodes=600, budget_checkpoints=(200, 600)),
     # quick: the paper's networks, hyperparameters and training budget (10,000 episodes per run) on the
     # 3 cities with data x 3 seeds, at the breadth that fits 2 hours on 2 cores (register entry
-    # `quick_breadth`). Floors kept: Tables 5-7 for every method; closed-loop SUMO (it trains nothing);
-    # the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000 episodes). Moved to
-    # the `paper` profile, floors dropped from the lowest up with their estimate on a 2-core AMD EPYC
-    # (`unav estimate`, probes of 200 episodes): leave-one-city-out and spatial hold-out (about 19 min
-    # per held-out city on 2 workers), Table 8's ablations and the one-switch study on Baghdad (about 46
-    # and 45 min), the mechanism ladders (about 350 min). Every table states its n.
+    # `quick_breadth`). Floors kept: Tables 5-7 for every method; the one-switch study on Baghdad; closed-loop
+    # SUMO (it trains nothing); the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000
+    # episodes). Moved to the `paper` profile, floors dropped from the lowest up with their estimate on a 2-core
+    # AMD EPYC (`unav estimate`, probes of 300 episodes, Algorithm 1's schedule for the as-written model):
+    # leave-one-city-out and spatial hold-out (about 21 min per held-out city on 2 workers), Table 8's
+    # ablations on Baghdad (about 65 min), the mechanism ladders. Every table states its n.
     "quick": Profile("quick", seeds=(0, 1, 2), sumo_seconds=1800.0, n_eval_tasks=100, closed_loop_tasks=5,
                      budget_seeds=3, budget_episodes=10_000, budget_checkpoints=(1000, 3000, 10_000),
-                     table8_cities=(), generalization_cities=(), ladders=("budget",), one_switch=False),
+                     table8_cities=(), generalization_cities=(), ladders=("budget",)),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),

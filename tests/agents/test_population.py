@@ -200,8 +200,6 @@ def test_ppo_population_policy_acts_as_its_member_and_bad_populations_are_refuse
         population.policy(member=2)
     with pytest.raises(ValueError, match="multiple of the population size"):
         PPO(space, 9, config=PPO_CONFIGS["lstm"], seed=SEEDS)
-    with pytest.raises(ValueError, match="episode schedule trains one learner"):
-        PPO(space, 2 * PER_MEMBER, config=PPOConfig(schedule="episode"), seed=SEEDS)
-    with pytest.raises(ValueError, match="different points of training"):
-        stale = solo.state_dict() | {"optimizer": solo.optimizer.state_dict() | {"steps": 3}}
-        population.load_member_state_dicts([population.member_state_dict(0), stale])
+    later = solo.state_dict() | {"optimizer": solo.optimizer.state_dict() | {"steps": [3]}}
+    population.load_member_state_dicts([population.member_state_dict(0), later])
+    assert population.optimizer.row_steps == [0, 3]  # each member's Adam keeps its own step count

@@ -11,15 +11,22 @@ from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import TrainConfig, TrainingDivergedError, load_checkpoint, train
 from unav_core.env import NavVectorEnv
+from unav_core.env.multi import MultiWorldVectorEnv
 from unav_core.study.evaluate import run_episodes
 from unav_core.study.run_health import run_health
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
 
 
-def _env(world, n=16, *, curriculum=False):
+def _env(world, n=16, *, curriculum=False, one_per_world=False):
+    """``n`` vehicles in one world, or (``one_per_world``: Algorithm 1's schedule) one in each of ``n``."""
     idx = world.tasks.indices(split="train")
-    sampler = CurriculumSampler(world.tasks, idx) if curriculum else UniformSampler(idx)
-    return NavVectorEnv(n, world=world, sampler=sampler)
+
+    def sampler():
+        return CurriculumSampler(world.tasks, idx) if curriculum else UniformSampler(idx)
+
+    if one_per_world and n > 1:
+        return MultiWorldVectorEnv([NavVectorEnv(1, world=world, sampler=sampler()) for _ in range(n)])
+    return NavVectorEnv(n, world=world, sampler=sampler())
 
 
 class RandomPolicy:
@@ -80,7 +87,8 @@ def test_same_seed_same_run_other_seed_other_run(nav_world):
                                      SACConfig(learning_starts=256, gradient_steps=1)],
                          ids=["rollout", "episode", "sac"])
 def test_a_budget_of_n_episodes_trains_and_records_exactly_n(nav_world, learner):
-    result = train(_env(nav_world, n=16), learner, config=TrainConfig(total_episodes=37, seed=1))
+    alone = isinstance(learner, PPOConfig) and learner.schedule == "episode"
+    result = train(_env(nav_world, n=16, one_per_world=alone), learner, config=TrainConfig(total_episodes=37, seed=1))
     assert len(result.log) == 37 and result.log["episode"].tolist() == list(range(37))
     if isinstance(learner, PPOConfig) and learner.schedule == "episode":
         assert result.updates == 37  # one update per trained episode, none past the budget
@@ -88,10 +96,11 @@ def test_a_budget_of_n_episodes_trains_and_records_exactly_n(nav_world, learner)
 
 @pytest.mark.parametrize(("learner", "n_envs", "lagged"), [
     (PPOConfig(schedule="episode", episode_minibatch=64), 1, False),  # Algorithm 1: one env, one policy per episode
-    (PPOConfig(schedule="episode", episode_minibatch=64), 8, True),  # vectorised: others' updates land in flight
+    (PPOConfig(schedule="episode", episode_minibatch=64), 8, True),  # 8 rows: a row's episode waits for 7 updates
     (PPOConfig(), 8, False)], ids=["episode-1-env", "episode-8-envs", "rollout"])
 def test_the_run_records_its_policy_lag(nav_world, learner, n_envs, lagged):
-    result = train(_env(nav_world, n=n_envs), learner, config=TrainConfig(total_episodes=24, seed=2))
+    env = _env(nav_world, n=n_envs, one_per_world=learner.schedule == "episode")
+    result = train(env, learner, config=TrainConfig(total_episodes=24, seed=2))
     lag = result.log["policy_lag"].to_numpy()
     assert np.isfinite(lag).all()
     assert (lag.mean() > 1.0) if lagged else (lag == 0).all()
@@ -144,9 +153,8 @@ def random_success(nav_world) -> float:
     ("curriculum_lstm_ppo", PPOConfig(), True, 2000, 0.35, 64),
     ("ppo", PPOConfig(use_lstm=False), False, 2000, 0.35, 64),
     ("sac", SACConfig(), False, 1500, 0.35, 64),
-    # Algorithm 1's schedule: one update per episode, so fewer episodes (about 40 s: slow). At 600 episodes
-    # seeds 0–2 reached 0.02–0.51 held-out success (one of three above 0.35), at 1,500 all three 0.72–0.82.
-    pytest.param("algorithm_1_schedule", PPOConfig(schedule="episode"), True, 1500, 0.35, 16, marks=pytest.mark.slow),
+    # Algorithm 1: one env, one update per episode, so fewer episodes (slow).
+    pytest.param("algorithm_1_schedule", PPOConfig(schedule="episode"), True, 1500, 0.35, 1, marks=pytest.mark.slow),
 ])
 def test_learners_beat_a_random_policy(nav_world, random_success, name, learner, curriculum, episodes, threshold,
                                        n_envs):

@@ -82,7 +82,7 @@ def test_members_equal_their_seeds_trained_alone_and_a_killed_population_resumes
 
 def test_bad_populations_are_clear_errors(nav_world, tmp_path):
     members = [_member(nav_world, s, tmp_path) for s in SEEDS[:2]]
-    with pytest.raises(ValueError, match="does not train as a population"):
+    with pytest.raises(ValueError, match="one vehicle per world"):  # Algorithm 1's schedule: one env per member
         train_population(members, PPOConfig(schedule="episode"))
     with pytest.raises(ValueError, match="seeds must differ"):
         train_population([members[0], members[0]], LEARNER)

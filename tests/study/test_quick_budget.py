@@ -41,14 +41,16 @@ def test_every_learned_run_the_quick_study_plans_trains_the_papers_10000_episode
         assert train.total_episodes == PAPER_EPISODES, (spec, train.total_episodes)
 
 
-def test_the_quick_breadth_keeps_the_first_floor_and_moves_the_rest_to_the_paper_profile():
+def test_the_quick_breadth_keeps_tables_5_to_7_and_the_one_switch_study_and_moves_the_rest_to_the_paper_profile():
     study = _study()
     grid = study_specs(study)
     for method in ("proposed", "proposed_engineered", "ppo", "ppo_lstm", "sac"):  # Tables 5-7: 3 cities x 3 seeds
         assert {(s.city, s.seed) for s in grid if s.method == method} == {
             (c, sd) for c in study.cities for sd in (0, 1, 2)}, method
     assert not [s for s in grid if s.method in ("no_lstm", "no_curriculum", "distance_only", "no_shaping")]
-    assert generalization_specs(study) == [] and deviation_specs(study) == []
+    assert generalization_specs(study) == []
+    switches = deviation_specs(study)  # the engineered model and its 6 switches x 3 seeds, on Baghdad
+    assert len(switches) == 7 * 3 and {s.city for s in switches} == {"baghdad"}
     assert [key for key in LADDERS if ladder_runs(study, key)] == ["budget"]  # snapshots of the main runs
 
 

@@ -344,16 +344,17 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "Training configuration: 'Training Episodes: 10,000' for every model; Table 8's ablations; "
         "leave-one-city-out generalization; no number of seeds.",
         "The quick profile (`make reproduce`'s default) trains every learned run the paper's 10,000 episodes, "
-        "on the 3 cities with data x 3 seeds: Tables 5-7 for every method, closed-loop SUMO, and the budget "
-        "curve from the main runs' own snapshots (1,000 / 3,000 / 10,000). It does not train Table 8's four "
-        "ablations, the one-switch study, the leave-one-city-out and spatial hold-outs, or the mechanism "
-        "ladders but the budget curve; the paper profile trains all of them on every city x 5 seeds (its "
-        "budget curve to 100,000 episodes). Every table states its n.",
-        "Two hours on 2 cores at 10,000 episodes per run: `unav estimate` (2-core AMD EPYC, probes of 200 "
-        "episodes) puts Tables 5-7 at about 99 min of training and evaluation on 2 workers; Table 8's "
-        "ablations on Baghdad would add about 46 min, the one-switch study about 45, the hold-outs about "
-        "19 per held-out city and the ladders about 350. The as-written model costs 0.048 s per training "
-        "episode (the engineered 0.009): floors are dropped from the lowest up, never episodes.",
+        "on the 3 cities with data x 3 seeds: Tables 5-7 for every method, the one-switch study on Baghdad, "
+        "closed-loop SUMO, and the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000). It "
+        "does not train Table 8's four ablations, the leave-one-city-out and spatial hold-outs, or the "
+        "mechanism ladders but the budget curve; the paper profile trains all of them on every city x 5 seeds "
+        "(its budget curve to 100,000 episodes). Every table states its n.",
+        "Two hours on 2 cores at 10,000 episodes per run: `unav estimate` (2-core AMD EPYC, probes of 300 "
+        "episodes) puts Tables 5-7 at about 76 min of training and evaluation on 2 workers and the one-switch "
+        "study at about 15; Table 8's ablations on Baghdad would add about 65 min and the hold-outs about 21 "
+        "per held-out city. The as-written model, trained as Algorithm 1 (one env per run, policy lag 0), "
+        "costs 0.86-1.29 ms per env step (the engineered model 0.09-0.15): floors are dropped from the "
+        "lowest up, never episodes.",
         not_restorable="the breadth is the profile's (`Profile.table8_cities`, `generalization_cities`, `ladders`, "
                        "`one_switch`), not a run's override: `make reproduce PROFILE=paper` trains all of it"),
     Deviation(
