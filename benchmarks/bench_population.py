@@ -7,9 +7,9 @@ once as one population of S members (each member with the same envs as a solo ru
 and the learner built as ``train_population`` does), on one world and one thread, and reports the
 aggregate env-steps/s (rollouts + updates, after SAC's replay warm-up and one warm-up round), the
 ratio population ÷ solo and the issue's target for it (≥ 1.4× at the engineered minibatch, ≥ 1.7×
-at 64-transition minibatches, which SAC's minibatches of 64 transitions are too). A configuration
-whose learner does not train as a population (``trains_as_population``) is reported as skipped,
-with that reason. Both rates of a configuration are measured in the same run; the machine's load
+at 64-transition minibatches, which SAC's minibatches of 64 transitions are too). Algorithm 1's
+episode schedule has its own measurement (``bench_algorithm1.py``). Both rates of a configuration are
+measured in the same run; the machine's load
 average is recorded because other work on the machine disturbs absolute rates more than ratios.
 This script owns the population figures: its world (Erbil within 800 m, the smoke profile's tasks),
 sizes and configurations are the measurement. Results go to ``benchmarks/results/bench_population.json``
@@ -40,7 +40,7 @@ from machine import describe, machine, results_path, write_results
 
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
-from unav_core.agents.train import LearnerConfig, make_learner, trains_as_population
+from unav_core.agents.train import LearnerConfig, make_learner
 from unav_core.env import NavVectorEnv
 from unav_core.env.multi import MultiWorldVectorEnv
 from unav_core.tasks.curriculum import UniformSampler
@@ -96,10 +96,7 @@ def steps_per_second(world, seeds: Sequence[int], n_per_member: int, config: Lea
 def bench_config(world, config: LearnerConfig, target: float, *, members: int, num_envs: int,
                  env_steps: int) -> dict[str, Any]:
     """One configuration: ``members`` solo learners one after another against one population of as many
-    members (aggregate env-steps/s, ratio, target), or why it was skipped."""
-    if members > 1 and not trains_as_population(config):
-        return {"skipped": f"{type(config).__name__} does not train as a population (trains_as_population is "
-                           "False)", "target": target}
+    members (aggregate env-steps/s, ratio, target)."""
     seeds = tuple(range(members))
     solo_runs = [steps_per_second(world, (s,), num_envs, config, env_steps) for s in seeds]
     solo = len(seeds) / sum(1.0 / rate for rate, _ in solo_runs)  # one after another: aggregate steps / total time
@@ -124,10 +121,9 @@ def bench_populations(world, names: Sequence[str] = tuple(CONFIGS), *, members: 
             config, target = CONFIGS[name]
             out[name] = r = bench_config(world, config, target, members=members, num_envs=num_envs,
                                          env_steps=env_steps)
-            print(f"population {name:34s} " + (f"skipped: {r['skipped']}" if "skipped" in r else
-                  f"solo {r['solo_env_steps_per_s']:8.0f} env-steps/s, {members} members "
+            print(f"population {name:34s} solo {r['solo_env_steps_per_s']:8.0f} env-steps/s, {members} members "
                   f"{r['population_env_steps_per_s']:8.0f}: {r['ratio']:.2f}x (target {target}x), "
-                  f"load {os.getloadavg()[0]:.1f}"), flush=True)
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)
     finally:
         torch.set_num_threads(before)
     return out

@@ -53,3 +53,24 @@ def test_rejects_bad_actions_and_trains_and_resumes(small_worlds, tmp_path):
     again = train(_env(small_worlds), PPOConfig(rollout_steps=16), config=cfg, out_dir=tmp_path, resume=True)
     assert len(full.log) == len(part.log) == len(again.log)
     np.testing.assert_array_equal(full.log["return"].to_numpy(), part.log["return"].to_numpy())
+
+
+def test_a_waiting_part_is_not_stepped_and_parts_wait_whole(small_worlds):
+    """``step_rows``: the stepped part moves as it would under ``step``; the waiting one is untouched (its
+    vehicles, clock and RNG), comes back with zero rows and no episode ending, and resumes where it was."""
+    env, same = _env(small_worlds, n=1), _env(small_worlds, n=1)
+    obs, _ = env.reset(seed=5)
+    same.reset(seed=5)
+    waiting = env.envs[1].state_dict()["core"]
+    rng_before = waiting["rng"].bit_generator.state
+    actions = np.array([int(np.flatnonzero(m)[0]) for m in obs["action_mask"]])
+    o, r, term, trunc, _ = env.step_rows(actions, np.array([True, False]))
+    o_ref, r_ref, *_ = same.step(actions)
+    assert r[0] == r_ref[0] and (o["roads"][0] == o_ref["roads"][0]).all()
+    assert r[1] == 0.0 and not term[1] and not trunc[1] and not o["roads"][1].any()
+    after = env.envs[1].state_dict()["core"]
+    assert after["vehicles"].keys() == waiting["vehicles"].keys()
+    assert all(np.array_equal(after["vehicles"][k], waiting["vehicles"][k]) for k in waiting["vehicles"])
+    assert after["rng"].bit_generator.state == rng_before
+    with pytest.raises(ValueError, match="a part's vehicles step together"):
+        _env(small_worlds, n=2).step_rows(np.zeros(4, dtype=int), np.array([True, False, True, True]))

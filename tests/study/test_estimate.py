@@ -10,7 +10,6 @@ import pytest
 from hand_notebooks import write_notebook
 
 import unav_core.study.estimate as estimate
-from unav_core.agents.train import trains_as_population
 from unav_core.study.estimate import (
     GROUP_COLUMNS,
     Probe,
@@ -109,7 +108,7 @@ def test_the_schedule_is_over_the_grids_units_a_population_one_unit(tiny, monkey
     monkeypatch.setattr(estimate, "probe_units", fake_probes)
     sac = [_spec("train_eval", "sac", s) for s in (2, 3)]  # seeds no other test trains: still to do
     budget = [_spec("budget", m, 9) for m in ("ppo", "proposed")]
-    assert run_configs(sac[0]).train.total_episodes == 40 and trains_as_population(run_configs(sac[0]).learner)
+    assert run_configs(sac[0]).train.total_episodes == 40
     est = estimate_training(sac + budget, workers=2, cores=2, probe_episodes=10, progress=False)
     assert probed == [(("sac", 2), ("sac", 3)), (("ppo", 9),), (("proposed", 9),)]  # one probe per unit size
     g = est.groups.set_index(["kind", "method"])
@@ -134,12 +133,11 @@ def test_a_population_group_is_probed_as_a_population_and_a_solo_group_alone(tin
     ppo = [_spec("train_eval", "ppo", s) for s in (5, 6)]
     est = estimate_training([*sac, _spec("budget", "ppo", 5), *ppo], workers=1, cores=1, probe_episodes=10,
                             progress=False)
-    ppo_together = trains_as_population(run_configs(ppo[0]).learner)  # PPO's seeds join a population once it can
-    assert calls == [(4, 5), (6,), (5,), (5, 6) if ppo_together else (5,)]
+    assert calls == [(4, 5), (6,), (5,), (5, 6)]  # a learner's seeds train as one population
     g = est.groups.set_index(["kind", "method"])
     assert g.loc[("train_eval", "sac"), ["units", "members"]].tolist() == [2, 2]
     assert g.loc[("budget", "ppo"), ["units", "members"]].tolist() == [1, 1]  # budget runs always train alone
-    assert g.loc[("train_eval", "ppo"), ["units", "members"]].tolist() == ([1, 2] if ppo_together else [2, 1])
+    assert g.loc[("train_eval", "ppo"), ["units", "members"]].tolist() == [1, 2]
     assert (g["s_per_env_step"] > 0).all() and (g["steps_per_episode"] >= 1).all()
     assert (g["s_per_eval_episode"] > 0).all()
 

@@ -135,7 +135,10 @@ def test_sac_seeds_train_as_one_population_and_each_stays_its_own_run(tiny, tmp_
     overrides = {"sac.learning_starts": 64, "sac.batch_size": 16}  # gradient steps within the tiny runs
     specs = [RunSpec("train_eval", "sac", "erbil", s, ("congestion",), "tiny", overrides) for s in tiny.profile.seeds]
     assert runs.population_key(specs[0]) == runs.population_key(specs[1]) is not None
-    assert runs.population_key(replace(specs[0], method="proposed", overrides={})) is None  # Algorithm 1: alone
+    proposed = replace(specs[0], method="proposed", overrides={})  # Algorithm 1: an episode-synchronous population
+    assert runs.population_key(proposed) == runs.population_key(replace(proposed, seed=1)) is not None
+    assert runs.envs_per_run(tiny.profile, runs.run_configs(proposed)) == 1  # one env per run, as Algorithm 1
+    assert runs.envs_per_run(tiny.profile, runs.run_configs(specs[0])) == tiny.profile.num_envs
     assert runs.population_key(replace(specs[0], method="ppo", overrides={})) is not None  # PPO's rollout schedule
     on_budget_city = [replace(s, city=runs.budget_city(tiny)) for s in specs]  # seed 0 keeps the budget snapshots
     assert runs.run_configs(on_budget_city[0]).train.snapshot_episodes != \
