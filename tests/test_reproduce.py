@@ -200,6 +200,8 @@ def test_time_to_go_sums_the_last_timings_and_falls_back_on_each_notebooks_estim
     assert estimate_pace({"01_a.ipynb": 61.0}, estimated) == 1.0  # nothing that trains finished yet
     assert eta_seconds(["04_d.ipynb", "05_e.ipynb"], last, estimated, pace=1.5) == 450.0
     assert eta_seconds(["03_c.ipynb"], last, None) is None
+    # the last run trained nothing in 02 (its runs were cached) but this one must: its estimate counts
+    assert eta_seconds(["02_b.ipynb"], last, {"02_b.ipynb": 2000.0}) == 2000.0
 
 
 def test_notebooks_get_only_declared_parameters_over_an_encrypted_kernel(tmp_path, monkeypatch, capfd, caplog):

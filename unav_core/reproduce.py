@@ -68,16 +68,18 @@ def eta_seconds(remaining: list[str], last_timings: dict[str, float], estimated_
                 pace: float = 1.0) -> float | None:
     """Seconds still to go for the ``remaining`` notebooks.
 
-    Each remaining notebook counts its time in the last recorded run (``last_timings``, by name);
-    one without counts its training estimate (``estimated_s``, by name: the estimate's
-    per-notebook makespans; 0 for a notebook that trains nothing) times ``pace``, the measured ÷
-    estimated time of the training notebooks this run has finished (:func:`estimate_pace`). ``None`` when
-    a notebook has no recorded time and there is no estimate. The estimate counts training only,
-    so on a first run the time to go is a lower bound.
+    Each remaining notebook counts its time in the last recorded run (``last_timings``, by name), or
+    its training estimate (``estimated_s``, by name: the estimate's per-notebook makespans of the
+    training still to do; 0 for a notebook that trains nothing) times ``pace``, the measured ÷
+    estimated time of the training notebooks this run has finished (:func:`estimate_pace`), where
+    that is longer (the last run may have found its runs cached, or trained fewer of them) or no time
+    is recorded. ``None`` when a notebook has no recorded time and there is no estimate. The
+    estimate counts training only, so on a first run the time to go is a lower bound.
     """
     if estimated_s is None and any(b not in last_timings for b in remaining):
         return None
-    return sum(last_timings[b] if b in last_timings else pace * estimated_s.get(b, 0.0) for b in remaining)
+    estimated_s = estimated_s or {}
+    return sum(max(last_timings.get(b, 0.0), pace * estimated_s.get(b, 0.0)) for b in remaining)
 
 
 def estimate_pace(measured_s: dict[str, float], estimated_s: dict[str, float]) -> float:
