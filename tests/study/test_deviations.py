@@ -119,8 +119,8 @@ def test_the_rendered_register_has_one_row_per_entry_and_the_effects(tmp_path):
 
 
 def test_deviation_specs_flip_one_switch_at_a_time():
-    assert deviation_specs(Study(QUICK, ("erbil", "baghdad"), {})) == []  # quick moves it to the paper profile
-    study = Study(replace(QUICK, one_switch=True), ("erbil", "baghdad"), {})
+    assert deviation_specs(Study(replace(QUICK, one_switch=False), ("erbil", "baghdad"), {})) == []  # switched off
+    study = Study(QUICK, ("erbil", "baghdad"), {})  # the quick profile trains it
     specs = deviation_specs(study, seeds=(0, 1, 2))
     assert len(specs) == 3 * (1 + len(one_switch_deviations()))
     assert deviation_specs(study) == specs  # by default the profile's first 3 seeds, as notebook 7 runs it

@@ -20,9 +20,9 @@ AS_WRITTEN_STATE = EnvConfig(local_map="ego_graph", observe_position=True)
                          ids=["engineered", "as_written"])
 def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(sumo_crop, tmp_path, env_cfg, schedule):
     """The learned-policy path: a train.py checkpoint (one short update) of a learner trained on 4
-    envs, loaded into a learner of one env, copied per episode, its LSTM fed r_{t-1} by the closed
-    loop; as written (local map, position, Algorithm 1's store of episodes in flight) the ego builds
-    the same observation from the live simulation."""
+    envs (Algorithm 1's schedule: one), loaded into a learner of one env, copied per episode, its LSTM
+    fed r_{t-1} by the closed loop; as written (local map, position, Algorithm 1's schedule) the ego
+    builds the same observation from the live simulation."""
     from unav_core.agents.ppo import PPOConfig
     from unav_core.agents.train import TrainConfig, train
     from unav_core.env import NavVectorEnv
@@ -30,7 +30,9 @@ def test_a_checkpointed_ppo_lstm_policy_drives_in_closed_loop(sumo_crop, tmp_pat
 
     world = world_of(sumo_crop)
     cfg = PPOConfig(use_lstm=True, schedule=schedule, bptt_steps=0 if schedule == "episode" else 8)
-    train(NavVectorEnv(4, world=world, config=env_cfg), cfg, config=TrainConfig(total_episodes=4), out_dir=tmp_path)
+    n_envs = 1 if schedule == "episode" else 4
+    train(NavVectorEnv(n_envs, world=world, config=env_cfg), cfg, config=TrainConfig(total_episodes=4),
+          out_dir=tmp_path)
     tasks = world.tasks.indices(split="eval")[:2]
     policy = CheckpointPolicy(tmp_path / "checkpoint.pt", cfg, env_config=env_cfg, seed=0)
     df = evaluate_closed_loop(world, policy, tasks, seed=0, env_config=env_cfg)
