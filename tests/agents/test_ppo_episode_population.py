@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from one_vehicle_envs import one_vehicle_worlds
 
 from unav_core.agents.ppo import PPO, PPOConfig
 from unav_core.agents.train import Member, TrainConfig, train, train_population
@@ -15,6 +16,8 @@ CONFIG = PPOConfig(schedule="episode", bptt_steps=0)
 
 
 def _env(world, n=1):
+    if n == 1:
+        return one_vehicle_worlds(world, curriculum=True)
     return NavVectorEnv(n, world=world, sampler=CurriculumSampler(world.tasks, world.tasks.indices(split="train")))
 
 
@@ -37,9 +40,8 @@ def test_a_member_is_the_solo_one_env_run_of_its_seed(nav_world):
 
 
 def test_first_update_equals_the_solo_learners(nav_world):
-    from unav_core.env.multi import MultiWorldVectorEnv
     seeds = (0, 1)
-    env = MultiWorldVectorEnv([_env(nav_world) for _ in seeds])
+    env = one_vehicle_worlds(nav_world, len(seeds), curriculum=True)
     pop = PPO(env.single_observation_space, 2, config=CONFIG, seed=seeds)
     pop.start(env.reset(seed=list(seeds))[0])
     pop.collect(env)

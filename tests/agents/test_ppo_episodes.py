@@ -7,19 +7,15 @@ import math
 import numpy as np
 import pytest
 import torch
+from one_vehicle_envs import one_vehicle_worlds
 
 from unav_core.agents.ppo import PPO, PPOConfig, episode_gae, gae
 from unav_core.agents.ppo_episodes import Episode, EpisodeStore, member_replay, observation, unpack
 from unav_core.agents.train import TrainConfig, train
-from unav_core.env import NavVectorEnv
-from unav_core.env.multi import MultiWorldVectorEnv
-from unav_core.tasks.curriculum import UniformSampler
 
 
 def _env(world, n=16):
-    """``n`` vehicles, one per world (Algorithm 1's schedule drives each alone)."""
-    parts = [NavVectorEnv(1, world=world, sampler=UniformSampler(world.tasks.indices(split="train"))) for _ in range(n)]
-    return parts[0] if n == 1 else MultiWorldVectorEnv(parts)
+    return one_vehicle_worlds(world, n)
 
 
 class _Spy:

@@ -6,12 +6,12 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from one_vehicle_envs import one_vehicle_worlds
 
 from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import Member, TrainConfig, TrainingDivergedError, load_checkpoint, train, train_population
 from unav_core.env import NavVectorEnv
-from unav_core.env.multi import MultiWorldVectorEnv
 from unav_core.study.evaluate import run_episodes
 from unav_core.study.run_health import run_health
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
@@ -19,14 +19,11 @@ from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
 
 def _env(world, n=16, *, curriculum=False, one_per_world=False):
     """``n`` vehicles in one world, or (``one_per_world``: Algorithm 1's schedule) one in each of ``n``."""
+    if one_per_world:
+        return one_vehicle_worlds(world, n, curriculum=curriculum)
     idx = world.tasks.indices(split="train")
-
-    def sampler():
-        return CurriculumSampler(world.tasks, idx) if curriculum else UniformSampler(idx)
-
-    if one_per_world and n > 1:
-        return MultiWorldVectorEnv([NavVectorEnv(1, world=world, sampler=sampler()) for _ in range(n)])
-    return NavVectorEnv(n, world=world, sampler=sampler())
+    sampler = CurriculumSampler(world.tasks, idx) if curriculum else UniformSampler(idx)
+    return NavVectorEnv(n, world=world, sampler=sampler)
 
 
 class RandomPolicy:
