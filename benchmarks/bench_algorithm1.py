@@ -2,7 +2,7 @@
 
 On one city world of a profile (``--profile``, default smoke: the world the smoke study trains on) and
 one torch thread, each learner configured exactly as the study configures its method's runs
-(:func:`~unav_core.study.runs.run_configs`, :func:`~unav_core.study.runs.training_env`: the Proposed
+(:func:`~unav_core.study.runs.kinds.run_configs`, :func:`~unav_core.study.runs.kinds.training_env`: the Proposed
 Method as written trains as Algorithm 1, one env per run), the script trains for ``--episodes`` episodes
 per run and reports microseconds of wall time per env step per learner (all members' env steps over the
 unit's wall time) for
@@ -30,7 +30,6 @@ import argparse
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +39,8 @@ from torch.profiler import ProfilerActivity, profile
 
 from unav_core.agents.train import LearnerConfig, Member, make_learner, train_population
 from unav_core.env.multi import MultiWorldVectorEnv
-from unav_core.study.runs import run_configs, training_env, training_evaluations
-from unav_core.study.spec import RunSpec
+from unav_core.study.registry.spec import RunSpec
+from unav_core.study.runs.kinds import probe_members, run_configs
 
 RESULTS, TRAIN_RESULTS = results_path("bench_algorithm1"), results_path("bench_train")
 TARGETS = {"solo_over_population": 5.0, "as_written_over_engineered": 1.5}
@@ -52,15 +51,10 @@ model ≤ 1.5× the engineered model's cost per env step per learner."""
 def _members(method: str, city: str, seeds: Sequence[int], profile: str, episodes: int
              ) -> tuple[list[Member], LearnerConfig]:
     """The runs ``method`` trains on ``city`` for ``seeds``, as the study builds them, cut to ``episodes``."""
-    members = []
-    for seed in seeds:
-        spec = RunSpec("train_eval", method, city, seed, profile=profile)
-        configs = run_configs(spec)
-        env = training_env(spec, configs)
-        train = replace(configs.train, total_episodes=episodes, snapshot_episodes=(), eval_every_episodes=0,
-                        progress=False)
-        members.append(Member(env, train, evaluations=training_evaluations(spec, configs, env)))
-    return members, configs.learner
+    specs = [RunSpec("train_eval", method, city, seed, profile=profile) for seed in seeds]
+    members = probe_members(specs, total_episodes=episodes, snapshot_episodes=(), eval_every_episodes=0,
+                            progress=False)
+    return members, run_configs(specs[0]).learner
 
 
 def us_per_env_step(units: Sequence[Sequence[Member]], learner: LearnerConfig) -> dict[str, float]:

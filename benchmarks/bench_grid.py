@@ -33,7 +33,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 from machine import describe, machine, results_path, write_results
 
-from unav_core.study.grid import RunSpec, result_path, run_grid
+from unav_core.study.grid.runner import result_path, run_grid
+from unav_core.study.registry.spec import RunSpec
 
 RESULTS = results_path("bench_grid")
 

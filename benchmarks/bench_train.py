@@ -95,9 +95,9 @@ def elementwise_probe_gelems(repeats: int = 200) -> dict[str, float]:
 PHASES = {  # phase of one rollout + update -> the (file, function) pairs whose cumulative time it is
     "rollout inference": (("agents/nets.py", "step"), ("agents/nets.py", "sample_actions")),
     "env step": (("env/gym_api.py", "step"),),
-    "GAE": (("agents/ppo.py", "gae"),),
+    "GAE": (("agents/ppo/loss.py", "gae"),),
     "replay forward": (("agents/nets.py", "replay"),),
-    "loss terms": (("agents/ppo.py", "ppo_loss"), ("agents/nets.py", "masked_entropy")),
+    "loss terms": (("agents/ppo/loss.py", "ppo_loss"), ("agents/nets.py", "masked_entropy")),
     "backward": (("torch/_tensor.py", "backward"),),
     "clip + Adam": (("agents/optim.py", "optimizer_step"),),  # less its backward, below
 }

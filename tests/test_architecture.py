@@ -4,13 +4,17 @@ The stages and their order come from ``../shared/DESIGN.md``::
 
     maps < traffic < tasks < env < world_building < agents < study < {report, sumo_eval} < reproduce < cli
 
-``config`` and ``cache`` may be imported from anywhere. Every import of a ``unav_core`` module
-counts, wherever it is written (module level, inside a function, or under ``TYPE_CHECKING``),
-so a function-local import cannot hide a cycle or a backward dependency. Importing
-``a.b.c`` also runs the package ``a.b``'s ``__init__``, so an import from outside a package
-depends on that package's ``__init__`` as well. A registered entry point (a string
-``"unav_core.x.y:name"`` given as ``entry_point=`` or ``vector_entry_point=``, e.g. to
+``config``, ``cache``, ``validation`` and ``processes`` (the process guard) may be imported from
+anywhere. Every import of a ``unav_core`` module counts, wherever it is written (module level,
+inside a function, or under ``TYPE_CHECKING``), so a function-local import cannot hide a cycle or a
+backward dependency. Importing ``a.b.c`` also runs the package ``a.b``'s ``__init__``, so an import
+from outside a package depends on that package's ``__init__`` as well. A registered entry point (a
+string ``"unav_core.x.y:name"`` given as ``entry_point=`` or ``vector_entry_point=``, e.g. to
 ``gymnasium.register``) counts as an import of ``unav_core.x.y``: gymnasium imports it later.
+
+Inside ``study`` the same rule holds between its sub-packages, by job::
+
+    registry < grid < runs < estimate < analysis < experiments
 
 The benchmark scripts (``benchmarks/*.py``, which import one another by module name:
 ``from machine import machine``) are in the cycle check too, and the machine probe and result
@@ -37,7 +41,12 @@ STAGE_RANK = {"maps": 0, "traffic": 1, "tasks": 2, "env": 3, "world_building": 4
 """Position of each stage in the pipeline; a module may import only stages of lower rank or its own.
 The command line (``cli`` and its ``cli_*`` helper modules) sits above ``reproduce``, which it runs."""
 
-ANYWHERE = {"config", "cache", "validation", "__init__"}
+STUDY_STAGE_RANK = {"registry": 0, "grid": 1, "runs": 2, "estimate": 3, "analysis": 4, "experiments": 5}
+"""Sub-stages of ``unav_core.study`` by job: what a run is (methods, deviations, spec, overrides) < running
+many (store, driver, executors, versions) < one run (kinds, worlds, evaluation, health) < the training-time
+estimate < statistics and aggregation < the notebooks' studies."""
+
+ANYWHERE = {"config", "cache", "validation", "processes", "__init__"}
 """Top-level modules every stage may import (``unav_core/__init__`` holds no imports)."""
 
 ENTRY_POINT_KEYWORDS = ("entry_point", "vector_entry_point")
@@ -188,6 +197,24 @@ def stage_violations(edges: tuple[Edge, ...] | list[Edge]) -> list[Edge]:
     return bad
 
 
+def _study_stage(module: str) -> str | None:
+    """The ``study`` sub-package ``module`` lives in (``None`` outside ``unav_core.study``'s sub-packages)."""
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 and parts[1] == "study" else None
+
+
+def study_stage_violations(edges: tuple[Edge, ...] | list[Edge]) -> list[Edge]:
+    """Edges from a ``study`` sub-package to a later one (or to a peer of equal rank)."""
+    bad = []
+    for e in edges:
+        src, dst = _study_stage(e.importer), _study_stage(e.imported)
+        if src is None or dst is None or src == dst:
+            continue
+        if STUDY_STAGE_RANK[dst] >= STUDY_STAGE_RANK[src]:
+            bad.append(e)
+    return bad
+
+
 def cycles(edges: tuple[Edge, ...] | list[Edge]) -> list[tuple[str, ...]]:
     """Groups of modules that import each other (strongly connected components of size > 1)."""
     graph = nx.DiGraph((e.importer, e.imported) for e in edges)
@@ -197,6 +224,28 @@ def cycles(edges: tuple[Edge, ...] | list[Edge]) -> list[tuple[str, ...]]:
 def test_every_module_is_on_a_stage():
     unplaced = {_stage(_module_name(p)) for p in ROOT.rglob("*.py")} - set(STAGE_RANK) - ANYWHERE
     assert not unplaced, f"modules on no stage (add them to STAGE_RANK or ANYWHERE): {sorted(unplaced)}"
+
+
+def test_every_study_module_is_in_a_sub_package():
+    study = ROOT / "study"
+    loose = sorted(p.name for p in study.glob("*.py") if p.name != "__init__.py")
+    assert not loose, f"modules directly in study/ (put each in its job's sub-package): {loose}"
+    unplaced = {_study_stage(_module_name(p)) for p in study.rglob("*.py") if p.parent != study} - set(STUDY_STAGE_RANK)
+    assert not unplaced, f"study sub-packages with no rank (add them to STUDY_STAGE_RANK): {sorted(unplaced)}"
+
+
+def test_the_study_rule_catches_an_import_of_a_later_sub_package():
+    backward = [Edge("unav_core.study.runs.kinds", "unav_core.study.analysis.stats", 1, "local")]
+    assert study_stage_violations(backward) == backward
+    forward = [Edge("unav_core.study.experiments.budget", "unav_core.study.runs.kinds", 1, "module"),
+               Edge("unav_core.study.grid.runner", "unav_core.study.grid.executors", 2, "module"),
+               Edge("unav_core.report.ladders", "unav_core.study.experiments.mechanisms", 3, "module")]
+    assert study_stage_violations(forward) == []
+
+
+def test_no_study_sub_package_imports_a_later_one():
+    found = [str(e) for e in study_stage_violations(import_edges())]
+    assert not found, "imports of a later study sub-package:\n" + "\n".join(found)
 
 
 def test_the_scanner_sees_module_local_and_type_checking_imports():
@@ -212,15 +261,15 @@ def test_the_scanner_sees_module_local_and_type_checking_imports():
 
 def test_the_scanner_sees_registered_entry_points():
     source = ('import gymnasium as gym\n'
-              'gym.register(id="X-v0", entry_point="unav_core.study.worlds:make_env",\n'
+              'gym.register(id="X-v0", entry_point="unav_core.study.runs.worlds:make_env",\n'
               '             vector_entry_point="unav_core.env.gym_api:NavVectorEnv")\n')
     edges = module_edges("unav_core.env", True, ast.parse(source))
     assert {(e.imported, e.kind) for e in edges} == {
-        ("unav_core.study", "entry_point"), ("unav_core.study.worlds", "entry_point"),
-        ("unav_core.env.gym_api", "entry_point")}
+        ("unav_core.study", "entry_point"), ("unav_core.study.runs", "entry_point"),
+        ("unav_core.study.runs.worlds", "entry_point"), ("unav_core.env.gym_api", "entry_point")}
     # an entry point into a later stage is a backward dependency like an import
     backward = stage_violations(sorted(edges, key=str))
-    assert [e.imported for e in backward] == ["unav_core.study", "unav_core.study.worlds"]
+    assert [e.imported for e in backward] == ["unav_core.study", "unav_core.study.runs", "unav_core.study.runs.worlds"]
     # the package's own registration is seen: it names the world-building stage, from that stage
     registering = (ROOT / "world_building.py").read_text(encoding="utf-8")
     assert {m for m, _ in _entry_points(ast.parse(registering))} == {"unav_core.world_building"}

@@ -11,9 +11,9 @@ import pytest
 
 from unav_core.cli import main
 from unav_core.cli_train import parse_overrides
-from unav_core.study.runs import study_specs, train_dir
-from unav_core.study.single_runs import SPEC_FILE, train_spec
-from unav_core.study.worlds import get_study
+from unav_core.study.experiments.single_runs import SPEC_FILE, train_spec
+from unav_core.study.runs.kinds import study_specs, train_dir
+from unav_core.study.runs.worlds import get_study
 
 TRAIN = ["train", "--method", "proposed", "--city", "erbil", "--profile", "smoke", "--episodes", "64",
          "--set", "ppo.learning_rate=1e-4"]

@@ -15,7 +15,7 @@ import re
 from pathlib import Path
 
 from unav_core.report.readme import END, START
-from unav_core.study.methods import METHODS
+from unav_core.study.registry.methods import METHODS
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"

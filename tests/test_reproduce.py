@@ -137,7 +137,7 @@ def test_stopping_reproduce_leaves_nothing_behind_and_a_rerun_resumes(tmp_path, 
     """Ctrl-C (SIGINT to the process group) or SIGKILL of ``unav reproduce`` mid-grid: the kernel,
     the grid workers (and a private Ray) are gone within seconds; the rerun computes only the
     runs that had not finished (the finished ones come from the cache)."""
-    from unav_core.study.versioning import code_version
+    from unav_core.study.grid.versioning import code_version
 
     code = code_version()
     books, repo = tmp_path / "nbs", tmp_path / "repo"

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 
 from .cli_train import add_subcommands as add_train_subcommands
 from .config import PROFILES
 from .maps.cities import CITIES, get_city
+from .processes import stop_on_signals
 
 
 def cmd_data_list(_args) -> int:
@@ -72,7 +72,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_estimate(args) -> int:
-    from .study.profile_estimate import estimate_profile
+    from .study.experiments.profile_estimate import estimate_profile
 
     methods = {} if args.budget_methods is None else {"budget_methods": args.budget_methods}
     print(estimate_profile(args.profile, workers=args.workers, probe_episodes=args.probe_episodes,
@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     line = (f"stopped: `unav {_command_name(args)}` was interrupted (SIGINT or SIGTERM). "
             f"{_RESUME.get(args.command, '')}".rstrip())
     try:  # reproduce guards itself and says which notebook it stopped in
-        with nullcontext() if args.fn is cmd_reproduce else _stop_on_signals(line):
+        with nullcontext() if args.fn is cmd_reproduce else stop_on_signals(line):
             return int(args.fn(args) or 0)
     except (ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -171,48 +171,6 @@ _RESUME = {
 }
 """What a stopped command kept and how to go on, per top-level command (``check`` and ``reproduce``
 guard themselves)."""
-
-
-@contextmanager
-def _stop_on_signals(line: str) -> Iterator[None]:
-    """Inside: on SIGINT or SIGTERM, also where the shell ignores SIGINT (background jobs), print
-    ``line``, end this process's children and exit with status 130 at once; the previous handlers
-    come back after (a caller in the same process keeps its own). Outside the main thread, nothing.
-
-    Exiting from the handler, not by raising ``KeyboardInterrupt``, is safe because every write is
-    atomic and a killed training run resumes from its checkpoint; an exception raised into
-    PyTorch's C++ code would abort the process instead (``pybind11::error_already_set``).
-    """
-    import os
-    import signal
-    import threading
-
-    def stop(_signum, _frame) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
-        print(f"\n{line}", file=sys.stderr, flush=True)  # on a line of its own, after any progress bar
-        sys.stdout.flush()
-        try:
-            import psutil
-        except ImportError:  # psutil is in environment.lock (through ray and ipykernel)
-            os._exit(130)
-        children = psutil.Process().children(recursive=True)
-        for child in children:
-            child.terminate()
-        psutil.wait_procs(children, timeout=5.0)
-        os._exit(130)
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    for sig in previous:
-        signal.signal(sig, stop)
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def _command_name(args: argparse.Namespace) -> str:

@@ -1,6 +1,6 @@
 """``unav train`` and ``unav evaluate``: one run of the study grid from the command line.
 
-``unav train`` trains the grid's own ``train_eval`` run (:func:`unav_core.study.single_runs.train_spec`)
+``unav train`` trains the grid's own ``train_eval`` run (:func:`unav_core.study.experiments.single_runs.train_spec`)
 into the grid's run folder, so the notebooks pick the run up; a killed run resumes from its
 checkpoint. ``--episodes`` other than the profile's and every ``--set section.field=value``
 become the run's config overrides (and so a run folder of their own). ``unav evaluate RUN``
@@ -37,8 +37,8 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``unav train``: train one method on one city (resumes a killed run), print its folder."""
-    from .study.runs import train_method
-    from .study.single_runs import record_spec, train_spec
+    from .study.experiments.single_runs import record_spec, train_spec
+    from .study.runs.kinds import train_method
 
     spec = train_spec(args.method, args.city, seed=args.seed, profile=args.profile, episodes=args.episodes,
                       overrides=parse_overrides(args.set))
@@ -54,9 +54,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """``unav evaluate``: held-out metrics of a trained run, per scenario, with 95% CIs."""
-    from .study.runs import run_configs
-    from .study.single_runs import check_scenarios, evaluation_table, find_run, trained_learner
-    from .study.worlds import get_study
+    from .study.experiments.single_runs import check_scenarios, evaluation_table, find_run, trained_learner
+    from .study.runs.kinds import run_configs
+    from .study.runs.worlds import get_study
 
     folder, spec = find_run(args.run)
     configs = run_configs(spec)

@@ -38,7 +38,7 @@ class Profile:
         (``TrainConfig.eval_every_episodes``: convergence and the learning curves of Fig. 3).
     num_envs
         Parallel environments in the batched env during training (PPO's episode schedule: one, as
-        Algorithm 1, :func:`~unav_core.study.runs.envs_per_run`).
+        Algorithm 1, :func:`~unav_core.study.runs.kinds.envs_per_run`).
     sumo_seconds
         Simulated seconds of SUMO traffic per demand level (recorded after the warm-up). The
         quick profile records half an hour: a 5 km core's peak hour alone takes SUMO 4–7 minutes
@@ -61,8 +61,15 @@ class Profile:
     ladders
         Keys of the mechanism ladders notebook 14 trains (``None``: all of them); the others are
         listed with their size and the profile that trains them.
+    ladder_seeds, ladders_on_budget_city, ladder_conditions
+        A ladder's scale: its first ``ladder_seeds`` seeds (``None``: every seed), on the budget city
+        alone or on every city with data, and the first ``ladder_conditions`` of its conditions
+        (``None``: all; the smoke profile runs the reference and the next, to exercise the code).
+    min_seeds
+        The fewest seeds a ladder's comparison accepts (3; the smoke profile, whose numbers are no
+        finding, 1).
     one_switch
-        Whether notebook 7 trains the one-switch study (:func:`~unav_core.study.fidelity.deviation_specs`).
+        Whether notebook 7 trains the one-switch study (:func:`~unav_core.study.experiments.fidelity.deviation_specs`).
     closed_loop_tasks, closed_loop_window_s, closed_loop_radius_m
         Closed-loop SUMO evaluation (notebook 12): held-out tasks per city and scenario, taken
         from those starting within the first ``closed_loop_window_s`` seconds of the traffic
@@ -94,6 +101,10 @@ class Profile:
     table8_cities: tuple[str, ...] | None = None
     generalization_cities: tuple[str, ...] | None = None
     ladders: tuple[str, ...] | None = None
+    ladder_seeds: int | None = None
+    ladders_on_budget_city: bool = False
+    ladder_conditions: int | None = None
+    min_seeds: int = 3
     one_switch: bool = True
     closed_loop_tasks: int = 2
     closed_loop_window_s: float = 600.0
@@ -104,18 +115,20 @@ PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", radius_m=1500.0, seeds=(0,), train_episodes=400, num_envs=32,
                      sumo_seconds=600.0, n_tasks=2000, n_eval_tasks=30, closed_loop_tasks=1,
                      closed_loop_window_s=300.0, closed_loop_radius_m=None, budget_seeds=1,
-                     budget_episodes=600, budget_checkpoints=(200, 600)),
+                     budget_episodes=600, budget_checkpoints=(200, 600), ladder_conditions=2, min_seeds=1),
     # quick: the paper's networks, hyperparameters and training budget (10,000 episodes per run) on the
     # 3 cities with data x 3 seeds, at the breadth that fits 2 hours on 2 cores (register entry
-    # `quick_breadth`). Floors kept: Tables 5-7 for every method; the one-switch study on Baghdad; closed-loop
-    # SUMO (it trains nothing); the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000
-    # episodes). Moved to the `paper` profile, floors dropped from the lowest up with their estimate on a 2-core
-    # AMD EPYC (`unav estimate`, probes of 300 episodes, Algorithm 1's schedule for the as-written model):
-    # leave-one-city-out and spatial hold-out (about 21 min per held-out city on 2 workers), Table 8's
-    # ablations on Baghdad (about 65 min), the mechanism ladders. Every table states its n.
+    # `quick_breadth`). Floors kept: Tables 5-7 for every method; the one-switch study on Baghdad; leave-one-
+    # city-out and the spatial hold-out with Baghdad held out (about 21 min on 2 workers); closed-loop SUMO
+    # (it trains nothing); the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000
+    # episodes). Moved to the `paper` profile with its estimate on a 2-core AMD EPYC (`unav estimate`, probes
+    # of 300 episodes, Algorithm 1's schedule for the as-written model): Table 8's ablations on Baghdad (about
+    # 65 min: with them the profile would not fit), the hold-outs of Mosul and Erbil, the mechanism ladders.
+    # Every table states its n.
     "quick": Profile("quick", seeds=(0, 1, 2), sumo_seconds=1800.0, n_eval_tasks=100, closed_loop_tasks=5,
                      budget_seeds=3, budget_episodes=10_000, budget_checkpoints=(1000, 3000, 10_000),
-                     table8_cities=(), generalization_cities=(), ladders=("budget",)),
+                     table8_cities=(), generalization_cities=("baghdad",), ladders=("budget",), ladder_seeds=3,
+                     ladders_on_budget_city=True),
     "paper": Profile("paper", n_eval_tasks=500, budget_episodes=100_000,
                      budget_checkpoints=(1000, 3000, 10_000, 30_000, 100_000),
                      closed_loop_tasks=20, closed_loop_window_s=3600.0, closed_loop_radius_m=None),

@@ -8,12 +8,12 @@ reads the tables every other notebook writes) runs every time, and after all the
 
 Ctrl-C (SIGINT) or SIGTERM stops the reproduction: papermill kills the running notebook's kernel
 with its process group (the local grid workers; they also die with the kernel if this process is
-killed outright, see :func:`unav_core.study.executors.exit_with_parent`), and
+killed outright, see :func:`unav_core.processes.exit_with_parent`), and
 :class:`ReproductionInterruptedError` says where it stopped. Running the same command again resumes:
 finished notebooks are skipped and finished grid runs are read from the cache.
 
 With ``estimate=True`` (the ``unav reproduce`` default) the measured training estimate of
-:mod:`unav_core.study.estimate` is printed before the first notebook, per notebook that trains;
+:mod:`unav_core.study.estimate.training` is printed before the first notebook, per notebook that trains;
 after each notebook a line gives the time elapsed and the time still to go (:func:`eta_seconds`:
 a notebook's last recorded time, else its estimate scaled by how the finished notebooks
 compared with theirs). Per-notebook wall
@@ -25,21 +25,17 @@ talks to papermill over CurveZMQ-encrypted sockets (``transport_encryption = "re
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
-import signal
-import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 
 from .cache import REPO_ROOT, atomic_write_text
 from .config import get_profile
-from .study.executors import EXECUTORS
-from .study.versioning import library_version
+from .processes import PeakMemory, interrupt_on_signals
+from .study.grid.executors import EXECUTORS
+from .study.grid.versioning import library_version
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
@@ -125,24 +121,6 @@ def _stamp(book: Path, parameters: dict) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()
 
 
-@contextmanager
-def _stop_signals_interrupt() -> Iterator[None]:
-    """Make SIGINT and SIGTERM raise :class:`KeyboardInterrupt` here, even where the shell that
-    started this process ignores SIGINT (background jobs); the old handlers come back after."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    signals = (signal.SIGINT, signal.SIGTERM)
-    previous = {sig: signal.getsignal(sig) for sig in signals}
-    for sig in signals:
-        signal.signal(sig, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
 def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: Path | None = None,
               only: list[str] | None = None, force: bool = False, executor: str = "local",
               address: str | None = None, estimate: bool = False, probe_episodes: int = 300,
@@ -167,7 +145,7 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
         results, so they are not part of a notebook's skip stamp.
     estimate
         First measure and print the training estimate
-        (:func:`~unav_core.study.profile_estimate.estimate_profile`; it builds the worlds, which the
+        (:func:`~unav_core.study.experiments.profile_estimate.estimate_profile`; it builds the worlds, which the
         notebooks then read from the cache).
     probe_episodes
         Episodes of each probe of the estimate.
@@ -200,14 +178,14 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
     record: dict = {"profile": profile, "notebooks_s": {}, "skipped": []}
     start = time.perf_counter()
     if estimate:
-        from .study.profile_estimate import estimate_profile
+        from .study.experiments.profile_estimate import estimate_profile
 
         training = estimate_profile(profile, probe_episodes=probe_episodes)
         log(f"training estimate, measured before the start:\n{training.summary()}")
         record["estimate"] = training.record()
     to_run = [b.name for b in books if force or not _up_to_date(b, parameters, runs_dir)]
     done: list[Path] = []
-    with _stop_signals_interrupt(), _PeakMemory() as memory:
+    with interrupt_on_signals(), PeakMemory() as memory:
         for i, book in enumerate(books, 1):
             t0 = time.perf_counter()
             try:
@@ -239,33 +217,6 @@ def reproduce(profile: str = "quick", *, out_dir: Path | None = None, runs_dir: 
                   code_version=library_version())
     atomic_write_text(runs_dir / "timings.json", json.dumps(record, indent=2) + "\n")
     return done
-
-
-class _PeakMemory:
-    """Largest total RSS of this process and all its descendants (kernels, grid workers, SUMO),
-    sampled every second in a background thread while the reproduction runs."""
-
-    def __enter__(self) -> _PeakMemory:
-        import psutil
-
-        self.peak_bytes, self._stop = 0, threading.Event()
-        me = psutil.Process()
-
-        def sample() -> None:
-            while not self._stop.wait(1.0):
-                total = 0
-                for proc in [me, *me.children(recursive=True)]:
-                    with contextlib.suppress(psutil.Error):  # a child that just ended
-                        total += proc.memory_info().rss
-                self.peak_bytes = max(self.peak_bytes, total)
-
-        self._thread = threading.Thread(target=sample, daemon=True)
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
 
 
 def always_run(book: Path) -> bool:

@@ -66,7 +66,7 @@ def test_impassable_edges_and_bad_input(search, erbil_crop):
 
 def test_planners_drive_the_env_and_rank_as_expected(nav_world):
     from unav_core.agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
-    from unav_core.study.evaluate import run_episodes
+    from unav_core.study.runs.evaluate import run_episodes
 
     idx = nav_world.tasks.indices(split="eval")
     rates = {}

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from unav_core.agents.population import member_seeds, stack_members
-from unav_core.agents.ppo import PPO, PPOConfig
+from unav_core.agents.ppo import PPOConfig, make_ppo
 from unav_core.agents.sac import SAC, SACConfig
 from unav_core.env import NavVectorEnv
 from unav_core.env.multi import MultiWorldVectorEnv
@@ -132,7 +132,7 @@ PPO_CONFIGS = {
 }
 
 
-def _drive_ppo(learner: PPO, env, seed, rounds: int) -> tuple[list, list[dict[str, torch.Tensor]]]:
+def _drive_ppo(learner, env, seed, rounds: int) -> tuple[list, list[dict[str, torch.Tensor]]]:
     """``rounds`` of one rollout and one update: the finished-episode infos of every rollout and the
     network's parameters after every update."""
     obs, _ = env.reset(seed=seed)
@@ -148,7 +148,7 @@ def _drive_ppo(learner: PPO, env, seed, rounds: int) -> tuple[list, list[dict[st
 @pytest.mark.parametrize("name", list(PPO_CONFIGS))
 def test_a_ppo_member_equals_the_same_seed_trained_alone(nav_world, name):
     config, rounds = PPO_CONFIGS[name], 4
-    solo_learners, alone, population, (pop_infos, pop_params) = _alone_and_together(PPO, config, _drive_ppo,
+    solo_learners, alone, population, (pop_infos, pop_params) = _alone_and_together(make_ppo, config, _drive_ppo,
                                                                                    nav_world, rounds)
 
     finished = 0
@@ -176,12 +176,12 @@ def test_a_ppo_member_equals_the_same_seed_trained_alone(nav_world, name):
 def test_a_ppo_population_restored_from_its_members_continues_as_it_would_have(nav_world):
     config = PPO_CONFIGS["lstm"]
     pop_env = MultiWorldVectorEnv([_env(nav_world) for _ in SEEDS])
-    a = PPO(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
+    a = make_ppo(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
     obs, _ = pop_env.reset(seed=list(SEEDS))
     a.start(obs)
     a.collect(pop_env)
     a.update()
-    b = PPO(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
+    b = make_ppo(pop_env.single_observation_space, pop_env.num_envs, config=config, seed=SEEDS)
     b.load_member_state_dicts([a.member_state_dict(m) for m in range(len(SEEDS))])
     _assert_states_close(b.state_dict(), a.state_dict())
 
@@ -189,8 +189,8 @@ def test_a_ppo_population_restored_from_its_members_continues_as_it_would_have(n
 def test_ppo_population_policy_acts_as_its_member_and_bad_populations_are_refused(nav_world):
     env = _env(nav_world)
     space = env.single_observation_space
-    population = PPO(space, 2 * PER_MEMBER, config=PPO_CONFIGS["lstm"], seed=SEEDS)
-    solo = PPO(space, PER_MEMBER, config=PPO_CONFIGS["lstm"], seed=SEEDS[1])
+    population = make_ppo(space, 2 * PER_MEMBER, config=PPO_CONFIGS["lstm"], seed=SEEDS)
+    solo = make_ppo(space, PER_MEMBER, config=PPO_CONFIGS["lstm"], seed=SEEDS[1])
     obs, _ = env.reset(seed=0)
     for greedy in (True, False):
         a = population.policy(greedy=greedy, member=1, seed=7).act(obs)
@@ -199,7 +199,7 @@ def test_ppo_population_policy_acts_as_its_member_and_bad_populations_are_refuse
     with pytest.raises(ValueError, match="member must be in"):
         population.policy(member=2)
     with pytest.raises(ValueError, match="multiple of the population size"):
-        PPO(space, 9, config=PPO_CONFIGS["lstm"], seed=SEEDS)
+        make_ppo(space, 9, config=PPO_CONFIGS["lstm"], seed=SEEDS)
     later = solo.state_dict() | {"optimizer": solo.optimizer.state_dict() | {"steps": [3]}}
     population.load_member_state_dicts([population.member_state_dict(0), later])
     assert population.optimizer.row_steps == [0, 3]  # each member's Adam keeps its own step count

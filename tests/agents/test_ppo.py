@@ -16,8 +16,8 @@ from unav_core.agents.nets import (
     masked_logits,
     sample_actions,
 )
-from unav_core.agents.optim import FlatAdam, optimizer_step
-from unav_core.agents.ppo import PPOConfig, gae, ppo_loss
+from unav_core.agents.optim import MemberAdam, optimizer_step
+from unav_core.agents.ppo import PPOConfig, gae, make_ppo, ppo_loss
 
 SHAPES = ObsShapes(n_slots=4, road_features=5, ego_features=3, goal_features=2)
 SMALL = NetConfig(road_hidden=8, state_dim=16, goal_dim=4, core_dim=12)
@@ -150,7 +150,7 @@ def test_flat_adam_matches_torch_adam_and_clips_like_clip_grad_norm():
     torch.manual_seed(0)
     nets = [torch.nn.Sequential(torch.nn.Linear(4, 3), torch.nn.Tanh(), torch.nn.Linear(3, 2)) for _ in range(2)]
     nets[1].load_state_dict(nets[0].state_dict())
-    ours = FlatAdam(nets[0].parameters(), lr=0.01, eps=1e-5)
+    ours = MemberAdam(nets[0].parameters(), lr=0.01, eps=1e-5)
     theirs = torch.optim.Adam(nets[1].parameters(), lr=0.01, eps=1e-5)
     gen = torch.Generator().manual_seed(0)
     for _ in range(5):
@@ -162,11 +162,11 @@ def test_flat_adam_matches_torch_adam_and_clips_like_clip_grad_norm():
         theirs.step()
     for p, q in zip(nets[0].parameters(), nets[1].parameters()):
         torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
-    restored = FlatAdam(nets[1].parameters(), lr=0.01, eps=1e-5)
+    restored = MemberAdam(nets[1].parameters(), lr=0.01, eps=1e-5)
     restored.load_state_dict(ours.state_dict())
     assert restored.steps == 5 and torch.equal(restored.exp_avg_sq, ours.exp_avg_sq)
     with pytest.raises(ValueError, match="another network size"):
-        FlatAdam([torch.nn.Parameter(torch.zeros(3))], lr=0.1).load_state_dict(ours.state_dict())
+        MemberAdam([torch.nn.Parameter(torch.zeros(3))], lr=0.1).load_state_dict(ours.state_dict())
 
 
 def test_lstm_input_is_eq_11():
@@ -182,7 +182,7 @@ def test_lstm_input_is_eq_11():
 
 def test_optimizer_step_refuses_non_finite_loss_and_gradient():
     w = torch.nn.Parameter(torch.tensor([1.0]))
-    opt = FlatAdam([w], lr=0.1)
+    opt = MemberAdam([w], lr=0.1)
     with pytest.raises(NonFiniteError, match="loss is nan"):
         optimizer_step(w.sum() * float("nan"), opt, max_grad_norm=0.5, what="loss")
     with pytest.raises(NonFiniteError, match="gradient norm"):
@@ -204,12 +204,11 @@ def test_config_and_space_errors_are_clear():
 # ---------------------------------------------------------------------------------------------
 
 def _perturbed_ppo(world, n, **cfg):
-    from unav_core.agents.ppo import PPO
     from unav_core.env import NavVectorEnv
 
     env = NavVectorEnv(n, world=world)
     obs, _ = env.reset(seed=0)
-    ppo = PPO(env.single_observation_space, n, config=PPOConfig(**cfg), seed=0)
+    ppo = make_ppo(env.single_observation_space, n, config=PPOConfig(**cfg), seed=0)
     with torch.no_grad():  # a non-uniform policy, so that a replay mismatch would show
         for p in ppo.net.parameters():
             p.add_(torch.randn_like(p) * 0.3)
@@ -221,20 +220,20 @@ def test_rollout_masks_actions_and_resets_state_where_episodes_end(nav_world):
     env, ppo = _perturbed_ppo(nav_world, 16)
     for _ in range(3):
         ppo.collect(env)  # the env raises on any masked action
-        mask = ppo.buf_obs["action_mask"]
-        assert bool(mask.gather(-1, ppo.buf_actions.unsqueeze(-1)).all())
+        mask = ppo.storage.obs["action_mask"]
+        assert bool(mask.gather(-1, ppo.storage.actions.unsqueeze(-1)).all())
         h, c = ppo._state
         ended = torch.from_numpy(ppo._starts)
         assert ended.any() and (~ended).any()
         assert torch.all(h[0, ended] == 0) and torch.all(c[0, ended] == 0)
         assert torch.all(h[0, ~ended].abs().sum(-1) > 0)  # carried where the episode goes on
-        np.testing.assert_array_equal(ppo.buf_prev_action[1:][torch.from_numpy(ppo.buf_starts[1:])].numpy(), -1)
+        np.testing.assert_array_equal(ppo.storage.prev_action[1:][torch.from_numpy(ppo.storage.starts[1:])].numpy(), -1)
 
 
 def test_replayed_sequences_reproduce_the_rollout_log_probs(nav_world):
     env, ppo = _perturbed_ppo(nav_world, 16, learning_rate=1e-12, update_epochs=1)
     for _ in range(2):
         ppo.collect(env)
-        assert ppo.buf_starts[1:].any()  # episodes start inside the replayed sequences
+        assert ppo.storage.starts[1:].any()  # episodes start inside the replayed sequences
         metrics = ppo.update()
         assert metrics["approx_kl"] < 1e-7 and metrics["clip_fraction"] == 0.0

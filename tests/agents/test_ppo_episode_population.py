@@ -7,7 +7,7 @@ import pytest
 import torch
 from one_vehicle_envs import one_vehicle_worlds
 
-from unav_core.agents.ppo import PPO, PPOConfig
+from unav_core.agents.ppo import PPOConfig, make_ppo
 from unav_core.agents.train import Member, TrainConfig, train, train_population
 from unav_core.env import NavVectorEnv
 from unav_core.tasks.curriculum import CurriculumSampler
@@ -42,13 +42,13 @@ def test_a_member_is_the_solo_one_env_run_of_its_seed(nav_world):
 def test_first_update_equals_the_solo_learners(nav_world):
     seeds = (0, 1)
     env = one_vehicle_worlds(nav_world, len(seeds), curriculum=True)
-    pop = PPO(env.single_observation_space, 2, config=CONFIG, seed=seeds)
+    pop = make_ppo(env.single_observation_space, 2, config=CONFIG, seed=seeds)
     pop.start(env.reset(seed=list(seeds))[0])
     pop.collect(env)
     pop.update()
     for m, s in enumerate(seeds):
         solo_env = _env(nav_world)
-        solo = PPO(solo_env.single_observation_space, 1, config=CONFIG, seed=s)
+        solo = make_ppo(solo_env.single_observation_space, 1, config=CONFIG, seed=s)
         solo.start(solo_env.reset(seed=s)[0])
         solo.collect(solo_env)
         solo.update()
@@ -58,7 +58,7 @@ def test_first_update_equals_the_solo_learners(nav_world):
 
 def test_the_episode_schedule_refuses_worlds_of_several_vehicles(nav_world):
     env = _env(nav_world, n=4)
-    ppo = PPO(env.single_observation_space, 4, config=CONFIG)
+    ppo = make_ppo(env.single_observation_space, 4, config=CONFIG)
     ppo.start(env.reset(seed=0)[0])
     with pytest.raises(ValueError, match="one vehicle per world"):
         ppo.collect(env)

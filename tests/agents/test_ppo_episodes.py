@@ -9,8 +9,8 @@ import pytest
 import torch
 from one_vehicle_envs import one_vehicle_worlds
 
-from unav_core.agents.ppo import PPO, PPOConfig, episode_gae, gae
-from unav_core.agents.ppo_episodes import Episode, EpisodeStore, member_replay, observation, unpack
+from unav_core.agents.ppo import EpisodePPO, PPOConfig, episode_gae, gae, make_ppo
+from unav_core.agents.ppo.storage import Episode, EpisodeStore, member_replay, observation, unpack
 from unav_core.agents.train import TrainConfig, train
 
 
@@ -23,7 +23,7 @@ class _Spy:
 
     def __init__(self, monkeypatch):
         self.updates: list[dict] = []
-        update, step = PPO._update_members, PPO._gradient_step
+        update, step = EpisodePPO._update_members, EpisodePPO._gradient_step
 
         def spy_update(learner, episodes):
             (episode,) = episodes  # a learner alone: one member
@@ -36,8 +36,8 @@ class _Spy:
             self.updates[-1]["minibatches"].append(int(kwargs["weights"][0].sum()))  # the member's transitions
             return step(learner, logits, values, col, adv, **kwargs)
 
-        monkeypatch.setattr(PPO, "_update_members", spy_update)
-        monkeypatch.setattr(PPO, "_gradient_step", spy_step)
+        monkeypatch.setattr(EpisodePPO, "_update_members", spy_update)
+        monkeypatch.setattr(EpisodePPO, "_gradient_step", spy_step)
 
 
 @pytest.mark.parametrize("minibatch", [64, 16])
@@ -150,7 +150,7 @@ def test_episode_gae_is_gae_over_each_episode():
 
 def _late_step_gradient_at_step_0(nav_world, bptt_steps: int) -> tuple[float, int]:
     env = _env(nav_world, 4)
-    ppo = PPO(env.single_observation_space, 4, config=PPOConfig(schedule="episode", bptt_steps=bptt_steps), seed=0)
+    ppo = make_ppo(env.single_observation_space, 4, config=PPOConfig(schedule="episode", bptt_steps=bptt_steps), seed=0)
     ppo.start(env.reset(seed=0)[0])
     episode = None
     while episode is None:  # the first finished episode longer than two BPTT windows
@@ -176,10 +176,10 @@ def test_whole_episode_memory_carries_the_gradient_to_the_first_step(nav_world):
 
 def test_rollout_schedule_whole_episode_memory_is_one_sequence_per_env(nav_world):
     env = _env(nav_world, 4)
-    ppo = PPO(env.single_observation_space, 4, config=PPOConfig(bptt_steps=0, rollout_steps=32), seed=0)
+    ppo = make_ppo(env.single_observation_space, 4, config=PPOConfig(bptt_steps=0, rollout_steps=32), seed=0)
     ppo.start(env.reset(seed=0)[0])
     ppo.collect(env)
-    assert ppo.config.sequence_steps == 32 and ppo.buf_h[0].shape[0] == 1
+    assert ppo.config.sequence_steps == 32 and ppo.storage.h[0].shape[0] == 1
     metrics = ppo.update()
     assert metrics["updates"] == 1.0 and ppo.optimizer.steps == ppo.config.update_epochs  # 4 sequences: 1 minibatch
 
@@ -201,7 +201,7 @@ def test_schedule_and_memory_config_errors_are_clear():
 def test_replayed_episodes_reproduce_the_acting_log_probs(nav_world, bptt_steps):
     env = _env(nav_world, 8)
     cfg = PPOConfig(schedule="episode", bptt_steps=bptt_steps, learning_rate=1e-12, update_epochs=1)
-    ppo = PPO(env.single_observation_space, 8, config=cfg, seed=0)
+    ppo = make_ppo(env.single_observation_space, 8, config=cfg, seed=0)
     with torch.no_grad():  # a non-uniform policy, so that a replay mismatch would show
         for p in ppo.net.parameters():
             p.add_(torch.randn_like(p) * 0.3)

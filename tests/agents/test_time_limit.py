@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from unav_core.agents.ppo import PPO, PPOConfig, gae
+from unav_core.agents.ppo import PPOConfig, gae, make_ppo
 from unav_core.agents.sac import SAC, SACConfig, soft_target
 from unav_core.env import EnvConfig, NavVectorEnv
 
@@ -39,7 +39,7 @@ def _short_limit_env(world, n=8):
 def test_ppo_stores_truncation_as_terminal_without_bootstrap(nav_world):
     env = Recorder(_short_limit_env(nav_world))
     cfg = PPOConfig(rollout_steps=16)
-    ppo = PPO(env.single_observation_space, env.num_envs, config=cfg, seed=0)
+    ppo = make_ppo(env.single_observation_space, env.num_envs, config=cfg, seed=0)
     obs, _ = env.reset(seed=0)
     ppo.start(obs)
     ppo.collect(env)
@@ -47,8 +47,8 @@ def test_ppo_stores_truncation_as_terminal_without_bootstrap(nav_world):
     trunc = np.stack([t for _, _, t in env.steps])
     term = np.stack([t for _, t, _ in env.steps])
     assert trunc.sum() > 10
-    np.testing.assert_array_equal(ppo.buf_dones.numpy(), (term | trunc).astype(np.float32))
-    np.testing.assert_allclose(ppo.buf_rewards.numpy(), rewards * cfg.reward_scale, rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(ppo.storage.dones.numpy(), (term | trunc).astype(np.float32))
+    np.testing.assert_allclose(ppo.storage.rewards.numpy(), rewards * cfg.reward_scale, rtol=0, atol=1e-7)
 
 
 def test_gae_does_not_bootstrap_past_a_done_step():

@@ -12,8 +12,8 @@ from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import Member, TrainConfig, TrainingDivergedError, load_checkpoint, train, train_population
 from unav_core.env import NavVectorEnv
-from unav_core.study.evaluate import run_episodes
-from unav_core.study.run_health import run_health
+from unav_core.study.runs.evaluate import run_episodes
+from unav_core.study.runs.health import run_health
 from unav_core.tasks.curriculum import CurriculumSampler, UniformSampler
 
 

@@ -12,7 +12,7 @@ from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.train import TrainConfig, train
 from unav_core.agents.train_evals import EVALUATION_COLUMNS, Evaluations, yardstick_tasks
 from unav_core.env import NavVectorEnv
-from unav_core.study.evaluate import run_episodes
+from unav_core.study.runs.evaluate import run_episodes
 from unav_core.tasks.curriculum import CurriculumConfig, CurriculumSampler, UniformSampler
 from unav_core.tasks.scenario_types import SCENARIOS
 

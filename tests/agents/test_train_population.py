@@ -13,7 +13,7 @@ from unav_core.agents.sac import SACConfig
 from unav_core.agents.train import Member, TrainConfig, load_checkpoint, train, train_population
 from unav_core.agents.train_evals import Evaluations, yardstick_tasks
 from unav_core.env import NavVectorEnv
-from unav_core.study.evaluate import run_episodes
+from unav_core.study.runs.evaluate import run_episodes
 from unav_core.tasks.curriculum import CurriculumSampler
 
 SEEDS = (3, 5, 8)

@@ -9,7 +9,7 @@ from unav_core.config import get_profile
 from unav_core.report import ladders
 from unav_core.report.ladders import LadderRuns
 from unav_core.report.provenance import read_provenance
-from unav_core.study.worlds import Study
+from unav_core.study.runs.worlds import Study
 
 
 def test_a_ladder_the_profile_does_not_train_replaces_its_outputs(tmp_path, monkeypatch):

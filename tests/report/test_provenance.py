@@ -21,7 +21,7 @@ from unav_core.report.provenance import (
     record_outputs,
 )
 from unav_core.report.tables import save_table
-from unav_core.study.versioning import library_version
+from unav_core.study.grid.versioning import library_version
 
 
 def test_provenance_names_the_commit_library_profile_and_utc_date():

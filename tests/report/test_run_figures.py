@@ -8,9 +8,9 @@ import pandas as pd
 import pytest
 
 from unav_core.report.run_figures import learning_curves_figure
-from unav_core.study import results
-from unav_core.study.grid import RunSpec
-from unav_core.study.runs import train_dir
+from unav_core.study.analysis import results
+from unav_core.study.registry.spec import RunSpec
+from unav_core.study.runs.kinds import train_dir
 
 
 def _evaluations(method, rates, cities=("baghdad", "mosul"), seeds=(0, 1)):

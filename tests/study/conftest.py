@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from unav_core import config
-from unav_core.study.worlds import get_study
+from unav_core.study.runs.worlds import get_study
 
 TINY = config.Profile("tiny", cities=("mosul", "erbil"), radius_m=800.0, seeds=(0, 1), train_episodes=40,
                       num_envs=8, sumo_seconds=600.0, n_tasks=800, n_eval_tasks=4, budget_seeds=1,
@@ -14,7 +14,7 @@ TINY = config.Profile("tiny", cities=("mosul", "erbil"), radius_m=800.0, seeds=(
 
 @pytest.fixture
 def tiny(monkeypatch):
-    """The ``tiny`` profile's :class:`~unav_core.study.worlds.Study` (registered for the test only)."""
+    """The ``tiny`` profile's :class:`~unav_core.study.runs.worlds.Study` (registered for the test only)."""
     monkeypatch.setitem(config.PROFILES, "tiny", TINY)
     get_study.cache_clear()
     yield get_study("tiny")

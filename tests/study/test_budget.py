@@ -5,9 +5,9 @@ from __future__ import annotations
 import pandas as pd
 
 from unav_core.report.tables import study_tables
-from unav_core.study import budget
-from unav_core.study.budget import budget_methods
-from unav_core.study.results import StudyResults
+from unav_core.study.analysis.results import StudyResults
+from unav_core.study.experiments import budget
+from unav_core.study.experiments.budget import budget_methods
 
 
 def _runs(success: dict[str, list[float]]) -> pd.DataFrame:

@@ -8,7 +8,14 @@ import pytest
 
 from unav_core.config import get_profile
 from unav_core.report.deviation_report import NOT_MEASURED, register_frame, write_deviations
-from unav_core.study.deviations import (
+from unav_core.study.experiments.fidelity import (
+    artifact_value,
+    deviation_specs,
+    paper_value_rows,
+    uncovered_paper_values,
+)
+from unav_core.study.grid.runner import run_key
+from unav_core.study.registry.deviations import (
     DEVIATIONS,
     ENGINEERED,
     PAPER_VALUES,
@@ -18,16 +25,10 @@ from unav_core.study.deviations import (
     get_deviation,
     one_switch_deviations,
 )
-from unav_core.study.fidelity import (
-    artifact_value,
-    deviation_specs,
-    paper_value_rows,
-    uncovered_paper_values,
-)
-from unav_core.study.grid import RunSpec, run_key
-from unav_core.study.methods import get_method
-from unav_core.study.overrides import build_configs
-from unav_core.study.worlds import Study
+from unav_core.study.registry.methods import get_method
+from unav_core.study.registry.overrides import build_configs
+from unav_core.study.registry.spec import RunSpec
+from unav_core.study.runs.worlds import Study
 
 QUICK = get_profile("quick")
 

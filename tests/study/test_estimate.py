@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 from hand_notebooks import write_notebook
 
-import unav_core.study.estimate as estimate
-from unav_core.study.estimate import (
+import unav_core.study.estimate.training as estimate
+from unav_core.study.estimate.training import (
     GROUP_COLUMNS,
     Probe,
     episode_steps,
@@ -20,8 +20,9 @@ from unav_core.study.estimate import (
     sharing_copies,
     unit_seconds,
 )
-from unav_core.study.grid import RunSpec, load_results, run_grid
-from unav_core.study.runs import evaluation_episodes, run_configs, run_spec
+from unav_core.study.grid.runner import load_results, run_grid
+from unav_core.study.registry.spec import RunSpec
+from unav_core.study.runs.kinds import evaluation_episodes, run_configs, run_spec
 
 
 def _spec(kind: str, method: str, seed: int = 0) -> RunSpec:
@@ -45,7 +46,7 @@ def test_probe_copies_are_the_workers_that_share_the_cores():
 
 
 def test_a_worker_gets_an_equal_share_of_the_cores_for_its_math_threads():
-    from unav_core.study.executors import worker_threads
+    from unav_core.study.grid.executors import worker_threads
 
     assert worker_threads(2, cores=2) == 1 and worker_threads(1, cores=16) == 16 and worker_threads(3, cores=16) == 5
     assert worker_threads(8, cores=2) == 1  # more workers than cores: one thread each
@@ -205,8 +206,8 @@ def test_runs_given_per_notebook_count_once_in_the_first_and_the_notebooks_add_u
 
 def test_the_profile_estimate_names_notebooks_that_exist(tiny):
     from unav_core.reproduce import notebooks
-    from unav_core.study.profile_estimate import notebook_runs
-    from unav_core.study.worlds import get_study
+    from unav_core.study.experiments.profile_estimate import notebook_runs
+    from unav_core.study.runs.worlds import get_study
 
     runs = notebook_runs(get_study("tiny"))
     assert set(runs) <= {b.name for b in notebooks()} and runs["04_training.ipynb"]
@@ -232,7 +233,7 @@ def test_reproduce_prints_the_estimate_first_and_records_it(tiny, tmp_path, monk
 
 
 def test_notebook_13s_methods_are_predicted_from_the_committed_runs_of_the_profile(tmp_path):
-    from unav_core.study.profile_estimate import DEFAULT_BUDGET_METHODS, predicted_budget_methods
+    from unav_core.study.experiments.profile_estimate import DEFAULT_BUDGET_METHODS, predicted_budget_methods
 
     assert predicted_budget_methods("quick", tmp_path) == DEFAULT_BUDGET_METHODS  # nothing committed
     cells = {"ppo": [30, 32, 34, 36], "sac": [40, 41, 45, 46], "ppo_lstm": [5, 10, 20, 200], "proposed": [1, 2, 3, 4]}

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.study.evaluate import episode_metrics, generalization_score
+from unav_core.study.runs.evaluate import episode_metrics, generalization_score
 
 
 def _episodes(success, collision, path, shortest):

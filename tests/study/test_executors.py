@@ -15,13 +15,13 @@ import psutil
 import pytest
 from test_grid import PINNED_CODE, WALK_POPULATIONS, _calls, _populations, _specs, random_walk_run
 
-from unav_core.study import grid, versioning
-from unav_core.study.grid import error_path, load_results, run_grid, run_key
+from unav_core.study.grid import runner, versioning
+from unav_core.study.grid.runner import error_path, load_results, run_grid, run_key
 
 HERE = Path(__file__).resolve().parent
 
 
-def sleepy_run(spec: grid.RunSpec) -> dict:
+def sleepy_run(spec: runner.RunSpec) -> dict:
     """A run that leaves ``<calls_dir>/<seed>-<pid>-<id>`` and, for the seeds in ``slow_seeds``,
     waits while the flag file exists (at most 120 s), so tests can signal it mid-run."""
     calls = Path(spec.overrides["calls_dir"])
@@ -147,8 +147,7 @@ def test_executor_arguments_are_checked(tmp_path):
 
 
 DRIVER = """
-import signal, sys
-signal.signal(signal.SIGINT, signal.default_int_handler)  # raise even if started with SIGINT ignored
+import sys
 sys.path.insert(0, sys.argv[1])
 from pathlib import Path
 import test_executors as t
@@ -157,18 +156,24 @@ t.run_grid(t._specs(Path(sys.argv[2]), [0, 1], slow_seeds=[0, 1]), t.sleepy_run,
 """
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # what a shell does to a background job
+
+
 @pytest.mark.parametrize(("executor", "sig"), [("local", signal.SIGKILL), ("local", signal.SIGINT),
-                                               ("ray", signal.SIGKILL), ("ray", signal.SIGINT)])
+                                               ("local", signal.SIGTERM), ("ray", signal.SIGKILL),
+                                               ("ray", signal.SIGINT)])
 def test_workers_die_with_their_driver(tmp_path, executor, sig):
-    """SIGKILL or SIGINT of the grid's driver mid-run: its workers (and a private Ray) leave no
-    process behind. The SIGINT goes to the driver alone, so the driver itself must stop workers
-    that never saw it (a plain pool shutdown would wait for the running runs). The driver makes
-    SIGINT raise first: a test session started as a background job hands its children SIGINT
-    ignored, which a terminal's Ctrl-C never meets."""
+    """SIGKILL, SIGINT or SIGTERM of the grid's driver mid-run: its workers (and a private Ray) leave
+    no process behind. The signal goes to the driver alone, so the driver itself must stop workers
+    that never saw it (a plain pool shutdown would wait for the running runs). The driver is a plain
+    script started as a background job is (SIGINT ignored on entry): ``run_grid`` itself makes
+    SIGINT and SIGTERM raise."""
     (tmp_path / "flag").touch()
     env = {**os.environ, "UNAV_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(HERE)}
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, str(HERE), str(tmp_path), executor], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+                              preexec_fn=_ignore_sigint)
     try:
         workers = worker_pids(tmp_path, [0, 1], driver=driver)
         family = [p.pid for p in psutil.Process(driver.pid).children(recursive=True)]
@@ -176,7 +181,7 @@ def test_workers_die_with_their_driver(tmp_path, executor, sig):
         os.kill(driver.pid, sig)
         _, err = driver.communicate(timeout=15)
         assert wait_gone(family, timeout_s=15) == []
-        if sig == signal.SIGINT:
+        if sig != signal.SIGKILL:
             assert driver.returncode != 0 and b"KeyboardInterrupt" in err
     finally:
         if driver.poll() is None:

@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.study import versioning
-from unav_core.study.executors import Populations
-from unav_core.study.grid import (
+from unav_core.study.grid import versioning
+from unav_core.study.grid.executors import Populations
+from unav_core.study.grid.runner import (
     GridError,
     RunSpec,
     error_path,
@@ -23,8 +23,8 @@ from unav_core.study.grid import (
     run_grid,
     run_key,
 )
-from unav_core.study.methods import method_label, methods_in
-from unav_core.study.versioning import PACKAGE_DIR, code_version, is_analysis_only, source_digest
+from unav_core.study.grid.versioning import PACKAGE_DIR, code_version, is_analysis_only, source_digest
+from unav_core.study.registry.methods import method_label, methods_in
 
 
 def random_walk_run(spec: RunSpec) -> pd.DataFrame:
@@ -196,7 +196,7 @@ def test_run_key_covers_config_and_code_version(tmp_path):
     shutil.copytree(PACKAGE_DIR, pkg, ignore=shutil.ignore_patterns("__pycache__"))
     before = source_digest(pkg)
     assert len(before) == 16 and before == source_digest(pkg)
-    with open(pkg / "study" / "grid.py", "a") as fh:
+    with open(pkg / "study" / "grid" / "runner.py", "a") as fh:
         fh.write("\n# edited\n")
     assert source_digest(pkg) != before
 
@@ -229,8 +229,8 @@ def _bad_columns_run(spec: RunSpec) -> dict:
 
 
 @pytest.mark.parametrize("edited, retrains", [
-    ("agents/ppo.py", True), ("env/core.py", True), ("tasks/curriculum.py", True),
-    ("report/tables/study_tables.py", False), ("study/stats.py", False), ("report/check/verdicts.py", False),
+    ("agents/ppo/learner.py", True), ("env/core.py", True), ("tasks/curriculum.py", True),
+    ("report/tables/study_tables.py", False), ("study/analysis/stats.py", False), ("report/check/verdicts.py", False),
 ])
 def test_run_keys_follow_the_code_that_trains(tmp_path, edited, retrains):
     pkg = tmp_path / "pkg"
@@ -243,7 +243,7 @@ def test_run_keys_follow_the_code_that_trains(tmp_path, edited, retrains):
 
 
 def test_the_run_function_imports_no_analysis_only_module():
-    script = ("import sys, unav_core.study.runs, unav_core.study.executors; "
+    script = ("import sys, unav_core.study.runs.kinds, unav_core.study.grid.executors; "
               "print('\\n'.join(m for m in sys.modules if m.startswith('unav_core')))")
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
     for module in proc.stdout.split():

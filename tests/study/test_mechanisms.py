@@ -19,8 +19,7 @@ from unav_core.report.tables.mechanism_tables import (
     selection_sentence,
     selection_table,
 )
-from unav_core.study.grid import run_key
-from unav_core.study.mechanisms import (
+from unav_core.study.experiments.mechanisms import (
     LADDERS,
     Condition,
     Ladder,
@@ -31,9 +30,10 @@ from unav_core.study.mechanisms import (
     mechanism_specs,
     scale_statement,
 )
-from unav_core.study.methods import get_method
-from unav_core.study.overrides import build_configs
-from unav_core.study.worlds import Study
+from unav_core.study.grid.runner import run_key
+from unav_core.study.registry.methods import get_method
+from unav_core.study.registry.overrides import build_configs
+from unav_core.study.runs.worlds import Study
 
 QUICK, PAPER = get_profile("quick"), get_profile("paper")
 
@@ -186,6 +186,9 @@ def test_the_selection_reads_validation_only_then_reports_held_out():
     assert table.loc["sac", "success_rate_pct"] == pytest.approx(25.0)
     sentence = selection_sentence(selected)
     assert "lowest after selection: SAC, below PPO" in sentence and "(n=5)" in sentence
+    # the defaults arm says why it is not the main grid's cell: it holds the validation tasks back too
+    assert "'defaults' is not the main grid's runs" in selected.attrs["header"]
+    assert "10 training tasks per scenario back" in selected.attrs["header"]
     tie = _selection_episodes({("ppo", "defaults"): ([2, 2, 2], [1, 1, 1]), ("ppo", "a"): ([2, 2, 2], [4, 4, 4])})
     assert selection_table(tie, SELECT).loc[0, "condition"] == "defaults"  # a tie keeps the first in ladder order
     with pytest.raises(ValueError, match="no validation episodes"):
@@ -217,8 +220,8 @@ def test_a_ladder_trains_through_the_run_grid_and_ends_in_a_finding(monkeypatch)
     from conftest import TINY
 
     from unav_core import config
-    from unav_core.study.mechanisms import mechanism_study
-    from unav_core.study.worlds import get_study
+    from unav_core.study.experiments.mechanisms import mechanism_study
+    from unav_core.study.runs.worlds import get_study
 
     monkeypatch.setitem(config.PROFILES, "tiny3", replace(TINY, name="tiny3", seeds=(0, 1, 2)))
     get_study.cache_clear()

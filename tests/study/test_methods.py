@@ -8,9 +8,9 @@ from unav_core.agents.ppo import PPOConfig
 from unav_core.agents.sac import SACConfig
 from unav_core.config import get_profile
 from unav_core.env import EnvConfig, RewardConfig
-from unav_core.study.deviations import ENGINEERED
-from unav_core.study.grid import RunSpec, run_key
-from unav_core.study.methods import (
+from unav_core.study.grid.runner import run_key
+from unav_core.study.registry.deviations import ENGINEERED
+from unav_core.study.registry.methods import (
     METHODS,
     aliases,
     get_method,
@@ -19,7 +19,8 @@ from unav_core.study.methods import (
     planner_methods,
     trained_methods,
 )
-from unav_core.study.overrides import build_configs
+from unav_core.study.registry.overrides import build_configs
+from unav_core.study.registry.spec import RunSpec
 from unav_core.tasks.difficulty import DISTANCE_ONLY
 
 QUICK = get_profile("quick")

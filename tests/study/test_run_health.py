@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.study.run_health import convergence_episode, run_health
+from unav_core.study.runs.health import convergence_episode, run_health
 
 
 def _log(success, *, waits_per_step=0.0, steps=20, truncated=None):
@@ -50,7 +50,7 @@ def test_run_health_rejects_an_empty_or_incomplete_log():
 
 
 def test_the_documented_thresholds_pin_convergence_and_collapse():
-    from unav_core.study import run_health as rh
+    from unav_core.study.runs import health as rh
     pinned = (rh.CONVERGENCE_TARGET, rh.CONVERGENCE_WINDOW, rh.COLLAPSE_SUCCESS, rh.FINAL_FRACTION)
     assert pinned == (0.5, 100, 0.05, 0.1)
     # Collapse at the documented 5 %: 6 successes in the last 100 of 1,000 episodes is alive, 4 collapsed,

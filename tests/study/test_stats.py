@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from unav_core.study.stats import (
+from unav_core.study.analysis.stats import (
     Interval,
     format_interval,
     iqm,
@@ -173,7 +173,7 @@ def test_bad_bootstrap_settings_are_rejected():
 
 
 def test_two_level_bootstrap_adds_the_spread_of_the_tasks():
-    from unav_core.study.stats import two_level_bootstrap_ci
+    from unav_core.study.analysis.stats import two_level_bootstrap_ci
     # three identical runs per city: resampling runs alone shows no spread; the tasks they drove do
     city = np.tile(np.r_[np.full(6, 100.0), np.zeros(4)], (3, 1))  # each run: 60 % of 10 tasks
     ci = two_level_bootstrap_ci({"a": city, "b": city}, n_boot=500)
@@ -190,7 +190,7 @@ def test_two_level_bootstrap_adds_the_spread_of_the_tasks():
 
 # ------------------------------------------------------------------ small-n rules, tests, censored data
 def test_iqm_is_labelled_mean_below_four_runs():
-    from unav_core.study.stats import MIN_IQM_RUNS, point_label, strata_label
+    from unav_core.study.analysis.stats import MIN_IQM_RUNS, point_label, strata_label
     assert MIN_IQM_RUNS == 4
     assert [point_label(n) for n in (1, 2, 3, 4, 9)] == ["mean", "mean", "mean", "IQM", "IQM"]
     assert iqm([0.0, 1.0, 5.0]) == pytest.approx(2.0)  # n = 3 trims nothing: the mean
@@ -198,7 +198,7 @@ def test_iqm_is_labelled_mean_below_four_runs():
 
 
 def test_t_interval_over_three_runs_has_width():
-    from unav_core.study.stats import t_interval
+    from unav_core.study.analysis.stats import t_interval
     # mean 2, s = 1, t(2, 0.975) = 4.3027: 2 ± 4.3027 / sqrt(3) = 2 ± 2.4841
     ci = t_interval([1.0, 2.0, 3.0])
     assert (ci.point, ci.n) == (2.0, 3)
@@ -210,7 +210,7 @@ def test_t_interval_over_three_runs_has_width():
 def test_three_runs_all_above_three_give_the_exact_two_sided_p_of_one_tenth():
     from scipy.stats import mannwhitneyu
 
-    from unav_core.study.stats import improvement_p_value
+    from unav_core.study.analysis.stats import improvement_p_value
     # 2 of the C(6, 3) = 20 relabellings are as extreme (all above, all below): p = 0.10, never below
     assert improvement_p_value([4.0, 5.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(0.10)
     assert mannwhitneyu([4, 5, 6], [1, 2, 3], method="exact").pvalue == pytest.approx(0.10)
@@ -225,7 +225,7 @@ def test_three_runs_all_above_three_give_the_exact_two_sided_p_of_one_tenth():
 
 
 def test_holm_on_a_known_set_of_p_values():
-    from unav_core.study.stats import holm
+    from unav_core.study.analysis.stats import holm
     # sorted 0.005, 0.01, 0.03, 0.04 (m = 4): 4*0.005 = 0.02, 3*0.01 = 0.03, 2*0.03 = 0.06, max(0.06, 0.04) = 0.06
     assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
     adjusted = holm([0.2, np.nan, 0.9])  # NaN is not in the family (m = 2)
@@ -234,7 +234,7 @@ def test_holm_on_a_known_set_of_p_values():
 
 
 def test_fisher_exact_on_runs_converged():
-    from unav_core.study.stats import fisher_p_value
+    from unav_core.study.analysis.stats import fisher_p_value
     assert fisher_p_value(0, 15, 5, 15) == pytest.approx(0.042, abs=5e-4)
     assert fisher_p_value(3, 3, 3, 3) == 1.0
     with pytest.raises(ValueError, match="count"):
@@ -242,7 +242,7 @@ def test_fisher_exact_on_runs_converged():
 
 
 def test_kaplan_meier_median_censors_runs_at_their_budget():
-    from unav_core.study.stats import kaplan_meier_median, logrank_test
+    from unav_core.study.analysis.stats import kaplan_meier_median, logrank_test
     # 3 of 5 converge at 100, 200, 300; 2 censored at 700: S = 0.8, 0.6, 0.4 -> the median is 300
     km = kaplan_meier_median([100, 200, 300, np.nan, np.nan], [True, True, True, False, False], 700)
     assert (km.point, km.n, km.events) == (300.0, 5, 3)

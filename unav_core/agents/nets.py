@@ -26,7 +26,7 @@ layer for all of them): SAC's twin critics, and a population's members
 (:mod:`unav_core.agents.population`). :class:`ActorCritic` always has a member axis (a PPO learner
 alone is a population of one), so a learner and a population member run the same code.
 
-Optimisation: :class:`~unav_core.agents.optim.FlatAdam` keeps a learner's parameters and gradients
+Optimisation: :class:`~unav_core.agents.optim.MemberAdam` keeps a learner's parameters and gradients
 in one flat buffer each, so Adam and the gradient-norm clip are a handful of vector operations per step.
 """
 

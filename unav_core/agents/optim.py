@@ -1,4 +1,5 @@
-"""Adam over one flat parameter buffer, and the guarded optimiser step the learners share.
+"""Per-member Adam with per-member gradient clipping, over one flat parameter buffer: the optimiser
+the learners share (:class:`MemberAdam`, :func:`optimizer_step`).
 
 All of a network's parameters and gradients live in one contiguous buffer each, laid out row by
 row: a population's networks (:mod:`unav_core.agents.population`) hold every parameter's member
@@ -24,8 +25,10 @@ from .nets import NonFiniteError
 warnings.filterwarnings("ignore", message="grad and param do not obey the gradient layout contract")
 
 
-class FlatAdam:
-    """Adam (Kingma & Ba 2015; ``torch.optim.Adam``'s update, no weight decay) over one flat buffer.
+class MemberAdam:
+    """Per-member Adam (Kingma & Ba 2015; ``torch.optim.Adam``'s update, no weight decay) over one flat
+    buffer: each member (row) has its own moments and step count, and :func:`optimizer_step` clips each
+    member's gradient by its own norm.
 
     The parameters become views into one contiguous tensor, their ``.grad`` views into a
     second one, so a step is one fused kernel over all parameters at once instead
@@ -140,11 +143,11 @@ class FlatAdam:
 
 
 MOMENTS = ("exp_avg", "exp_avg_sq")
-"""The flat buffers of a :class:`FlatAdam` that hold one value per parameter entry."""
+"""The flat buffers of a :class:`MemberAdam` that hold one value per parameter entry."""
 
 
 def stack_row_states(states: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The inverse of :meth:`FlatAdam.rows_state_dict`: one state dict from the members' own, in row order."""
+    """The inverse of :meth:`MemberAdam.rows_state_dict`: one state dict from the members' own, in row order."""
     return {"steps": [t for s in states for t in s["steps"]], **{k: torch.cat([s[k] for s in states]) for k in MOMENTS}}
 
 
@@ -153,7 +156,7 @@ def _row_views(flat: torch.Tensor, params: Sequence[torch.Tensor], rows: int) ->
     if rows > 1:
         bad = [tuple(p.shape) for p in params if p.ndim == 0 or p.shape[0] != rows]
         if bad:
-            raise ValueError(f"FlatAdam(rows={rows}): every parameter needs a leading axis of {rows} rows, got {bad}")
+            raise ValueError(f"MemberAdam(rows={rows}): every parameter needs a leading axis of {rows} rows, got {bad}")
     block, views, offset = flat.view(rows, -1), [], 0
     for p in params:
         n = p.numel() // rows
@@ -164,14 +167,14 @@ def _row_views(flat: torch.Tensor, params: Sequence[torch.Tensor], rows: int) ->
 
 def flatten_parameters(params: list[nn.Parameter], *, rows: int = 1) -> torch.Tensor:
     """Move ``params`` into one contiguous tensor laid out row by row (each becomes a view of it, values
-    kept; ``rows`` as in :class:`FlatAdam`); return it."""
+    kept; ``rows`` as in :class:`MemberAdam`); return it."""
     flat = torch.cat([p.detach().reshape(rows, -1) for p in params], dim=1).reshape(-1) if params else torch.zeros(0)
     for p, view in zip(params, _row_views(flat, params, rows)):
         p.data = view
     return flat
 
 
-def optimizer_step(loss: torch.Tensor, optimizer: FlatAdam, *, max_grad_norm: float | None, what: str,
+def optimizer_step(loss: torch.Tensor, optimizer: MemberAdam, *, max_grad_norm: float | None, what: str,
                    active: Sequence[bool] | None = None) -> None:
     """Backpropagate ``loss`` and step, refusing NaN/inf in the loss or the gradient.
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -95,3 +96,44 @@ def check_member(m: int, members: int) -> None:
 def module_rows(module: nn.Module, start: int, stop: int) -> dict[str, torch.Tensor]:
     """Rows ``start:stop`` of the member axis of every tensor in a stacked ``module``'s state dict (cloned)."""
     return {name: t[start:stop].clone() for name, t in module.state_dict().items()}
+
+
+class MemberAxis:
+    """What a population learner (PPO, SAC) offers about its members beyond its own checkpoint: member
+    ``m`` as a learner of its own, and the member axis of the acting state both keep (the observation
+    the env last returned, ``(N, ...)`` per field, member ``m``'s rows ``m·N/S .. (m+1)·N/S − 1``).
+
+    A subclass has ``observation_space``, ``num_envs``, ``config``, ``seeds``, ``members`` and a
+    :meth:`member_state_dict` that :meth:`load_state_dict` of a solo learner reads.
+    """
+
+    observation_space: Any
+    num_envs: int
+    config: Any
+    seeds: tuple[int, ...]
+    members: int
+    _obs: dict[str, np.ndarray] | None
+
+    def member(self, m: int):
+        """Member ``m`` as a learner of its own (population of one) in exactly its current state:
+        continuing it alone continues that member."""
+        solo = type(self)(self.observation_space, self.num_envs // self.members, config=self.config,
+                          seed=self.seeds[m])
+        solo.load_state_dict(self.member_state_dict(m))
+        return solo
+
+    def _member_obs(self, m: int) -> dict[str, np.ndarray] | None:
+        """Member ``m``'s rows of the last observation (``None`` before :meth:`start`)."""
+        n = self.num_envs // self.members
+        return None if self._obs is None else {k: v[m * n:(m + 1) * n].copy() for k, v in self._obs.items()}
+
+    def _check_member_states(self, states: Sequence[dict[str, Any]]) -> None:
+        if len(states) != self.members:
+            raise ValueError(f"got {len(states)} member states for a population of {self.members}")
+
+
+def stack_observations(states: Sequence[dict[str, Any]]) -> dict[str, np.ndarray] | None:
+    """The members' ``"obs"`` entries (their solo checkpoints') as the population's, in member order."""
+    if states[0]["obs"] is None:
+        return None
+    return {k: np.concatenate([s["obs"][k] for s in states]) for k in states[0]["obs"]}

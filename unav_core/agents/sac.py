@@ -49,14 +49,16 @@ from .nets import (
     sample_actions,
     to_tensors,
 )
-from .optim import FlatAdam, flatten_parameters, optimizer_step, stack_row_states
+from .optim import MemberAdam, flatten_parameters, optimizer_step, stack_row_states
 from .population import (
+    MemberAxis,
     by_member,
     check_member,
     member_seeds,
     member_slice,
     module_rows,
     stack_members,
+    stack_observations,
 )
 
 
@@ -212,7 +214,7 @@ class _Replay:
         self.rows[:, :n] = state["rows"]
 
 
-class SAC:
+class SAC(MemberAxis):
     """Discrete SAC over a batched navigation env (same interface as :class:`~unav_core.agents.ppo.PPO`).
 
     Parameters
@@ -252,9 +254,9 @@ class SAC:
         self.q_target = copy.deepcopy(self.q)
         self.log_alpha = torch.full((S,), float(np.log(config.initial_alpha)), requires_grad=True)
         lr = config.learning_rate
-        self.actor_opt = FlatAdam(self.actor.parameters(), lr=lr, rows=S)
-        self.q_opt = FlatAdam(self.q.parameters(), lr=lr, rows=2 * S)
-        self.alpha_opt = FlatAdam([self.log_alpha], lr=lr, rows=S)
+        self.actor_opt = MemberAdam(self.actor.parameters(), lr=lr, rows=S)
+        self.q_opt = MemberAdam(self.q.parameters(), lr=lr, rows=2 * S)
+        self.alpha_opt = MemberAdam([self.log_alpha], lr=lr, rows=S)
         # Target critics in one flat buffer laid out as q_opt's, so the soft update is one lerp.
         self.target_flat = flatten_parameters(list(self.q_target.parameters()), rows=2 * S)
         self.replay = _Replay(self.shapes, config.buffer_size, members=S)
@@ -368,17 +370,9 @@ class SAC:
             rng.bit_generator.state = saved
         self._obs = state["obs"]
 
-    def member(self, m: int) -> SAC:
-        """Member ``m`` as a learner of its own (population of one) in exactly its current state:
-        continuing it alone continues that member."""
-        solo = SAC(self.observation_space, self.num_envs // self.members, config=self.config, seed=self.seeds[m])
-        solo.load_state_dict(self.member_state_dict(m))
-        return solo
-
     def member_state_dict(self, m: int) -> dict[str, Any]:
         """Member ``m``'s part of :meth:`state_dict`: the checkpoint a solo run of its seed would have written."""
         check_member(m, self.members)
-        n = self.num_envs // self.members
         size = self.replay.size
         return {  # the twin critics hold 2 rows per member
             "actor": module_rows(self.actor, m, m + 1), "q": module_rows(self.q, 2 * m, 2 * m + 2),
@@ -389,7 +383,7 @@ class SAC:
             "replay": {"pos": self.replay.pos, "size": size, "rows": self.replay.rows[m:m + 1, :size].clone()},
             "log_alpha": self.log_alpha.detach()[m:m + 1].clone(),
             "generators": [self.generators[m].get_state()], "rngs": [self.rngs[m].bit_generator.state],
-            "obs": None if self._obs is None else {k: v[m * n:(m + 1) * n].copy() for k, v in self._obs.items()},
+            "obs": self._member_obs(m),
         }
 
     def load_member_state_dicts(self, states: Sequence[dict[str, Any]]) -> None:
@@ -402,8 +396,7 @@ class SAC:
             If the number of states is not the population's, or the members are at different points
             of training (replay position or optimiser steps differ: they cannot step together).
         """
-        if len(states) != self.members:
-            raise ValueError(f"got {len(states)} member states for a population of {self.members}")
+        self._check_member_states(states)
         points = {(s["replay"]["pos"], s["replay"]["size"], tuple(s["actor_opt"]["steps"])) for s in states}
         if len(points) > 1:
             raise ValueError(f"members are at different points of training (replay position, size, optimiser "
@@ -416,8 +409,7 @@ class SAC:
             return {k: cat(name, k) for k in states[0][name]}
 
         replay = states[0]["replay"]
-        obs = None if states[0]["obs"] is None else \
-            {k: np.concatenate([s["obs"][k] for s in states]) for k in states[0]["obs"]}
+        obs = stack_observations(states)
         self.load_state_dict({
             **{k: modules(k) for k in ("actor", "q", "q_target")},
             **{k: stack_row_states([s[k] for s in states])

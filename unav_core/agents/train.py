@@ -50,7 +50,7 @@ last good state) is kept.
 
 Convergence episodes and collapse
 ---------------------------------
-Read off the log by :mod:`unav_core.study.run_health` (one fixed, absolute definition for every run).
+Read off the log by :mod:`unav_core.study.runs.health` (one fixed, absolute definition for every run).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ from ..env.multi import MultiWorldVectorEnv
 from ..validation import check_fields
 from .nets import NonFiniteError
 from .population import member_seeds
-from .ppo import PPO, PPOConfig
+from .ppo import PPO, PPOConfig, make_ppo
 from .sac import SAC, SACConfig
 from .train_evals import Evaluations, TrainingEvaluations
 from .train_state import EpisodeLog, load_checkpoint, save_checkpoint, save_snapshot
@@ -159,8 +159,8 @@ def make_learner(config: LearnerConfig, env: gym.vector.VectorEnv, *, seed: int 
     """Build the learner a config describes for ``env``'s spaces and number of envs (a sequence of
     seeds: a population)."""
     _check_learner_config(config)
-    learner = PPO if isinstance(config, PPOConfig) else SAC
-    return learner(env.single_observation_space, env.num_envs, config=config, seed=seed)
+    build = make_ppo if isinstance(config, PPOConfig) else SAC
+    return build(env.single_observation_space, env.num_envs, config=config, seed=seed)
 
 
 def _check_learner_config(config: Any) -> None:

@@ -40,7 +40,7 @@ from .policy import Policy
 
 EpisodeRunner = Callable[[Policy, np.ndarray], pd.DataFrame]
 """Drives a policy once through each of some task indices of one world; one row per episode with at
-least ``success`` and ``collision`` (e.g. :func:`unav_core.study.evaluate.run_episodes` bound to a world)."""
+least ``success`` and ``collision`` (e.g. :func:`unav_core.study.runs.evaluate.run_episodes` bound to a world)."""
 
 EVALUATION_COLUMNS = ("episodes", "env_steps", "updates", "success_rate", "collision_rate", "n_tasks")
 """Columns of ``evaluations.csv``."""

@@ -25,7 +25,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from ..study.run_health import CONVERGENCE_TARGET, CONVERGENCE_WINDOW
+from ..study.runs.health import CONVERGENCE_TARGET, CONVERGENCE_WINDOW
 from ..tasks.curriculum import CurriculumConfig
 
 SIGNALS = ("evaluation", "training")
@@ -95,8 +95,8 @@ def convergence_readings(config: CurriculumConfig, n_levels: int, *, yardstick_e
         ``earliest_episode`` (NaN: never measured) and ``can_give`` (``earliest_episode <= episodes``).
         Readings: the first advance; the last level first played; the last level's window met at the
         threshold (the whole curriculum passed); rolling training success over
-        :data:`~unav_core.study.run_health.CONVERGENCE_WINDOW` episodes reaching
-        :data:`~unav_core.study.run_health.CONVERGENCE_TARGET` (level 0's until the first advance);
+        :data:`~unav_core.study.runs.health.CONVERGENCE_WINDOW` episodes reaching
+        :data:`~unav_core.study.runs.health.CONVERGENCE_TARGET` (level 0's until the first advance);
         held-out success reaching it at a yardstick evaluation (the artifact's ``convergence_episodes``).
     """
     reach = level_reach(config, n_levels).set_index(["signal", "level"])["earliest_episode"]

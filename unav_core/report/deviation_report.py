@@ -1,9 +1,9 @@
 """``paper_tables/deviations.md`` (and ``.csv``): the deviation register as a table, with what each
 switch was measured to change.
 
-One row per :data:`~unav_core.study.deviations.DEVIATIONS` entry: what the paper says, what the
+One row per :data:`~unav_core.study.registry.deviations.DEVIATIONS` entry: what the paper says, what the
 artifact does and why, the overrides that restore the paper's reading (or why none can), and the
-measured effect from the one-switch study (:func:`unav_core.study.fidelity.measured_effects`),
+measured effect from the one-switch study (:func:`unav_core.study.experiments.fidelity.measured_effects`),
 "not yet measured" until its runs exist.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..study.deviations import DEVIATIONS
+from ..study.registry.deviations import DEVIATIONS
 from .tables import save_table
 
 NOT_MEASURED = "not yet measured"
@@ -24,7 +24,7 @@ NO_SWITCH = "no switch to measure"
 
 FOOTER = ("Restore: run overrides (`--set section.field=value`) on the row's method that give the paper's reading. "
           "Measured effect: the engineered model with that switch alone, from the one-switch study "
-          "(`unav_core.study.fidelity.one_switch_table`; IQM over runs, 95 % CI, P(better) against the "
+          "(`unav_core.study.experiments.fidelity.one_switch_table`; IQM over runs, 95 % CI, P(better) against the "
           "engineered model).")
 
 

@@ -17,8 +17,8 @@ from typing import Any
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from ..study import mechanisms
-from ..study.worlds import Study, get_study
+from ..study.experiments import mechanisms
+from ..study.runs.worlds import Study, get_study
 from .figures import plot_no_data, save_figure
 from .tables import ODBL_ATTRIBUTION, save_table
 from .tables.mechanism_tables import (
@@ -42,9 +42,9 @@ class LadderRuns:
     out_dir
         Repository root of the outputs (``paper_tables/``, ``figures/``).
     cities, overrides
-        As in :func:`~unav_core.study.mechanisms.mechanism_specs`.
+        As in :func:`~unav_core.study.experiments.mechanisms.mechanism_specs`.
     workers, executor, address
-        Where missing runs train (:func:`~unav_core.study.grid.run_grid`).
+        Where missing runs train (:func:`~unav_core.study.grid.runner.run_grid`).
     """
 
     profile: str

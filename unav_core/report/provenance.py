@@ -8,7 +8,7 @@ A provenance record is ``{"commit", "dirty", "library", "profile", "date"}``:
     Whether the code paths (:data:`CODE_PATHS`) differed from that commit (uncommitted or untracked
     files); None outside a git checkout.
 ``library``
-    :func:`unav_core.study.versioning.library_version`, the digest of the ``unav_core`` sources on disk. This
+    :func:`unav_core.study.grid.versioning.library_version`, the digest of the ``unav_core`` sources on disk. This
     is what decides staleness: an output whose library digest differs from the current one was
     made by other code.
 ``profile``
@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from ..cache import REPO_ROOT, atomic_write_text, file_digest
-from ..study.versioning import library_version
+from ..study.grid.versioning import library_version
 
 PROVENANCE_FILE = "PROVENANCE.json"
 CODE_PATHS = ("unav_core", "notebooks", "pyproject.toml", "environment.lock")

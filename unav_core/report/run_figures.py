@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ..study.results import cell_interval  # noqa: E402
+from ..study.analysis.results import cell_interval  # noqa: E402
 
 LINE_STYLES = ("-", "--", "-.", ":")
 """Cycled per method, so that curves lying on one another stay distinguishable."""
@@ -22,7 +22,7 @@ def learning_curves_figure(evaluations: pd.DataFrame, *, labels: dict[str, str],
 
     Left against training episodes, right against environment steps (mean over the runs at each
     evaluation). Lines: IQM over runs (the mean below 4 runs); bands: the 95 % interval every table
-    gives a cell (:func:`~unav_core.study.results.cell_interval`, widened to the Wilson interval over
+    gives a cell (:func:`~unav_core.study.analysis.results.cell_interval`, widened to the Wilson interval over
     the yardstick's tasks). A method
     that is an alias of another (its runs are the other's, e.g. "without curriculum" = PPO-LSTM)
     is drawn once, labelled with both names, so that neither hides under the other.
@@ -30,12 +30,12 @@ def learning_curves_figure(evaluations: pd.DataFrame, *, labels: dict[str, str],
     Parameters
     ----------
     evaluations
-        :func:`unav_core.study.results.evaluation_logs`'s frame (``method``, ``city``, ``seed``,
+        :func:`unav_core.study.analysis.results.evaluation_logs`'s frame (``method``, ``city``, ``seed``,
         ``episodes``, ``env_steps``, ``success_rate`` in [0, 1], ...).
     labels
         Method key -> legend label.
     aliases
-        Alias key -> the method whose runs it reuses (:func:`unav_core.study.methods.aliases`).
+        Alias key -> the method whose runs it reuses (:func:`unav_core.study.registry.methods.aliases`).
     """
     fig, (ax_ep, ax_st) = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
     if evaluations.empty:
@@ -120,7 +120,7 @@ def curriculum_progress_figure(logs: pd.DataFrame, *, labels: dict[str, str], n_
     Parameters
     ----------
     logs
-        Training logs (:func:`unav_core.study.runs.training_logs`: ``method``, ``city``, ``seed``,
+        Training logs (:func:`unav_core.study.runs.kinds.training_logs`: ``method``, ``city``, ``seed``,
         ``episode``, ``curriculum_level``); runs without a curriculum (level −1) are left out.
     labels
         Method key -> panel title.

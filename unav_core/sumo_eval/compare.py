@@ -2,9 +2,9 @@
 
 For every available city of a profile and every method of :data:`CLOSED_LOOP_METHODS` (the
 registry's ``closed_loop`` table), the method's policy (the study's trained checkpoint,
-:func:`unav_core.study.runs.train_dir`, or its planner) drives the same held-out tasks
+:func:`unav_core.study.runs.kinds.train_dir`, or its planner) drives the same held-out tasks
 (:func:`closed_loop_tasks` of :func:`closed_loop_world`, the city within the profile's
-``closed_loop_radius_m``) once in the graph env (:func:`unav_core.study.evaluate.run_episodes`) and
+``closed_loop_radius_m``) once in the graph env (:func:`unav_core.study.runs.evaluate.run_episodes`) and
 once inside SUMO (:func:`evaluate_closed_loop`), both with the method's own env and reward configs
 and, for learners, the study's greedy action mode. All methods of a city drive in the *same* SUMO
 runs (one per traffic series and event timeline; their copies of a task spread in time by
@@ -25,13 +25,13 @@ import pandas as pd
 
 from ..cache import cache_dir, config_key
 from ..env import EnvConfig, NavWorld
-from ..study.evaluate import episode_metrics, run_episodes, trace_episode
-from ..study.methods import aliases, get_method, method_label, methods_in
-from ..study.overrides import RunConfigs, build_configs
-from ..study.runs import planner, study_specs, train_dir
-from ..study.stats import proportion_ci
-from ..study.versioning import code_version
-from ..study.worlds import get_study
+from ..study.analysis.stats import proportion_ci
+from ..study.grid.versioning import code_version
+from ..study.registry.methods import aliases, get_method, method_label, methods_in
+from ..study.registry.overrides import RunConfigs, build_configs
+from ..study.runs.evaluate import episode_metrics, run_episodes, trace_episode
+from ..study.runs.kinds import planner, study_specs, train_dir
+from ..study.runs.worlds import get_study
 from ..tasks.scenario_types import SCENARIOS
 from ..tasks.tasksets import TaskSet
 from ..world_building import WORLD_SEED, load_world
@@ -158,7 +158,7 @@ def transfer_study(profile: str, *, cities: Sequence[str] | None = None,
 
 def success_interval(success: pd.Series) -> dict[str, float]:
     """n, success rate and its Wilson 95 % interval (in %) of a column of episode outcomes
-    (:func:`unav_core.study.stats.proportion_ci`); NaN rate and bounds without episodes."""
+    (:func:`unav_core.study.analysis.stats.proportion_ci`); NaN rate and bounds without episodes."""
     n = int(len(success))
     if n == 0:
         return {"n": 0, "pct": float("nan"), "low_pct": float("nan"), "high_pct": float("nan")}

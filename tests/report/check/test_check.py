@@ -11,7 +11,7 @@ from unav_core.maps.city_rows import complete_cities
 from unav_core.report.check import DEFAULT_EXPECTED_DIR, CheckInputError, main_check, run_check
 from unav_core.report.figures import save_figure
 from unav_core.report.tables import save_table
-from unav_core.study.methods import METHODS, method_label
+from unav_core.study.registry.methods import METHODS, method_label
 
 NO_ROADS = {c: f"no road file for {c}" for c in ("basra", "najaf", "diyala")}
 

@@ -14,7 +14,7 @@ from unav_core.report.tables.mechanism_tables import (
     finding_sentence,
     mechanism_table,
 )
-from unav_core.study.mechanisms import Condition, Ladder
+from unav_core.study.experiments.mechanisms import Condition, Ladder
 
 ONE = Ladder("one", "Does the flag help?", (Condition("ref"), Condition("flag", {"env.observe_visited": True})),
              ("ppo",))

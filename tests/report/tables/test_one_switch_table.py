@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from unav_core.study.deviations import ENGINEERED, get_deviation
-from unav_core.study.fidelity import BASELINE, measured_effects, one_switch_table
+from unav_core.study.experiments.fidelity import BASELINE, measured_effects, one_switch_table
+from unav_core.study.registry.deviations import ENGINEERED, get_deviation
 
 
 def _episodes(overrides: dict, seed: int, successes: list[int], collisions: list[int]) -> pd.DataFrame:

@@ -10,8 +10,8 @@ import pytest
 
 from unav_core.config import get_profile
 from unav_core.report.tables import save_table, study_tables
-from unav_core.study import results
-from unav_core.study.methods import methods_in
+from unav_core.study.analysis import results
+from unav_core.study.registry.methods import methods_in
 
 REASONS = {"basra": "no road data for Basra", "najaf": "no road data for Najaf", "diyala": "no road data"}
 CITIES = ("baghdad", "mosul", "erbil")
@@ -120,7 +120,7 @@ def test_the_common_yardstick_not_the_training_tasks_decides_convergence(episode
 
 
 def test_common_convergence_is_the_first_evaluation_at_the_target():
-    from unav_core.study.run_health import common_convergence
+    from unav_core.study.runs.health import common_convergence
     ev = pd.DataFrame({"episodes": [0, 300, 600, 900], "env_steps": [0, 9, 18, 27], "updates": [0, 1, 2, 3],
                        "success_rate": [0.1, 0.49, 0.5, 0.9], "collision_rate": 0.0, "n_tasks": 100})
     assert common_convergence(ev) == 600.0  # 0.49 < 0.5 (the documented target) <= 0.5
@@ -292,7 +292,7 @@ def test_one_cell_has_one_interval_in_every_table(runs):
 
 
 def test_the_cell_interval_rule_at_each_n():
-    from unav_core.study.stats import MIN_BOOTSTRAP_RUNS, MIN_INTERVAL_RUNS
+    from unav_core.study.analysis.stats import MIN_BOOTSTRAP_RUNS, MIN_INTERVAL_RUNS
     assert (MIN_INTERVAL_RUNS, MIN_BOOTSTRAP_RUNS) == (2, 4)
     one = results.cell_interval({"a": np.array([40.0])})
     assert np.isnan(one.low) and one.covers == "too few runs (n=1 < 2)" and one.estimator == "mean"

@@ -21,8 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ...study.results import COMMON_YARDSTICK, run_budgets
-from ...study.stats import fisher_p_value, kaplan_meier_median, logrank_test
+from ...study.analysis.results import COMMON_YARDSTICK, run_budgets
+from ...study.analysis.stats import fisher_p_value, kaplan_meier_median, logrank_test
 from .support import RunResamples
 from .verdicts import NO_DATA, adjusted_verdict
 

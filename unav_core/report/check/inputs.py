@@ -17,7 +17,7 @@ import yaml
 
 from ...maps.cities import CITIES
 from ...maps.city_rows import STATUS_NO_DATA, portable_text
-from ...study.methods import METHODS
+from ...study.registry.methods import METHODS
 from ..tables.study_tables import STATUS_NOT_TRAINED
 
 GENERATED_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {

@@ -18,7 +18,7 @@ verdicts. Further columns (confidence intervals, labels, ...) are allowed and ig
     ``city, status, reason, success_rate_pct, collision_rate_pct, path_length_m, convergence_episodes``
 ``table6_baselines.csv`` (Table 6, all cities pooled)
     ``method, label, success_rate_pct, collision_rate_pct, path_length_m, convergence_episodes``
-    -- ``method`` a key of :data:`unav_core.study.methods.METHODS`, one row per method of
+    -- ``method`` a key of :data:`unav_core.study.registry.methods.METHODS`, one row per method of
     ``methods_in("table6")``; ``convergence_episodes`` empty for planners.
 ``table7_city_methods.csv`` (Table 7)
     ``city, method, label, status, reason, success_rate_pct, collision_rate_pct, path_length_m``
@@ -41,7 +41,7 @@ assume), ``not testable at this budget`` (runs that trained fewer episodes than 
 ``no data`` (table, row or value missing, or the row marked "no data") and, for values, ``not compared``
 (the paper gives a qualitative label or no unit; a claim checks it instead). Claims over methods
 need every method they name; claims over cities are judged on the cities with data and say which
-those were. ``runs.csv`` (one row per run and evaluation, :func:`unav_core.study.results.per_run`)
+those were. ``runs.csv`` (one row per run and evaluation, :func:`unav_core.study.analysis.results.per_run`)
 is read beside the tables; without it every claim is inconclusive (nothing to resample).
 
 Portability
@@ -69,7 +69,7 @@ from pathlib import Path
 import pandas as pd
 
 from ...cache import REPO_ROOT, atomic_write_text
-from ...study.versioning import library_version
+from ...study.grid.versioning import library_version
 from ..provenance import CURRENT, PROVENANCE_FILE, commit_text, output_status, read_provenance
 from .claims import budget_rule, judge_claim
 from .inputs import GENERATED_TABLES, CheckInputError, load_expected, load_generated

@@ -2,10 +2,10 @@
 
 A cell of a generated table (e.g. Table 6's success rate of ``proposed``) is an IQM (or, below 4
 runs, a mean) over runs; :class:`RunResamples` redraws it :data:`~.verdicts.SUPPORT_RESAMPLES`
-times by the same rule as the cell's interval (:func:`unav_core.study.results.cell_interval`: the
+times by the same rule as the cell's interval (:func:`unav_core.study.analysis.results.cell_interval`: the
 runs drawn with replacement within each city from 4 runs, the mean's Student t distribution below,
 rates redrawn over their tasks), so that claim support and value verdicts resample alike. The runs
-of a cell are selected exactly as the table builders of :mod:`unav_core.study.results` select them.
+of a cell are selected exactly as the table builders of :mod:`unav_core.study.analysis.results` select them.
 Each cell is resampled with its own seed (from :data:`~.verdicts.SUPPORT_SEED` and the cell's
 name), so the resamples of one cell do not depend on which other cells a claim names; cells of
 different methods or cities are independent.
@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...study.results import TASK_OUTCOMES, own_city_runs, seen_city_runs, unseen_city_runs
-from ...study.stats import (
+from ...study.analysis.results import TASK_OUTCOMES, own_city_runs, seen_city_runs, unseen_city_runs
+from ...study.analysis.stats import (
     MIN_BOOTSTRAP_RUNS,
     MIN_INTERVAL_RUNS,
     bootstrap_distribution,
@@ -45,7 +45,7 @@ class RunResamples:
     Parameters
     ----------
     runs
-        The per-run table of :func:`unav_core.study.results.per_run`, or None.
+        The per-run table of :func:`unav_core.study.analysis.results.per_run`, or None.
     n_boot
         Resamples per cell.
     seed
@@ -72,7 +72,8 @@ class RunResamples:
         return np.random.default_rng([self.seed, zlib.crc32(name.encode("utf-8"))])
 
     def _resample(self, runs: pd.DataFrame, metric: str, strata: str, rng: np.random.Generator) -> np.ndarray | None:
-        """The cell's resamples by the rule of its interval (:func:`~unav_core.study.results.cell_interval`)."""
+        """The cell's resamples by the rule of its interval
+        (:func:`~unav_core.study.analysis.results.cell_interval`)."""
         if not len(runs) or metric not in runs:
             return None
         values = runs[metric].to_numpy(dtype=float)
@@ -146,7 +147,7 @@ def read_runs(folder: Path) -> pd.DataFrame | None:
     absent = [c for c in RUN_COLUMNS if c not in runs]
     if absent:
         raise CheckInputError(f"{path}: columns {absent} missing; write it with "
-                              "unav_core.study.results.per_run (notebook 04)")
+                              "unav_core.study.analysis.results.per_run (notebook 04)")
     if "budget_episodes" in runs:  # snapshots of the budget runs are not the tables' runs
         runs = runs[runs["budget_episodes"].isna()]
     return runs

@@ -47,7 +47,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ...study.stats import holm, wilson_bounds
+from ...study.analysis.stats import holm, wilson_bounds
 
 REPRODUCED, CONTRADICTED, INCONCLUSIVE = "reproduced", "contradicted", "inconclusive"
 NO_DATA, NOT_COMPARED = "no data", "not compared"

@@ -1,7 +1,7 @@
 """Curriculum progress per run (issue 34): which levels each curriculum run stood at, from which
 training episode, for how long and at what training success, and where the runs stall.
 
-Read from the per-episode training logs (:func:`unav_core.study.runs.training_logs`, column
+Read from the per-episode training logs (:func:`unav_core.study.runs.kinds.training_logs`, column
 ``curriculum_level``: the sampler's current level after the episode, −1 without a curriculum; the
 sampler of Eq. 10 draws the next tasks with that level as its frontier)."""
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ...study.methods import aliases, method_label
+from ...study.registry.methods import aliases, method_label
 
 RUN = ["method", "city", "seed"]
 PROGRESS_COLUMNS = [*RUN, "level", "first_episode", "episodes", "train_success", "last_level"]
@@ -41,7 +41,7 @@ def curriculum_progress(logs: pd.DataFrame) -> pd.DataFrame:
     missing = {*RUN, "episode", "curriculum_level", "success"} - set(logs.columns)
     if missing:
         raise ValueError(f"curriculum_progress needs training logs with columns {sorted(missing)} "
-                         "(unav_core.study.runs.training_logs)")
+                         "(unav_core.study.runs.kinds.training_logs)")
     logs = logs[~logs["method"].isin(aliases()) & (logs["curriculum_level"] >= 0)]
     rows = []
     for (method, city, seed), run in logs.groupby(RUN, sort=False):

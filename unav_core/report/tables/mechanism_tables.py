@@ -1,13 +1,13 @@
 """The mechanism ladders' tables and findings (issue 21, notebook 14).
 
 :func:`mechanism_table` turns one ladder's evaluation episodes
-(:func:`unav_core.study.mechanisms.mechanism_study`) into one row per (condition, method): held-out
-success and collision rate over runs (:func:`~unav_core.study.results.cell_interval`, the interval
+(:func:`unav_core.study.experiments.mechanisms.mechanism_study`) into one row per (condition, method): held-out
+success and collision rate over runs (:func:`~unav_core.study.analysis.results.cell_interval`, the interval
 every table gives the cell: IQM from 4 runs, the mean below), ``n_runs``, and the probability that
 a run of the row beats a run of the same method in the ladder's reference condition
-(:func:`~unav_core.study.stats.probability_of_improvement`; its bootstrap interval only from
-:data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city) with its two-sided permutation p
-(:func:`~unav_core.study.stats.improvement_p_value`: the exact Mann-Whitney p over one city, 0.10
+(:func:`~unav_core.study.analysis.stats.probability_of_improvement`; its bootstrap interval only from
+:data:`~unav_core.study.analysis.stats.MIN_BOOTSTRAP_RUNS` runs per city) with its two-sided permutation p
+(:func:`~unav_core.study.analysis.stats.improvement_p_value`: the exact Mann-Whitney p over one city, 0.10
 at best for 3 runs against 3); for a ladder with a ``contrast`` ``(a, b)``, the rows of ``a`` also
 carry P(a beats b) within their condition (``contrast_p_better``), which :func:`contrast_sentence`
 summarises.
@@ -31,10 +31,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ...study.mechanisms import Ladder  # noqa: E402
-from ...study.methods import method_label  # noqa: E402
-from ...study.results import cell_interval, per_run  # noqa: E402
-from ...study.stats import (  # noqa: E402
+from ...study.analysis.results import cell_interval, per_run  # noqa: E402
+from ...study.analysis.stats import (  # noqa: E402
     MIN_BOOTSTRAP_RUNS,
     format_interval,
     holm,
@@ -42,6 +40,8 @@ from ...study.stats import (  # noqa: E402
     iqm,
     probability_of_improvement,
 )
+from ...study.experiments.mechanisms import VALIDATION_PER_SCENARIO, Ladder  # noqa: E402
+from ...study.registry.methods import method_label  # noqa: E402
 from ..check.verdicts import ALPHA, CONFIDENCE  # noqa: E402
 
 COIN_FLIP = 0.5
@@ -58,7 +58,7 @@ def _by_city(df: pd.DataFrame, metric: str, sign: float = 1.0) -> dict[str, np.n
 
 def _p_better(mine: pd.DataFrame, other: pd.DataFrame, common: list[str]) -> tuple[float, float, float, float]:
     """P(a run of ``mine`` beats one of ``other``) on held-out success, its interval (blank below
-    :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city on either side, or of zero
+    :data:`~unav_core.study.analysis.stats.MIN_BOOTSTRAP_RUNS` runs per city on either side, or of zero
     width: fully separated runs) and its two-sided permutation p."""
     a, b = _by_city(mine, "success_rate_pct"), _by_city(other, "success_rate_pct")
     x, y = {c: a[c] for c in common}, {c: b[c] for c in common}
@@ -88,11 +88,12 @@ def mechanism_table(episodes: pd.DataFrame, ladder: Ladder, *, scale: str = "") 
     Parameters
     ----------
     episodes
-        Evaluation episodes with a ``condition`` column (:func:`~unav_core.study.mechanisms.mechanism_study`).
+        Evaluation episodes with a ``condition`` column
+        (:func:`~unav_core.study.experiments.mechanisms.mechanism_study`).
     ladder
         The ladder (its condition order and reference).
     scale
-        The ladder's scale line (:func:`~unav_core.study.mechanisms.scale_statement`), kept in
+        The ladder's scale line (:func:`~unav_core.study.experiments.mechanisms.scale_statement`), kept in
         ``attrs["header"]`` so the saved Markdown states it.
 
     Raises
@@ -225,7 +226,11 @@ def selection_table(episodes: pd.DataFrame, ladder: Ladder) -> pd.DataFrame:
     table.attrs.update(ladder=ladder.key, reference=ref,
                        header=(f"Each method's configuration selected on its validation split (validation "
                                f"success, the first of ties), then read on the held-out tasks. {_INTERVALS} "
-                               f"P(better): a run of the selection beats a run of '{ref}'. {_FAMILY}"))
+                               f"P(better): a run of the selection beats a run of '{ref}'. {_FAMILY} "
+                               f"'{ref}' is not the main grid's runs: like every arm it holds "
+                               f"{VALIDATION_PER_SCENARIO} training tasks per scenario back for the selection "
+                               f"(`sampler.validation_per_scenario`), so its cells can differ from Tables 6 and "
+                               f"7's with the same settings."))
     return table
 
 

@@ -1,9 +1,9 @@
 """The paper's tables (5, 6, 7, 8, Figure 2's data, generalization, spatial hold-out, budget) from the study's runs.
 
-Every builder takes the per-run table of :func:`unav_core.study.results.per_run` (and, where it
+Every builder takes the per-run table of :func:`unav_core.study.analysis.results.per_run` (and, where it
 lists cities, the no-data reasons) and returns one ``pandas.DataFrame`` for
 :func:`unav_core.report.tables.save_table`; every cell's estimate and interval is
-:func:`unav_core.study.results.cell_interval` of its runs (IQM from 4 runs, the mean below; the
+:func:`unav_core.study.analysis.results.cell_interval` of its runs (IQM from 4 runs, the mean below; the
 interval rule stated in ``ci_covers``), so a cell shown by several tables has one interval. Every
 per-city table lists all six cities; those without data are "no data" rows with the reason.
 The column names follow :mod:`unav_core.report.check`'s schema.
@@ -18,9 +18,7 @@ import pandas as pd
 
 from ...config import Profile
 from ...maps.city_rows import complete_cities
-from ...study.evaluate import generalization_score
-from ...study.methods import get_method, method_label, methods_in
-from ...study.results import (
+from ...study.analysis.results import (
     CONVERGENCE_COLUMNS,
     aggregate,
     convergence_summary,
@@ -30,7 +28,7 @@ from ...study.results import (
     seen_city_runs,
     unseen_city_runs,
 )
-from ...study.stats import (
+from ...study.analysis.stats import (
     MIN_BOOTSTRAP_RUNS,
     format_interval,
     holm,
@@ -40,6 +38,8 @@ from ...study.stats import (
     probability_of_improvement,
     wilson_bounds,
 )
+from ...study.registry.methods import get_method, method_label, methods_in
+from ...study.runs.evaluate import generalization_score
 from ...tasks.scenario_types import SCENARIOS
 
 
@@ -71,7 +71,7 @@ P_BETTER_HEADER = (
     "two-sided permutation p of P(X > Y) = 1/2 with runs relabelled within city (over one city without ties the "
     "exact Mann-Whitney p: 3 runs all above 3 give 0.10): `p_proposed_better_p`, and Holm-adjusted over the "
     "table's comparisons `p_proposed_better_p_holm`.")
-"""Table 6's header line for :func:`~unav_core.study.stats.probability_of_improvement`."""
+"""Table 6's header line for :func:`~unav_core.study.analysis.stats.probability_of_improvement`."""
 LEARNED_SEEDS = "training seeds (each trains its own model)"
 PLANNER_SEEDS = "episode seeds only (planners are not trained)"
 
@@ -88,7 +88,7 @@ def table5(runs: pd.DataFrame, reasons: dict[str, str], *, episodes: pd.DataFram
     """Table 5: the proposed method per city (SR, CR, path length, convergence episodes).
 
     ``episodes`` is accepted for the notebooks' calls and not read: a cell's interval comes from its
-    runs alone (:func:`~unav_core.study.results.cell_interval`), the same in every table.
+    runs alone (:func:`~unav_core.study.analysis.results.cell_interval`), the same in every table.
     """
     df = complete_cities(aggregate(own_city_runs(runs, ["proposed"]), ["city"]), reasons)
     df.attrs["header"] = INTERVALS_HEADER
@@ -99,9 +99,9 @@ def improvement_against(runs: pd.DataFrame, subject: str, methods: Sequence[str]
     """P(a run of ``subject`` beats a run of each method) on held-out success, per method of ``methods``.
 
     Columns ``method``, ``p_better`` (within city, averaged over cities), ``p_better_lo`` /
-    ``p_better_hi`` (its bootstrap interval, blank below :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS`
+    ``p_better_hi`` (its bootstrap interval, blank below :data:`~unav_core.study.analysis.stats.MIN_BOOTSTRAP_RUNS`
     runs per city on either side or where it has zero width: the runs are fully separated and
-    resampling shows no spread), ``p_value`` (:func:`~unav_core.study.stats.improvement_p_value`) and
+    resampling shows no spread), ``p_value`` (:func:`~unav_core.study.analysis.stats.improvement_p_value`) and
     ``p_holm`` (Holm-adjusted over the methods compared); NaN for ``subject`` itself and methods
     sharing no city with it.
     """
@@ -176,8 +176,8 @@ def table8(runs: pd.DataFrame, *, episodes: pd.DataFrame | None = None, not_trai
 
 def collapse_table(runs: pd.DataFrame) -> pd.DataFrame:
     """Per learned method: runs, runs that never learned and runs that collapsed (both on the common
-    yardstick, :func:`~unav_core.study.results.yardstick_health`; never on the curriculum's training
-    tasks), convergence as censored data (:func:`~unav_core.study.results.convergence_summary`), and
+    yardstick, :func:`~unav_core.study.analysis.results.yardstick_health`; never on the curriculum's training
+    tasks), convergence as censored data (:func:`~unav_core.study.analysis.results.convergence_summary`), and
     the median final training success, wait and timeout fractions at the end of training (diagnosis)."""
     main = own_city_runs(runs, [m for m in methods_in("table6") + methods_in("table8") if get_method(m).learned])
     rows = []
@@ -321,7 +321,7 @@ def plateau_statement(budget: pd.DataFrame, *, tolerance_pct: float = 2.0) -> di
 
 def performance_profiles(runs: pd.DataFrame, methods: Sequence[str], thresholds: np.ndarray) -> pd.DataFrame:
     """Fraction of runs whose held-out success exceeds each threshold, with a pointwise 95 % band: the
-    stratified bootstrap's (from :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs) widened to
+    stratified bootstrap's (from :data:`~unav_core.study.analysis.stats.MIN_BOOTSTRAP_RUNS` runs) widened to
     the Wilson interval of the fraction over the runs, so that it has width at every n (3 runs all
     above a threshold give [0.44, 1], not [1, 1])."""
     main = own_city_runs(runs, methods)

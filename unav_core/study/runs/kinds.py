@@ -1,9 +1,9 @@
 """The study's runs: which runs a profile makes, and what one run does (train, then evaluate).
 
-Run kinds (:data:`~unav_core.study.spec.RunKind`; one function each in :data:`RUN_KIND_FUNCTIONS`)
+Run kinds (:data:`~unav_core.study.registry.spec.RunKind`; one function each in :data:`RUN_KIND_FUNCTIONS`)
 ------------------------------------------------------------------------------------------------
 ``train_eval``
-    Train a learned method (:mod:`unav_core.study.methods`) on one city's training tasks, then
+    Train a learned method (:mod:`unav_core.study.registry.methods`) on one city's training tasks, then
     evaluate it on the held-out tasks of every scenario of that city; the methods of
     :data:`TRANSFER_METHODS` are also evaluated on every other available city (the transfer
     matrix). On the budget curve's city and seeds the run keeps snapshots at the profile's
@@ -50,9 +50,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
-from ..agents.ppo_config import PPOConfig
-from ..agents.train import (
+from ...agents.astar import AStarPlanner, OraclePlanner, ReplanningAStar
+from ...agents.ppo.config import PPOConfig
+from ...agents.train import (
     Member,
     TrainConfig,
     TrainResult,
@@ -60,25 +60,25 @@ from ..agents.train import (
     train,
     train_population,
 )
-from ..agents.train_evals import Evaluations, yardstick_tasks
-from ..cache import cache_dir
-from ..config import Profile
-from ..env import NavVectorEnv, NavWorld
-from ..env.multi import MultiWorldVectorEnv
-from ..tasks.curriculum import CurriculumSampler, UniformSampler
-from ..tasks.scenario_types import SCENARIOS
-from ..tasks.tasksets import TaskSet
+from ...agents.train_evals import Evaluations, yardstick_tasks
+from ...cache import cache_dir
+from ...config import Profile
+from ...env import NavVectorEnv, NavWorld
+from ...env.multi import MultiWorldVectorEnv
+from ...tasks.curriculum import CurriculumSampler, UniformSampler
+from ...tasks.scenario_types import SCENARIOS
+from ...tasks.tasksets import TaskSet
+from ..grid.executors import Populations
+from ..grid.runner import run_key
+from ..registry.methods import Method, aliases, get_method, planner_methods, trained_methods
+from ..registry.overrides import RunConfigs, build_configs
+from ..registry.spec import RunKind, RunSpec
 from .evaluate import evaluate_scenarios, held_out_tasks, run_episodes
-from .executors import Populations
-from .grid import RunSpec, run_key
-from .methods import Method, aliases, get_method, planner_methods, trained_methods
-from .overrides import RunConfigs, build_configs
-from .run_health import run_health
-from .spec import RunKind
+from .health import run_health
 from .worlds import Study, get_study
 
 PLANNER_CLASSES = {"astar": AStarPlanner, "astar_replan": ReplanningAStar, "oracle": OraclePlanner}
-"""The planner class of each planner builder of the method registry (:data:`~unav_core.study.methods.PLANNER_KINDS`)."""
+"""The planner class of each planner builder of the method registry (:data:`~unav_core.study.registry.methods.PLANNER_KINDS`)."""
 
 PROPOSED_METHOD = "proposed"
 """The paper's method: the one of the leave-one-city-out, spatial hold-out and budget-curve runs."""
@@ -426,7 +426,7 @@ def run_spec(spec: RunSpec) -> pd.DataFrame:
 
     Columns: the env's episode fields, ``scenario_key``, ``eval_city``, ``eval_set``,
     ``action_mode``, and for learned runs the run's health (:func:`run_health`) and training size.
-    Its ``populations`` attribute (:class:`~unav_core.study.executors.Populations`) lets the grid train
+    Its ``populations`` attribute (:class:`~unav_core.study.grid.executors.Populations`) lets the grid train
     runs that differ only by seed together (:func:`run_population`).
     """
     return _rows(_Run(spec, get_study(spec.profile), run_configs(spec)))
@@ -452,6 +452,19 @@ def run_population(specs: Sequence[RunSpec]) -> list[pd.DataFrame]:
                                        evaluations=training_evaluations(run.spec, run.configs, env))
                                 for run, env in zip(members, envs)], members[0].configs.learner, resume=True)
     return [_rows(replace(run, trained=result)) for run, result in zip(members, trained)]
+
+
+def probe_members(specs: Sequence[RunSpec], **train: Any) -> list[Member]:
+    """The runs ``specs`` as members of one population, built as :func:`run_population` builds them (their
+    envs, training configs and evaluations, no training folder), each run's ``TrainConfig`` with the fields
+    ``train`` replaced: what a probe or a benchmark of the grid's unit trains (e.g. ``total_episodes=300``)."""
+    members = []
+    for spec in specs:
+        configs = run_configs(spec)
+        env = training_env(spec, configs)
+        members.append(Member(env, replace(configs.train, **train),
+                              evaluations=training_evaluations(spec, configs, env)))
+    return members
 
 
 def _population_size(spec: RunSpec) -> int:

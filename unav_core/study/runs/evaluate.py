@@ -8,7 +8,7 @@ held-out task is driven exactly once (:class:`~unav_core.tasks.curriculum.FixedS
 Metrics (paper Table 4): success rate and collision rate (% of episodes), path length
 (metres driven in successful episodes, and relative to the shortest route), and the
 generalization score (success on a city left out of training ÷ success on it when seen).
-Aggregation over runs (IQM, stratified bootstrap) is :mod:`unav_core.study.results`' job.
+Aggregation over runs (IQM, stratified bootstrap) is :mod:`unav_core.study.analysis.results`' job.
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ..agents.policy import Policy
-from ..env import EPISODE_KEYS, EnvConfig, NavVectorEnv, NavWorld, RewardConfig
-from ..tasks.curriculum import FixedSampler
-from ..tasks.scenario_types import SCENARIOS
+from ...agents.policy import Policy
+from ...env import EPISODE_KEYS, EnvConfig, NavVectorEnv, NavWorld, RewardConfig
+from ...tasks.curriculum import FixedSampler
+from ...tasks.scenario_types import SCENARIOS
 
 
 def run_episodes(world: NavWorld, policy: Policy, task_indices: np.ndarray, *, num_envs: int = 64, seed: int = 0,

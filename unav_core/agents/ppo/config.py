@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..validation import check_fields
-from .nets import NetConfig
+from ...validation import check_fields
+from ..nets import NetConfig
 
 SCHEDULES = ("rollout", "episode")
 """Values of :attr:`PPOConfig.schedule`."""

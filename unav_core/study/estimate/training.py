@@ -11,11 +11,11 @@ reward and learner; nothing is written to the cache), and predicts a run's time 
 
 * **Units of work, as the grid cuts them.** The grid trains runs that differ only by seed as one
   population, at most the profile's seeds together,
-  every other run alone: :func:`~unav_core.study.executors.units_of` with the study's rule
-  (``run_spec.populations``: :func:`~unav_core.study.runs.population_key`). The estimate cuts
+  every other run alone: :func:`~unav_core.study.grid.executors.units_of` with the study's rule
+  (``run_spec.populations``: :func:`~unav_core.study.runs.kinds.population_key`). The estimate cuts
   each group's runs still to do with the same call, and a group's probe trains one of its units:
   a population of that unit's runs (:func:`~unav_core.agents.train.train_population`, each member
-  with its own env and seed, as :func:`~unav_core.study.runs.run_population` builds them), or the
+  with its own env and seed, as :func:`~unav_core.study.runs.kinds.run_population` builds them), or the
   run alone. A group with units of several sizes is probed once per size.
 * **Seconds per env step** are measured in the probe's second half (start-up and SAC's replay
   warm-up fall in the first): its wall time over the env steps of all its members, i.e. the
@@ -41,14 +41,14 @@ reward and learner; nothing is written to the cache), and predicts a run's time 
   a uniform sampler's ``indices``, else each world's training split).
 * **Planners** (``plan_eval`` runs) only evaluate: each (method, switches, city) is probed on the
   first :data:`PLANNER_PROBE_TASKS` held-out tasks of each of its scenarios
-  (:func:`~unav_core.study.runs.planner_evaluation`), side by side with the other probes as the
+  (:func:`~unav_core.study.runs.kinds.planner_evaluation`), side by side with the other probes as the
   grid's workers evaluate them, and a run costs its evaluation episodes × the probe's seconds per
   episode (a planner that replans searches at every step).
 * **Held-out evaluation** after training: the probe's (first) learner is evaluated as the run
   evaluates its own city (greedy, every scenario's held-out tasks, side by side as its training
   was, on a grid worker's share of the cores:
-  :func:`~unav_core.study.executors.worker_threads`), and a run's evaluation costs its episodes
-  (:func:`~unav_core.study.runs.evaluation_episodes`: greedy and stochastic, transfer cities,
+  :func:`~unav_core.study.grid.executors.worker_threads`), and a run's evaluation costs its episodes
+  (:func:`~unav_core.study.runs.kinds.evaluation_episodes`: greedy and stochastic, transfer cities,
   budget checkpoints) × the probe's seconds per evaluation episode.
 * **A unit's wall time** is the sum of its runs' seconds (:func:`unit_seconds`): a population's
   members train at the population's pace, then are evaluated one after another in its worker.
@@ -74,25 +74,26 @@ import multiprocessing
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from ..agents.train import Member, train_population
-from .executors import units_of, worker_threads
-from .grid import RunSpec, result_path, run_key
-from .runs import (
+from ...agents.train import train_population
+from ..grid.executors import units_of, worker_threads
+from ..grid.runner import result_path, run_key
+from ..registry.spec import RunSpec
+from ..runs.kinds import (
     evaluation_episodes,
     held_out_evaluation,
     own_training_episodes,
     planner_evaluation,
+    probe_members,
     run_configs,
     run_spec,
     training_env,
-    training_evaluations,
 )
 
 GROUP_COLUMNS = ("notebook", "kind", "method", "switches", "city", "runs", "to_run", "units", "members",
@@ -199,9 +200,8 @@ def _probe_once(unit: Sequence[RunSpec], episodes: int, threads: int) -> Probe:
     seconds per episode of its first member's held-out evaluation on ``threads`` torch threads (a
     grid worker's: training sets its own, ``TrainConfig.torch_threads``)."""
     configs = [run_configs(spec) for spec in unit]
-    envs = [training_env(spec, c) for spec, c in zip(unit, configs)]
-    members = [Member(env, replace(c.train, total_episodes=episodes, snapshot_episodes=(), progress=False),
-                      evaluations=training_evaluations(spec, c, env)) for spec, c, env in zip(unit, configs, envs)]
+    members = probe_members(unit, total_episodes=episodes, snapshot_episodes=(), progress=False)
+    envs = [m.env for m in members]
     finished_at = {}  # update count after an iteration -> the time it ended (an iteration makes >= 1 update)
     results = train_population(members, configs[0].learner,
                                callback=lambda update, _: finished_at.setdefault(update, time.perf_counter()))
@@ -362,9 +362,9 @@ def estimate_training(specs: Sequence[RunSpec] | Mapping[str, Sequence[RunSpec]]
     Parameters
     ----------
     specs
-        The runs, e.g. :func:`~unav_core.study.runs.study_specs` plus
-        :func:`~unav_core.study.runs.generalization_specs` of a study; or per notebook, in the
-        order the notebooks run (:func:`~unav_core.study.profile_estimate.notebook_runs`).
+        The runs, e.g. :func:`~unav_core.study.runs.kinds.study_specs` plus
+        :func:`~unav_core.study.runs.kinds.generalization_specs` of a study; or per notebook, in the
+        order the notebooks run (:func:`~unav_core.study.experiments.profile_estimate.notebook_runs`).
     workers
         Units of work (runs alone or populations) trained at once, as the grid's workers.
     probe_episodes

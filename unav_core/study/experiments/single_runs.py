@@ -1,8 +1,8 @@
 """One run of the study grid on its own: what ``unav train`` trains and ``unav evaluate`` reports.
 
-:func:`train_spec` builds the same :class:`~unav_core.study.spec.RunSpec` the grid builds for a
+:func:`train_spec` builds the same :class:`~unav_core.study.registry.spec.RunSpec` the grid builds for a
 ``train_eval`` run, so a run trained on its own lands in the grid's run folder
-(:func:`~unav_core.study.runs.train_dir`) and the notebooks pick it up. :data:`SPEC_FILE` in the
+(:func:`~unav_core.study.runs.kinds.train_dir`) and the notebooks pick it up. :data:`SPEC_FILE` in the
 run folder records the spec (:func:`record_spec`), which is how :func:`find_run` finds the run
 again; :func:`evaluation_table` gives its held-out metrics per scenario with 95 % intervals.
 """
@@ -18,17 +18,17 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..agents.train import Learner, train
-from ..cache import atomic_write_text, cache_dir
-from ..env import NavWorld
-from ..tasks.scenario_types import SCENARIOS
-from .evaluate import evaluate_scenarios, path_ratios
-from .methods import METHODS, get_method
-from .overrides import RunConfigs
-from .runs import run_configs, train_dir, training_env, training_evaluations
-from .spec import RunSpec
-from .stats import format_interval, proportion_ci, stratified_bootstrap_ci
-from .worlds import get_study
+from ...agents.train import Learner, train
+from ...cache import atomic_write_text, cache_dir
+from ...env import NavWorld
+from ...tasks.scenario_types import SCENARIOS
+from ..analysis.stats import format_interval, proportion_ci, stratified_bootstrap_ci
+from ..registry.methods import METHODS, get_method
+from ..registry.overrides import RunConfigs
+from ..registry.spec import RunSpec
+from ..runs.evaluate import evaluate_scenarios, path_ratios
+from ..runs.kinds import run_configs, train_dir, training_env, training_evaluations
+from ..runs.worlds import get_study
 
 SPEC_FILE = "spec.json"
 """Name of the file in a run folder that records its :class:`RunSpec`."""
@@ -123,7 +123,7 @@ def check_scenarios(names: Sequence[str]) -> list[str]:
 def evaluation_table(world: NavWorld, policy, scenarios: Sequence[str], *, max_tasks: int, seed: int,
                      configs: RunConfigs) -> pd.DataFrame:
     """Held-out metrics of ``policy`` per scenario: success and collision rate (Wilson 95% CI),
-    path ratio (:func:`~unav_core.study.evaluate.path_ratios`) and travel time of successful
+    path ratio (:func:`~unav_core.study.runs.evaluate.path_ratios`) and travel time of successful
     episodes (bootstrap 95% CI of the mean)."""
     episodes = evaluate_scenarios(world, policy, scenarios=list(scenarios), max_tasks=max_tasks, seed=seed,
                                   config=configs.env, reward=configs.reward)

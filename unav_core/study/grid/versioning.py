@@ -2,8 +2,8 @@
 
 * :func:`code_version` digests the code that *trains and evaluates* a run (every module but the
   analysis and reporting ones in :data:`ANALYSIS_ONLY`). It is part of every run key
-  (:func:`unav_core.study.grid.run_key`), what a worker reports back with its result
-  (:class:`unav_core.study.executors.Outcome`) and the key of closed-loop SUMO progress: a change to
+  (:func:`unav_core.study.grid.runner.run_key`), what a worker reports back with its result
+  (:class:`unav_core.study.grid.executors.Outcome`) and the key of closed-loop SUMO progress: a change to
   ``agents/``, ``env/`` or ``tasks/`` retrains, a change to a table renderer does not.
 * :func:`library_version` digests every source file: what provenance records stamp on outputs and
   what a notebook's cache key holds, so an edited renderer re-renders (from the cached runs) and
@@ -19,16 +19,16 @@ import hashlib
 from functools import lru_cache
 from pathlib import Path
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
+PACKAGE_DIR = Path(__file__).resolve().parents[2]
 """The ``unav_core`` package folder whose sources the digests cover."""
 
 ANALYSIS_ONLY: tuple[str, ...] = (
-    "report", "reproduce.py", "cli.py", "study/budget.py", "study/estimate.py", "study/fidelity.py",
-    "study/mechanisms.py", "study/profile_estimate.py", "study/results.py", "study/stats.py",
+    "report", "reproduce.py", "cli.py", "study/analysis", "study/estimate", "study/experiments/budget.py",
+    "study/experiments/fidelity.py", "study/experiments/mechanisms.py", "study/experiments/profile_estimate.py",
 )
 """Paths (relative to :data:`PACKAGE_DIR`; a folder covers everything under it) that read, aggregate
 or render runs and never run inside one: left out of :func:`code_version`. A test checks that the
-run function's imports (``unav_core.study.runs``, ``unav_core.study.executors``) touch none of them."""
+run function's imports (``unav_core.study.runs.kinds``, ``unav_core.study.grid.executors``) touch none of them."""
 
 
 def is_analysis_only(relative: str) -> bool:

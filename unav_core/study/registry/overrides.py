@@ -17,10 +17,10 @@ section          config                                        what it sets
 
 An override is ``{"section.field": value}`` (nested dataclasses with more dots:
 ``"ppo.net.core_dim"``). :func:`build_configs` applies a method's settings
-(:mod:`unav_core.study.methods`), then the run's overrides, with :func:`dataclasses.replace`,
+(:mod:`unav_core.study.registry.methods`), then the run's overrides, with :func:`dataclasses.replace`,
 so every value is validated by its config's own checks; an unknown section or field raises one
 error naming the key and the allowed ones. Overrides travel in
-:attr:`unav_core.study.grid.RunSpec.overrides` and are hashed into the run key.
+:attr:`unav_core.study.grid.runner.RunSpec.overrides` and are hashed into the run key.
 """
 
 from __future__ import annotations
@@ -30,14 +30,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..agents.ppo import PPOConfig
-from ..agents.sac import SACConfig
-from ..agents.train import TrainConfig
-from ..config import Profile
-from ..env import EnvConfig, RewardConfig
-from ..tasks.curriculum import CurriculumConfig
-from ..validation import check_fields
-from ..world_building import EventRates
+from ...agents.ppo import PPOConfig
+from ...agents.sac import SACConfig
+from ...agents.train import TrainConfig
+from ...config import Profile
+from ...env import EnvConfig, RewardConfig
+from ...tasks.curriculum import CurriculumConfig
+from ...validation import check_fields
+from ...world_building import EventRates
 from .methods import PLANNER_KINDS, Method
 
 
@@ -55,7 +55,7 @@ class SamplerConfig:
         keeps the world's (equal weights); ``(1, 0, 0, 0)`` is Table 8's distance-only variant.
     validation_per_scenario
         Training tasks of each scenario kept out of training as a validation split
-        (:func:`~unav_core.study.runs.validation_tasks`); a ``train_eval`` run is then also
+        (:func:`~unav_core.study.runs.kinds.validation_tasks`); a ``train_eval`` run is then also
         evaluated on them (``eval_set="validation"``). 0 (default): none. The fair-baselines ladder
         selects its configurations on it (issue 21), never on the held-out tasks.
     """

@@ -13,12 +13,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-from ..config import Profile, get_profile
-from ..env import NavWorld
-from ..maps.dataset import load_study_graphs
-from ..tasks.holdout import SpatialSplit, spatial_split
-from ..tasks.scenario_types import SCENARIOS
-from ..world_building import TODAYS_RATES, WORLD_SEED, EventRates, load_world, load_worlds
+from ...config import Profile, get_profile
+from ...env import NavWorld
+from ...maps.dataset import load_study_graphs
+from ...tasks.holdout import SpatialSplit, spatial_split
+from ...tasks.scenario_types import SCENARIOS
+from ...world_building import TODAYS_RATES, WORLD_SEED, EventRates, load_world, load_worlds
 
 
 @dataclass

@@ -2,14 +2,14 @@
 
 A run is one :class:`RunSpec` (what to run: kind, method, city, seed, scenarios, profile, config
 overrides). Its key, :func:`run_key`, hashes the whole spec together with
-:func:`~unav_core.study.versioning.code_version` (a digest of every ``unav_core`` source file),
+:func:`~unav_core.study.grid.versioning.code_version` (a digest of every ``unav_core`` source file),
 so changing a config *or* the code gives a new key and stale results are never reused. A
 finished run is stored once, as
 ``cache_dir("runs")/<key>.parquet``, written atomically by the driver (the process that calls
 :func:`run_grid`) when a worker sends the result back; a failed run leaves ``<key>.error.json``
 with its error and traceback. :func:`run_grid` computes only the keys without a parquet file, so
 a grid that is stopped midway resumes where it stopped. Workers run on a local process pool or
-on a Ray cluster (:mod:`unav_core.study.executors`); the store is the same for both.
+on a Ray cluster (:mod:`unav_core.study.grid.executors`); the store is the same for both.
 
 The run function ``fn(spec) -> pandas.DataFrame | dict`` is supplied by the caller (the training
 and evaluation loops); it must be a module-level function so spawned workers can import it, and
@@ -36,11 +36,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
-from ..cache import atomic_path, atomic_write_text, cache_dir, config_key
-from ..config import Profile
+from ...cache import atomic_path, atomic_write_text, cache_dir, config_key
+from ...config import Profile
+from ...processes import interrupt_on_signals
+from ..registry.spec import SPEC_COLUMNS, RunSpec
 from . import versioning
 from .executors import EXECUTORS, Outcome, Populations, Progress, compute_unit, run_local, run_ray, units_of
-from .spec import SPEC_COLUMNS, RunSpec
 
 
 def run_key(spec: RunSpec, *, code: str | None = None) -> str:
@@ -51,7 +52,7 @@ def run_key(spec: RunSpec, *, code: str | None = None) -> str:
     spec
         The run.
     code
-        Code version to key with; :func:`~unav_core.study.versioning.code_version` by default.
+        Code version to key with; :func:`~unav_core.study.grid.versioning.code_version` by default.
     """
     return config_key("run", asdict(spec), code if code is not None else versioning.code_version())
 
@@ -146,14 +147,14 @@ def run_grid(
         Show a tqdm progress bar (done, running, failed).
     executor
         ``"local"``: a process pool on this machine; ``"ray"``: one Ray task per run (see
-        :func:`unav_core.study.executors.run_ray`). Either way this process stores the results.
+        :func:`unav_core.study.grid.executors.run_ray`). Either way this process stores the results.
     address
         Ray only: the cluster to join (``"auto"``: the one ``ray start`` runs here); ``None``
         starts a private Ray on this machine for the call.
     populations
         How runs that differ only by seed train together as one unit of work (one worker, one
         process), on either executor; default ``fn.populations`` if ``fn`` has one (the study's
-        :func:`~unav_core.study.runs.run_spec` does), else every run alone. Per run nothing
+        :func:`~unav_core.study.runs.kinds.run_spec` does), else every run alone. Per run nothing
         changes: its key, result file and failure record are its own; only runs without a stored
         result join a population.
 
@@ -162,6 +163,12 @@ def run_grid(
     GridReport
         Cached, computed and failed keys. Failures are recorded in ``<key>.error.json``, printed
         to stderr and retried by the next call; they are never dropped silently.
+    Raises
+    ------
+    KeyboardInterrupt
+        On SIGINT or SIGTERM (also in a background job, which starts with SIGINT ignored:
+        :func:`~unav_core.processes.interrupt_on_signals`), after the workers are stopped; the runs
+        stored so far stay, and the next call resumes with the rest.
     """
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
@@ -195,20 +202,21 @@ def run_grid(
         _check_picklable(fn)
     populations = populations if populations is not None else getattr(fn, "populations", None)
     units, together = units_of(todo, populations), populations.run if populations is not None else None
-    try:
-        if executor == "ray" and units:
-            run_ray(units, fn, record, tracker, address=address, workers=workers, together=together)
-        elif units:
-            workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
-            if workers == 1 or len(units) == 1:
-                for unit in units:
-                    tracker.started(len(unit))
-                    for key, outcome in compute_unit(unit, fn, together):
-                        record(key, outcome)
-            else:
-                run_local(units, fn, record, tracker, workers=min(workers, len(units)), together=together)
-    finally:
-        bar.close()
+    with interrupt_on_signals():  # SIGINT/SIGTERM raise here, also in a background job (SIGINT ignored)
+        try:
+            if executor == "ray" and units:
+                run_ray(units, fn, record, tracker, address=address, workers=workers, together=together)
+            elif units:
+                workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
+                if workers == 1 or len(units) == 1:
+                    for unit in units:
+                        tracker.started(len(unit))
+                        for key, outcome in compute_unit(unit, fn, together):
+                            record(key, outcome)
+                else:
+                    run_local(units, fn, record, tracker, workers=min(workers, len(units)), together=together)
+        finally:
+            bar.close()
     report.seconds = time.perf_counter() - start
     if report.failed:
         print(report.summary(), file=sys.stderr)

@@ -18,7 +18,7 @@ episodes is the untrained policy on the same tasks), never on a curriculum's tra
 :func:`yardstick_health` calls a run "not learned" when its best yardstick success never rises
 above the untrained policy's Wilson interval and "collapsed" when it learned and then fell more
 than :data:`COLLAPSE_DROP` below its own best; the training-task flag ``collapsed`` of
-:mod:`unav_core.study.run_health` is kept in ``runs.csv`` for diagnosis only. Convergence is
+:mod:`unav_core.study.runs.health` is kept in ``runs.csv`` for diagnosis only. Convergence is
 censored data (:func:`convergence_summary`): the fraction of runs that reached the criterion
 within the episodes they trained, and the Kaplan-Meier median episodes to it, runs that never
 reached it censored at their budget; a group with a run that has no common evaluations reports
@@ -37,11 +37,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .estimate import estimate_training
-from .evaluate import episode_metrics
-from .grid import RunSpec, grid_workers, load_results, run_grid
-from .run_health import EVALUATION_COLUMNS, check_evaluations, common_convergence
-from .runs import generalization_specs, run_spec, study_specs, train_dir, with_aliases
+from ..estimate.training import estimate_training
+from ..grid.runner import grid_workers, load_results, run_grid
+from ..registry.spec import RunSpec
+from ..runs.evaluate import episode_metrics
+from ..runs.health import EVALUATION_COLUMNS, check_evaluations, common_convergence
+from ..runs.kinds import generalization_specs, run_spec, study_specs, train_dir, with_aliases
+from ..runs.worlds import Study, get_study
 from .stats import (
     MIN_BOOTSTRAP_RUNS,
     MIN_INTERVAL_RUNS,
@@ -53,7 +55,6 @@ from .stats import (
     t_interval,
     wilson_bounds,
 )
-from .worlds import Study, get_study
 
 METRICS = ("success_rate_pct", "collision_rate_pct", "path_length_m", "path_ratio")
 RUN_KEYS = ("method", "city", "seed", "eval_city", "eval_set", "action_mode")
@@ -64,7 +65,8 @@ TRAIN_TASK_HEALTH = {"convergence_episodes": "train_convergence_episodes", "conv
 """Training-task convergence (each method on its own training distribution): renamed by :func:`per_run`
 so that no table mistakes it for the common yardstick."""
 EVALUATIONS_FILE = "evaluations.csv"
-"""A learned run's periodic greedy evaluations, in its training folder (:func:`unav_core.study.runs.train_dir`)."""
+"""A learned run's periodic greedy evaluations, in its training folder
+(:func:`unav_core.study.runs.kinds.train_dir`)."""
 COMMON_YARDSTICK = "common held-out evaluation"
 NO_COMMON_EVALUATION = "no common evaluation"
 
@@ -91,7 +93,7 @@ def study_results(profile: str, *, workers: int | None = None, executor: str = "
 
     Raises
     ------
-    unav_core.study.grid.GridError
+    unav_core.study.grid.runner.GridError
         If a run failed (its error is recorded and printed; the next call retries it).
     """
     study = get_study(profile)
@@ -129,7 +131,7 @@ def evaluation_logs(specs: Sequence[RunSpec]) -> pd.DataFrame:
 
 def with_common_convergence(runs: pd.DataFrame, evaluations: pd.DataFrame) -> pd.DataFrame:
     """``runs`` with ``convergence_episodes`` and ``converged`` read off each learned run's common
-    evaluations (:func:`~unav_core.study.run_health.common_convergence`), its :func:`yardstick_health`
+    evaluations (:func:`~unav_core.study.runs.health.common_convergence`), its :func:`yardstick_health`
     columns (``health``: not learned, collapsed or learned) and ``convergence_yardstick`` saying
     whether it had them (:data:`COMMON_YARDSTICK`) or not (:data:`NO_COMMON_EVALUATION`: all left
     empty). Only the rows of the main training runs (``eval_set`` ``held_out``, on any city) are
@@ -182,7 +184,7 @@ TOO_FEW_RUNS = "too few runs"
 class CellInterval:
     """The one estimate of a table cell (method, city, budget, metric) every table reuses.
 
-    ``point`` is the IQM from :data:`~unav_core.study.stats.MIN_IQM_RUNS` runs on and the plain
+    ``point`` is the IQM from :data:`~unav_core.study.analysis.stats.MIN_IQM_RUNS` runs on and the plain
     mean below (``estimator`` says which); ``covers`` says what the interval covers, with its n.
     """
 
@@ -198,10 +200,10 @@ def cell_interval(scores_by_stratum: Mapping[str, np.ndarray], *, tasks: int | N
                   confidence: float = 0.95, seed: int = 0) -> CellInterval:
     """Estimate and 95 % interval of one cell from its runs' scores, by one rule for every table.
 
-    * fewer than :data:`~unav_core.study.stats.MIN_INTERVAL_RUNS` runs: no interval
+    * fewer than :data:`~unav_core.study.analysis.stats.MIN_INTERVAL_RUNS` runs: no interval
       (:data:`TOO_FEW_RUNS`);
-    * fewer than :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs, or one run in some
-      stratum: Student's t over the run means (:func:`~unav_core.study.stats.t_interval`), which
+    * fewer than :data:`~unav_core.study.analysis.stats.MIN_BOOTSTRAP_RUNS` runs, or one run in some
+      stratum: Student's t over the run means (:func:`~unav_core.study.analysis.stats.t_interval`), which
       does not collapse at n = 3 as a percentile bootstrap does;
     * otherwise the percentile bootstrap of the IQM over runs, resampled within each stratum
       ("city-stratified" only over more than one city);
@@ -295,7 +297,7 @@ def convergence_summary(grp: pd.DataFrame) -> dict[str, Any]:
 
     ``n_converged``; ``fraction_converged_pct`` with its Wilson interval over the runs;
     ``convergence_episodes``: the Kaplan-Meier median episodes to the criterion with its interval
-    (:func:`~unav_core.study.stats.kaplan_meier_median`; ``inf``: beyond the budget, fewer than
+    (:func:`~unav_core.study.analysis.stats.kaplan_meier_median`; ``inf``: beyond the budget, fewer than
     half the runs converged, and then the interval's low end is the budget: the median is known to
     lie above it, no more); ``convergence_budget_episodes``: the most episodes a run trained;
     ``convergence_yardstick``. All empty, saying so, unless every run has its common evaluations

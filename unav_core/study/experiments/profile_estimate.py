@@ -2,10 +2,10 @@
 
 :func:`notebook_runs` lists the runs per notebook that trains them (notebook 4: the main grid and
 generalization; 7: the one-switch study; 13: the budget runs; 14: the mechanism ladders);
-:func:`estimate_profile` hands them to :func:`~unav_core.study.estimate.estimate_training`
+:func:`estimate_profile` hands them to :func:`~unav_core.study.estimate.training.estimate_training`
 (``unav estimate``, and ``unav reproduce`` before its first notebook, whose running ETA reads
 the per-notebook times). It sits above the modules it collects runs from, so that
-:mod:`unav_core.study.estimate` stays importable by each of them.
+:mod:`unav_core.study.estimate.training` stays importable by each of them.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..cache import REPO_ROOT
+from ...cache import REPO_ROOT
+from ..estimate.training import TrainingEstimate, estimate_training
+from ..registry.spec import RunSpec
+from ..runs.kinds import budget_specs, generalization_specs, study_specs
+from ..runs.worlds import Study, get_study
 from .budget import budget_methods
-from .estimate import TrainingEstimate, estimate_training
 from .fidelity import deviation_specs
-from .grid import RunSpec
 from .mechanisms import LADDERS, ladder_runs, mechanism_specs
-from .runs import budget_specs, generalization_specs, study_specs
-from .worlds import Study, get_study
 
 DEFAULT_BUDGET_METHODS = ("proposed", "ppo_lstm", "ppo")
 """Methods of notebook 13's budget runs assumed by :func:`estimate_profile` where no committed
@@ -36,7 +36,7 @@ COMMITTED_TABLES = REPO_ROOT / "paper_tables"
 
 def predicted_budget_methods(profile: str, tables_dir: Path = COMMITTED_TABLES) -> tuple[str, ...]:
     """Notebook 13's methods as the committed study of ``profile`` picked them: it picks from the main
-    grid's results (:func:`~unav_core.study.budget.budget_methods`), which exist only once notebook 4
+    grid's results (:func:`~unav_core.study.experiments.budget.budget_methods`), which exist only once notebook 4
     has run, so the estimate reads the committed ``runs.csv`` where its provenance names ``profile``
     (a reproduction that ranks the baselines otherwise trains other budget runs than estimated);
     else :data:`DEFAULT_BUDGET_METHODS`."""
@@ -66,7 +66,7 @@ def notebook_runs(study: Study, budget_methods: Sequence[str] = DEFAULT_BUDGET_M
 
 def estimate_profile(profile: str, *, workers: int | None = None, probe_episodes: int = 300,
                      budget_methods: Sequence[str] | None = None, progress: bool = True) -> TrainingEstimate:
-    """:func:`~unav_core.study.estimate.estimate_training` of :func:`notebook_runs` on ``workers``
+    """:func:`~unav_core.study.estimate.training.estimate_training` of :func:`notebook_runs` on ``workers``
     (default: the profile's), notebook 13 with ``budget_methods`` (default:
     :func:`predicted_budget_methods`). Builds the profile's worlds first (cached, so the
     reproduction then reads them)."""

@@ -1,6 +1,6 @@
 """What identifies one run of the grid: :class:`RunSpec` (kind, method, city, seed, scenarios,
-profile, config overrides). Its key, :func:`unav_core.study.grid.run_key`, hashes it with the code version.
-What each :data:`RunKind` does is in :mod:`unav_core.study.runs`."""
+profile, config overrides). Its key, :func:`unav_core.study.grid.runner.run_key`, hashes it with the code version.
+What each :data:`RunKind` does is in :mod:`unav_core.study.runs.kinds`."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal, get_args
 
-from ..cache import config_key
-from ..config import get_profile
-from ..maps.cities import get_city
+from ...cache import config_key
+from ...config import get_profile
+from ...maps.cities import get_city
 from .methods import get_method
 
 SPEC_COLUMNS: tuple[str, ...] = ("run_key", "kind", "method", "city", "seed", "scenarios", "profile",
@@ -20,7 +20,7 @@ SPEC_COLUMNS: tuple[str, ...] = ("run_key", "kind", "method", "city", "seed", "s
 
 RunKind = Literal["train_eval", "plan_eval", "loco", "spatial", "budget"]
 """What a run does: train and evaluate a learner, evaluate a planner, leave one city out, a spatial
-hold-out, or a training-budget curve (see :mod:`unav_core.study.runs`)."""
+hold-out, or a training-budget curve (see :mod:`unav_core.study.runs.kinds`)."""
 RUN_KINDS: tuple[RunKind, ...] = get_args(RunKind)
 
 
@@ -33,7 +33,7 @@ class RunSpec:
     kind
         What the run does, one of :data:`RUN_KINDS`; the run function dispatches on it.
     method
-        A key of :data:`unav_core.study.methods.METHODS`.
+        A key of :data:`unav_core.study.registry.methods.METHODS`.
     city
         Registry key of the city the run uses (see :mod:`unav_core.maps.cities`).
     seed
@@ -44,7 +44,7 @@ class RunSpec:
         Name of the :class:`unav_core.config.Profile` that scales the run.
     overrides
         Config overrides (JSON-serialisable), ``{"section.field": value}`` as
-        :func:`unav_core.study.overrides.build_configs` reads them, e.g. ``{"ppo.learning_rate": 1e-4}``.
+        :func:`unav_core.study.registry.overrides.build_configs` reads them, e.g. ``{"ppo.learning_rate": 1e-4}``.
     """
 
     kind: RunKind

@@ -1,9 +1,14 @@
-"""Algorithm 1's update schedule for PPO: the transitions of episodes in flight, and each finished one's replay.
+"""What PPO keeps between collecting and learning: the rollout schedule's T × N transitions
+(:class:`RolloutStorage`, cut into replayed sequences by :meth:`RolloutStorage.sequences`) and Algorithm 1's
+episodes in flight and each finished one's replay (:class:`EpisodeStore`, :func:`member_replay`).
 
 With ``PPOConfig.schedule = "episode"`` the learner keeps, per env, the transitions of the episode
 that env is driving (:class:`EpisodeStore`); when an episode ends, its transitions become one
 :class:`Episode`, and the learner runs one PPO update on it alone (:mod:`unav_core.agents.ppo`;
 a population's members' episodes in one batched update).
+
+With ``"rollout"`` it keeps every step of the N envs for T steps (CleanRL's buffers, in one
+:class:`RolloutStorage`) and the LSTM state each replayed sequence of ``L = sequence_steps`` steps starts from.
 
 An episode is replayed as the rollout drove it (:func:`member_replay`, one episode per member of a
 population at once): with truncated BPTT
@@ -19,13 +24,14 @@ earlier step of the episode. No episode starts inside these sequences, so they a
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
-from .nets import OBS_KEYS, ObsShapes
+from ..nets import OBS_KEYS, ObsShapes
 
 
 def observation_fields(shapes: ObsShapes) -> dict[str, tuple[int, ...]]:
@@ -171,3 +177,91 @@ def member_replay(episodes: list[Episode | None], bptt_steps: int, width: int, s
     starts = states[:, ::L]  # (S, C, 2, H): the state stored at each sequence's first step; zeros at the start
     t = torch.arange(T)
     return MemberReplay(rows, (starts[:, :, 0], starts[:, :, 1]), (t % L) * C + t // L)
+
+
+class RolloutStorage:
+    """The rollout schedule's T × N transitions and the LSTM state each replayed sequence starts from.
+
+    Parameters
+    ----------
+    shapes
+        The observation's shapes.
+    steps, num_envs
+        T (``rollout_steps``) and N.
+    state_size
+        H, the LSTM state size (0 without one).
+    sequence_steps
+        L: the replayed sequences' length (truncated BPTT; T for one sequence per env); divides T.
+    """
+
+    def __init__(self, shapes: ObsShapes, steps: int, num_envs: int, state_size: int, sequence_steps: int):
+        T, N, L = steps, num_envs, sequence_steps
+        self.steps, self.sequence_steps = T, L
+        self.obs = {k: torch.zeros((T, N, *shape)) for k, shape in observation_fields(shapes).items()}
+        self.prev_action = torch.zeros((T, N), dtype=torch.int64)
+        self.prev_reward = torch.zeros((T, N))
+        self.starts = np.zeros((T, N), dtype=bool)
+        self.actions = torch.zeros((T, N), dtype=torch.int64)
+        self.logp = torch.zeros((T, N))
+        self.values = torch.zeros((T, N))
+        self.rewards = torch.zeros((T, N))
+        self.dones = torch.zeros((T, N))
+        self.h = (torch.zeros((T // L, N, state_size)), torch.zeros((T // L, N, state_size)))
+
+    def record(self, t: int, step: dict[str, Any]) -> None:
+        """Keep vector step ``t`` (a learner's transition dict) and, at a sequence's first step, the state
+        entering it."""
+        if t % self.sequence_steps == 0:
+            for stored, s in zip(self.h, step["state"]):
+                stored[t // self.sequence_steps] = s
+        for k in OBS_KEYS:
+            self.obs[k][t] = step["obs"][k]
+        self.prev_action[t], self.prev_reward[t] = step["prev_action"], step["prev_reward"]
+        self.starts[t] = step["starts"]
+        self.actions[t], self.logp[t], self.values[t] = step["action"], step["logp"], step["value"]
+        self.rewards[t] = step["reward"]
+        self.dones[t] = torch.from_numpy(step["done"].astype(np.float32))
+
+    def sequences(self, advantages: torch.Tensor, returns: torch.Tensor, members: int) -> RolloutSequences:
+        """Every env's T steps cut into C = T / L sequences of L steps, with the advantages and returns
+        ``(T, N)``: member s's sequence q = c·n + j holds steps c·L .. c·L+L−1 of its env j and starts from
+        the LSTM state stored there; one float matrix per member, row q·L + l = step l of sequence q, so a
+        minibatch is one gather."""
+        T, L, S = self.steps, self.sequence_steps, members
+        C, n = T // L, self.prev_action.shape[1] // S
+        keep = torch.from_numpy(~self.starts).float()
+        keep.view(C, L, -1)[:, 0] = 1.0  # a sequence's first step continues its stored state
+        columns = {**self.obs, "prev_action": self.prev_action, "prev_reward": self.prev_reward,
+                   "action": self.actions, "logp": self.logp, "adv": advantages, "ret": returns, "keep": keep}
+        data, layout = pack(columns, 2)
+        data = data.view(C, L, S, n, -1).permute(2, 0, 3, 1, 4).reshape(S, C * n * L, -1)
+        h0 = tuple(h.view(C, S, n, -1).transpose(0, 1).reshape(S, C * n, -1) for h in self.h)
+        return RolloutSequences(data, layout, h0, L, C * n)
+
+
+@dataclass
+class RolloutSequences:
+    """A rollout's replayed sequences, per member (:meth:`RolloutStorage.sequences`)."""
+
+    data: torch.Tensor
+    """``(S, Q·L, F)``: row q·L + l is step l of sequence q."""
+    layout: dict[str, tuple[int, int]]
+    """Column name → (start, stop) of a row."""
+    h0: tuple[torch.Tensor, torch.Tensor]
+    """``(S, Q, H)`` hidden and cell states entering each sequence."""
+    length: int
+    """L, steps per sequence."""
+    count: int
+    """Q, sequences per member."""
+
+    def minibatches(self, rngs: Sequence[np.random.Generator], batch_size: int
+                    ) -> Iterator[tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]]:
+        """One pass over the sequences in minibatches of ``batch_size`` sequences, each member in its own
+        order (its RNG in ``rngs``): the columns ``(S, L·B)`` (time-major) and the entering states ``(S, B, H)``."""
+        S, L, Q = len(rngs), self.length, self.count
+        member = torch.arange(S).unsqueeze(1)
+        orders = [rng.permutation(Q) for rng in rngs]
+        for lo in range(0, Q, batch_size):
+            seqs = torch.from_numpy(np.stack([np.sort(order[lo:lo + batch_size]) for order in orders]))
+            rows = (seqs.unsqueeze(1) * L + torch.arange(L).view(1, L, 1)).view(S, -1)  # time-major
+            yield self.data[member, rows], (self.h0[0][member, seqs], self.h0[1][member, seqs])

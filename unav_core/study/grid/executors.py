@@ -3,11 +3,11 @@
 Both executors do the same thing with a unit of work — one run, or a population of runs that
 train together (:class:`Populations`): a worker calls :func:`compute_unit` (the run function, its
 error caught) and sends one :class:`Outcome` per run back to the driver, which stores it
-(:func:`unav_core.study.grid.run_grid` writes the content-keyed result store). Only the driver
+(:func:`unav_core.study.grid.runner.run_grid` writes the content-keyed result store). Only the driver
 writes results, so resume, failure records and the skip-what-is-done logic do not depend on the
 executor, and a cluster needs no shared result folder.
 
-Stopping: a local worker exits when the process that started it dies (:func:`exit_with_parent`);
+Stopping: a local worker exits when the process that started it dies (:func:`~unav_core.processes.exit_with_parent`);
 an interrupted driver (Ctrl-C) kills its workers (local) or cancels its tasks (Ray) before the
 interrupt propagates. A cluster kills the tasks of a driver that died. A private Ray (no address)
 is watched by a guardian process (:func:`guard`) that kills whatever of it outlives the driver:
@@ -17,14 +17,10 @@ killed outright.
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import multiprocessing
 import os
-import signal
 import subprocess
 import sys
-import threading
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
@@ -36,15 +32,13 @@ from typing import Any
 import pandas as pd
 import psutil
 
-from ..cache import cache_dir
+from ...cache import cache_dir
+from ...processes import exit_with_parent
+from ..registry.spec import RunSpec
 from . import versioning
-from .spec import RunSpec
 
 EXECUTORS: tuple[str, ...] = ("local", "ray")
 """Names accepted by ``run_grid(executor=...)`` and ``unav reproduce --executor``."""
-
-PR_SET_PDEATHSIG = 1
-"""``prctl`` option (Linux ``<sys/prctl.h>``): signal this process gets when its parent dies."""
 
 RAY_MAX_RETRIES = 2
 """Times Ray resubmits a run whose worker process died (a run that raises is never resubmitted)."""
@@ -65,7 +59,7 @@ class Outcome:
     seconds
         Wall time of the run function in the worker.
     code
-        :func:`unav_core.study.versioning.code_version` as the worker sees it on its own disk.
+        :func:`unav_core.study.grid.versioning.code_version` as the worker sees it on its own disk.
     """
 
     frame: pd.DataFrame | None
@@ -201,30 +195,6 @@ def limit_threads(threads: int) -> None:
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(threads)
-
-
-def exit_with_parent(parent_pid: int, *, poll_s: float = 0.5) -> None:
-    """Make this process die as soon as ``parent_pid`` is no longer its parent.
-
-    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``);
-    elsewhere a daemon thread polls :func:`os.getppid` every ``poll_s`` seconds. A parent that
-    died before this call is caught by the same check.
-    """
-    armed = False
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
-        armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
-    if os.getppid() != parent_pid:
-        os._exit(1)
-    if not armed:
-        threading.Thread(target=_watch_parent, args=(parent_pid, poll_s), daemon=True,
-                         name="exit-with-parent").start()
-
-
-def _watch_parent(parent_pid: int, poll_s: float) -> None:
-    while os.getppid() == parent_pid:
-        time.sleep(poll_s)
-    os._exit(1)
 
 
 def _init_local_worker(threads: int, parent_pid: int) -> None:
@@ -377,7 +347,7 @@ def guard(processes: list[psutil.Process]) -> subprocess.Popen:
     that still run (matched by pid and start time, so a reused pid is left alone) and exits.
     """
     ids = [f"{p.pid}:{p.create_time()!r}" for p in processes]
-    return subprocess.Popen([sys.executable, "-c", "from unav_core.study.executors import _guardian; _guardian()",
+    return subprocess.Popen([sys.executable, "-c", "from unav_core.study.grid.executors import _guardian; _guardian()",
                              *ids], stdin=subprocess.PIPE, start_new_session=True)
 
 

@@ -3,17 +3,17 @@
 Each ladder is data: a named list of :class:`Condition` (a label, the run-config overrides that
 make it, the methods it trains), one *reference* condition the others are compared with, and the
 scale its runs train at (:class:`LadderScale`). :func:`mechanism_specs` turns a ladder into
-:class:`~unav_core.study.spec.RunSpec` s of the existing run grid (no new training code);
+:class:`~unav_core.study.registry.spec.RunSpec` s of the existing run grid (no new training code);
 :func:`mechanism_study` runs the missing ones and returns their evaluation episodes, which
 :mod:`unav_core.report.tables.mechanism_tables` turns into a table and one sentence.
 
-Scale (stated on every table by :func:`scale_statement`): the ``quick`` profile runs ladders that
-compare within themselves on one city (the profile's budget city) × its first 3 seeds; other
-profiles on all their cities × all seeds; every run at the profile's training episodes (the paper's
-10,000 in ``quick`` and ``paper``). Every condition of a ladder trains at that one scale, so its
-comparison stays fair. A profile trains only the ladders of its ``Profile.ladders``
-(:func:`ladder_runs`); the others are listed with their size and where they run. The budget
-ladder is the budget curve (``budget`` runs, :func:`~unav_core.study.runs.budget_specs`) at the
+Scale (stated on every table by :func:`scale_statement`), from the profile's fields: its first
+``Profile.ladder_seeds`` seeds, on its budget city alone (``Profile.ladders_on_budget_city``: the
+``quick`` profile, × 3 seeds) or on all its cities with data (``paper``: × all seeds); every run at the
+profile's training episodes (the paper's 10,000 in ``quick`` and ``paper``). Every condition of a
+ladder trains at that one scale, so its comparison stays fair. A profile trains only the ladders of
+its ``Profile.ladders`` (:func:`ladder_runs`); the others are listed with their size and where they run. The budget
+ladder is the budget curve (``budget`` runs, :func:`~unav_core.study.runs.kinds.budget_specs`) at the
 profile's budget. A smaller crop of the city (issue 21 suggests 2.5 km) is *not* possible
 here: the study area is a property of the profile (``Profile.radius_m``), not an override.
 
@@ -31,17 +31,13 @@ from typing import Any
 
 import pandas as pd
 
-from .grid import RunSpec, grid_workers, load_results, run_grid
-from .methods import ENGINEERED, get_method
-from .overrides import build_configs
-from .runs import budget_city, budget_specs, run_spec
-from .worlds import Study, get_study
+from ..grid.runner import grid_workers, load_results, run_grid
+from ..registry.methods import ENGINEERED, get_method
+from ..registry.overrides import build_configs
+from ..registry.spec import RunSpec
+from ..runs.kinds import budget_city, budget_specs, run_spec
+from ..runs.worlds import Study, get_study
 
-QUICK_LADDER_SEEDS = 3
-"""Seeds of a ladder in the ``quick`` profile (issue 21: at least 3)."""
-SMOKE_CONDITIONS = 2
-"""Conditions of each ladder in the ``smoke`` profile (the reference and the next): the smoke run
-exercises every ladder's code path in minutes; its numbers are no finding."""
 VALIDATION_PER_SCENARIO = 10
 """Training tasks per scenario the fair-baselines ladder keeps out of training to select its
 configurations on (60 of the city's training tasks; a few per cent of them in every profile)."""
@@ -62,7 +58,7 @@ class Condition:
     label
         How tables name it.
     overrides
-        Run-config overrides (``{"section.field": value}``, :func:`~unav_core.study.overrides.build_configs`).
+        Run-config overrides (``{"section.field": value}``, :func:`~unav_core.study.registry.overrides.build_configs`).
     methods
         Method keys trained (or, for planners, evaluated) in this condition; empty: the ladder's.
     """
@@ -212,7 +208,7 @@ def ladder_scale(study: Study, ladder: Ladder, *, cities: Sequence[str] | None =
     Raises
     ------
     ValueError
-        If the study has no city with data, a given city has none, or fewer than 3 seeds.
+        If the study has no city with data, a given city has none, or fewer seeds than ``Profile.min_seeds``.
     """
     prof = study.profile
     missing = [c for c in cities or () if c not in study.cities]
@@ -223,12 +219,11 @@ def ladder_scale(study: Study, ladder: Ladder, *, cities: Sequence[str] | None =
         raise ValueError(f"mechanism ladder {ladder.key!r}: the {study.name!r} study has no city with data")
     if ladder.kind == "budget":
         return LadderScale((budget_city(study),), tuple(prof.seeds[:prof.budget_seeds]), prof.budget_episodes)
-    quick = study.name == "quick"
-    seeds = tuple(prof.seeds[:QUICK_LADDER_SEEDS]) if quick else tuple(prof.seeds)
-    if len(seeds) < 3 and study.name != "smoke":
-        raise ValueError(f"mechanism ladder {ladder.key!r}: needs at least 3 seeds, the {study.name!r} "
+    seeds = tuple(prof.seeds[:prof.ladder_seeds])  # [:None]: every seed
+    if len(seeds) < prof.min_seeds:
+        raise ValueError(f"mechanism ladder {ladder.key!r}: needs at least {prof.min_seeds} seeds, the {study.name!r} "
                          f"profile has {list(prof.seeds)}")
-    cities = tuple(cities) if cities else (budget_city(study),) if quick else study.cities
+    cities = tuple(cities) if cities else (budget_city(study),) if prof.ladders_on_budget_city else study.cities
     return LadderScale(cities, seeds, prof.train_episodes)
 
 
@@ -239,8 +234,8 @@ def ladder_runs(study: Study, key: str) -> bool:
 
 
 def ladder_conditions(study: Study, ladder: Ladder) -> tuple[Condition, ...]:
-    """The conditions ``study`` runs: all, or the first :data:`SMOKE_CONDITIONS` in ``smoke``."""
-    return ladder.conditions[:SMOKE_CONDITIONS] if study.name == "smoke" else ladder.conditions
+    """The conditions ``study`` runs: the first ``Profile.ladder_conditions`` (``None``: all)."""
+    return ladder.conditions[:study.profile.ladder_conditions]
 
 
 def scale_statement(study: Study, ladder: Ladder, *, cities: Sequence[str] | None = None) -> str:
@@ -270,7 +265,7 @@ def mechanism_specs(study: Study, ladder: Ladder | str, *, cities: Sequence[str]
                     overrides: Mapping[str, Any] | None = None) -> list[RunSpec]:
     """The runs of ``ladder``: every condition × its methods × the scale's cities and seeds
     (planners evaluated with ``plan_eval``; the budget ladder through
-    :func:`~unav_core.study.runs.budget_specs`, on its own city). ``overrides`` go to every run
+    :func:`~unav_core.study.runs.kinds.budget_specs`, on its own city). ``overrides`` go to every run
     under the condition's own. Every spec's overrides are validated.
 
     Raises
@@ -316,7 +311,7 @@ def mechanism_study(profile: str, ladder: Ladder | str, *, cities: Sequence[str]
 
     Raises
     ------
-    unav_core.study.grid.GridError
+    unav_core.study.grid.runner.GridError
         If a run failed (its error is recorded; the next call retries it).
     """
     study = get_study(profile)

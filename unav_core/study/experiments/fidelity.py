@@ -1,17 +1,17 @@
 """Checking the register against the configs, and what each deviation changes.
 
 * :func:`artifact_value` / :func:`uncovered_paper_values`: the values the paper states
-  (:data:`~unav_core.study.deviations.PAPER_VALUES`) against the config defaults; every mismatch,
+  (:data:`~unav_core.study.registry.deviations.PAPER_VALUES`) against the config defaults; every mismatch,
   and every value the paper names without giving one, must be explained by a register entry.
 * :func:`deviation_specs`: the one-switch study — the engineered model, and the engineered model
   with each switch of the paper's explicit reading flipped alone, on one city × seeds.
 * :func:`one_switch_study`: runs the missing runs of :func:`deviation_specs` and returns
   :func:`one_switch_table`.
 * :func:`one_switch_table`: from those runs' evaluation episodes, per variant the held-out
-  success and collision rate over runs (:func:`~unav_core.study.results.cell_interval`, the
+  success and collision rate over runs (:func:`~unav_core.study.analysis.results.cell_interval`, the
   interval every table gives a cell) and the probability that a run of the variant beats a run of
   the engineered model with its two-sided permutation p, Holm-adjusted over the study's
-  comparisons (:mod:`unav_core.study.stats`);
+  comparisons (:mod:`unav_core.study.analysis.stats`);
   :func:`measured_effects` turns it into the register's effect column.
 """
 
@@ -25,12 +25,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..agents.optim import FlatAdam
-from ..agents.train import make_learner
-from ..config import get_profile
-from ..env import EnvConfig, observation_space
-from ..tasks.difficulty import DifficultyConfig
-from .deviations import (
+from ...agents.optim import MemberAdam
+from ...agents.train import make_learner
+from ...config import get_profile
+from ...env import EnvConfig, observation_space
+from ...tasks.difficulty import DifficultyConfig
+from ..analysis.results import cell_interval, own_city_runs, per_run
+from ..analysis.stats import MIN_BOOTSTRAP_RUNS, format_interval, holm, improvement_p_value, probability_of_improvement
+from ..grid.runner import grid_workers, load_results, run_grid
+from ..registry.deviations import (
     DEVIATIONS,
     ENGINEERED,
     PAPER_VALUES,
@@ -39,19 +42,17 @@ from .deviations import (
     get_deviation,
     one_switch_deviations,
 )
-from .grid import RunSpec, grid_workers, load_results, run_grid
-from .methods import get_method
-from .overrides import build_configs
-from .results import cell_interval, own_city_runs, per_run
-from .runs import run_spec
-from .stats import MIN_BOOTSTRAP_RUNS, format_interval, holm, improvement_p_value, probability_of_improvement
-from .worlds import Study, get_study
+from ..registry.methods import get_method
+from ..registry.overrides import build_configs
+from ..registry.spec import RunSpec
+from ..runs.kinds import run_spec
+from ..runs.worlds import Study, get_study
 
 BASELINE = "engineered"
 """Variant name of the engineered model's own runs in the one-switch table."""
 
-OPTIMIZER_NAMES = {FlatAdam: "Adam"}
-"""The paper's name of each optimizer class (``FlatAdam`` is ``torch.optim.Adam``'s update, tested
+OPTIMIZER_NAMES = {MemberAdam: "Adam"}
+"""The paper's name of each optimizer class (``MemberAdam`` is ``torch.optim.Adam``'s update, tested
 against it in ``tests/agents/test_ppo.py``)."""
 
 
@@ -161,7 +162,7 @@ def one_switch_study(profile: str, *, city: str | None = None, seeds: Sequence[i
 
     Raises
     ------
-    unav_core.study.grid.GridError
+    unav_core.study.grid.runner.GridError
         If a run failed (its error is recorded; the next call retries it).
     """
     study = get_study(profile)
@@ -181,7 +182,7 @@ def one_switch_study(profile: str, *, city: str | None = None, seeds: Sequence[i
 
 
 def _variant_of_overrides() -> dict[str, str]:
-    """JSON of a spec's overrides (as :func:`~unav_core.study.grid.load_results` tags them) → variant."""
+    """JSON of a spec's overrides (as :func:`~unav_core.study.grid.runner.load_results` tags them) → variant."""
     out = {json.dumps({}, sort_keys=True): BASELINE}
     out.update({json.dumps(d.restore, sort_keys=True): d.key for d in one_switch_deviations()})
     return out
@@ -192,7 +193,7 @@ def one_switch_table(episodes: pd.DataFrame) -> pd.DataFrame:
     collision rate (%) over runs with the cell's 95 % interval (IQM from 4 runs, the mean below:
     ``estimator``), ``n_runs``, and ``p_better_success`` / ``p_fewer_collisions``: the probability
     that a run of the variant beats a run of the engineered model (strata: the training city), its
-    bootstrap interval (only from :data:`~unav_core.study.stats.MIN_BOOTSTRAP_RUNS` runs per city
+    bootstrap interval (only from :data:`~unav_core.study.analysis.stats.MIN_BOOTSTRAP_RUNS` runs per city
     and not of zero width), its two-sided permutation p (``_p``) and that p Holm-adjusted over all
     the table's comparisons (``_p_holm``: one family).
 

@@ -4,11 +4,11 @@ A :class:`Method` says how a method is labelled in each table, which tables it a
 and how a run of it is built: its learner (``"ppo"``, ``"sac"``) or planner (``"astar"``,
 ``"astar_replan"``, ``"oracle"``) and the config *settings* it applies on top of the defaults —
 written in the same ``"section.field"`` form as a run's overrides
-(:mod:`unav_core.study.overrides`). Adding a method is one entry in :data:`METHODS`.
+(:mod:`unav_core.study.registry.overrides`). Adding a method is one entry in :data:`METHODS`.
 
 The Proposed Method is the paper's model *as written*: the engineered model (LSTM + curriculum on
 the artifact's defaults) with every switch of the paper's explicit reading on
-(:func:`unav_core.study.deviations.as_written_settings`: the Eq. 2 position, the local-map graph
+(:func:`unav_core.study.registry.deviations.as_written_settings`: the Eq. 2 position, the local-map graph
 encoder, Algorithm 1's per-episode updates, whole-episode memory, Eq. 27's evaluation signal and
 Eq. 5's literal shaping). The ablations of Table 8 are that model with one component removed
 ("without curriculum" is its own trained method). The engineered model stays as one row,
@@ -39,7 +39,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from ..tasks.difficulty import DISTANCE_ONLY
+from ...tasks.difficulty import DISTANCE_ONLY
 from .deviations import ENGINEERED, as_written_settings
 
 Table = Literal["table6", "table7", "table8", "closed_loop"]

@@ -2,16 +2,16 @@
 
 Each :class:`Deviation` quotes the paper (section, equation or algorithm step), says what the
 artifact does instead and why, and names the run overrides (``{"section.field": value}``, as
-:mod:`unav_core.study.overrides` reads them) that restore the paper's reading — or why no
+:mod:`unav_core.study.registry.overrides` reads them) that restore the paper's reading — or why no
 override can (CARLA is not available on this machine). The entries marked ``one_switch`` are the
 paper's explicit reading built as switches: the as-written Proposed Method turns all of them on
-(:func:`as_written_settings`, read by :mod:`unav_core.study.methods`), and the one-switch study
-(:mod:`unav_core.study.fidelity`) flips each alone from the engineered model to measure what it
+(:func:`as_written_settings`, read by :mod:`unav_core.study.registry.methods`), and the one-switch study
+(:mod:`unav_core.study.experiments.fidelity`) flips each alone from the engineered model to measure what it
 changes. The register is rendered to ``paper_tables/deviations.md`` by
 :mod:`unav_core.report.deviation_report`, with the measured effect of each switch.
 
 :data:`PAPER_VALUES` lists the values the paper states (or names without a value), each with its
-place in the paper; :func:`unav_core.study.fidelity.uncovered_paper_values` checks them against
+place in the paper; :func:`unav_core.study.experiments.fidelity.uncovered_paper_values` checks them against
 the config defaults and returns those that differ (or that the paper leaves open) and have no
 register entry — a test requires that list to be empty.
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 ENGINEERED = "proposed_engineered"
-"""Key of the engineered model (today's defaults) in :data:`unav_core.study.methods.METHODS`."""
+"""Key of the engineered model (today's defaults) in :data:`unav_core.study.registry.methods.METHODS`."""
 
 
 @dataclass(frozen=True)
@@ -188,7 +188,7 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "episode on its transitions, minibatches of ppo.episode_minibatch = 64 transitions, policy lag 0 "
         "(recorded per episode in the log); a run's seeds train as an episode-synchronous population (each "
         "member drives its own episode, then one update batched over the members learns each member's own, "
-        "agents/ppo.py); "
+        "agents/ppo/episode.py); "
         f"{_SWITCHED_ON}.",
         {"ppo.schedule": "episode"}, config_keys=("ppo.schedule",), one_switch=True),
     Deviation(
@@ -345,16 +345,18 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "leave-one-city-out generalization; no number of seeds.",
         "The quick profile (`make reproduce`'s default) trains every learned run the paper's 10,000 episodes, "
         "on the 3 cities with data x 3 seeds: Tables 5-7 for every method, the one-switch study on Baghdad, "
-        "closed-loop SUMO, and the budget curve from the main runs' own snapshots (1,000 / 3,000 / 10,000). It "
-        "does not train Table 8's four ablations, the leave-one-city-out and spatial hold-outs, or the "
-        "mechanism ladders but the budget curve; the paper profile trains all of them on every city x 5 seeds "
-        "(its budget curve to 100,000 episodes). Every table states its n.",
+        "leave-one-city-out and the spatial hold-out with Baghdad held out, closed-loop SUMO, and the budget "
+        "curve from the main runs' own snapshots (1,000 / 3,000 / 10,000). It does not train Table 8's four "
+        "ablations, the hold-outs of Mosul and Erbil, or the mechanism ladders but the budget curve; the paper "
+        "profile trains all of them on every city x 5 seeds (its budget curve to 100,000 episodes). Every table "
+        "states its n.",
         "Two hours on 2 cores at 10,000 episodes per run: `unav estimate` (2-core AMD EPYC, probes of 300 "
         "episodes) puts Tables 5-7 at about 76 min of training and evaluation on 2 workers and the one-switch "
-        "study at about 15; Table 8's ablations on Baghdad would add about 65 min and the hold-outs about 21 "
-        "per held-out city. The as-written model, trained as Algorithm 1 (one env per run, policy lag 0), "
-        "costs 0.86-1.29 ms per env step (the engineered model 0.09-0.15): floors are dropped from the "
-        "lowest up, never episodes.",
+        "study at about 15 and the hold-outs at about 21 per held-out city; Table 8's ablations on Baghdad "
+        "would add about 65 min, more than the two hours leave, so they are the floor dropped (the hold-outs, "
+        "a lower floor, fit beside the rest). The as-written model, trained as Algorithm 1 (one env per run, "
+        "policy lag 0), costs 0.86-1.29 ms per env step (the engineered model 0.09-0.15): floors are dropped, "
+        "never episodes.",
         not_restorable="the breadth is the profile's (`Profile.table8_cities`, `generalization_cities`, `ladders`, "
                        "`one_switch`), not a run's override: `make reproduce PROFILE=paper` trains all of it"),
     Deviation(
