@@ -1,5 +1,5 @@
 """The process guard's rules, in this process (the real-signal tests are in ``test_cli_signals.py``,
-``test_reproduce.py`` and ``study/test_executors.py``: every entry point stops on SIGINT and SIGTERM)."""
+``test_reproduce.py`` and ``study/grid/test_executors.py``: every entry point stops on SIGINT and SIGTERM)."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from hand_notebooks import write_notebook
 from unav_core.cli import main
 from unav_core.reproduce import NotebookError, always_run, estimate_pace, eta_seconds, notebooks, reproduce
 
-STUDY_TESTS = Path(__file__).resolve().parent / "study"
+STUDY_TESTS = Path(__file__).resolve().parent / "study" / "grid"
 sys.path.insert(0, str(STUDY_TESTS))
 from test_executors import wait_gone, worker_pids  # noqa: E402
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
-from test_grid import PINNED_CODE, WALK_POPULATIONS, _calls, _populations, _specs, random_walk_run
+from test_runner import PINNED_CODE, WALK_POPULATIONS, _calls, _populations, _specs, random_walk_run
 
 from unav_core.study.grid import runner, versioning
 from unav_core.study.grid.runner import error_path, load_results, run_grid, run_key
@@ -61,7 +61,7 @@ def wait_gone(pids, *, timeout_s: float) -> list[int]:
 
 
 def pin_code_version() -> None:
-    """Pin the code version (as test_grid does) so edits to unav_core during a test keep its keys."""
+    """Pin the code version (as test_runner does) so edits to unav_core during a test keep its keys."""
     versioning.code_version = lambda: PINNED_CODE
 
 

@@ -155,7 +155,7 @@ def test_grid_process_killed_midway_resumes_without_recomputing(tmp_path):
     (tmp_path / "flag").touch()
     specs = _specs(tmp_path, [0, 1, 2, 3], fail_seed=2, die=True)
     script = (
-        "import sys; sys.path.insert(0, sys.argv[1]); import test_grid as t; "
+        "import sys; sys.path.insert(0, sys.argv[1]); import test_runner as t; "
         "from pathlib import Path; t.versioning.code_version = lambda: t.PINNED_CODE; "
         "t.run_grid(t._specs(Path(sys.argv[2]), [0, 1, 2, 3], fail_seed=2, die=True), "
         "t.random_walk_run, workers=1, progress=False)"
