@@ -20,7 +20,10 @@ from unav_core.report.tables.mechanism_tables import (
     selection_table,
 )
 from unav_core.study.experiments.mechanisms import (
+    AS_WRITTEN,
     LADDERS,
+    OPTIMISATION_FIELDS,
+    ORACLE_RUNG_PREFIX,
     Condition,
     Ladder,
     condition_of,
@@ -33,6 +36,7 @@ from unav_core.study.experiments.mechanisms import (
 from unav_core.study.grid.runner import run_key
 from unav_core.study.registry.methods import get_method
 from unav_core.study.registry.overrides import build_configs
+from unav_core.study.runs.kinds import study_specs
 from unav_core.study.runs.worlds import Study
 
 QUICK, PAPER = get_profile("quick"), get_profile("paper")
@@ -93,12 +97,46 @@ def test_the_dynamics_ladder_crosses_three_rate_levels_with_and_without_a_time_c
     assert ladder.contrast == ("proposed", "astar")
 
 
+LEAVE_ONE_OUT = ("memory", "information", "shaping", "curriculum")
+
+
+@pytest.mark.parametrize("key", LEAVE_ONE_OUT)
+def test_a_leave_one_out_rung_switches_one_component_of_the_as_written_model_and_none_of_its_optimisation(key):
+    """Every rung trains the as-written Proposed Method with its own overrides only; none touches the settings
+    that fix the number and size of gradient steps, so each rung gets the reference's optimisation."""
+    ladder, as_written = get_ladder(key), build_configs(get_method(AS_WRITTEN), QUICK)
+    assert ladder.methods == (AS_WRITTEN,) and not ladder.reference.overrides
+    for cond in ladder.conditions:
+        assert ladder.methods_of(cond) == (AS_WRITTEN,)
+        assert not set(cond.overrides) & set(OPTIMISATION_FIELDS), cond.label
+        rung = build_configs(get_method(AS_WRITTEN), QUICK, overrides=cond.overrides)
+        for name in OPTIMISATION_FIELDS:
+            attr = name.split(".")[1]
+            assert getattr(rung.learner, attr) == getattr(as_written.learner, attr), (cond.label, name)
+        changed = {f"{s}.{f}" for s in ("env", "reward", "curriculum", "sampler", "learner")
+                   for f in vars(getattr(as_written, s))
+                   if getattr(getattr(rung, s), f) != getattr(getattr(as_written, s), f)}
+        assert len(changed) <= 2 and (cond is ladder.reference) == (not changed), (cond.label, changed)
+
+
+def test_the_oracle_rung_is_marked_and_never_in_a_table_of_the_paper():
+    """The privileged route length is an upper bound: only the information ladder's rung labelled as oracle
+    information switches it on; no method's settings and no run of Tables 5-8 (the paper profile's grid) do."""
+    oracle = [c for lad in LADDERS.values() for c in lad.conditions if c.overrides.get("env.privileged_route_length")]
+    assert [c.label.startswith(ORACLE_RUNG_PREFIX) for c in oracle] == [True]
+    paper = _study(PAPER)
+    for spec in study_specs(paper):
+        if get_method(spec.method).learned:
+            env = build_configs(get_method(spec.method), PAPER, overrides=spec.overrides).env
+            assert not env.privileged_route_length, spec
+
+
 def test_the_budget_ladder_is_the_budget_curve():
     specs = mechanism_specs(_study(), "budget")
     assert {s.kind for s in specs} == {"budget"} and {s.city for s in specs} == {"baghdad"}
     sizes = ladder_sizes(_study()).set_index("ladder")
     assert sizes.loc["budget", "episodes_per_run"] == QUICK.budget_episodes
-    assert sizes.loc["memory", "runs"] == 3 * (4 * 2 + 3)  # 4 conditions × 2 methods + 3 single-method rungs
+    assert sizes.loc["memory", "runs"] == 3 * 3  # 3 rungs of the as-written model × 3 seeds on Baghdad
 
 
 def test_a_bad_override_names_its_key():
@@ -209,7 +247,7 @@ def test_the_smoke_profile_runs_two_conditions_of_each_ladder_and_says_so():
     specs = mechanism_specs(study, "memory")
     labels = set(condition_of(get_ladder("memory"), study, pd.concat([_frame(s) for s in specs])))
     assert labels == {c.label for c in get_ladder("memory").conditions[:2]}
-    assert "(2 of 7 conditions)" in scale_statement(study, get_ladder("memory"))
+    assert "(2 of 3 conditions)" in scale_statement(study, get_ladder("memory"))
 
 
 def test_a_ladder_trains_through_the_run_grid_and_ends_in_a_finding(monkeypatch):

@@ -38,6 +38,9 @@ from ..registry.spec import RunSpec
 from ..runs.kinds import budget_city, budget_specs, run_spec
 from ..runs.worlds import Study, get_study
 
+ORACLE_RUNG_PREFIX = "oracle information:"
+"""How the information ladder labels its privileged rung: an upper bound on what more information could
+give, never a method (no method's settings and no table of the paper's may switch it on)."""
 VALIDATION_PER_SCENARIO = 10
 """Training tasks per scenario the fair-baselines ladder keeps out of training to select its
 configurations on (60 of the city's training tasks; a few per cent of them in every profile)."""
@@ -120,28 +123,49 @@ class Ladder:
         return condition.methods or self.methods
 
 
+AS_WRITTEN = "proposed"
+"""The reference of the leave-one-out ladders: the Proposed Method as the paper writes it."""
+
+OPTIMISATION_FIELDS = ("ppo.schedule", "ppo.update_epochs", "ppo.episode_minibatch", "ppo.batch_size",
+                       "ppo.rollout_steps", "ppo.learning_rate")
+"""The settings that fix how many gradient steps a run takes per episode and how large: the
+leave-one-out ladders never switch them, so a rung differs from its reference in what it learns
+from, not in how much optimisation it gets (the old ``memory_length`` rung, ``bptt_steps = 0`` under
+the rollout schedule, also cut 16 gradient steps per update to 4)."""
+
+
 def _memory() -> Ladder:
-    per_step = {"env.sensor_miss_redraw": "step"}
-    lstm, mlp = "ppo_lstm", "ppo"
-    return Ladder("memory", "Where does the LSTM beat the memoryless policy: what is there to remember?", (
-        Condition("today (misses per interval, 8-step BPTT)"),
-        Condition("misses per step, rate 0", {**per_step, "env.sensor_miss_rate": 0.0}),
-        Condition("misses per step, rate 0.2", {**per_step, "env.sensor_miss_rate": 0.2}),
-        Condition("misses per step, rate 0.5", {**per_step, "env.sensor_miss_rate": 0.5}),
-        Condition("BPTT 32 steps (a whole rollout)", {"ppo.bptt_steps": 32}, (lstm,)),
-        Condition("BPTT whole episode (Algorithm 1's episode schedule)",
-                  {"ppo.schedule": "episode", "ppo.bptt_steps": 0}, (lstm,)),
-        Condition("memoryless + visited flag (upper bound)", {"env.observe_visited": True}, (mlp,)),
-    ), (lstm, mlp), contrast=(lstm, mlp))
+    return Ladder("memory", "Does the as-written model's memory matter, and does its length?", (
+        Condition("as written: whole-episode memory (Algorithm 1)"),
+        Condition("8-step truncated BPTT", {"ppo.bptt_steps": 8}),
+        Condition("no memory (MLP core)", {"ppo.use_lstm": False}),
+    ), (AS_WRITTEN,))
 
 
 def _information() -> Ladder:
-    return Ladder("information", "How close does a learner get to replanning A* as its view widens?", (
-        Condition("one hop (today)", {}, (ENGINEERED, "astar_replan")),
-        Condition("local map (ego graph, 2 hops)", {"env.local_map": "ego_graph"}),
-        Condition("position (Eq. 2)", {"env.observe_position": True}),
-        Condition("privileged remaining route length", {"env.privileged_route_length": True}),
-    ), (ENGINEERED,))
+    return Ladder("information", "How much of the as-written model's success comes from what it sees?", (
+        Condition("as written: one hop + position (Eq. 2) + local map"),
+        Condition("one hop + position (no local map)", {"env.local_map": "none"}),
+        Condition("one hop alone", {"env.local_map": "none", "env.observe_position": False}),
+        Condition(f"{ORACLE_RUNG_PREFIX} + privileged remaining route length",
+                  {"env.privileged_route_length": True}),
+    ), (AS_WRITTEN,))
+
+
+def _shaping() -> Ladder:
+    return Ladder("shaping", "Does literal Eq. 5 shaping pay the agent to end early?", (
+        Condition("as written: literal Eq. 5 (-tau d_geo every step)"),
+        Condition("potential-based (Ng et al. 1999)", {"reward.shaping_mode": "potential"}),
+        Condition("no shaping", {"reward.shaping_tau": 0.0}),
+    ), (AS_WRITTEN,))
+
+
+def _curriculum() -> Ladder:
+    return Ladder("curriculum", "Does the curriculum help, and does its signal matter?", (
+        Condition("as written: curriculum on Eq. 27's evaluation signal"),
+        Condition("curriculum on the training episodes' signal", {"curriculum.signal": "training"}),
+        Condition("no curriculum (uniform goals)", {"sampler.kind": "uniform"}),
+    ), (AS_WRITTEN,))
 
 
 def _dynamics() -> Ladder:
@@ -178,9 +202,11 @@ def _budget() -> Ladder:
                   compare_within=False)
 
 
-LADDERS: dict[str, Ladder] = {lad.key: lad for lad in (_memory(), _information(), _dynamics(), _fair_baselines(),
-                                                       _budget())}
-"""The five ladders of issue 21, by key."""
+LADDERS: dict[str, Ladder] = {lad.key: lad for lad in (_memory(), _information(), _shaping(), _curriculum(),
+                                                       _dynamics(), _fair_baselines(), _budget())}
+"""The ladders, by key: four leave-one-out ladders from the as-written model (memory, information, shaping,
+curriculum: each rung one component switched, :data:`OPTIMISATION_FIELDS` never), the dynamics ladder,
+the fair-baselines ladder and the budget curve."""
 
 
 def get_ladder(key: str) -> Ladder:
