@@ -42,7 +42,12 @@ def test_three_runs_above_three_are_no_finding():
     assert np.isnan(row["p_better_success_lo"])  # no [1, 1] interval from 3 runs against 3
     assert row["difference"] == NO_DIFFERENCE
     assert row["estimator"] == "mean" and row["ci_covers"].startswith("Student t over 3 run means")
-    assert "no difference found" in finding_sentence(t.reset_index())
+    sentence = finding_sentence(t.reset_index())
+    assert "no difference found" in sentence
+    # and it says why: at 3 against 3 no difference of any size can be found (smallest p 0.10 > 0.05)
+    assert row["smallest_possible_p"] == pytest.approx(0.10)
+    assert "at n=3 runs per condition no difference of any size could have been found" in sentence
+    assert "0.1 > 0.05" in sentence
 
 
 def test_four_runs_above_four_differ_alone_but_not_in_a_family_of_two():

@@ -8,10 +8,12 @@ from scipy import stats as sps
 from unav_core.study.analysis.stats import (
     Interval,
     format_interval,
+    improvement_p_value,
     iqm,
     performance_profile,
     probability_of_improvement,
     proportion_ci,
+    smallest_exact_p,
     stratified_bootstrap_ci,
 )
 
@@ -222,6 +224,18 @@ def test_three_runs_all_above_three_give_the_exact_two_sided_p_of_one_tenth():
     # too many relabellings to enumerate: Monte Carlo, (k + 1) / (N + 1) never 0
     big = improvement_p_value(np.arange(15) + 100.0, np.arange(15.0))
     assert 0 < big < 1e-3
+
+
+def test_the_smallest_exact_p_by_hand():
+    assert smallest_exact_p([(3, 3)]) == pytest.approx(2 / 20)  # C(6, 3) = 20 relabellings, two as extreme
+    assert smallest_exact_p([(5, 5)]) == pytest.approx(2 / 252)
+    assert smallest_exact_p([(3, 3), (3, 3)]) == pytest.approx(2 / 400)  # two cities as strata
+    assert smallest_exact_p([(1, 1)]) == 1.0  # 2 / C(2, 1) = 1
+    # it is what improvement_p_value gives for fully separated runs
+    separated = improvement_p_value({"c": [5.0, 6.0, 7.0]}, {"c": [1.0, 2.0, 3.0]})
+    assert separated == pytest.approx(smallest_exact_p([(3, 3)]))
+    with pytest.raises(ValueError, match="both sides"):
+        smallest_exact_p([(3, 0)])
 
 
 def test_holm_on_a_known_set_of_p_values():

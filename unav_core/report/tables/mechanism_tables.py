@@ -39,6 +39,7 @@ from ...study.analysis.stats import (  # noqa: E402
     improvement_p_value,
     iqm,
     probability_of_improvement,
+    smallest_exact_p,
 )
 from ...study.experiments.mechanisms import VALIDATION_PER_SCENARIO, Ladder  # noqa: E402
 from ...study.registry.methods import method_label  # noqa: E402
@@ -276,9 +277,12 @@ def _row(df: pd.DataFrame, ref: pd.DataFrame, condition: str, method: str, *, is
     common = sorted(set(df["city"]) & set(ref["city"]))
     names = ("p_better_success", "p_better_success_lo", "p_better_success_hi", "p_better_success_p")
     if is_reference or not common:
-        row.update(dict.fromkeys(names, float("nan")), reference_success_pct=float("nan"))
+        row.update(dict.fromkeys(names, float("nan")), reference_success_pct=float("nan"),
+                   smallest_possible_p=float("nan"))
     else:
         row.update(zip(names, _p_better(df, ref, common)))
+        row["smallest_possible_p"] = smallest_exact_p([((df["city"] == c).sum(), (ref["city"] == c).sum())
+                                                       for c in common])
         row["reference_success_pct"] = cell_interval({c: _by_city(ref, "success_rate_pct")[c] for c in common}).point
     return row
 
@@ -337,7 +341,19 @@ def finding_sentence(table: pd.DataFrame) -> str:
     closest = rows.loc[rows["p_better_success_p"].astype(float).idxmin()]
     return (f"{name} ladder: no difference found — no condition's Holm-adjusted p of P(better) than '{ref}' "
             f"= {COIN_FLIP:g} is at most {ALPHA:g} over the ladder's {len(rows)} comparisons (closest: "
-            f"{state(closest)}).")
+            f"{state(closest)}); {_detectable(rows)}.")
+
+
+def _detectable(rows: pd.DataFrame) -> str:
+    """What the ladder could have found at its n: the smallest p its exact test can give, Holm-adjusted as
+    the first of the family (:func:`~unav_core.study.analysis.stats.smallest_exact_p`)."""
+    best = float(rows["smallest_possible_p"].min()) * len(rows)
+    n = int(rows["n_runs"].min())
+    if best > ALPHA:
+        return (f"at n={n} runs per condition no difference of any size could have been found (the exact "
+                f"test's smallest p, Holm over {len(rows)}: {min(best, 1.0):.2g} > {ALPHA:g})")
+    return (f"at n={n} runs per condition a difference is found only where the runs separate (the exact test's "
+            f"smallest p, Holm over {len(rows)}: {best:.2g})")
 
 
 def mechanism_figure(table: pd.DataFrame) -> plt.Figure:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from itertools import combinations
 from typing import NamedTuple
 
@@ -441,6 +441,23 @@ def improvement_p_value(x_runs_by_task: Scores, y_runs_by_task: Scores, *, seed:
         total += _pairwise_improvement(perm[:, :xs[t].size], perm[:, xs[t].size:])
     hits = int(np.sum(np.abs(total / len(tasks) - 0.5) >= far))
     return (hits + 1) / (MONTE_CARLO_PERMUTATIONS + 1)
+
+
+def smallest_exact_p(sizes: Sequence[tuple[int, int]]) -> float:
+    """The smallest two-sided p :func:`improvement_p_value` can give, whatever the runs' scores: with
+    ``(n_x, n_y)`` runs per stratum (task or city), only the two relabellings where every X run lies above
+    (or below) every Y run in every stratum are as extreme, so p ≥ 2 / Π C(n_x + n_y, n_x) (3 runs against
+    3 in one stratum: 2/20 = 0.10; 5 against 5: 2/252 ≈ 0.0079). Where this exceeds the significance level
+    (Holm-adjusted: × the family's size), no difference of any size can be found at these n.
+
+    Raises
+    ------
+    ValueError
+        If ``sizes`` is empty or a stratum has no run on one side.
+    """
+    if not sizes or any(int(a) < 1 or int(b) < 1 for a, b in sizes):
+        raise ValueError(f"smallest_exact_p: every stratum needs runs on both sides, got {list(sizes)}")
+    return min(1.0, 2.0 / math.prod(math.comb(int(a) + int(b), int(a)) for a, b in sizes))
 
 
 def holm(p_values: ArrayLike) -> np.ndarray:
