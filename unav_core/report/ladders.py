@@ -55,6 +55,7 @@ class LadderRuns:
     executor: str = "local"
     address: str | None = None
     findings: dict[str, str] = field(default_factory=dict)
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
 
     @property
     def study(self) -> Study:
@@ -87,6 +88,7 @@ class LadderRuns:
             self._save(selected, f"mechanism_{key}_selected")
             finding += " " + selection_sentence(selected)
         self.findings[key] = finding
+        self.tables[key] = table
         print(finding)
         return table
 
@@ -99,6 +101,7 @@ class LadderRuns:
                               "trains it.")
         table = pd.DataFrame(columns=["condition", "method", "success_rate_pct", "n_runs"])
         table.attrs["header"] = self.findings[key]
+        self.tables[key] = table
         self._save(table, f"mechanism_{key}")
         if mechanisms.get_ladder(key).select_on_validation:  # the selection table too, so no older one stays
             self._save(table.rename(columns={"condition": "selected_condition"}), f"mechanism_{key}_selected")

@@ -72,3 +72,38 @@ def test_the_difference_rule_reads_the_adjusted_p():
     assert difference(0.9, 0.05) == BETTER and difference(0.1, 0.04) == WORSE
     assert difference(0.9, 0.051) == NO_DIFFERENCE and difference(0.9, float("nan")) == NO_DIFFERENCE
     assert difference(0.5, 0.01) == NO_DIFFERENCE
+
+
+def test_each_component_both_ways_with_its_own_sign():
+    """Added to the engineered model: variant - engineered; kept in the as-written model: as written - rung.
+    A rung that beats the as-written model means the component hurts there."""
+    from unav_core.report.tables.mechanism_tables import HELPS, HURTS, components_sentence, components_table
+    from unav_core.study.experiments.mechanisms import LADDERS, LEAVE_ONE_OUT_RUNGS
+    from unav_core.study.registry.deviations import one_switch_deviations
+
+    assert set(LEAVE_ONE_OUT_RUNGS) == {d.key for d in one_switch_deviations()}
+    for rung in LEAVE_ONE_OUT_RUNGS.values():  # every named rung exists in its ladder
+        if not isinstance(rung, str):
+            assert rung[1] in {c.label for c in LADDERS[rung[0]].conditions}, rung
+    one_switch = pd.DataFrame({
+        "variant": ["engineered", "local_map", "shaping_form"], "success_rate_pct": [50.0, 60.0, 40.0],
+        "n_runs": [3, 3, 3], "p_better_success": [np.nan, 1.0, 0.0], "p_better_success_p_holm": [np.nan, 0.01, 0.02]})
+    shaping = pd.DataFrame({"condition": ["as written: literal Eq. 5 (-tau d_geo every step)",
+                                          "potential-based (Ng et al. 1999)"],
+                            "success_rate_pct": [30.0, 45.0], "reference_success_pct": [np.nan, 30.0],
+                            "n_runs": [3, 3], "p_better_success_p_holm": [np.nan, 0.03],
+                            "difference": [NO_DIFFERENCE, BETTER]})
+    table = components_table(one_switch, {"shaping": shaping}).set_index("component")
+    assert table.loc["local_map", "added_effect_pts"] == pytest.approx(10.0)
+    assert table.loc["local_map", "added"] == HELPS
+    assert table.loc["shaping_form", "added_effect_pts"] == pytest.approx(-10.0)
+    assert table.loc["shaping_form", "added"] == HURTS
+    # the rung without literal shaping beats the as-written model by 15 points: keeping literal shaping hurts
+    assert table.loc["shaping_form", "kept_effect_pts"] == pytest.approx(-15.0)
+    assert table.loc["shaping_form", "kept"] == HURTS
+    assert table.loc["local_map", "kept_status"] == "the information ladder has no runs in this profile"
+    assert table.loc["update_schedule", "added_status"].startswith("no one-switch runs")
+    assert table.loc["update_schedule", "kept_status"].startswith("no rung")
+    sentence = components_sentence(table.reset_index())
+    assert "shaping_form: added to the engineered model -10.0 pts (hurts, n=3); kept in the as-written model " \
+           "-15.0 pts (hurts, n=3)" in sentence

@@ -22,6 +22,7 @@ estimate alone never makes a finding.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import matplotlib
@@ -41,7 +42,7 @@ from ...study.analysis.stats import (  # noqa: E402
     probability_of_improvement,
     smallest_exact_p,
 )
-from ...study.experiments.mechanisms import VALIDATION_PER_SCENARIO, Ladder  # noqa: E402
+from ...study.experiments.mechanisms import LEAVE_ONE_OUT_RUNGS, VALIDATION_PER_SCENARIO, Ladder  # noqa: E402
 from ...study.registry.methods import method_label  # noqa: E402
 from ..check.verdicts import ALPHA, CONFIDENCE  # noqa: E402
 
@@ -384,3 +385,81 @@ def findings_table(findings: dict[str, str]) -> pd.DataFrame:
         raise ValueError("findings_table: no ladder has a finding")
     return pd.DataFrame({"ladder": list(findings), "finding": list(findings.values())})
 
+
+
+HELPS, HURTS = "helps", "hurts"
+"""How :func:`components_table` reads a difference: adding the component (or keeping it) raises, or lowers,
+held-out success; else :data:`NO_DIFFERENCE`."""
+
+
+def components_table(one_switch: pd.DataFrame, ladders: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Each paper component measured both ways: added alone to the engineered model (the one-switch study,
+    :func:`~unav_core.study.experiments.fidelity.one_switch_table`) and taken alone out of the as-written
+    model (its leave-one-out rung, :data:`~unav_core.study.experiments.mechanisms.LEAVE_ONE_OUT_RUNGS`, from
+    that ladder's :func:`mechanism_table`).
+
+    ``added_effect_pts`` = variant − engineered and ``kept_effect_pts`` = as written − rung, held-out success
+    in points: both the component's own effect, so equal signs mean it acts the same in both contexts. Each
+    side's verdict (:data:`HELPS`, :data:`HURTS`, :data:`NO_DIFFERENCE`) is its table's Holm-adjusted rule
+    (:func:`difference`), its n the runs per condition; a side without runs says why (``*_status``).
+    """
+    trained = "variant" in one_switch and "engineered" in set(one_switch["variant"])
+    base = one_switch.set_index("variant").loc["engineered"] if trained else None
+    rows = []
+    for key, rung in LEAVE_ONE_OUT_RUNGS.items():
+        row: dict[str, Any] = {"component": key}
+        added = one_switch[one_switch["variant"] == key] if trained else pd.DataFrame()
+        if base is None or added.empty:
+            row.update(added_status="no one-switch runs of this component in this profile")
+        else:
+            a = added.iloc[0]
+            row.update(added_success_pct=a["success_rate_pct"], engineered_success_pct=base["success_rate_pct"],
+                       added_effect_pts=a["success_rate_pct"] - base["success_rate_pct"], added_n_runs=a["n_runs"],
+                       added_p_holm=a["p_better_success_p_holm"],
+                       added=_reading(difference(a["p_better_success"], a["p_better_success_p_holm"]), kept=False),
+                       added_status="ok")
+        if isinstance(rung, str):
+            row.update(left_out_rung="", kept_status=rung)
+        else:
+            ladder, label = rung
+            table = ladders.get(ladder)
+            hit = table[table["condition"] == label] if table is not None and "condition" in table else pd.DataFrame()
+            row["left_out_rung"] = f"{ladder}: {label}"
+            if hit.empty:
+                row.update(kept_status=(table.attrs.get("header") if table is not None and table.attrs.get("header")
+                                        else f"the {ladder} ladder has no runs in this profile"))
+            else:
+                r = hit.iloc[0]
+                row.update(as_written_success_pct=r["reference_success_pct"],
+                           left_out_success_pct=r["success_rate_pct"],
+                           kept_effect_pts=r["reference_success_pct"] - r["success_rate_pct"], kept_n_runs=r["n_runs"],
+                           kept_p_holm=r["p_better_success_p_holm"], kept=_reading(r["difference"], kept=True),
+                           kept_status="ok")
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    table.attrs["header"] = ("Each paper component both ways: added alone to the engineered model (one-switch "
+                             "study, notebook 07) and taken alone out of the as-written model (its leave-one-out "
+                             "rung, this notebook). Effects in points of held-out success, each the component's "
+                             "own (variant - engineered; as written - rung); verdicts by each table's "
+                             f"Holm-adjusted rule at {ALPHA:g}.")
+    return table
+
+
+def _reading(diff: str, *, kept: bool) -> str:
+    """A table's difference as the component's: for a leave-one-out rung, the rung beating the as-written
+    model means the component hurts."""
+    if diff == NO_DIFFERENCE:
+        return NO_DIFFERENCE
+    return (HURTS if diff == BETTER else HELPS) if kept else (HELPS if diff == BETTER else HURTS)
+
+
+def components_sentence(table: pd.DataFrame) -> str:
+    """One sentence on :func:`components_table`: per component, each side's effect and verdict, or why it is missing."""
+    parts = []
+    for _, r in table.iterrows():
+        added = (f"added to the engineered model {r['added_effect_pts']:+.1f} pts ({r['added']}, "
+                 f"n={int(r['added_n_runs'])})" if r.get("added_status") == "ok" else "no one-switch runs")
+        kept = (f"kept in the as-written model {r['kept_effect_pts']:+.1f} pts ({r['kept']}, n={int(r['kept_n_runs'])})"
+                if r.get("kept_status") == "ok" else "no leave-one-out runs here")
+        parts.append(f"{r['component']}: {added}; {kept}")
+    return "Components both ways: " + "; ".join(parts) + "."

@@ -168,6 +168,22 @@ def _curriculum() -> Ladder:
     ), (AS_WRITTEN,))
 
 
+LEAVE_ONE_OUT_RUNGS: dict[str, tuple[str, str] | str] = {
+    "state_position": "no rung: the information ladder takes Eq. 2's position away only with the local map "
+                      "(its 'one hop alone')",
+    "local_map": ("information", "one hop + position (no local map)"),
+    "update_schedule": "no rung: the schedule fixes how much a run optimises (OPTIMISATION_FIELDS), which no "
+                       "leave-one-out rung switches",
+    "memory_length": ("memory", "8-step truncated BPTT"),
+    "curriculum_signal": ("curriculum", "curriculum on the training episodes' signal"),
+    "shaping_form": ("shaping", "potential-based (Ng et al. 1999)"),
+}
+"""Per one-switch deviation (a paper component the one-switch study adds to the engineered model), the
+leave-one-out rung that takes the same component out of the as-written model: ``(ladder, condition
+label)``, or why there is none. :func:`~unav_core.report.tables.mechanism_tables.components_table` sets
+the two side by side."""
+
+
 def _dynamics() -> Ladder:
     planners = ("astar", "astar_replan")
     learners = ("proposed", "no_lstm", "no_curriculum")
