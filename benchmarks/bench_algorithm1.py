@@ -22,6 +22,7 @@ and into the ``algorithm_1`` section of ``benchmarks/results/bench_train.json``.
 Usage::
 
     .venv/bin/python benchmarks/bench_algorithm1.py [--profile smoke] [--city erbil] [--members 3] [--episodes 300]
+        [--population-sizes 3 9]
 """
 
 from __future__ import annotations
@@ -97,6 +98,18 @@ def ops_per_gradient_step(members: Sequence[Member], learner: LearnerConfig, *, 
             "member_gradient_steps": member_steps, "batched_gradient_steps": batched_steps}
 
 
+def population_scaling(sizes: Sequence[int], *, profile: str, city: str, episodes: int) -> dict[str, Any]:
+    """The as-written model's µs per env step per learner as one population of each size in ``sizes``
+    (seeds 0 .. size − 1): whether a larger population (cities × seeds, not only seeds) pays."""
+    out = {}
+    for size in sizes:
+        runs, learner = _members("proposed", city, tuple(range(size)), profile, episodes)
+        figures = us_per_env_step([runs], learner)
+        out[str(size)] = figures
+        print(f"population of {size:2d}: {figures['us_per_env_step']:8.1f} us per env step per learner", flush=True)
+    return out
+
+
 def algorithm1_figures(*, profile: str = "smoke", city: str = "erbil", members: int = 3,
                        episodes: int = 300) -> dict[str, Any]:
     """Every figure of the module docstring, printed as it is measured (one torch thread, restored after)."""
@@ -147,11 +160,18 @@ def main() -> None:
     parser.add_argument("--city", default="erbil")
     parser.add_argument("--members", type=int, default=3, help="runs per unit (the quick profile's seeds: 3)")
     parser.add_argument("--episodes", type=int, default=300, help="training episodes of each run")
+    parser.add_argument("--population-sizes", type=int, nargs="*", default=[],
+                        help="also time the as-written population at these sizes (e.g. 3 9: the quick profile's "
+                             "seeds of one city, and of all three cities)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON file for the figures")
     args = parser.parse_args()
     info = machine()
     print(describe(info), flush=True)
     figures = algorithm1_figures(profile=args.profile, city=args.city, members=args.members, episodes=args.episodes)
+    if args.population_sizes:
+        torch.set_num_threads(1)
+        figures["population_sizes"] = population_scaling(args.population_sizes, profile=args.profile, city=args.city,
+                                                         episodes=args.episodes)
     section = {"machine": info, **figures}
     write_results(args.out, section)
     if args.out == RESULTS:
