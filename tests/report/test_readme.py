@@ -128,6 +128,13 @@ def test_block_lists_the_mechanism_findings_of_notebook_14_or_says_they_are_miss
     block = results_block(tables, DEFAULT_EXPECTED_DIR)
     assert "- Memory ladder: no difference found.\n- Budget ladder: ppo: still improving." in block
     assert "is missing" not in block.split("**Mechanisms**")[1].split("\n\n")[0]
+    # ladders the profile does not train: one line naming them, not one sentence each
+    findings["fair_baselines"] = "Fair baselines ladder: not trained in the 'quick' profile (60 runs)."
+    save_table(findings_table(findings, untrained=["fair_baselines"]), "mechanism_findings", tmp_path,
+               footer=ODBL_ATTRIBUTION, profile="quick")
+    block = results_block(tables, DEFAULT_EXPECTED_DIR)
+    assert "- Not trained in this profile" in block and "the fair baselines ladders." in block
+    assert "(60 runs)" not in block
 
 
 def test_block_says_when_the_runs_trained_below_the_papers_budget(tmp_path):

@@ -56,6 +56,7 @@ class LadderRuns:
     address: str | None = None
     findings: dict[str, str] = field(default_factory=dict)
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    untrained: list[str] = field(default_factory=list)
 
     @property
     def study(self) -> Study:
@@ -96,6 +97,7 @@ class LadderRuns:
         size = mechanisms.ladder_sizes(self.study, (key,)).iloc[0]
         where = (f"{int(size['trained_runs'])} trained runs of {int(size['episodes_per_run']):,} episodes "
                  f"({int(size['conditions'])} conditions × {int(size['cities'])} city × {int(size['seeds'])} seeds)")
+        self.untrained.append(key)
         self.findings[key] = (f"{key.replace('_', ' ').capitalize()} ladder: not trained in the {self.profile!r} "
                               f"profile ({where}; register entry `quick_breadth`); `make reproduce PROFILE=paper` "
                               "trains it.")

@@ -129,7 +129,13 @@ def mechanism_findings(tables_dir: Path) -> str:
     head = (f"**Mechanisms** (notebook 14, beyond the paper; the ladders' tables and scale: "
             f"[`{tables_dir.name}/{MECHANISM_FINDINGS}.md`]({tables_dir.name}/{MECHANISM_FINDINGS}.md))")
     findings = pd.read_csv(csv)
-    return "\n".join([f"{head}:", ""] + [f"- {sentence}" for sentence in findings["finding"]])
+    trained = findings["trained"].astype(bool) if "trained" in findings else pd.Series(True, index=findings.index)
+    lines = [f"- {sentence}" for sentence in findings.loc[trained, "finding"]]
+    if (~trained).any():  # one line for the ladders this profile leaves to another (their sizes: the table)
+        names = ", ".join(str(k).replace("_", " ") for k in findings.loc[~trained, "ladder"])
+        lines.append(f"- Not trained in this profile (their sizes and the profile that trains them: the linked findings table): "
+                     f"the {names} ladders.")
+    return "\n".join([f"{head}:", ""] + lines)
 
 
 def _provenance_summary(tables_dir: Path) -> str:

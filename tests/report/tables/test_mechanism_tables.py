@@ -78,13 +78,15 @@ def test_each_component_both_ways_with_its_own_sign():
     """Added to the engineered model: variant - engineered; kept in the as-written model: as written - rung.
     A rung that beats the as-written model means the component hurts there."""
     from unav_core.report.tables.mechanism_tables import HELPS, HURTS, components_sentence, components_table
-    from unav_core.study.experiments.mechanisms import LADDERS, LEAVE_ONE_OUT_RUNGS
+    from unav_core.study.experiments.mechanisms import LADDERS, leave_one_out_rung
     from unav_core.study.registry.deviations import one_switch_deviations
 
-    assert set(LEAVE_ONE_OUT_RUNGS) == {d.key for d in one_switch_deviations()}
-    for rung in LEAVE_ONE_OUT_RUNGS.values():  # every named rung exists in its ladder
-        if not isinstance(rung, str):
-            assert rung[1] in {c.label for c in LADDERS[rung[0]].conditions}, rung
+    keys = {d.key for d in one_switch_deviations()}
+    removed = [c.removes for lad in LADDERS.values() for c in lad.conditions if c.removes]
+    assert set(removed) <= keys and len(removed) == len(set(removed))  # one rung per component at most
+    for key in keys:  # every component has its rung in an as-written ladder, or a reason
+        rung = leave_one_out_rung(key)
+        assert isinstance(rung, str) or (rung[0].methods == ("proposed",) and rung[1].removes == key), key
     one_switch = pd.DataFrame({
         "variant": ["engineered", "local_map", "shaping_form"], "success_rate_pct": [50.0, 60.0, 40.0],
         "n_runs": [3, 3, 3], "p_better_success": [np.nan, 1.0, 0.0], "p_better_success_p_holm": [np.nan, 0.01, 0.02]})

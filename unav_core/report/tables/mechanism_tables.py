@@ -22,7 +22,7 @@ estimate alone never makes a finding.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import matplotlib
@@ -42,7 +42,8 @@ from ...study.analysis.stats import (  # noqa: E402
     probability_of_improvement,
     smallest_exact_p,
 )
-from ...study.experiments.mechanisms import LEAVE_ONE_OUT_RUNGS, VALIDATION_PER_SCENARIO, Ladder  # noqa: E402
+from ...study.experiments.mechanisms import VALIDATION_PER_SCENARIO, Ladder, leave_one_out_rung  # noqa: E402
+from ...study.registry.deviations import one_switch_deviations  # noqa: E402
 from ...study.registry.methods import method_label  # noqa: E402
 from ..check.verdicts import ALPHA, CONFIDENCE  # noqa: E402
 
@@ -378,12 +379,14 @@ def mechanism_figure(table: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def findings_table(findings: dict[str, str]) -> pd.DataFrame:
-    """One row per ladder (``ladder``, ``finding``): the sentences notebook 14 ends in, saved as
+def findings_table(findings: dict[str, str], *, untrained: Sequence[str] = ()) -> pd.DataFrame:
+    """One row per ladder (``ladder``, ``finding``, ``trained``: False for the ``untrained`` ladders,
+    whose finding says where they run): the sentences notebook 14 ends in, saved as
     ``paper_tables/mechanism_findings`` for the README's results block."""
     if not findings:
         raise ValueError("findings_table: no ladder has a finding")
-    return pd.DataFrame({"ladder": list(findings), "finding": list(findings.values())})
+    return pd.DataFrame({"ladder": list(findings), "finding": list(findings.values()),
+                         "trained": [k not in untrained for k in findings]})
 
 
 
@@ -395,7 +398,7 @@ held-out success; else :data:`NO_DIFFERENCE`."""
 def components_table(one_switch: pd.DataFrame, ladders: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """Each paper component measured both ways: added alone to the engineered model (the one-switch study,
     :func:`~unav_core.study.experiments.fidelity.one_switch_table`) and taken alone out of the as-written
-    model (its leave-one-out rung, :data:`~unav_core.study.experiments.mechanisms.LEAVE_ONE_OUT_RUNGS`, from
+    model (its leave-one-out rung, :func:`~unav_core.study.experiments.mechanisms.leave_one_out_rung`, from
     that ladder's :func:`mechanism_table`).
 
     ``added_effect_pts`` = variant − engineered and ``kept_effect_pts`` = as written − rung, held-out success
@@ -406,7 +409,8 @@ def components_table(one_switch: pd.DataFrame, ladders: Mapping[str, pd.DataFram
     trained = "variant" in one_switch and "engineered" in set(one_switch["variant"])
     base = one_switch.set_index("variant").loc["engineered"] if trained else None
     rows = []
-    for key, rung in LEAVE_ONE_OUT_RUNGS.items():
+    for key in (d.key for d in one_switch_deviations()):
+        rung = leave_one_out_rung(key)
         row: dict[str, Any] = {"component": key}
         added = one_switch[one_switch["variant"] == key] if trained else pd.DataFrame()
         if base is None or added.empty:
@@ -421,7 +425,7 @@ def components_table(one_switch: pd.DataFrame, ladders: Mapping[str, pd.DataFram
         if isinstance(rung, str):
             row.update(left_out_rung="", kept_status=rung)
         else:
-            ladder, label = rung
+            ladder, label = rung[0].key, rung[1].label
             table = ladders.get(ladder)
             hit = table[table["condition"] == label] if table is not None and "condition" in table else pd.DataFrame()
             row["left_out_rung"] = f"{ladder}: {label}"

@@ -64,11 +64,15 @@ class Condition:
         Run-config overrides (``{"section.field": value}``, :func:`~unav_core.study.registry.overrides.build_configs`).
     methods
         Method keys trained (or, for planners, evaluated) in this condition; empty: the ladder's.
+    removes
+        The one-switch deviation (``study.registry.deviations``) this rung takes out of the as-written
+        model alone, if it is such a leave-one-out rung (:func:`leave_one_out_rung`).
     """
 
     label: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
     methods: tuple[str, ...] = ()
+    removes: str | None = None
 
 
 @dataclass(frozen=True)
@@ -137,7 +141,7 @@ the rollout schedule, also cut 16 gradient steps per update to 4)."""
 def _memory() -> Ladder:
     return Ladder("memory", "Does the as-written model's memory matter, and does its length?", (
         Condition("as written: whole-episode memory (Algorithm 1)"),
-        Condition("8-step truncated BPTT", {"ppo.bptt_steps": 8}),
+        Condition("8-step truncated BPTT", {"ppo.bptt_steps": 8}, removes="memory_length"),
         Condition("no memory (MLP core)", {"ppo.use_lstm": False}),
     ), (AS_WRITTEN,))
 
@@ -145,7 +149,7 @@ def _memory() -> Ladder:
 def _information() -> Ladder:
     return Ladder("information", "How much of the as-written model's success comes from what it sees?", (
         Condition("as written: one hop + position (Eq. 2) + local map"),
-        Condition("one hop + position (no local map)", {"env.local_map": "none"}),
+        Condition("one hop + position (no local map)", {"env.local_map": "none"}, removes="local_map"),
         Condition("one hop alone", {"env.local_map": "none", "env.observe_position": False}),
         Condition(f"{ORACLE_RUNG_PREFIX} + privileged remaining route length",
                   {"env.privileged_route_length": True}),
@@ -155,7 +159,7 @@ def _information() -> Ladder:
 def _shaping() -> Ladder:
     return Ladder("shaping", "Does literal Eq. 5 shaping pay the agent to end early?", (
         Condition("as written: literal Eq. 5 (-tau d_geo every step)"),
-        Condition("potential-based (Ng et al. 1999)", {"reward.shaping_mode": "potential"}),
+        Condition("potential-based (Ng et al. 1999)", {"reward.shaping_mode": "potential"}, removes="shaping_form"),
         Condition("no shaping", {"reward.shaping_tau": 0.0}),
     ), (AS_WRITTEN,))
 
@@ -163,25 +167,19 @@ def _shaping() -> Ladder:
 def _curriculum() -> Ladder:
     return Ladder("curriculum", "Does the curriculum help, and does its signal matter?", (
         Condition("as written: curriculum on Eq. 27's evaluation signal"),
-        Condition("curriculum on the training episodes' signal", {"curriculum.signal": "training"}),
+        Condition("curriculum on the training episodes' signal", {"curriculum.signal": "training"},
+                  removes="curriculum_signal"),
         Condition("no curriculum (uniform goals)", {"sampler.kind": "uniform"}),
     ), (AS_WRITTEN,))
 
 
-LEAVE_ONE_OUT_RUNGS: dict[str, tuple[str, str] | str] = {
+NO_LEAVE_ONE_OUT_RUNG: dict[str, str] = {
     "state_position": "no rung: the information ladder takes Eq. 2's position away only with the local map "
                       "(its 'one hop alone')",
-    "local_map": ("information", "one hop + position (no local map)"),
     "update_schedule": "no rung: the schedule fixes how much a run optimises (OPTIMISATION_FIELDS), which no "
                        "leave-one-out rung switches",
-    "memory_length": ("memory", "8-step truncated BPTT"),
-    "curriculum_signal": ("curriculum", "curriculum on the training episodes' signal"),
-    "shaping_form": ("shaping", "potential-based (Ng et al. 1999)"),
 }
-"""Per one-switch deviation (a paper component the one-switch study adds to the engineered model), the
-leave-one-out rung that takes the same component out of the as-written model: ``(ladder, condition
-label)``, or why there is none. :func:`~unav_core.report.tables.mechanism_tables.components_table` sets
-the two side by side."""
+"""Why a one-switch deviation has no leave-one-out rung (every other names its rung by ``Condition.removes``)."""
 
 
 def _dynamics() -> Ladder:
@@ -223,6 +221,16 @@ LADDERS: dict[str, Ladder] = {lad.key: lad for lad in (_memory(), _information()
 """The ladders, by key: four leave-one-out ladders from the as-written model (memory, information, shaping,
 curriculum: each rung one component switched, :data:`OPTIMISATION_FIELDS` never), the dynamics ladder,
 the fair-baselines ladder and the budget curve."""
+
+
+def leave_one_out_rung(deviation: str) -> tuple[Ladder, Condition] | str:
+    """The ladder and rung that take the one-switch ``deviation`` alone out of the as-written model
+    (``Condition.removes``), or why there is none (:data:`NO_LEAVE_ONE_OUT_RUNG`)."""
+    for ladder in LADDERS.values():
+        for condition in ladder.conditions:
+            if condition.removes == deviation:
+                return ladder, condition
+    return NO_LEAVE_ONE_OUT_RUNG[deviation]
 
 
 def get_ladder(key: str) -> Ladder:
